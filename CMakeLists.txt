@@ -1,0 +1,118 @@
+cmake_minimum_required(VERSION 3.16)
+project(npe_control LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+# Optional sanitizer build (scripts/test uses it for a second, instrumented build).
+set(NPE_SANITIZE "" CACHE STRING "Sanitizers to build with, e.g. address,undefined or thread")
+if(NPE_SANITIZE)
+  add_compile_options(-fsanitize=${NPE_SANITIZE} -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=${NPE_SANITIZE})
+endif()
+
+find_package(catkin REQUIRED COMPONENTS
+  roscpp std_msgs std_srvs geometry_msgs nav_msgs trajectory_msgs visualization_msgs tf2_ros
+  message_generation)
+find_package(Eigen3 REQUIRED NO_MODULE)
+find_package(NLopt CONFIG REQUIRED)
+find_package(yaml-cpp REQUIRED)
+find_package(urdfdom REQUIRED)
+find_package(Simbody REQUIRED)
+
+add_message_files(FILES ControllerStatus.msg)
+generate_messages(DEPENDENCIES std_msgs)
+
+catkin_package(
+  INCLUDE_DIRS include
+  LIBRARIES npe_control_core npe_control_sim
+  CATKIN_DEPENDS roscpp std_msgs geometry_msgs nav_msgs trajectory_msgs visualization_msgs
+                 tf2_ros message_runtime
+  DEPENDS urdfdom)
+
+# ---------------------------------------------------------------------------
+# Core library: the algorithm. Never links roscpp.
+# ---------------------------------------------------------------------------
+add_library(npe_control_core
+  src/core/settings.cpp
+  src/core/yaml_util.cpp
+  src/core/vehicle.cpp
+  src/core/model.cpp
+  src/core/condensing.cpp
+  src/core/mpc_problem.cpp
+  src/core/local_qp.cpp
+  src/core/riccati.cpp
+  src/core/qp_solver.cpp
+  src/core/qp_file.cpp
+  src/core/nlp.cpp
+  src/core/timing.cpp
+)
+target_include_directories(npe_control_core PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> ${urdfdom_INCLUDE_DIRS})
+target_link_libraries(npe_control_core PUBLIC Eigen3::Eigen NLopt::nlopt yaml-cpp
+  ${urdfdom_LIBRARIES})
+target_compile_definitions(npe_control_core PUBLIC EIGEN_MPL2_ONLY
+  PRIVATE NPE_DEFAULT_CONFIG_DIR="${CMAKE_CURRENT_SOURCE_DIR}/config")
+
+# ---------------------------------------------------------------------------
+# Simulator library (Simbody). Never links roscpp.
+# ---------------------------------------------------------------------------
+set(NPE_SIM_SOURCES
+  src/sim/quadrotor_plant.cpp
+  src/sim/scenario.cpp
+)
+add_library(npe_control_sim ${NPE_SIM_SOURCES})
+target_include_directories(npe_control_sim PUBLIC ${Simbody_INCLUDE_DIR})
+target_link_libraries(npe_control_sim PUBLIC npe_control_core ${Simbody_LIBRARIES})
+
+# ---------------------------------------------------------------------------
+# Command-line tools (no ROS master needed)
+# ---------------------------------------------------------------------------
+add_executable(npe_qp_solve src/tools/npe_qp_solve.cpp)
+target_link_libraries(npe_qp_solve npe_control_core)
+
+find_package(benchmark QUIET)
+if(benchmark_FOUND)
+  add_executable(npe_microbench src/tools/bench/bench_main.cpp src/tools/bench/bench_core.cpp
+    src/tools/bench/bench_qp.cpp)
+  target_link_libraries(npe_microbench npe_control_core benchmark::benchmark)
+else()
+  message(WARNING "Google Benchmark (libbenchmark-dev) not found: npe_microbench is not built")
+endif()
+
+install(TARGETS npe_control_core npe_control_sim npe_qp_solve
+  ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
+  LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
+  RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+install(DIRECTORY include/npe_control/ DESTINATION ${CATKIN_PACKAGE_INCLUDE_DESTINATION})
+install(DIRECTORY config launch DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
+
+# ---------------------------------------------------------------------------
+# Tests (gtest, no roscore). Paths to data are passed as compile definitions.
+# ---------------------------------------------------------------------------
+if(CATKIN_ENABLE_TESTING)
+  set(NPE_TEST_DEFS
+    NPE_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}"
+    NPE_QP_TESTSET_DIR="${CMAKE_CURRENT_SOURCE_DIR}/test/data/qp_testset")
+  function(npe_add_core_test name)
+    catkin_add_gtest(${name} ${ARGN})
+    if(TARGET ${name})
+      target_link_libraries(${name} npe_control_core gtest_main)
+      target_compile_definitions(${name} PRIVATE ${NPE_TEST_DEFS})
+    endif()
+  endfunction()
+  npe_add_core_test(test_settings test/core/test_settings.cpp)
+  npe_add_core_test(test_model test/core/test_model.cpp)
+  npe_add_core_test(test_qp_solver test/core/test_qp_solver.cpp)
+  npe_add_core_test(test_nlp test/core/test_nlp.cpp)
+
+  catkin_add_gtest(test_sim test/sim/test_sim.cpp)
+  if(TARGET test_sim)
+    target_link_libraries(test_sim npe_control_sim gtest_main)
+    target_compile_definitions(test_sim PRIVATE ${NPE_TEST_DEFS})
+  endif()
+endif()

@@ -1,0 +1,38 @@
+/// @file local_qp.h
+/// The condensed local QP about an NLP solution (paper eqs. 6-7, in the MATH.md form
+/// that carries the NLP's gradient):
+///
+///     min 1/2 Ubar' H Ubar + h(theta)' Ubar   s.t.  Gamma Ubar <= gamma(theta)
+///     theta = [xbar0 ; rbar],  h(theta) = h0 + Hx xbar0 + Hr rbar,
+///     gamma(theta) = gamma0 + Gx0 xbar0   (input rows do not depend on theta).
+#pragma once
+
+#include "npe_control/core/mpc_problem.h"
+
+#include <Eigen/Core>
+
+namespace npe {
+
+/// Local QP data; rows of Gamma: numStateRows state rows (k-major), then 4N upper input
+/// rows (Ubar <= U_max - U*), then 4N lower input rows (-Ubar <= U* - U_min).
+struct LocalQp {
+  Eigen::MatrixXd AA, BB;  ///< condensed prediction matrices along the nominal trajectory
+  Eigen::MatrixXd H;       ///< Gauss-Newton Hessian BB' QQ BB + RR (4N x 4N)
+  Eigen::VectorXd h0;      ///< gradient of the NLP cost at U*: BB' QQ E* + RR (U* - U_h)
+  Eigen::MatrixXd Hx;      ///< dh/dxbar0 = BB' QQ AA (4N x 12)
+  Eigen::MatrixXd Hr;      ///< dh/drbar = -BB' QQ (4N x 12N)
+  Eigen::MatrixXd Gamma;   ///< constraint rows (m x 4N)
+  Eigen::VectorXd gamma0;  ///< right-hand side at theta = 0 (m), = -g(X*, U*)
+  Eigen::MatrixXd Gx0;     ///< dgamma/dxbar0 (m x 12): -Gx AA on state rows, 0 on input rows
+  Trajectory nominal;      ///< x0*, X*, A[k], B[k]
+
+  void resize(const MpcProblem& problem);
+  int numRows() const { return static_cast<int>(Gamma.rows()); }
+};
+
+/// Builds the local QP about (x0*, r*, U*). `qp` is resized if needed (allocates on the
+/// first call only). Worker thread.
+void buildLocalQp(const MpcProblem& problem, const Vector12& x0, const Eigen::VectorXd& refs,
+                  const Eigen::VectorXd& U, LocalQp& qp);
+
+}  // namespace npe

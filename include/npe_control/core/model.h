@@ -1,0 +1,79 @@
+/// @file model.h
+/// The quadrotor prediction model (paper eq. 14) and its RK4 discretisation with exact
+/// Jacobians (MATH.md "Model").
+#pragma once
+
+#include "npe_control/core/vehicle.h"
+
+#include <Eigen/Core>
+
+namespace npe {
+
+constexpr int kNx = 12;  ///< state size [p v xi w]
+constexpr int kNu = 4;   ///< input size [F tau_x tau_y tau_z]
+
+using Vector12 = Eigen::Matrix<double, kNx, 1>;
+using Vector4 = Eigen::Matrix<double, kNu, 1>;
+using Matrix12 = Eigen::Matrix<double, kNx, kNx>;
+using Matrix12x4 = Eigen::Matrix<double, kNx, kNu>;
+
+/// Indices into the state vector.
+enum StateIndex : int {
+  kPx = 0,
+  kPy,
+  kPz,
+  kVx,
+  kVy,
+  kVz,
+  kRoll,
+  kPitch,
+  kYaw,
+  kWx,
+  kWy,
+  kWz,
+};
+
+/// Wraps an angle to (-pi, pi].
+double wrapAngle(double angle_rad);
+
+/// Rotation body -> world from ZYX Euler angles: R = Rz(yaw) Ry(pitch) Rx(roll).
+Eigen::Matrix3d rotationFromEuler(double roll, double pitch, double yaw);
+
+/// Continuous and discrete quadrotor dynamics. Immutable after construction, so one
+/// instance may be shared by threads. No allocation in any method.
+class QuadrotorModel {
+ public:
+  /// @param mass_kg > 0, @param inertia SPD body inertia [kg m^2], @param gravity [m/s^2],
+  /// @param dt_s discrete step [s] > 0, @param substeps RK4 stages per step >= 1.
+  QuadrotorModel(double mass_kg, const Eigen::Matrix3d& inertia, double gravity_mps2, double dt_s,
+                 int substeps = 1);
+  QuadrotorModel(const VehicleParams& vehicle, double gravity_mps2, double dt_s, int substeps = 1);
+
+  /// x' = f(x, u) (paper eq. 14).
+  Vector12 derivative(const Vector12& x, const Vector4& u) const;
+  /// f and its exact Jacobians df/dx, df/du.
+  void derivativeJacobians(const Vector12& x, const Vector4& u, Vector12& f, Matrix12& fx,
+                           Matrix12x4& fu) const;
+
+  /// One discrete step x+ = Phi(x, u): RK4 with zero-order hold, `substeps` stages of dt/substeps.
+  Vector12 step(const Vector12& x, const Vector4& u) const;
+  /// Phi(x, u) with A = dPhi/dx and B = dPhi/du obtained by differentiating the RK4 stages.
+  void stepJacobians(const Vector12& x, const Vector4& u, Vector12& x_next, Matrix12& A,
+                     Matrix12x4& B) const;
+
+  /// Hover input u_h = [m g 0 0 0].
+  Vector4 hoverInput() const;
+
+  double mass() const { return mass_; }
+  double gravity() const { return gravity_; }
+  double dt() const { return dt_; }
+  int substeps() const { return substeps_; }
+  const Eigen::Matrix3d& inertia() const { return inertia_; }
+
+ private:
+  double mass_, gravity_, dt_;
+  int substeps_;
+  Eigen::Matrix3d inertia_, inertia_inv_;
+};
+
+}  // namespace npe

@@ -1,0 +1,83 @@
+/// @file nlp.h
+/// The NMPC problem (paper eq. 1) solved with NLopt's LD_SLSQP, exact gradients from the
+/// condensed sensitivities (dX/dU = BB).
+#pragma once
+
+#include "npe_control/core/condensing.h"
+#include "npe_control/core/mpc_problem.h"
+
+#include <Eigen/Core>
+
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace nlopt {
+class opt;
+}
+
+namespace npe {
+
+/// Outcome of NlpSolver::solve(), judged by checking the point, not NLopt's code alone.
+enum class NlpStatus {
+  kSolved,        ///< rollout feasible (max g <= accept_max_violation), NLopt stopped normally
+  kInfeasible,    ///< the returned point violates the state bounds
+  kTimeLimit,     ///< NLopt hit time_limit_s or max_evaluations and the point is infeasible
+  kFailed,        ///< NLopt error (exception, invalid arguments, NaN)
+  kInvalidInput,  ///< non-finite x0 / references or wrong sizes
+};
+const char* toString(NlpStatus status);
+
+/// What happened in the last solve.
+struct NlpInfo {
+  NlpStatus status = NlpStatus::kInvalidInput;
+  int nlopt_code = 0;          ///< nlopt_result (negative: failure)
+  std::string nlopt_message;   ///< NLopt's text for the code or exception
+  int evaluations = 0;         ///< cost evaluations
+  double cost = 0.0;           ///< J at the returned point
+  double max_violation = 0.0;  ///< max(0, max g) of the nonlinear rollout
+  double solve_time_ms = 0.0;  ///< wall time, steady clock
+};
+
+/// NLP solver for one MpcProblem. Allocates at construction; solve() allocates a little
+/// inside NLopt. Worker thread only; not thread-safe.
+class NlpSolver {
+ public:
+  explicit NlpSolver(const MpcProblem& problem);
+  ~NlpSolver();
+  NlpSolver(const NlpSolver&) = delete;
+  NlpSolver& operator=(const NlpSolver&) = delete;
+
+  /// Solves from state x0 with references refs (12N), starting from U_init (4N; clamped to
+  /// the input bounds). The solution is solution(); it is written even when the status is
+  /// not kSolved (the caller decides). Never throws.
+  NlpStatus solve(const Vector12& x0, const Eigen::VectorXd& refs, const Eigen::VectorXd& U_init);
+
+  const Eigen::VectorXd& solution() const { return U_; }
+  const NlpInfo& info() const { return info_; }
+  const MpcProblem& problem() const { return problem_; }
+
+  /// Warm start for the next tick: U shifted one step earlier, last input repeated.
+  static Eigen::VectorXd shifted(const Eigen::VectorXd& U);
+
+  // Callbacks for NLopt on the scaled variables s (public for the C trampolines only).
+  double objective(const double* s, double* grad);
+  void constraints(double* result, const double* s, double* grad);
+
+ private:
+  void evaluate(const double* s);  // rollout, condense, cost, constraints at U(s), cached
+
+  const MpcProblem& problem_;
+  std::unique_ptr<nlopt::opt> opt_;
+  Vector12 x0_;
+  Eigen::VectorXd refs_, U_, u_cached_, s_cached_, scale_;
+  bool cache_valid_ = false;
+  Trajectory traj_;
+  Eigen::MatrixXd AA_, BB_;
+  Eigen::VectorXd qe_, g_;
+  double cost_ = 0.0;
+  int evaluations_ = 0;
+  NlpInfo info_;
+};
+
+}  // namespace npe

@@ -1,0 +1,110 @@
+/// @file settings.h
+/// Every controller setting (config/npe.yaml), as plain structs with unit-tagged defaults,
+/// and the one loader that validates them. The nodes and tools all use loadSettings().
+#pragma once
+
+#include "npe_control/core/vehicle.h"
+#include "npe_control/core/yaml_util.h"
+
+#include <Eigen/Core>
+
+#include <string>
+
+namespace npe {
+
+/// Prediction model and horizon (paper eq. 1, 14).
+struct ModelSettings {
+  std::string urdf = "quadrotor.urdf";  ///< vehicle URDF, relative to the YAML file's folder
+  double gravity_mps2 = 9.81;           ///< g [m/s^2], > 0
+  int horizon = 10;                     ///< N, prediction steps, [1, 50]
+  double dt_s = 0.02;                   ///< prediction step [s], (0, 0.2]
+  int rk4_substeps = 1;                 ///< RK4 stages per prediction step, [1, 20]
+};
+
+/// Cost weights (paper J, with the terminal cost of MATH.md).
+struct WeightSettings {
+  /// State weights diag(Q) on [p v xi w], each >= 0 (12 entries).
+  Eigen::Matrix<double, 12, 1> q =
+      (Eigen::Matrix<double, 12, 1>() << 10, 10, 10, 1, 1, 1, 1, 1, 1, 0.1, 0.1, 0.1).finished();
+  /// Input weights diag(R) on [F tau_x tau_y tau_z] about hover, each > 0.
+  Eigen::Vector4d r = (Eigen::Vector4d() << 0.1, 10, 10, 10).finished();
+  bool terminal_cost = true;  ///< add Pf = DARE(A_h, B_h, Q, R) on the last state
+};
+
+/// Box constraints g(x, u) <= 0 (paper Sect. III).
+struct BoundSettings {
+  Eigen::Vector3d velocity_max_mps{3.5, 3.5, 1.0};  ///< |v_i| <= this [m/s], > 0 (world axes)
+  double roll_max_rad = 0.6;                        ///< |roll| <= this [rad], (0, 1.5)
+  double pitch_max_rad = 0.6;                       ///< |pitch| <= this [rad], (0, 1.5)
+  double thrust_min_weight = 0.3;                   ///< F >= this * m g, [0, thrust_max_weight)
+  double thrust_max_weight = 2.0;                   ///< F <= this * m g, > thrust_min_weight
+  Eigen::Vector3d torque_max_nm{0.5, 0.5, 0.1};     ///< |tau_i| <= this [N m], > 0
+};
+
+/// NLopt LD_SLSQP settings and the acceptance test of MATH.md.
+struct NlpSettings {
+  double ftol_rel = 1e-12;             ///< relative cost tolerance, > 0
+  double xtol_rel = 1e-8;              ///< relative input tolerance, > 0
+  double constraint_tol = 1e-8;        ///< NLopt's tolerance on each state-bound row, > 0
+  int max_evaluations = 500;           ///< cost evaluations per solve, >= 1
+  double time_limit_s = 0.5;           ///< wall-time limit of one solve [s], > 0
+  double accept_max_violation = 1e-6;  ///< accept only if max g <= this (rollout), >= 0
+  double accept_max_ubar = 1e-3;       ///< accept only if |Ubar(0)|_inf of the local QP <= this
+};
+
+/// Our active-set QP solver.
+struct QpSolverSettings {
+  double tolerance = 1e-9;   ///< feasibility / dual tolerance, (0, 1e-3]
+  int max_iterations = 500;  ///< active-set changes per solve, >= 1
+};
+
+/// Validity of a table element (MATH.md "Validity").
+struct ValiditySettings {
+  double tol_dual = 1e-6;    ///< lam_a(theta) >= -tol_dual, >= 0
+  double tol_primal = 1e-6;  ///< inactive slack >= -tol_primal, >= 0
+  double eps = 0.05;         ///< scaled Lagrangian gradient bound (paper eq. 11), > 0
+  double delta = 1e-2;       ///< |lam_j g_j| <= delta [cost units], > 0
+  double tol_g = 1e-3;       ///< nonlinear rollout feasibility max g <= tol_g, >= 0
+};
+
+/// The learned table (Alg. 1, 2).
+struct TableSettings {
+  int max_size = 100;  ///< elements kept (LRU eviction), [1, 10000]
+};
+
+/// Intermediate controller (paper eqs. 12-13) and the linear MPC baseline.
+struct IntermediateSettings {
+  int horizon = 5;               ///< Nt, < model.horizon, >= 1
+  double slack_quadratic = 1e4;  ///< P of 1/2 c'Pc, > 0
+  double slack_linear = 100.0;   ///< rho of rho 1'c (exact penalty), >= 0
+};
+
+/// All controller settings, as in config/npe.yaml.
+struct NpeSettings {
+  ModelSettings model;
+  WeightSettings weights;
+  BoundSettings bounds;
+  NlpSettings nlp;
+  QpSolverSettings qp;
+  ValiditySettings validity;
+  TableSettings table;
+  IntermediateSettings intermediate;
+  VehicleParams vehicle;    ///< loaded from model.urdf
+  std::string source_file;  ///< the YAML file these came from ("" for defaults)
+
+  /// Throws ConfigError naming the first bad value.
+  void validate() const;
+};
+
+/// Reads and validates a YAML file, refusing unknown keys; loads the URDF it names.
+/// Throws ConfigError with a one-line "file: key: reason" message. Setup time only.
+NpeSettings loadSettings(const std::string& yaml_file);
+
+/// Same as loadSettings() from YAML text; `base_dir` resolves the relative URDF path.
+NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_dir,
+                          const std::string& origin_name);
+
+/// Path of the shipped config/npe.yaml (from the source tree, for tools and tests).
+std::string defaultConfigPath();
+
+}  // namespace npe

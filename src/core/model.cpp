@@ -1,0 +1,175 @@
+#include "npe_control/core/model.h"
+
+#include <Eigen/Dense>
+
+#include <cmath>
+#include <stdexcept>
+
+namespace npe {
+
+double wrapAngle(double a) {
+  a = std::fmod(a + M_PI, 2.0 * M_PI);
+  if (a <= 0.0) a += 2.0 * M_PI;
+  return a - M_PI;
+}
+
+Eigen::Matrix3d rotationFromEuler(double roll, double pitch, double yaw) {
+  const double cr = std::cos(roll), sr = std::sin(roll);
+  const double cp = std::cos(pitch), sp = std::sin(pitch);
+  const double cy = std::cos(yaw), sy = std::sin(yaw);
+  Eigen::Matrix3d r;
+  r << cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,  //
+      sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,   //
+      -sp, cp * sr, cp * cr;
+  return r;
+}
+
+QuadrotorModel::QuadrotorModel(double mass_kg, const Eigen::Matrix3d& inertia, double gravity_mps2,
+                               double dt_s, int substeps)
+    : mass_(mass_kg), gravity_(gravity_mps2), dt_(dt_s), substeps_(substeps), inertia_(inertia) {
+  if (!(mass_kg > 0.0)) throw std::invalid_argument("QuadrotorModel: mass must be > 0");
+  if (!(dt_s > 0.0)) throw std::invalid_argument("QuadrotorModel: dt must be > 0");
+  if (substeps < 1) throw std::invalid_argument("QuadrotorModel: substeps must be >= 1");
+  inertia_inv_ = inertia_.inverse();
+  if (!inertia_inv_.allFinite()) throw std::invalid_argument("QuadrotorModel: singular inertia");
+}
+
+QuadrotorModel::QuadrotorModel(const VehicleParams& v, double gravity_mps2, double dt_s,
+                               int substeps)
+    : QuadrotorModel(v.mass_kg, v.inertia_kgm2, gravity_mps2, dt_s, substeps) {}
+
+Vector4 QuadrotorModel::hoverInput() const { return Vector4(mass_ * gravity_, 0.0, 0.0, 0.0); }
+
+Vector12 QuadrotorModel::derivative(const Vector12& x, const Vector4& u) const {
+  const double cr = std::cos(x[kRoll]), sr = std::sin(x[kRoll]);
+  const double cp = std::cos(x[kPitch]), sp = std::sin(x[kPitch]);
+  const double cy = std::cos(x[kYaw]), sy = std::sin(x[kYaw]);
+  const double tp = sp / cp;
+  const Eigen::Vector3d w = x.segment<3>(kWx);
+  Vector12 f;
+  f.segment<3>(kPx) = x.segment<3>(kVx);
+  const double a = u[0] / mass_;
+  f[kVx] = a * (cy * sp * cr + sy * sr);
+  f[kVy] = a * (sy * sp * cr - cy * sr);
+  f[kVz] = a * cp * cr - gravity_;
+  f[kRoll] = w[0] + sr * tp * w[1] + cr * tp * w[2];
+  f[kPitch] = cr * w[1] - sr * w[2];
+  f[kYaw] = (sr * w[1] + cr * w[2]) / cp;
+  f.segment<3>(kWx) = inertia_inv_ * (u.tail<3>() - w.cross(inertia_ * w));
+  return f;
+}
+
+void QuadrotorModel::derivativeJacobians(const Vector12& x, const Vector4& u, Vector12& f,
+                                         Matrix12& fx, Matrix12x4& fu) const {
+  const double cr = std::cos(x[kRoll]), sr = std::sin(x[kRoll]);
+  const double cp = std::cos(x[kPitch]), sp = std::sin(x[kPitch]);
+  const double cy = std::cos(x[kYaw]), sy = std::sin(x[kYaw]);
+  const double tp = sp / cp, sec = 1.0 / cp, sec2 = sec * sec;
+  const Eigen::Vector3d w = x.segment<3>(kWx);
+  const Eigen::Vector3d jw = inertia_ * w;
+  const double a = u[0] / mass_;
+  // Third column of R(xi) and its partial derivatives.
+  const Eigen::Vector3d re3(cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr);
+  const Eigen::Vector3d dre3_droll(-cy * sp * sr + sy * cr, -sy * sp * sr - cy * cr, -cp * sr);
+  const Eigen::Vector3d dre3_dpitch(cy * cp * cr, sy * cp * cr, -sp * cr);
+  const Eigen::Vector3d dre3_dyaw(-sy * sp * cr + cy * sr, cy * sp * cr + sy * sr, 0.0);
+
+  f.segment<3>(kPx) = x.segment<3>(kVx);
+  f.segment<3>(kVx) = a * re3;
+  f[kVz] -= gravity_;
+  f[kRoll] = w[0] + sr * tp * w[1] + cr * tp * w[2];
+  f[kPitch] = cr * w[1] - sr * w[2];
+  f[kYaw] = (sr * w[1] + cr * w[2]) * sec;
+  f.segment<3>(kWx) = inertia_inv_ * (u.tail<3>() - w.cross(jw));
+
+  fx.setZero();
+  fu.setZero();
+  fx.block<3, 3>(kPx, kVx).setIdentity();
+  fx.block<3, 1>(kVx, kRoll) = a * dre3_droll;
+  fx.block<3, 1>(kVx, kPitch) = a * dre3_dpitch;
+  fx.block<3, 1>(kVx, kYaw) = a * dre3_dyaw;
+  fu.block<3, 1>(kVx, 0) = re3 / mass_;
+  // xi' = S(xi) w
+  fx(kRoll, kRoll) = cr * tp * w[1] - sr * tp * w[2];
+  fx(kRoll, kPitch) = (sr * w[1] + cr * w[2]) * sec2;
+  fx(kPitch, kRoll) = -sr * w[1] - cr * w[2];
+  fx(kYaw, kRoll) = (cr * w[1] - sr * w[2]) * sec;
+  fx(kYaw, kPitch) = (sr * w[1] + cr * w[2]) * sec * tp;
+  fx(kRoll, kWx) = 1.0;
+  fx(kRoll, kWy) = sr * tp;
+  fx(kRoll, kWz) = cr * tp;
+  fx(kPitch, kWy) = cr;
+  fx(kPitch, kWz) = -sr;
+  fx(kYaw, kWy) = sr * sec;
+  fx(kYaw, kWz) = cr * sec;
+  // w' = J^-1 (tau - w x Jw):  d(w x Jw)/dw = [w]x J - [Jw]x
+  Eigen::Matrix3d wx, jwx;
+  wx << 0, -w[2], w[1], w[2], 0, -w[0], -w[1], w[0], 0;
+  jwx << 0, -jw[2], jw[1], jw[2], 0, -jw[0], -jw[1], jw[0], 0;
+  fx.block<3, 3>(kWx, kWx).noalias() = -inertia_inv_ * (wx * inertia_ - jwx);
+  fu.block<3, 3>(kWx, 1) = inertia_inv_;
+}
+
+Vector12 QuadrotorModel::step(const Vector12& x0, const Vector4& u) const {
+  const double h = dt_ / substeps_;
+  Vector12 x = x0;
+  for (int s = 0; s < substeps_; ++s) {
+    const Vector12 k1 = derivative(x, u);
+    const Vector12 k2 = derivative(x + 0.5 * h * k1, u);
+    const Vector12 k3 = derivative(x + 0.5 * h * k2, u);
+    const Vector12 k4 = derivative(x + h * k3, u);
+    x += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+  }
+  return x;
+}
+
+void QuadrotorModel::stepJacobians(const Vector12& x0, const Vector4& u, Vector12& x_next,
+                                   Matrix12& A, Matrix12x4& B) const {
+  // Differentiate the RK4 stages: k_i = f(x + c_i h k_{i-1}, u), so
+  // dk_i/dx = fx_i (I + c_i h dk_{i-1}/dx), dk_i/du = fx_i c_i h dk_{i-1}/du + fu_i.
+  const double h = dt_ / substeps_;
+  Vector12 x = x0;
+  A.setIdentity();
+  B.setZero();
+  Vector12 k1, k2, k3, k4;
+  Matrix12 fx, d1x, d2x, d3x, d4x, tmp;
+  Matrix12x4 fu, d1u, d2u, d3u, d4u;
+  for (int s = 0; s < substeps_; ++s) {
+    // Stage Jacobians with respect to the sub-step's start state xs; chained with A, B below.
+    derivativeJacobians(x, u, k1, fx, fu);
+    d1x = fx;
+    d1u = fu;
+    derivativeJacobians(x + 0.5 * h * k1, u, k2, fx, fu);
+    tmp = Matrix12::Identity() + 0.5 * h * d1x;
+    d2x.noalias() = fx * tmp;
+    d2u = fu;
+    d2u.noalias() += (0.5 * h) * fx * d1u;
+    derivativeJacobians(x + 0.5 * h * k2, u, k3, fx, fu);
+    tmp = Matrix12::Identity() + 0.5 * h * d2x;
+    d3x.noalias() = fx * tmp;
+    d3u = fu;
+    d3u.noalias() += (0.5 * h) * fx * d2u;
+    derivativeJacobians(x + h * k3, u, k4, fx, fu);
+    tmp = Matrix12::Identity() + h * d3x;
+    d4x.noalias() = fx * tmp;
+    d4u = fu;
+    d4u.noalias() += h * fx * d3u;
+    x += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+    // Sub-step Jacobians S_x, S_u; chain: A <- S_x A, B <- S_x B + S_u.
+    tmp = Matrix12::Identity() + (h / 6.0) * (d1x + 2.0 * d2x + 2.0 * d3x + d4x);
+    const Matrix12x4 su = (h / 6.0) * (d1u + 2.0 * d2u + 2.0 * d3u + d4u);
+    if (s == 0) {
+      A = tmp;
+      B = su;
+    } else {
+      const Matrix12 a_prev = A;
+      A.noalias() = tmp * a_prev;
+      const Matrix12x4 b_prev = B;
+      B = su;
+      B.noalias() += tmp * b_prev;
+    }
+  }
+  x_next = x;
+}
+
+}  // namespace npe

@@ -1,0 +1,198 @@
+#include "npe_control/core/nlp.h"
+
+#include <nlopt.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cstring>
+#include <exception>
+
+namespace npe {
+namespace {
+
+double objectiveTrampoline(unsigned, const double* u, double* grad, void* data) {
+  return static_cast<NlpSolver*>(data)->objective(u, grad);
+}
+
+void constraintTrampoline(unsigned, double* result, unsigned, const double* u, double* grad,
+                          void* data) {
+  static_cast<NlpSolver*>(data)->constraints(result, u, grad);
+}
+
+}  // namespace
+
+const char* toString(NlpStatus s) {
+  switch (s) {
+    case NlpStatus::kSolved:
+      return "solved";
+    case NlpStatus::kInfeasible:
+      return "infeasible";
+    case NlpStatus::kTimeLimit:
+      return "time_limit";
+    case NlpStatus::kFailed:
+      return "failed";
+    case NlpStatus::kInvalidInput:
+      return "invalid_input";
+  }
+  return "unknown";
+}
+
+NlpSolver::NlpSolver(const MpcProblem& problem) : problem_(problem), traj_(problem.horizon()) {
+  const int n = problem.numInputs(), N = problem.horizon();
+  const NlpSettings& s = problem.settings().nlp;
+  opt_ = std::make_unique<nlopt::opt>(nlopt::LD_SLSQP, n);
+  // SLSQP is not scale invariant: optimise s = (U - U_h) / scale with scale the half range
+  // of each input, so thrust [N] and torques [N m] weigh alike (fewer iterations).
+  scale_ = 0.5 * (problem.UMax() - problem.UMin());
+  const Eigen::VectorXd s_lo = (problem.UMin() - problem.UHover()).cwiseQuotient(scale_);
+  const Eigen::VectorXd s_hi = (problem.UMax() - problem.UHover()).cwiseQuotient(scale_);
+  opt_->set_lower_bounds(std::vector<double>(s_lo.data(), s_lo.data() + n));
+  opt_->set_upper_bounds(std::vector<double>(s_hi.data(), s_hi.data() + n));
+  opt_->set_min_objective(objectiveTrampoline, this);
+  opt_->add_inequality_mconstraint(constraintTrampoline, this,
+                                   std::vector<double>(problem.numStateRows(), s.constraint_tol));
+  opt_->set_ftol_rel(s.ftol_rel);
+  opt_->set_xtol_rel(s.xtol_rel);
+  opt_->set_maxeval(s.max_evaluations);
+  opt_->set_maxtime(s.time_limit_s);
+  refs_.setZero(kNx * N);
+  U_.setZero(n);
+  u_cached_.setZero(n);
+  s_cached_.setZero(n);
+  AA_.setZero(kNx * N, kNx);
+  BB_.setZero(kNx * N, n);
+  qe_.setZero(kNx * N);
+  g_.setZero(problem.numStateRows());
+}
+
+NlpSolver::~NlpSolver() = default;
+
+void NlpSolver::evaluate(const double* s) {
+  const int n = problem_.numInputs();
+  if (cache_valid_ && std::memcmp(s, s_cached_.data(), sizeof(double) * n) == 0) return;
+  std::memcpy(s_cached_.data(), s, sizeof(double) * n);
+  u_cached_ = problem_.UHover() + scale_.cwiseProduct(Eigen::Map<const Eigen::VectorXd>(s, n));
+  const Eigen::VectorXd& U = u_cached_;
+  rolloutJacobians(problem_.model(), x0_, U, traj_);
+  condense(traj_, AA_, BB_);
+  const int N = problem_.horizon();
+  for (int k = 0; k < N; ++k)
+    qe_.segment<kNx>(kNx * k).noalias() =
+        problem_.weight(k + 1) *
+        MpcProblem::stateError(traj_.x[k + 1], refs_.segment<kNx>(kNx * k));
+  cost_ = problem_.cost(traj_.x, refs_, U);
+  problem_.stateConstraints(traj_.x, g_);
+  cache_valid_ = true;
+}
+
+double NlpSolver::objective(const double* s, double* grad) {
+  ++evaluations_;
+  evaluate(s);
+  if (grad) {
+    const int n = problem_.numInputs();
+    Eigen::Map<Eigen::VectorXd> gr(grad, n);
+    gr.noalias() = BB_.transpose() * qe_;
+    gr.array() += problem_.rDiag().replicate(problem_.horizon(), 1).array() *
+                  (u_cached_ - problem_.UHover()).array();
+    gr.array() *= scale_.array();  // chain rule through U = U_h + scale s
+  }
+  return cost_;
+}
+
+void NlpSolver::constraints(double* result, const double* s, double* grad) {
+  evaluate(s);
+  const int m = problem_.numStateRows(), n = problem_.numInputs(), per = problem_.rowsPerStep();
+  Eigen::Map<Eigen::VectorXd>(result, m) = g_;
+  if (grad) {
+    // Row-major m x n: d g_(k,i) / dU = sign * BB row (12 k + index).
+    Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> gr(grad, m,
+                                                                                          n);
+    for (int k = 0; k < problem_.horizon(); ++k)
+      for (int i = 0; i < per; ++i) {
+        const StateRow& row = problem_.stateRows()[i];
+        gr.row(k * per + i) =
+            row.sign * BB_.row(kNx * k + row.index).cwiseProduct(scale_.transpose());
+      }
+  }
+}
+
+NlpStatus NlpSolver::solve(const Vector12& x0, const Eigen::VectorXd& refs,
+                           const Eigen::VectorXd& U_init) {
+  const auto start = std::chrono::steady_clock::now();
+  info_ = NlpInfo();
+  evaluations_ = 0;
+  const int n = problem_.numInputs();
+  if (refs.size() != refs_.size() || U_init.size() != n || !x0.allFinite() || !refs.allFinite() ||
+      !U_init.allFinite()) {
+    info_.status = NlpStatus::kInvalidInput;
+    info_.nlopt_message = "non-finite or wrongly sized x0, references or initial inputs";
+    return info_.status;
+  }
+  x0_ = x0;
+  refs_ = refs;
+  cache_valid_ = false;
+  std::vector<double> u(n);  // scaled variables s
+  for (int i = 0; i < n; ++i)
+    u[i] = (std::min(std::max(U_init[i], problem_.UMin()[i]), problem_.UMax()[i]) -
+            problem_.UHover()[i]) /
+           scale_[i];
+  double f = 0.0;
+  bool threw = false;
+  try {
+    const nlopt::result r = opt_->optimize(u, f);
+    info_.nlopt_code = static_cast<int>(r);
+  } catch (const nlopt::roundoff_limited& e) {
+    // SLSQP often reports this at good points: judged below by checking the point.
+    info_.nlopt_code = static_cast<int>(nlopt::ROUNDOFF_LIMITED);
+    info_.nlopt_message = e.what();
+  } catch (const nlopt::forced_stop& e) {
+    info_.nlopt_code = static_cast<int>(nlopt::FORCED_STOP);
+    info_.nlopt_message = e.what();
+    threw = true;
+  } catch (const std::exception& e) {
+    info_.nlopt_code = static_cast<int>(nlopt::FAILURE);
+    info_.nlopt_message = e.what();
+    threw = true;
+  }
+  if (info_.nlopt_message.empty())
+    info_.nlopt_message = opt_->get_errmsg() ? opt_->get_errmsg() : "";
+  U_ = problem_.UHover() + scale_.cwiseProduct(Eigen::Map<const Eigen::VectorXd>(u.data(), n));
+  // Rounding in the unscaling may step a bound by an ulp: clamp.
+  U_ = U_.cwiseMax(problem_.UMin()).cwiseMin(problem_.UMax());
+  info_.evaluations = evaluations_;
+  if (!U_.allFinite()) {
+    info_.status = NlpStatus::kFailed;
+  } else {
+    // Judge the point itself: a fresh nonlinear rollout.
+    cache_valid_ = false;
+    for (int i = 0; i < n; ++i) u[i] = (U_[i] - problem_.UHover()[i]) / scale_[i];
+    evaluate(u.data());
+    U_ = u_cached_;
+    info_.cost = cost_;
+    info_.max_violation = std::max(0.0, g_.maxCoeff());
+    const bool feasible = info_.max_violation <= problem_.settings().nlp.accept_max_violation;
+    if (feasible && !threw && std::isfinite(cost_)) {
+      info_.status = NlpStatus::kSolved;
+    } else if (threw || !std::isfinite(cost_)) {
+      info_.status = NlpStatus::kFailed;
+    } else if (info_.nlopt_code == nlopt::MAXTIME_REACHED ||
+               info_.nlopt_code == nlopt::MAXEVAL_REACHED) {
+      info_.status = NlpStatus::kTimeLimit;
+    } else {
+      info_.status = NlpStatus::kInfeasible;
+    }
+  }
+  info_.solve_time_ms =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  return info_.status;
+}
+
+Eigen::VectorXd NlpSolver::shifted(const Eigen::VectorXd& U) {
+  Eigen::VectorXd out(U.size());
+  const int n = static_cast<int>(U.size());
+  out.head(n - kNu) = U.tail(n - kNu);
+  out.tail<kNu>() = U.tail<kNu>();
+  return out;
+}
+
+}  // namespace npe

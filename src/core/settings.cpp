@@ -1,0 +1,176 @@
+#include "npe_control/core/settings.h"
+
+#include <cmath>
+#include <fstream>
+#include <sstream>
+
+namespace npe {
+namespace {
+
+using yaml::checkNonNegative;
+using yaml::checkPositive;
+using yaml::checkRange;
+
+template <int Size>
+void readFixed(const YAML::Node& node, const std::string& path, const char* key,
+               Eigen::Matrix<double, Size, 1>& value) {
+  Eigen::VectorXd v = value;
+  yaml::readVector(node, path, key, v, Size);
+  value = v;
+}
+
+std::string dirName(const std::string& file) {
+  const auto slash = file.find_last_of('/');
+  return slash == std::string::npos ? std::string(".") : file.substr(0, slash);
+}
+
+std::string resolve(const std::string& base_dir, const std::string& path) {
+  if (path.empty() || path[0] == '/') return path;
+  return base_dir + "/" + path;
+}
+
+}  // namespace
+
+void NpeSettings::validate() const {
+  checkPositive("model.gravity_mps2", model.gravity_mps2);
+  checkRange("model.horizon", model.horizon, 1, 50);
+  checkRange("model.dt_s", model.dt_s, 1e-4, 0.2);
+  checkRange("model.rk4_substeps", model.rk4_substeps, 1, 20);
+  for (int i = 0; i < 12; ++i)
+    checkNonNegative("weights.q[" + std::to_string(i) + "]", weights.q[i]);
+  for (int i = 0; i < 4; ++i) checkPositive("weights.r[" + std::to_string(i) + "]", weights.r[i]);
+  for (int i = 0; i < 3; ++i) {
+    checkPositive("bounds.velocity_max_mps[" + std::to_string(i) + "]", bounds.velocity_max_mps[i]);
+    checkPositive("bounds.torque_max_nm[" + std::to_string(i) + "]", bounds.torque_max_nm[i]);
+  }
+  checkRange("bounds.roll_max_rad", bounds.roll_max_rad, 1e-3, 1.5);
+  checkRange("bounds.pitch_max_rad", bounds.pitch_max_rad, 1e-3, 1.5);
+  checkNonNegative("bounds.thrust_min_weight", bounds.thrust_min_weight);
+  if (!(bounds.thrust_max_weight > bounds.thrust_min_weight))
+    throw ConfigError("bounds.thrust_max_weight: must be > bounds.thrust_min_weight");
+  if (!(bounds.thrust_max_weight > 1.0))
+    throw ConfigError("bounds.thrust_max_weight: must be > 1 (the vehicle must be able to hover)");
+  if (!(bounds.thrust_min_weight < 1.0))
+    throw ConfigError("bounds.thrust_min_weight: must be < 1 (the vehicle must be able to hover)");
+  checkPositive("nlp.ftol_rel", nlp.ftol_rel);
+  checkPositive("nlp.xtol_rel", nlp.xtol_rel);
+  checkPositive("nlp.constraint_tol", nlp.constraint_tol);
+  checkRange("nlp.max_evaluations", nlp.max_evaluations, 1, 1e6);
+  checkPositive("nlp.time_limit_s", nlp.time_limit_s);
+  checkNonNegative("nlp.accept_max_violation", nlp.accept_max_violation);
+  checkPositive("nlp.accept_max_ubar", nlp.accept_max_ubar);
+  checkRange("qp.tolerance", qp.tolerance, 1e-15, 1e-3);
+  checkRange("qp.max_iterations", qp.max_iterations, 1, 1e6);
+  checkNonNegative("validity.tol_dual", validity.tol_dual);
+  checkNonNegative("validity.tol_primal", validity.tol_primal);
+  checkPositive("validity.eps", validity.eps);
+  checkPositive("validity.delta", validity.delta);
+  checkNonNegative("validity.tol_g", validity.tol_g);
+  checkRange("table.max_size", table.max_size, 1, 10000);
+  checkRange("intermediate.horizon", intermediate.horizon, 1, model.horizon);
+  checkPositive("intermediate.slack_quadratic", intermediate.slack_quadratic);
+  checkNonNegative("intermediate.slack_linear", intermediate.slack_linear);
+  if (!(vehicle.mass_kg > 0.0)) throw ConfigError("model.urdf: vehicle not loaded");
+  if (bounds.thrust_max_weight * vehicle.mass_kg * model.gravity_mps2 >
+      4.0 * vehicle.rotor_max_thrust_n + 1e-9)
+    throw ConfigError("bounds.thrust_max_weight: exceeds what the four rotors can give (" +
+                      std::to_string(4.0 * vehicle.rotor_max_thrust_n) + " N)");
+}
+
+NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_dir,
+                          const std::string& origin) {
+  NpeSettings s;
+  s.source_file = origin;
+  try {
+    YAML::Node root;
+    try {
+      root = YAML::Load(yaml_text);
+    } catch (const YAML::Exception& e) {
+      throw ConfigError(std::string("YAML syntax: ") + e.what());
+    }
+    yaml::requireKnownKeys(
+        root, "", {"model", "weights", "bounds", "nlp", "qp", "validity", "table", "intermediate"});
+    if (const YAML::Node n = root["model"]) {
+      yaml::requireKnownKeys(n, "model",
+                             {"urdf", "gravity_mps2", "horizon", "dt_s", "rk4_substeps"});
+      yaml::readString(n, "model", "urdf", s.model.urdf);
+      yaml::readDouble(n, "model", "gravity_mps2", s.model.gravity_mps2);
+      yaml::readInt(n, "model", "horizon", s.model.horizon);
+      yaml::readDouble(n, "model", "dt_s", s.model.dt_s);
+      yaml::readInt(n, "model", "rk4_substeps", s.model.rk4_substeps);
+    }
+    if (const YAML::Node n = root["weights"]) {
+      yaml::requireKnownKeys(n, "weights", {"q", "r", "terminal_cost"});
+      readFixed<12>(n, "weights", "q", s.weights.q);
+      readFixed<4>(n, "weights", "r", s.weights.r);
+      yaml::readBool(n, "weights", "terminal_cost", s.weights.terminal_cost);
+    }
+    if (const YAML::Node n = root["bounds"]) {
+      yaml::requireKnownKeys(n, "bounds",
+                             {"velocity_max_mps", "roll_max_rad", "pitch_max_rad",
+                              "thrust_min_weight", "thrust_max_weight", "torque_max_nm"});
+      yaml::readVector3(n, "bounds", "velocity_max_mps", s.bounds.velocity_max_mps);
+      yaml::readDouble(n, "bounds", "roll_max_rad", s.bounds.roll_max_rad);
+      yaml::readDouble(n, "bounds", "pitch_max_rad", s.bounds.pitch_max_rad);
+      yaml::readDouble(n, "bounds", "thrust_min_weight", s.bounds.thrust_min_weight);
+      yaml::readDouble(n, "bounds", "thrust_max_weight", s.bounds.thrust_max_weight);
+      yaml::readVector3(n, "bounds", "torque_max_nm", s.bounds.torque_max_nm);
+    }
+    if (const YAML::Node n = root["nlp"]) {
+      yaml::requireKnownKeys(n, "nlp",
+                             {"ftol_rel", "xtol_rel", "constraint_tol", "max_evaluations",
+                              "time_limit_s", "accept_max_violation", "accept_max_ubar"});
+      yaml::readDouble(n, "nlp", "ftol_rel", s.nlp.ftol_rel);
+      yaml::readDouble(n, "nlp", "xtol_rel", s.nlp.xtol_rel);
+      yaml::readDouble(n, "nlp", "constraint_tol", s.nlp.constraint_tol);
+      yaml::readInt(n, "nlp", "max_evaluations", s.nlp.max_evaluations);
+      yaml::readDouble(n, "nlp", "time_limit_s", s.nlp.time_limit_s);
+      yaml::readDouble(n, "nlp", "accept_max_violation", s.nlp.accept_max_violation);
+      yaml::readDouble(n, "nlp", "accept_max_ubar", s.nlp.accept_max_ubar);
+    }
+    if (const YAML::Node n = root["qp"]) {
+      yaml::requireKnownKeys(n, "qp", {"tolerance", "max_iterations"});
+      yaml::readDouble(n, "qp", "tolerance", s.qp.tolerance);
+      yaml::readInt(n, "qp", "max_iterations", s.qp.max_iterations);
+    }
+    if (const YAML::Node n = root["validity"]) {
+      yaml::requireKnownKeys(n, "validity", {"tol_dual", "tol_primal", "eps", "delta", "tol_g"});
+      yaml::readDouble(n, "validity", "tol_dual", s.validity.tol_dual);
+      yaml::readDouble(n, "validity", "tol_primal", s.validity.tol_primal);
+      yaml::readDouble(n, "validity", "eps", s.validity.eps);
+      yaml::readDouble(n, "validity", "delta", s.validity.delta);
+      yaml::readDouble(n, "validity", "tol_g", s.validity.tol_g);
+    }
+    if (const YAML::Node n = root["table"]) {
+      yaml::requireKnownKeys(n, "table", {"max_size"});
+      yaml::readInt(n, "table", "max_size", s.table.max_size);
+    }
+    if (const YAML::Node n = root["intermediate"]) {
+      yaml::requireKnownKeys(n, "intermediate", {"horizon", "slack_quadratic", "slack_linear"});
+      yaml::readInt(n, "intermediate", "horizon", s.intermediate.horizon);
+      yaml::readDouble(n, "intermediate", "slack_quadratic", s.intermediate.slack_quadratic);
+      yaml::readDouble(n, "intermediate", "slack_linear", s.intermediate.slack_linear);
+    }
+    try {
+      s.vehicle = loadVehicleFromUrdf(resolve(base_dir, s.model.urdf));
+    } catch (const std::runtime_error& e) {
+      throw ConfigError(std::string("model.urdf: ") + e.what());
+    }
+    s.validate();
+  } catch (const ConfigError& e) {
+    throw ConfigError(origin + ": " + e.what());
+  }
+  return s;
+}
+
+NpeSettings loadSettings(const std::string& yaml_file) {
+  std::ifstream file(yaml_file);
+  if (!file) throw ConfigError(yaml_file + ": cannot open file");
+  std::stringstream text;
+  text << file.rdbuf();
+  return parseSettings(text.str(), dirName(yaml_file), yaml_file);
+}
+
+std::string defaultConfigPath() { return std::string(NPE_DEFAULT_CONFIG_DIR) + "/npe.yaml"; }
+
+}  // namespace npe

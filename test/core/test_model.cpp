@@ -1,0 +1,249 @@
+#include "npe_control/core/condensing.h"
+#include "npe_control/core/model.h"
+#include "npe_control/core/mpc_problem.h"
+#include "npe_control/core/riccati.h"
+#include "npe_control/core/settings.h"
+
+#include <gtest/gtest.h>
+#include <Eigen/Dense>
+
+#include <random>
+
+namespace npe {
+namespace {
+
+const std::string kConfig = std::string(NPE_SOURCE_DIR) + "/config/npe.yaml";
+
+Vector12 randomState(std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  Vector12 x;
+  for (int i = 0; i < 12; ++i) x[i] = u(rng);
+  x.segment<3>(kPx) *= 5.0;
+  x.segment<3>(kVx) *= 3.0;
+  x[kRoll] *= 0.8;
+  x[kPitch] *= 0.8;
+  x[kYaw] *= 3.0;
+  x.segment<3>(kWx) *= 4.0;
+  return x;
+}
+
+Vector4 randomInput(std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  return Vector4(6.67 + 4.0 * u(rng), 0.3 * u(rng), 0.3 * u(rng), 0.1 * u(rng));
+}
+
+QuadrotorModel shippedModel(int substeps = 1) {
+  const NpeSettings s = loadSettings(kConfig);
+  return QuadrotorModel(s.vehicle, s.model.gravity_mps2, s.model.dt_s, substeps);
+}
+
+TEST(Model, WrapAngle) {
+  EXPECT_NEAR(wrapAngle(0.0), 0.0, 1e-15);
+  EXPECT_NEAR(wrapAngle(M_PI), M_PI, 1e-12);
+  EXPECT_NEAR(wrapAngle(-M_PI), M_PI, 1e-12);
+  EXPECT_NEAR(wrapAngle(3.0 * M_PI / 2.0), -M_PI / 2.0, 1e-12);
+  EXPECT_NEAR(wrapAngle(-7.0), -7.0 + 2.0 * M_PI, 1e-12);
+}
+
+TEST(Model, RotationIsZyxEuler) {
+  // A pure roll rotates body y towards world z; R is orthonormal with det 1.
+  const Eigen::Matrix3d r = rotationFromEuler(0.3, -0.4, 1.2);
+  EXPECT_NEAR((r * r.transpose() - Eigen::Matrix3d::Identity()).norm(), 0.0, 1e-14);
+  EXPECT_NEAR(r.determinant(), 1.0, 1e-14);
+  const Eigen::Matrix3d expected = (Eigen::AngleAxisd(1.2, Eigen::Vector3d::UnitZ()) *
+                                    Eigen::AngleAxisd(-0.4, Eigen::Vector3d::UnitY()) *
+                                    Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitX()))
+                                       .toRotationMatrix();
+  EXPECT_NEAR((r - expected).norm(), 0.0, 1e-14);
+}
+
+TEST(Model, ContinuousJacobiansMatchCentralDifferences) {
+  const QuadrotorModel model = shippedModel();
+  std::mt19937_64 rng(1);
+  for (int trial = 0; trial < 200; ++trial) {
+    const Vector12 x = randomState(rng);
+    const Vector4 u = randomInput(rng);
+    Vector12 f;
+    Matrix12 fx;
+    Matrix12x4 fu;
+    model.derivativeJacobians(x, u, f, fx, fu);
+    EXPECT_NEAR((f - model.derivative(x, u)).cwiseAbs().maxCoeff(), 0.0, 1e-12);
+    const double h = 1e-6;
+    for (int j = 0; j < 12; ++j) {
+      Vector12 xp = x, xm = x;
+      xp[j] += h;
+      xm[j] -= h;
+      const Vector12 fd = (model.derivative(xp, u) - model.derivative(xm, u)) / (2 * h);
+      EXPECT_LT((fd - fx.col(j)).cwiseAbs().maxCoeff(), 1e-6 * (1 + fd.cwiseAbs().maxCoeff()))
+          << "trial " << trial << " column " << j;
+    }
+    for (int j = 0; j < 4; ++j) {
+      Vector4 up = u, um = u;
+      up[j] += h;
+      um[j] -= h;
+      const Vector12 fd = (model.derivative(x, up) - model.derivative(x, um)) / (2 * h);
+      EXPECT_LT((fd - fu.col(j)).cwiseAbs().maxCoeff(), 1e-6 * (1 + fd.cwiseAbs().maxCoeff()));
+    }
+  }
+}
+
+// A, B of the RK4 step against central differences of step() (tight: truncation error of
+// the central difference is O(h^2) ~ 1e-10 here, roundoff ~ eps/h ~ 1e-10).
+void checkStepJacobians(int substeps) {
+  const QuadrotorModel model = shippedModel(substeps);
+  std::mt19937_64 rng(2 + substeps);
+  double worst = 0.0;
+  for (int trial = 0; trial < 300; ++trial) {
+    const Vector12 x = randomState(rng);
+    const Vector4 u = randomInput(rng);
+    Vector12 xn;
+    Matrix12 A;
+    Matrix12x4 B;
+    model.stepJacobians(x, u, xn, A, B);
+    EXPECT_NEAR((xn - model.step(x, u)).cwiseAbs().maxCoeff(), 0.0, 1e-13);
+    const double h = 1e-5;
+    for (int j = 0; j < 12; ++j) {
+      Vector12 xp = x, xm = x;
+      xp[j] += h;
+      xm[j] -= h;
+      const Vector12 fd = (model.step(xp, u) - model.step(xm, u)) / (2 * h);
+      worst = std::max(worst, (fd - A.col(j)).cwiseAbs().maxCoeff());
+    }
+    for (int j = 0; j < 4; ++j) {
+      Vector4 up = u, um = u;
+      up[j] += h;
+      um[j] -= h;
+      const Vector12 fd = (model.step(x, up) - model.step(x, um)) / (2 * h);
+      worst = std::max(worst, (fd - B.col(j)).cwiseAbs().maxCoeff());
+    }
+  }
+  EXPECT_LT(worst, 1e-8) << "substeps " << substeps;
+}
+
+TEST(Model, Rk4StepJacobiansMatchCentralDifferences) { checkStepJacobians(1); }
+TEST(Model, Rk4StepJacobiansWithSubstepsMatchCentralDifferences) { checkStepJacobians(3); }
+
+TEST(Model, HoverIsAFixedPoint) {
+  const QuadrotorModel model = shippedModel();
+  Vector12 x = Vector12::Zero();
+  x.segment<3>(kPx) = Eigen::Vector3d(1.0, -2.0, 1.5);
+  x[kYaw] = 0.7;
+  const Vector12 xn = model.step(x, model.hoverInput());
+  EXPECT_LT((xn - x).cwiseAbs().maxCoeff(), 1e-15);
+  EXPECT_NEAR(model.hoverInput()[0], 0.68 * 9.81, 1e-12);
+}
+
+TEST(Model, FreeFallMatchesClosedForm) {
+  const QuadrotorModel model = shippedModel();
+  Vector12 x = Vector12::Zero();
+  x[kPz] = 10.0;
+  x[kVx] = 0.5;
+  x[kVz] = 1.0;
+  const Vector12 x0 = x;
+  for (int k = 0; k < 50; ++k) x = model.step(x, Vector4::Zero());
+  const double t = 50 * 0.02;
+  EXPECT_NEAR(x[kPz], 10.0 + 1.0 * t - 0.5 * 9.81 * t * t, 1e-12);
+  EXPECT_NEAR(x[kVz], 1.0 - 9.81 * t, 1e-12);
+  EXPECT_NEAR(x[kPx], 0.5 * t, 1e-12);
+  EXPECT_LT((x.segment<6>(kRoll) - x0.segment<6>(kRoll)).norm(), 1e-15);
+}
+
+TEST(Model, TorqueFreeRotationConservesEnergyAndMomentum) {
+  // Euler's equations: with tau = 0, |J w| and w'Jw are invariant (RK4: to its accuracy).
+  const QuadrotorModel model = shippedModel(4);
+  Vector12 x = Vector12::Zero();
+  x.segment<3>(kWx) = Eigen::Vector3d(0.3, 2.0, 0.5);
+  const Eigen::Matrix3d J = model.inertia();
+  const Eigen::Vector3d w0 = x.segment<3>(kWx);
+  for (int k = 0; k < 20; ++k) x = model.step(x, Vector4::Zero());
+  const Eigen::Vector3d w = x.segment<3>(kWx);
+  EXPECT_NEAR(w.dot(J * w), w0.dot(J * w0), 1e-9);
+  EXPECT_NEAR((J * w).norm(), (J * w0).norm(), 1e-9);
+}
+
+TEST(Condensing, BBIsTheJacobianOfTheRollout) {
+  const NpeSettings s = loadSettings(kConfig);
+  const MpcProblem problem(s, s.model.horizon);
+  const QuadrotorModel& model = problem.model();
+  const int N = problem.horizon(), n = problem.numInputs();
+  std::mt19937_64 rng(5);
+  for (int trial = 0; trial < 10; ++trial) {
+    const Vector12 x0 = randomState(rng);
+    Eigen::VectorXd U(n);
+    for (int k = 0; k < N; ++k) U.segment<4>(4 * k) = randomInput(rng);
+    Trajectory traj(N);
+    rolloutJacobians(model, x0, U, traj);
+    Eigen::MatrixXd AA(12 * N, 12), BB(12 * N, n);
+    condense(traj, AA, BB);
+    auto stacked = [&](const Vector12& x_init, const Eigen::VectorXd& u) {
+      Trajectory t(N);
+      rolloutStates(model, x_init, u, t.x);
+      Eigen::VectorXd X(12 * N);
+      for (int k = 0; k < N; ++k) X.segment<12>(12 * k) = t.x[k + 1];
+      return X;
+    };
+    const double h = 1e-5;
+    double worst = 0.0;
+    for (int j = 0; j < n; ++j) {
+      Eigen::VectorXd up = U, um = U;
+      up[j] += h;
+      um[j] -= h;
+      const Eigen::VectorXd fd = (stacked(x0, up) - stacked(x0, um)) / (2 * h);
+      worst = std::max(worst, (fd - BB.col(j)).cwiseAbs().maxCoeff() / (1 + fd.norm()));
+    }
+    for (int j = 0; j < 12; ++j) {
+      Vector12 xp = x0, xm = x0;
+      xp[j] += h;
+      xm[j] -= h;
+      const Eigen::VectorXd fd = (stacked(xp, U) - stacked(xm, U)) / (2 * h);
+      worst = std::max(worst, (fd - AA.col(j)).cwiseAbs().maxCoeff() / (1 + fd.norm()));
+    }
+    EXPECT_LT(worst, 1e-7) << "trial " << trial;
+  }
+}
+
+TEST(Riccati, TerminalCostSolvesTheDare) {
+  const NpeSettings s = loadSettings(kConfig);
+  const MpcProblem problem(s, s.model.horizon);
+  Vector12 xn;
+  Matrix12 A;
+  Matrix12x4 B;
+  problem.model().stepJacobians(Vector12::Zero(), problem.uHover(), xn, A, B);
+  const Eigen::MatrixXd R = problem.rDiag().asDiagonal().toDenseMatrix();
+  const Eigen::MatrixXd& P = problem.Pf();
+  EXPECT_LT(dareResidual(A, B, problem.Q(), R, P), 1e-8 * P.cwiseAbs().maxCoeff());
+  EXPECT_GT(Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(P).eigenvalues().minCoeff(), 0.0);
+  // The LQR gain from P stabilises the hover linearisation.
+  const Eigen::MatrixXd K = (R + B.transpose() * P * B).ldlt().solve(B.transpose() * P * A);
+  const Eigen::MatrixXd closed = A - B * K;
+  EXPECT_LT(closed.eigenvalues().cwiseAbs().maxCoeff(), 1.0);
+}
+
+// MATH.md: the unconstrained linearised MPC at hover must be stable with the shipped
+// config (spectral radius < 1), which needs the terminal cost.
+double hoverMpcSpectralRadius(const NpeSettings& s) {
+  const MpcProblem problem(s, s.model.horizon);
+  const int N = problem.horizon(), n = problem.numInputs();
+  Trajectory traj(N);
+  rolloutJacobians(problem.model(), Vector12::Zero(), problem.UHover(), traj);
+  Eigen::MatrixXd AA(12 * N, 12), BB(12 * N, n);
+  condense(traj, AA, BB);
+  Eigen::MatrixXd QQ = Eigen::MatrixXd::Zero(12 * N, 12 * N);
+  for (int k = 0; k < N; ++k) QQ.block<12, 12>(12 * k, 12 * k) = problem.weight(k + 1);
+  Eigen::MatrixXd H = BB.transpose() * QQ * BB;
+  H.diagonal() += problem.rDiag().replicate(N, 1);
+  // U = -H^-1 BB' QQ AA x0 (reference 0): first input's gain.
+  const Eigen::MatrixXd K = -H.ldlt().solve(BB.transpose() * QQ * AA).topRows(4);
+  const Eigen::MatrixXd closed = traj.A[0] + traj.B[0] * K;
+  return closed.eigenvalues().cwiseAbs().maxCoeff();
+}
+
+TEST(Riccati, HoverMpcIsStableWithTerminalCost) {
+  NpeSettings s = loadSettings(kConfig);
+  const double rho = hoverMpcSpectralRadius(s);
+  EXPECT_LT(rho, 1.0);
+  std::printf("closed-loop spectral radius at hover (shipped config): %.4f\n", rho);
+}
+
+}  // namespace
+}  // namespace npe

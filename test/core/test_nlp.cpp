@@ -1,0 +1,192 @@
+// NLP (paper eq. 1) solved with NLopt: feasibility and first-order KKT conditions checked
+// against finite differences of the cost and constraints (ground truth), with the
+// multipliers taken from the local QP at theta = 0 (MATH.md).
+#include "npe_control/core/local_qp.h"
+#include "npe_control/core/nlp.h"
+#include "npe_control/core/qp_solver.h"
+
+#include <gtest/gtest.h>
+
+#include <random>
+
+namespace npe {
+namespace {
+
+const std::string kConfig = std::string(NPE_SOURCE_DIR) + "/config/npe.yaml";
+
+struct Case {
+  const char* name;
+  Vector12 x0;
+  Eigen::Vector3d target;
+  double yaw;
+};
+
+std::vector<Case> cases() {
+  std::vector<Case> c;
+  Vector12 ground = Vector12::Zero();
+  c.push_back({"takeoff", ground, {0, 0, 1.5}, 0.0});
+  Vector12 high = Vector12::Zero();
+  high[kPz] = 1.5;
+  c.push_back({"landing", high, {0, 0, 0.0}, 0.0});
+  c.push_back({"lateral_step", high, {2.0, 0.0, 1.5}, 0.0});
+  Vector12 moving = high;
+  moving[kVx] = 2.0;
+  moving[kVy] = -0.5;
+  moving[kPitch] = 0.2;
+  moving[kYaw] = 0.4;
+  c.push_back({"moving_yawed", moving, {0.0, 1.0, 1.0}, 1.0});
+  return c;
+}
+
+// Independent evaluation of the NLP's functions, with the model's step only.
+struct Functions {
+  const MpcProblem& p;
+  Vector12 x0;
+  Eigen::VectorXd refs;
+  std::vector<Vector12, Eigen::aligned_allocator<Vector12>> states(const Eigen::VectorXd& U) const {
+    std::vector<Vector12, Eigen::aligned_allocator<Vector12>> x(p.horizon() + 1);
+    x[0] = x0;
+    for (int k = 0; k < p.horizon(); ++k) x[k + 1] = p.model().step(x[k], U.segment<4>(4 * k));
+    return x;
+  }
+  double cost(const Eigen::VectorXd& U) const { return p.cost(states(U), refs, U); }
+  Eigen::VectorXd g(const Eigen::VectorXd& U) const {
+    Eigen::VectorXd out(p.numStateRows());
+    p.stateConstraints(states(U), out);
+    return out;
+  }
+};
+
+class NlpTest : public ::testing::Test {
+ protected:
+  NlpTest() : settings_(loadSettings(kConfig)), problem_(settings_, settings_.model.horizon) {}
+  NpeSettings settings_;
+  MpcProblem problem_;
+};
+
+TEST_F(NlpTest, SolutionIsFeasibleAndSatisfiesKkt) {
+  NlpSolver nlp(problem_);
+  const int n = problem_.numInputs(), ns = problem_.numStateRows();
+  LocalQp lqp;
+  QpSolver qp(n, ns + 2 * n);
+  for (const Case& c : cases()) {
+    SCOPED_TRACE(c.name);
+    const Eigen::VectorXd refs = problem_.constantReference(c.target, c.yaw);
+    ASSERT_EQ(nlp.solve(c.x0, refs, problem_.UHover()), NlpStatus::kSolved)
+        << nlp.info().nlopt_message;
+    const Eigen::VectorXd U = nlp.solution();
+    const Functions fn{problem_, c.x0, refs};
+
+    // Primal feasibility, from an independent rollout.
+    EXPECT_LE(fn.g(U).maxCoeff(), 1e-6);
+    EXPECT_LE((U - problem_.UMax()).maxCoeff(), 1e-12);
+    EXPECT_LE((problem_.UMin() - U).maxCoeff(), 1e-12);
+    EXPECT_NEAR(nlp.info().cost, fn.cost(U), 1e-9 * (1 + fn.cost(U)));
+
+    // Multipliers: the local QP at theta = 0 (acceptance test: |Ubar(0)| <= 1e-3).
+    buildLocalQp(problem_, c.x0, refs, U, lqp);
+    ASSERT_EQ(qp.solve(lqp.H, lqp.h0, lqp.Gamma, lqp.gamma0), QpStatus::kOptimal);
+    EXPECT_LE(qp.solution().cwiseAbs().maxCoeff(), settings_.nlp.accept_max_ubar);
+    const Eigen::VectorXd lam = qp.multipliers();
+    EXPECT_GE(lam.minCoeff(), -1e-9);
+
+    // Gradients by central differences (ground truth, not the solver's own).
+    const double h = 1e-6;
+    Eigen::VectorXd grad_j(n);
+    Eigen::MatrixXd grad_g(ns, n);
+    for (int j = 0; j < n; ++j) {
+      Eigen::VectorXd up = U, um = U;
+      up[j] += h;
+      um[j] -= h;
+      grad_j[j] = (fn.cost(up) - fn.cost(um)) / (2 * h);
+      grad_g.col(j) = (fn.g(up) - fn.g(um)) / (2 * h);
+    }
+    // Lagrangian gradient: dJ/dU + sum lam_i dg_i/dU + lam_u+ - lam_u-.
+    const Eigen::VectorXd dl =
+        grad_j + grad_g.transpose() * lam.head(ns) + lam.segment(ns, n) - lam.segment(ns + n, n);
+    // Scaled as the validity test scales it: per input, by H_ii (u_max - u_min).
+    double worst = 0.0;
+    for (int i = 0; i < n; ++i)
+      worst = std::max(
+          worst, std::fabs(dl[i]) / (lqp.H(i, i) * (problem_.UMax()[i] - problem_.UMin()[i])));
+    EXPECT_LT(worst, 1e-4) << "|dL/dU| = " << dl.cwiseAbs().maxCoeff()
+                           << ", |dJ/dU| = " << grad_j.cwiseAbs().maxCoeff();
+    // Complementarity on every row (state rows and input bounds).
+    const Eigen::VectorXd gs = fn.g(U);
+    for (int i = 0; i < ns; ++i) EXPECT_LT(std::fabs(lam[i] * gs[i]), 1e-6) << "row " << i;
+    for (int i = 0; i < n; ++i) {
+      EXPECT_LT(std::fabs(lam[ns + i] * (U[i] - problem_.UMax()[i])), 1e-6);
+      EXPECT_LT(std::fabs(lam[ns + n + i] * (problem_.UMin()[i] - U[i])), 1e-6);
+    }
+    std::printf("%-13s evals %3d  time %6.2f ms  active %2zu  scaled |dL/dU| %.2e\n", c.name,
+                nlp.info().evaluations, nlp.info().solve_time_ms, qp.activeSet().size(), worst);
+  }
+}
+
+TEST_F(NlpTest, TakeoffActivatesTheVerticalVelocityBound) {
+  NlpSolver nlp(problem_);
+  const Eigen::VectorXd refs = problem_.constantReference({0, 0, 1.5}, 0.0);
+  ASSERT_EQ(nlp.solve(Vector12::Zero(), refs, problem_.UHover()), NlpStatus::kSolved);
+  const Functions fn{problem_, Vector12::Zero(), refs};
+  const auto x = fn.states(nlp.solution());
+  double vz_max = 0.0;
+  for (const auto& xi : x) vz_max = std::max(vz_max, xi[kVz]);
+  EXPECT_NEAR(vz_max, settings_.bounds.velocity_max_mps[2], 1e-6);
+  // Full thrust at the start: the upper input bound is active too.
+  EXPECT_NEAR(nlp.solution()[0], problem_.UMax()[0], 1e-6);
+}
+
+TEST_F(NlpTest, PerturbedStartConvergesToTheSamePoint) {
+  NlpSolver nlp(problem_);
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> noise(0.0, 1.0);
+  for (const Case& c : cases()) {
+    SCOPED_TRACE(c.name);
+    const Eigen::VectorXd refs = problem_.constantReference(c.target, c.yaw);
+    ASSERT_EQ(nlp.solve(c.x0, refs, problem_.UHover()), NlpStatus::kSolved);
+    const Eigen::VectorXd U_ref = nlp.solution();
+    for (int trial = 0; trial < 3; ++trial) {
+      Eigen::VectorXd start = U_ref;
+      for (int i = 0; i < start.size(); ++i)
+        start[i] += 0.1 * (problem_.UMax()[i] - problem_.UMin()[i]) * noise(rng);
+      ASSERT_EQ(nlp.solve(c.x0, refs, start), NlpStatus::kSolved);
+      for (int i = 0; i < start.size(); ++i)
+        EXPECT_NEAR(nlp.solution()[i], U_ref[i], 1e-3 * (problem_.UMax()[i] - problem_.UMin()[i]))
+            << "input " << i;
+    }
+  }
+}
+
+TEST_F(NlpTest, InfeasibleStartIsReportedNotAccepted) {
+  // Falling at 5 m/s with |vz| <= 1: no input brings vz inside the bound within the
+  // first 20 ms step (max deceleration 9.81 m/s^2 gives 0.2 m/s per step).
+  NlpSolver nlp(problem_);
+  Vector12 x0 = Vector12::Zero();
+  x0[kPz] = 3.0;
+  x0[kVz] = -5.0;
+  const NlpStatus st = nlp.solve(x0, problem_.constantReference({0, 0, 1.5}, 0), problem_.UHover());
+  EXPECT_TRUE(st == NlpStatus::kInfeasible || st == NlpStatus::kTimeLimit) << toString(st);
+  EXPECT_GT(nlp.info().max_violation, 1e-3);
+}
+
+TEST_F(NlpTest, NonFiniteInputIsRefused) {
+  NlpSolver nlp(problem_);
+  Vector12 x0 = Vector12::Zero();
+  x0[kVx] = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_EQ(nlp.solve(x0, problem_.constantReference({0, 0, 1}, 0), problem_.UHover()),
+            NlpStatus::kInvalidInput);
+  EXPECT_EQ(nlp.solve(Vector12::Zero(), Eigen::VectorXd::Zero(3), problem_.UHover()),
+            NlpStatus::kInvalidInput);
+}
+
+TEST_F(NlpTest, ShiftedWarmStartRepeatsTheLastInput) {
+  Eigen::VectorXd U(8);
+  U << 1, 2, 3, 4, 5, 6, 7, 8;
+  const Eigen::VectorXd s = NlpSolver::shifted(U);
+  Eigen::VectorXd expected(8);
+  expected << 5, 6, 7, 8, 5, 6, 7, 8;
+  EXPECT_EQ(s, expected);
+}
+
+}  // namespace
+}  // namespace npe

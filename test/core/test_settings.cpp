@@ -1,0 +1,131 @@
+#include "npe_control/core/settings.h"
+
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <fstream>
+#include <string>
+
+namespace npe {
+namespace {
+
+const std::string kConfigDir = std::string(NPE_SOURCE_DIR) + "/config";
+
+std::string readFile(const std::string& path) {
+  std::ifstream f(path);
+  return std::string(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
+}
+
+// Expects parseSettings(yaml) to throw a ConfigError whose message contains `needle`.
+void expectConfigError(const std::string& yaml, const std::string& needle) {
+  try {
+    parseSettings(yaml, kConfigDir, "test.yaml");
+    FAIL() << "no error for: " << yaml;
+  } catch (const ConfigError& e) {
+    const std::string msg = e.what();
+    EXPECT_NE(msg.find(needle), std::string::npos) << "message '" << msg << "' lacks " << needle;
+    EXPECT_EQ(msg.find('\n'), std::string::npos) << "message is not one line: " << msg;
+    EXPECT_EQ(msg.rfind("test.yaml", 0), 0u) << "message does not start with the file: " << msg;
+  }
+}
+
+TEST(Settings, ShippedConfigLoadsWithDocumentedValues) {
+  const NpeSettings s = loadSettings(kConfigDir + "/npe.yaml");
+  EXPECT_EQ(s.model.horizon, 10);
+  EXPECT_DOUBLE_EQ(s.model.dt_s, 0.02);
+  EXPECT_DOUBLE_EQ(s.weights.q[0], 10.0);
+  EXPECT_DOUBLE_EQ(s.weights.r[0], 0.1);
+  EXPECT_DOUBLE_EQ(s.bounds.velocity_max_mps[2], 1.0);
+  EXPECT_EQ(s.intermediate.horizon, 5);
+  // Vehicle from the URDF: RotorS hummingbird values.
+  EXPECT_DOUBLE_EQ(s.vehicle.mass_kg, 0.68);
+  EXPECT_DOUBLE_EQ(s.vehicle.inertia_kgm2(0, 0), 0.007);
+  EXPECT_DOUBLE_EQ(s.vehicle.inertia_kgm2(2, 2), 0.012);
+  EXPECT_DOUBLE_EQ(s.vehicle.rotor_position_m[1].y(), 0.17);
+  EXPECT_EQ(s.vehicle.rotor_spin[0], 1);
+  EXPECT_EQ(s.vehicle.rotor_spin[1], -1);
+  EXPECT_DOUBLE_EQ(s.vehicle.rotor_max_thrust_n, 6.0);
+}
+
+TEST(Settings, EmptyDocumentGivesDefaults) {
+  const NpeSettings s = parseSettings("{}", kConfigDir, "test.yaml");
+  EXPECT_EQ(s.model.horizon, ModelSettings().horizon);
+  EXPECT_EQ(s.table.max_size, TableSettings().max_size);
+}
+
+TEST(Settings, UnknownKeysAreRefusedByName) {
+  expectConfigError("modle: {horizon: 10}", "modle");
+  expectConfigError("model: {horizont: 10}", "model.horizont");
+  expectConfigError("validity: {epsilon: 0.1}", "validity.epsilon");
+}
+
+TEST(Settings, BadValuesAreRefusedByName) {
+  expectConfigError("model: {horizon: 0}", "model.horizon");
+  expectConfigError("model: {horizon: 2.5}", "model.horizon");
+  expectConfigError("model: {dt_s: -0.01}", "model.dt_s");
+  expectConfigError("model: {dt_s: .nan}", "model.dt_s");
+  expectConfigError("model: {dt_s: fast}", "model.dt_s");
+  expectConfigError("weights: {q: [1, 2, 3]}", "weights.q");
+  expectConfigError("weights: {r: [0.1, 10, 10, 0]}", "weights.r[3]");
+  expectConfigError("bounds: {thrust_min_weight: 2.5, thrust_max_weight: 2.0}",
+                    "bounds.thrust_max_weight");
+  expectConfigError("bounds: {thrust_max_weight: 5.0}", "bounds.thrust_max_weight");
+  expectConfigError("validity: {eps: 0}", "validity.eps");
+  expectConfigError("intermediate: {horizon: 11}", "intermediate.horizon");
+  expectConfigError("table: {max_size: 0}", "table.max_size");
+  expectConfigError("model: [1, 2]", "model");
+  expectConfigError("model: {horizon: 10", "YAML syntax");
+}
+
+TEST(Settings, MissingOrBadUrdfIsAClearError) {
+  expectConfigError("model: {urdf: does_not_exist.urdf}", "cannot open URDF");
+  const std::string urdf = readFile(kConfigDir + "/quadrotor.urdf");
+  ASSERT_FALSE(urdf.empty());
+  auto with = [&](const std::string& from, const std::string& to) {
+    std::string u = urdf;
+    const auto pos = u.find(from);
+    EXPECT_NE(pos, std::string::npos) << from;
+    u.replace(pos, from.size(), to);
+    return u;
+  };
+  auto expectVehicleError = [](const std::string& xml, const std::string& needle) {
+    try {
+      parseVehicleUrdf(xml, "q.urdf");
+      FAIL() << "no error, expected " << needle;
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+    }
+  };
+  EXPECT_NO_THROW(parseVehicleUrdf(urdf, "q.urdf"));
+  expectVehicleError(with("<mass value=\"0.68\"/>", "<mass value=\"0.0\"/>"), "mass must be > 0");
+  expectVehicleError(with("<mass value=\"0.68\"/>", "<mass value=\"-1\"/>"), "mass must be > 0");
+  expectVehicleError(with("izz=\"0.012\"", "izz=\"-0.012\""), "positive definite");
+  {
+    // Rename rotor_2 (link and the joint's child) so that link rotor_2 is missing.
+    std::string u = with("<link name=\"rotor_2\">", "<link name=\"rotor_9\">");
+    const auto pos = u.find("<child link=\"rotor_2\"/>");
+    ASSERT_NE(pos, std::string::npos);
+    u.replace(pos, 24, "<child link=\"rotor_9\"/>");
+    expectVehicleError(u, "missing link 'rotor_2'");
+  }
+  expectVehicleError("<robot", "not a valid URDF");
+}
+
+TEST(Settings, AllocationMatrixMapsRotorThrustsToWrench) {
+  const NpeSettings s = loadSettings(kConfigDir + "/npe.yaml");
+  const Eigen::Matrix4d m = allocationMatrix(s.vehicle);
+  // Equal thrusts: pure collective thrust, no moment.
+  const Eigen::Vector4d w = m * Eigen::Vector4d::Constant(1.5);
+  EXPECT_NEAR(w[0], 6.0, 1e-12);
+  EXPECT_NEAR(w.tail<3>().norm(), 0.0, 1e-12);
+  // Left rotor (+y) alone: positive roll moment 0.17 f; clockwise spin: +kappa f about z.
+  const Eigen::Vector4d left = m * Eigen::Vector4d(0, 1, 0, 0);
+  EXPECT_NEAR(left[1], 0.17, 1e-12);
+  EXPECT_NEAR(left[2], 0.0, 1e-12);
+  EXPECT_NEAR(left[3], 0.016, 1e-12);
+  // Front rotor (+x): negative pitch moment.
+  EXPECT_NEAR((m * Eigen::Vector4d(1, 0, 0, 0))[2], -0.17, 1e-12);
+}
+
+}  // namespace
+}  // namespace npe
