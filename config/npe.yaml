@@ -53,3 +53,10 @@ intermediate:              # soft-constrained linear MPC about hover (paper eqs.
   horizon: 5               # Nt [1, model.horizon]
   slack_quadratic: 1.0e4   # P in 1/2 c'Pc (> 0)
   slack_linear: 100.0      # rho in rho 1'c, makes the penalty exact (>= 0)
+
+pd:                        # cascaded PD baseline (not used by NPE)
+  kp_position: [4.0, 4.0, 6.0]        # [1/s^2] > 0: commanded acceleration per m of error
+  kd_position: [3.0, 3.0, 4.0]        # [1/s] >= 0: per m/s of velocity error
+  kp_attitude: [150.0, 150.0, 40.0]   # [1/s^2] > 0: angular acceleration per rad (roll, pitch, yaw)
+  kd_attitude: [25.0, 25.0, 12.0]     # [1/s] >= 0: per rad/s of body rate
+  max_tilt_rad: 0.6                   # (0, 1.5] limit on the commanded roll/pitch

@@ -70,6 +70,14 @@ void NpeSettings::validate() const {
   checkRange("intermediate.horizon", intermediate.horizon, 1, model.horizon);
   checkPositive("intermediate.slack_quadratic", intermediate.slack_quadratic);
   checkNonNegative("intermediate.slack_linear", intermediate.slack_linear);
+  for (int i = 0; i < 3; ++i) {
+    const std::string idx = "[" + std::to_string(i) + "]";
+    checkPositive("pd.kp_position" + idx, pd.kp_position[i]);
+    checkNonNegative("pd.kd_position" + idx, pd.kd_position[i]);
+    checkPositive("pd.kp_attitude" + idx, pd.kp_attitude[i]);
+    checkNonNegative("pd.kd_attitude" + idx, pd.kd_attitude[i]);
+  }
+  checkRange("pd.max_tilt_rad", pd.max_tilt_rad, 1e-3, 1.5);
   if (!(vehicle.mass_kg > 0.0)) throw ConfigError("model.urdf: vehicle not loaded");
   if (bounds.thrust_max_weight * vehicle.mass_kg * model.gravity_mps2 >
       4.0 * vehicle.rotor_max_thrust_n + 1e-9)
@@ -89,7 +97,8 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
       throw ConfigError(std::string("YAML syntax: ") + e.what());
     }
     yaml::requireKnownKeys(
-        root, "", {"model", "weights", "bounds", "nlp", "qp", "validity", "table", "intermediate"});
+        root, "",
+        {"model", "weights", "bounds", "nlp", "qp", "validity", "table", "intermediate", "pd"});
     if (const YAML::Node n = root["model"]) {
       yaml::requireKnownKeys(n, "model",
                              {"urdf", "gravity_mps2", "horizon", "dt_s", "rk4_substeps"});
@@ -150,6 +159,15 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
       yaml::readInt(n, "intermediate", "horizon", s.intermediate.horizon);
       yaml::readDouble(n, "intermediate", "slack_quadratic", s.intermediate.slack_quadratic);
       yaml::readDouble(n, "intermediate", "slack_linear", s.intermediate.slack_linear);
+    }
+    if (const YAML::Node n = root["pd"]) {
+      yaml::requireKnownKeys(
+          n, "pd", {"kp_position", "kd_position", "kp_attitude", "kd_attitude", "max_tilt_rad"});
+      yaml::readVector3(n, "pd", "kp_position", s.pd.kp_position);
+      yaml::readVector3(n, "pd", "kd_position", s.pd.kd_position);
+      yaml::readVector3(n, "pd", "kp_attitude", s.pd.kp_attitude);
+      yaml::readVector3(n, "pd", "kd_attitude", s.pd.kd_attitude);
+      yaml::readDouble(n, "pd", "max_tilt_rad", s.pd.max_tilt_rad);
     }
     try {
       s.vehicle = loadVehicleFromUrdf(resolve(base_dir, s.model.urdf));

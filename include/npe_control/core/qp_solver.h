@@ -8,8 +8,8 @@
 /// Goldfarb and Idnani (1983), the algorithm of quadprog / eiquadprog (MATH.md "Local QP").
 #pragma once
 
-#include <Eigen/Core>
 #include <Eigen/Cholesky>
+#include <Eigen/Core>
 
 #include <vector>
 
@@ -17,12 +17,12 @@ namespace npe {
 
 /// Outcome of QpSolver::solve(). Never an exception.
 enum class QpStatus {
-  kOptimal,          ///< KKT conditions hold to the tolerance
-  kInfeasible,       ///< no z satisfies G z <= g (detected by the dual method)
-  kMaxIterations,    ///< iteration limit reached; solution() is the last iterate
-  kNotConvex,        ///< H is not positive definite (Cholesky failed)
-  kNumericalError,   ///< non-finite data or a breakdown in the factorisation updates
-  kInvalidInput,     ///< dimensions do not match the sizes the solver was built for
+  kOptimal,         ///< KKT conditions hold to the tolerance
+  kInfeasible,      ///< no z satisfies G z <= g (detected by the dual method)
+  kMaxIterations,   ///< iteration limit reached; solution() is the last iterate
+  kNotConvex,       ///< H is not positive definite (Cholesky failed)
+  kNumericalError,  ///< non-finite data or a breakdown in the factorisation updates
+  kInvalidInput,    ///< dimensions do not match the sizes the solver was built for
 };
 
 /// Short lowercase name ("optimal", "infeasible", ...).
@@ -30,7 +30,7 @@ const char* toString(QpStatus status);
 
 /// Tunables of the solver. Units: those of the problem data.
 struct QpSettings {
-  int max_iterations = 1000;    ///< upper bound on active-set changes, >= 1
+  int max_iterations = 1000;  ///< upper bound on active-set changes, >= 1
   /// Relative feasibility / dual sign tolerance, > 0. Row i counts as violated when
   /// g_i - G_i z < -tolerance * max(1, |G_i|_2 * (1 + |z|_inf)).
   double tolerance = 1e-9;
@@ -42,12 +42,12 @@ struct QpInfo {
   /// Number of active-set changes (adds + drops). Rows of a warm start that are added
   /// before the iteration starts are not counted; drops they cause are.
   int iterations = 0;
-  double objective = 0.0;         ///< 1/2 z'Hz + h'z at the returned z
-  double stationarity = 0.0;      ///< |H z + h + G' lambda|_inf
-  double primal = 0.0;            ///< max(0, max_i (G z - g)_i)
-  double dual = 0.0;              ///< max(0, -min_i lambda_i)
-  double complementarity = 0.0;   ///< max_i |lambda_i (G z - g)_i|
-  double solve_time_us = 0.0;     ///< wall time of solve(), steady clock
+  double objective = 0.0;        ///< 1/2 z'Hz + h'z at the returned z
+  double stationarity = 0.0;     ///< |H z + h + G' lambda|_inf
+  double primal = 0.0;           ///< max(0, max_i (G z - g)_i)
+  double dual = 0.0;             ///< max(0, -min_i lambda_i)
+  double complementarity = 0.0;  ///< max_i |lambda_i (G z - g)_i|
+  double solve_time_us = 0.0;    ///< wall time of solve(), steady clock
 };
 
 /// Dense dual active-set QP solver (Goldfarb-Idnani family).
@@ -112,8 +112,8 @@ class QpSolver {
  private:
   enum class JSource { kFromL, kFromFactorized };
 
-  QpStatus run(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::MatrixXd& L,
-               JSource jsrc, const Eigen::Ref<const Eigen::VectorXd>& h,
+  QpStatus run(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::MatrixXd& L, JSource jsrc,
+               const Eigen::Ref<const Eigen::VectorXd>& h,
                const Eigen::Ref<const Eigen::MatrixXd>& G,
                const Eigen::Ref<const Eigen::VectorXd>& g, const std::vector<int>* warm_start);
   bool checkSizes(const Eigen::Ref<const Eigen::VectorXd>& h,
@@ -140,13 +140,13 @@ class QpSolver {
   std::vector<int> active_;  // capacity n_
   QpInfo info_;
   // Workspaces (all sized in resize()).
-  Eigen::MatrixXd L_;        // Cholesky factor of the H of solve(), lower triangle
-  Eigen::MatrixXd Lf_;       // Cholesky factor of the H of factorize()
-  Eigen::MatrixXd Hf_;       // H of factorize(), for the objective and residuals
-  Eigen::MatrixXd J0f_;      // L^-T of factorize()
-  Eigen::MatrixXd J_;        // L^-T Q of the current active set
-  Eigen::MatrixXd X_;        // scratch for L^-1
-  Eigen::MatrixXd R_;        // upper-triangular factor of the active normals, q x q used
+  Eigen::MatrixXd L_;    // Cholesky factor of the H of solve(), lower triangle
+  Eigen::MatrixXd Lf_;   // Cholesky factor of the H of factorize()
+  Eigen::MatrixXd Hf_;   // H of factorize(), for the objective and residuals
+  Eigen::MatrixXd J0f_;  // L^-T of factorize()
+  Eigen::MatrixXd J_;    // L^-T Q of the current active set
+  Eigen::MatrixXd X_;    // scratch for L^-1
+  Eigen::MatrixXd R_;    // upper-triangular factor of the active normals, q x q used
   Eigen::VectorXd d_, zstep_, rstep_, u_, np_, w_, v_, s_, rownorm_;
   std::vector<int> act_idx_;     // active rows, then the candidate (size n_ + 1)
   std::vector<char> is_active_;  // size m_max_

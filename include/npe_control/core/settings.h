@@ -79,6 +79,16 @@ struct IntermediateSettings {
   double slack_linear = 100.0;   ///< rho of rho 1'c (exact penalty), >= 0
 };
 
+/// Cascaded PD baseline: position PD -> desired acceleration -> thrust and attitude,
+/// attitude PD -> moments (scaled by the inertia). Gains are per axis.
+struct PdSettings {
+  Eigen::Vector3d kp_position{4.0, 4.0, 6.0};       ///< [1/s^2] > 0, acceleration per m of error
+  Eigen::Vector3d kd_position{3.0, 3.0, 4.0};       ///< [1/s] >= 0, acceleration per m/s of error
+  Eigen::Vector3d kp_attitude{150.0, 150.0, 40.0};  ///< [1/s^2] > 0 (roll, pitch, yaw)
+  Eigen::Vector3d kd_attitude{25.0, 25.0, 12.0};    ///< [1/s] >= 0 (body rates)
+  double max_tilt_rad = 0.6;  ///< limit on the commanded roll/pitch [rad], (0, 1.5]
+};
+
 /// All controller settings, as in config/npe.yaml.
 struct NpeSettings {
   ModelSettings model;
@@ -89,6 +99,7 @@ struct NpeSettings {
   ValiditySettings validity;
   TableSettings table;
   IntermediateSettings intermediate;
+  PdSettings pd;
   VehicleParams vehicle;    ///< loaded from model.urdf
   std::string source_file;  ///< the YAML file these came from ("" for defaults)
 
