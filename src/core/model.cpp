@@ -8,6 +8,7 @@
 namespace npe {
 
 double wrapAngle(double a) {
+  if (a > -M_PI && a <= M_PI) return a;  // exact for angles already in range
   a = std::fmod(a + M_PI, 2.0 * M_PI);
   if (a <= 0.0) a += 2.0 * M_PI;
   return a - M_PI;

@@ -1,0 +1,470 @@
+// Tests of the Simbody plant and the scenario files.
+#include "npe_control/core/model.h"
+#include "npe_control/core/vehicle.h"
+#include "npe_control/core/yaml_util.h"
+#include "npe_control/sim/quadrotor_plant.h"
+#include "npe_control/sim/scenario.h"
+
+#include <gtest/gtest.h>
+
+#include <Eigen/LU>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <random>
+#include <string>
+
+namespace npe {
+namespace {
+
+using State = QuadrotorPlant::State;
+
+const std::string kSourceDir = NPE_SOURCE_DIR;
+
+VehicleParams vehicle() { return loadVehicleFromUrdf(kSourceDir + "/config/quadrotor.urdf"); }
+
+SimSettings ideal(double motor_tau = 0.0) {
+  SimSettings s;
+  s.motor_time_constant_s = motor_tau;
+  return s;
+}
+
+State hoverAt(double z) {
+  State x = State::Zero();
+  x[2] = z;
+  return x;
+}
+
+// ---------------------------------------------------------------------------------------
+// Plant
+// ---------------------------------------------------------------------------------------
+
+class HoverTest : public ::testing::TestWithParam<double> {};
+
+TEST_P(HoverTest, HoverThrustHoldsAltitude) {
+  const VehicleParams v = vehicle();
+  QuadrotorPlant plant(v, ideal(GetParam()), 1);
+  const double hover = v.mass_kg * 9.81;
+  plant.resetState(hoverAt(2.0), Eigen::Vector4d::Constant(hover / 4.0));
+  for (int i = 0; i < 2000; ++i) plant.step(Eigen::Vector4d(hover, 0, 0, 0), 0.005);  // 10 s
+  const State x = plant.state();
+  EXPECT_NEAR(plant.time(), 10.0, 1e-12);
+  EXPECT_NEAR(x[2], 2.0, 1e-6);
+  EXPECT_LT(x.head<2>().norm(), 1e-9);
+  EXPECT_LT(x.segment<3>(3).norm(), 1e-6);
+  EXPECT_LT(x.tail<6>().norm(), 1e-9);
+  EXPECT_FALSE(plant.failed());
+  EXPECT_NEAR(plant.appliedWrench()[0], hover, 1e-9);
+}
+
+INSTANTIATE_TEST_SUITE_P(MotorLagOffAndOn, HoverTest, ::testing::Values(0.0, 0.02));
+
+TEST(Plant, FreeFallMatchesGravity) {
+  QuadrotorPlant plant(vehicle(), ideal(0.02), 1);
+  plant.resetState(hoverAt(10.0));
+  for (int i = 0; i < 200; ++i) plant.step(Eigen::Vector4d::Zero(), 0.005);  // 1 s
+  const State x = plant.state();
+  EXPECT_NEAR(x[2], 10.0 - 0.5 * 9.81, 1e-9);
+  EXPECT_NEAR(x[5], -9.81, 1e-9);
+  EXPECT_LT(x.head<2>().norm(), 1e-12);
+  EXPECT_FALSE(plant.inContact());
+}
+
+TEST(Plant, PureYawMomentSpinsAboutZOnly) {
+  const VehicleParams v = vehicle();
+  QuadrotorPlant plant(v, ideal(0.0), 1);
+  const double hover = v.mass_kg * 9.81;
+  plant.resetState(hoverAt(2.0), Eigen::Vector4d::Constant(hover / 4.0));
+  const double tau_z = 0.01;
+  for (int i = 0; i < 200; ++i) plant.step(Eigen::Vector4d(hover, 0, 0, tau_z), 0.005);  // 1 s
+  const State x = plant.state();
+  const double jz = v.inertia_kgm2(2, 2);
+  EXPECT_NEAR(x[11], tau_z / jz, 1e-9);
+  EXPECT_NEAR(x[8], 0.5 * tau_z / jz, 1e-9);
+  EXPECT_LT(std::abs(x[9]) + std::abs(x[10]), 1e-10);
+  EXPECT_LT(std::abs(x[6]) + std::abs(x[7]), 1e-10);
+  EXPECT_NEAR(x[2], 2.0, 1e-8);
+  EXPECT_NEAR(plant.appliedWrench()[3], tau_z, 1e-12);
+}
+
+TEST(Plant, RestsOnTheGround) {
+  QuadrotorPlant plant(vehicle(), SimSettings(), 1);
+  plant.reset(Eigen::Vector3d(1.0, -2.0, 0.0), 0.7);
+  double min_z = 0.0, max_z = 0.0;
+  for (int i = 0; i < 1000; ++i) {  // 5 s
+    plant.step(Eigen::Vector4d::Zero(), 0.005);
+    min_z = std::min(min_z, plant.state()[2]);
+    max_z = std::max(max_z, plant.state()[2]);
+  }
+  const State x = plant.state();
+  EXPECT_GT(min_z, -1e-3);
+  EXPECT_LE(max_z, 1e-12);
+  EXPECT_NEAR(x[0], 1.0, 1e-9);
+  EXPECT_NEAR(x[1], -2.0, 1e-9);
+  EXPECT_NEAR(x[8], 0.7, 1e-9);
+  EXPECT_LT(std::abs(x[6]) + std::abs(x[7]), 1e-9);
+  EXPECT_LT(x.segment<3>(3).norm(), 1e-9);
+  EXPECT_TRUE(plant.inContact());
+}
+
+TEST(Plant, DropOntoGroundNeitherPassesThroughNorBounces) {
+  QuadrotorPlant plant(vehicle(), SimSettings(), 1);
+  State x0 = hoverAt(1.0);
+  x0[3] = 1.0;  // sliding along x when it lands (impact at 4.4 m/s down)
+  plant.resetState(x0);
+  bool touched = false;
+  double min_z = 1.0, max_after_touch = -1.0;
+  for (int i = 0; i < 600; ++i) {  // 3 s
+    plant.step(Eigen::Vector4d::Zero(), 0.005);
+    const State x = plant.state();
+    min_z = std::min(min_z, x[2]);
+    touched = touched || plant.inContact();
+    if (touched) max_after_touch = std::max(max_after_touch, x[2]);
+    ASSERT_FALSE(plant.failed());
+  }
+  const State x = plant.state();
+  EXPECT_TRUE(touched);
+  EXPECT_GT(min_z, -0.02);           // sinks a few mm at impact, never through
+  EXPECT_LT(max_after_touch, 1e-3);  // once down, it stays down: no hop
+  EXPECT_NEAR(x[2], -plant.mass() * 9.81 / SimSettings().ground_stiffness_npm, 1e-6);
+  EXPECT_LT(x.segment<3>(3).norm(), 1e-5);  // stopped by friction
+  EXPECT_LT(x.segment<3>(6).norm(), 1e-9);
+}
+
+TEST(Plant, TiltedSpinningLandingEndsLevelAndAtRest) {
+  QuadrotorPlant plant(vehicle(), SimSettings(), 1);
+  State x0 = hoverAt(0.5);
+  x0[4] = -0.5;  // sliding
+  x0[6] = 0.3;   // rolled: one foot touches first
+  x0[7] = -0.2;
+  x0[11] = 2.0;  // and yawing
+  plant.resetState(x0);
+  double min_z = 1.0;
+  for (int i = 0; i < 600; ++i) {  // 3 s
+    plant.step(Eigen::Vector4d::Zero(), 0.005);
+    min_z = std::min(min_z, plant.state()[2]);
+    ASSERT_FALSE(plant.failed());
+  }
+  const State x = plant.state();
+  EXPECT_GT(min_z, -0.02);
+  EXPECT_NEAR(x[2], -plant.mass() * 9.81 / SimSettings().ground_stiffness_npm, 1e-5);
+  EXPECT_LT(x.segment<3>(3).norm(), 1e-4);
+  EXPECT_LT(std::abs(x[6]) + std::abs(x[7]), 1e-4);  // level on its four feet
+  EXPECT_LT(x.tail<3>().norm(), 1e-3);
+}
+
+TEST(Plant, TakesOffFromTheGround) {
+  const VehicleParams v = vehicle();
+  QuadrotorPlant plant(v, SimSettings(), 1);
+  for (int i = 0; i < 200; ++i) plant.step(Eigen::Vector4d::Zero(), 0.005);  // settle
+  const double thrust = 1.2 * v.mass_kg * 9.81;
+  for (int i = 0; i < 200; ++i) plant.step(Eigen::Vector4d(thrust, 0, 0, 0), 0.005);  // 1 s
+  const State x = plant.state();
+  // 0.2 g upwards for about 1 s minus the motor lag: z ~ 0.5 * 1.96 * 1 ~ 0.96 m.
+  EXPECT_GT(x[2], 0.85);
+  EXPECT_LT(x[2], 1.0);
+  EXPECT_FALSE(plant.inContact());
+}
+
+TEST(Plant, RotorsSaturateAndLag) {
+  const VehicleParams v = vehicle();
+  const double tau = 0.05;
+  QuadrotorPlant plant(v, ideal(tau), 1);
+  plant.resetState(hoverAt(5.0));
+  // Far beyond 4 * max thrust: every rotor saturates at its maximum.
+  plant.step(Eigen::Vector4d(100.0, 0, 0, 0), tau);
+  const Eigen::Vector4d f = plant.rotorThrusts();
+  for (int i = 0; i < 4; ++i) {
+    EXPECT_NEAR(plant.commandedThrusts()[i], v.rotor_max_thrust_n, 1e-12);
+    EXPECT_NEAR(f[i], v.rotor_max_thrust_n * (1.0 - std::exp(-1.0)), 1e-12);
+  }
+  const Eigen::Vector4d w = plant.appliedWrench();
+  EXPECT_NEAR(w[0], f.sum(), 1e-12);
+  EXPECT_LT(w.tail<3>().norm(), 1e-12);
+  // Negative thrust is clipped to 0.
+  plant.step(Eigen::Vector4d(-10.0, 0, 0, 0), 1.0);
+  EXPECT_LT(plant.rotorThrusts().maxCoeff(), 1e-6);
+  EXPECT_GE(plant.rotorThrusts().minCoeff(), 0.0);
+  // Non-finite commands and dt do not break the plant.
+  plant.step(Eigen::Vector4d(NAN, 0, 0, 0), 0.01);
+  plant.step(Eigen::Vector4d::Zero(), NAN);
+  EXPECT_FALSE(plant.failed());
+  EXPECT_TRUE(plant.state().allFinite());
+}
+
+std::vector<State> flyRandom(std::uint64_t seed, std::vector<State>* odometry) {
+  const VehicleParams v = vehicle();
+  SimSettings s;
+  s.drag_nspm = Eigen::Vector3d(0.1, 0.2, 0.3);
+  s.wind_mps = Eigen::Vector3d(1.0, -0.5, 0.0);
+  s.odometry_noise = {0.01, 0.02, 0.003, 0.04};
+  s.mass_scale = 1.1;
+  QuadrotorPlant plant(v, s, seed);
+  std::mt19937_64 inputs(42);
+  std::uniform_real_distribution<double> d(-0.02, 0.02);
+  std::vector<State> states;
+  for (int i = 0; i < 400; ++i) {
+    const Eigen::Vector4d u(v.mass_kg * 9.81 * (1.25 + 5 * d(inputs)), d(inputs), d(inputs),
+                            d(inputs));
+    plant.step(u, 0.005);
+    states.push_back(plant.state());
+    odometry->push_back(plant.odometry());
+  }
+  return states;
+}
+
+TEST(Plant, SameSeedSameTrajectoryBitForBit) {
+  std::vector<State> odom_a, odom_b, odom_c;
+  const std::vector<State> a = flyRandom(7, &odom_a);
+  const std::vector<State> b = flyRandom(7, &odom_b);
+  const std::vector<State> c = flyRandom(8, &odom_c);
+  ASSERT_EQ(a.size(), b.size());
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    for (int j = 0; j < 12; ++j) {
+      ASSERT_EQ(a[i][j], b[i][j]) << "tick " << i << " entry " << j;
+      ASSERT_EQ(odom_a[i][j], odom_b[i][j]) << "tick " << i << " entry " << j;
+    }
+  }
+  EXPECT_GT(a.back()[2], 0.5);                              // it did fly
+  EXPECT_EQ(a.back(), c.back());                            // the seed drives the noise only
+  EXPECT_GT((odom_a.back() - odom_c.back()).norm(), 1e-4);  // different seed, other noise
+  EXPECT_GT((odom_a.back() - a.back()).norm(), 1e-4);       // noise is there
+}
+
+TEST(Plant, OneStepMatchesRk4OfTheModel) {
+  const VehicleParams v = vehicle();
+  QuadrotorPlant plant(v, ideal(0.0), 1);
+  State x0;
+  x0 << 0.3, -0.2, 1.5, 0.8, -0.5, 0.3, 0.2, -0.15, 0.9, 0.5, -0.4, 0.7;
+  const double hover = v.mass_kg * 9.81;
+  const Eigen::Vector4d u(1.1 * hover, 0.05, -0.04, 0.02);  // inside the rotor limits
+  const Eigen::Vector4d f = allocationMatrix(v).fullPivLu().solve(u);
+  ASSERT_GT(f.minCoeff(), 0.0);
+  ASSERT_LT(f.maxCoeff(), v.rotor_max_thrust_n);
+  plant.resetState(x0);
+  plant.step(u, 0.02);
+  const State xs = plant.state();
+  // Same sub-step as the plant: only the coordinates (quaternion vs Euler) differ.
+  const int substeps = static_cast<int>(std::lround(0.02 / plant.internalStep()));
+  const QuadrotorModel model(v, 9.81, 0.02, substeps);
+  const Vector12 xm = model.step(x0, u);
+  EXPECT_LT((xs - xm).cwiseAbs().maxCoeff(), 1e-9)
+      << "plant " << xs.transpose() << "\nmodel " << xm.transpose();
+  // And against the controller's coarse model (one RK4 stage of 20 ms): still close.
+  const Vector12 x1 = QuadrotorModel(v, 9.81, 0.02, 1).step(x0, u);
+  EXPECT_LT((xs - x1).cwiseAbs().maxCoeff(), 1e-7);
+  // And against a near-exact solution of eq. 14 (RK4 with 2000 sub-steps).
+  const Vector12 xf = QuadrotorModel(v, 9.81, 0.02, 2000).step(x0, u);
+  EXPECT_LT((xs - xf).cwiseAbs().maxCoeff(), 1e-9);
+}
+
+TEST(Plant, MassScaleChangesTheHoverThrust) {
+  const VehicleParams v = vehicle();
+  SimSettings s = ideal(0.0);
+  s.mass_scale = 1.2;
+  QuadrotorPlant plant(v, s, 1);
+  EXPECT_NEAR(plant.mass(), 1.2 * v.mass_kg, 1e-12);
+  plant.resetState(hoverAt(3.0));
+  for (int i = 0; i < 200; ++i) plant.step(Eigen::Vector4d(v.mass_kg * 9.81, 0, 0, 0), 0.005);
+  // Nominal hover thrust on a 20 % heavier plant: a = -g / 6 downwards.
+  EXPECT_NEAR(plant.state()[2], 3.0 - 0.5 * (9.81 / 6.0), 1e-9);
+}
+
+TEST(Plant, DragAndWind) {
+  const VehicleParams v = vehicle();
+  SimSettings s = ideal(0.0);
+  s.drag_nspm = Eigen::Vector3d(0.5, 0.5, 0.5);
+  s.wind_mps = Eigen::Vector3d(2.0, 0.0, 0.0);
+  QuadrotorPlant plant(v, s, 1);
+  plant.resetState(hoverAt(3.0), Eigen::Vector4d::Constant(v.mass_kg * 9.81 / 4.0));
+  for (int i = 0; i < 4000; ++i) plant.step(Eigen::Vector4d(v.mass_kg * 9.81, 0, 0, 0), 0.005);
+  // After 20 s (time constant m / c = 1.4 s) the vehicle drifts with the wind.
+  EXPECT_NEAR(plant.state()[3], 2.0, 1e-3);
+  EXPECT_NEAR(plant.state()[2], 3.0, 1e-9);
+}
+
+// ---------------------------------------------------------------------------------------
+// Scenarios
+// ---------------------------------------------------------------------------------------
+
+std::string writeTemp(const std::string& name, const std::string& text) {
+  const std::string path = ::testing::TempDir() + "npe_test_" + name + ".yaml";
+  std::ofstream(path) << text;
+  return path;
+}
+
+const char* kGood = R"(
+name: t
+duration: 10.0
+start: { position: [0, 0, 0], yaw: 0.0 }
+reference:
+  type: setpoints
+  points:
+    - { position: [0, 0, 1.5], yaw: 0.0, hold: 5.0 }
+  repeat: 2
+)";
+
+std::string errorOf(const std::string& name, const std::string& text) {
+  const std::string path = writeTemp(name, text);
+  try {
+    loadScenario(path);
+  } catch (const ConfigError& e) {
+    const std::string what = e.what();
+    EXPECT_EQ(what.find('\n'), std::string::npos) << what;
+    EXPECT_EQ(what.rfind(path + ": ", 0), 0u) << what;
+    return what;
+  }
+  ADD_FAILURE() << name << ": no ConfigError";
+  return "";
+}
+
+TEST(Scenario, GoodMinimalFileLoads) {
+  const Scenario sc = loadScenario(writeTemp("good", kGood));
+  EXPECT_EQ(sc.name, "t");
+  EXPECT_EQ(sc.reference.type(), Reference::Type::kSetpoints);
+  EXPECT_DOUBLE_EQ(sc.reference.naturalDuration(), 10.0);
+  EXPECT_DOUBLE_EQ(sc.sim.motor_time_constant_s, SimSettings().motor_time_constant_s);
+}
+
+TEST(Scenario, BadFilesThrowNamingTheKey) {
+  const std::string good = kGood;
+  EXPECT_NE(errorOf("unknown_top", good + "colour: red\n").find("colour: unknown key"),
+            std::string::npos);
+  EXPECT_NE(errorOf("unknown_sim", good + "sim: { mass_scale: 1.0, mass_scael: 2 }\n")
+                .find("sim.mass_scael: unknown key"),
+            std::string::npos);
+  std::string neg = good;
+  neg.replace(neg.find("duration: 10.0"), 14, "duration: -1.0");
+  EXPECT_NE(errorOf("negative_duration", neg).find("duration: must be > 0"), std::string::npos);
+  EXPECT_NE(errorOf("list_length", good + "sim: { drag: [0.1, 0.2] }\n")
+                .find("sim.drag: expected 3 numbers, got 2"),
+            std::string::npos);
+  std::string short_start = good;
+  short_start.replace(short_start.find("[0, 0, 0]"), 9, "[0, 0]");
+  EXPECT_NE(errorOf("start_length", short_start).find("start.position: expected 3 numbers"),
+            std::string::npos);
+  std::string hold = good;
+  hold.replace(hold.find("hold: 5.0"), 9, "hold: 0.0");
+  EXPECT_NE(errorOf("hold", hold).find("reference.points[0].hold: must be > 0"), std::string::npos);
+  std::string type = good;
+  type.replace(type.find("setpoints"), 9, "spiral");
+  EXPECT_NE(errorOf("type", type).find("reference.type: unknown type"), std::string::npos);
+  EXPECT_NE(errorOf("range", good + "sim: { motor_time_constant: -0.1 }\n")
+                .find("sim.motor_time_constant: must be in"),
+            std::string::npos);
+  EXPECT_NE(errorOf("noise", good + "sim: { odometry_noise: { position: 0.1, yaw: 0.1 } }\n")
+                .find("sim.odometry_noise.yaw: unknown key"),
+            std::string::npos);
+  EXPECT_NE(errorOf("text", good + "sim: { mass_scale: heavy }\n").find("sim.mass_scale"),
+            std::string::npos);
+  EXPECT_NE(errorOf("laps",
+                    "name: l\nduration: 5\nreference: { type: line_laps, a: [0, 0, 1], "
+                    "b: [1, 0, 1], speeds: [1.0, -2.0] }\n")
+                .find("reference.speeds[1]: must be > 0"),
+            std::string::npos);
+  EXPECT_NE(errorOf("missing", "name: m\nduration: 5\n").find("reference: missing"),
+            std::string::npos);
+  EXPECT_NE(errorOf("syntax", "name: [unclosed\n").size(), 0u);
+  EXPECT_THROW(loadScenario("/nonexistent/scenario.yaml"), ConfigError);
+}
+
+TEST(Scenario, ShippedScenariosLoad) {
+  const std::string dir = kSourceDir + "/config/scenarios/";
+  const Scenario tl = loadScenario(dir + "takeoff_land.yaml");
+  EXPECT_EQ(tl.name, "takeoff_land");
+  EXPECT_EQ(tl.reference.type(), Reference::Type::kSetpoints);
+  EXPECT_NEAR(tl.duration_s * 200.0, 20800.0, 1.0);
+  EXPECT_NEAR(tl.reference.sample(1.0).position_m.z(), 1.5, 0.0);
+  EXPECT_NEAR(tl.reference.sample(8.0).position_m.z(), 0.0, 0.0);
+  EXPECT_NEAR(tl.reference.sample(-0.1).position_m.z(), tl.start_position_m.z(), 0.0);
+
+  const Scenario ll = loadScenario(dir + "line_laps.yaml");
+  EXPECT_EQ(ll.reference.type(), Reference::Type::kLineLaps);
+  EXPECT_LE(ll.reference.naturalDuration(), ll.duration_s);
+  const Scenario lj = loadScenario(dir + "lissajous.yaml");
+  EXPECT_EQ(lj.reference.type(), Reference::Type::kLissajous);
+  for (const Scenario* sc : {&tl, &ll, &lj}) {
+    EXPECT_NO_THROW(sc->sim.validate());
+    EXPECT_GT(sc->duration_s, 10.0);
+    EXPECT_NO_THROW(QuadrotorPlant(vehicle(), sc->sim, 0));
+  }
+}
+
+TEST(Reference, SetpointsArePiecewiseConstant) {
+  const Reference r = Reference::setpoints(
+      {{Eigen::Vector3d(1, 2, 3), 0.5, 2.0}, {Eigen::Vector3d(0, 0, 1), -0.5, 1.0}}, 2,
+      Eigen::Vector3d(0, 0, 0), 0.1);
+  EXPECT_DOUBLE_EQ(r.naturalDuration(), 6.0);
+  EXPECT_EQ(r.sample(-1.0).position_m, Eigen::Vector3d(0, 0, 0));
+  EXPECT_DOUBLE_EQ(r.sample(-1.0).yaw_rad, 0.1);
+  EXPECT_EQ(r.sample(0.0).position_m, Eigen::Vector3d(1, 2, 3));
+  EXPECT_EQ(r.sample(2.5).position_m, Eigen::Vector3d(0, 0, 1));
+  EXPECT_DOUBLE_EQ(r.sample(2.5).yaw_rad, -0.5);
+  EXPECT_EQ(r.sample(3.5).position_m, Eigen::Vector3d(1, 2, 3));
+  EXPECT_EQ(r.sample(100.0).position_m, Eigen::Vector3d(0, 0, 1));
+  EXPECT_EQ(r.sample(1.0).velocity_mps, Eigen::Vector3d::Zero());
+}
+
+TEST(Reference, LineLapsThereAndBack) {
+  const Eigen::Vector3d a(-3, 0, 1.5), b(3, 0, 1.5);
+  const Reference r = Reference::lineLaps(a, b, {0.6, 3.0}, 0.0, 1.0, 3.0);
+  EXPECT_NEAR(r.naturalDuration(), 3.0 + 20.0 + 4.0 + 4.0, 1e-12);
+  EXPECT_EQ(r.sample(1.0).position_m, a);
+  ReferencePoint p = r.sample(3.0 + 5.0);  // first leg, 3 m from a
+  EXPECT_NEAR((p.position_m - Eigen::Vector3d(0, 0, 1.5)).norm(), 0.0, 1e-12);
+  EXPECT_NEAR((p.velocity_mps - Eigen::Vector3d(0.6, 0, 0)).norm(), 0.0, 1e-12);
+  EXPECT_EQ(r.sample(3.0 + 10.5).position_m, b);  // pause at b
+  EXPECT_EQ(r.sample(3.0 + 10.5).velocity_mps, Eigen::Vector3d::Zero());
+  p = r.sample(3.0 + 12.0);  // way back, 1 s after the pause
+  EXPECT_NEAR(p.position_m.x(), 2.4, 1e-12);
+  EXPECT_NEAR(p.velocity_mps.x(), -0.6, 1e-12);
+  p = r.sample(3.0 + 22.0 + 1.0);  // second lap at 3 m/s
+  EXPECT_NEAR(p.position_m.x(), 0.0, 1e-12);
+  EXPECT_NEAR(p.velocity_mps.x(), 3.0, 1e-12);
+  EXPECT_EQ(r.sample(1000.0).position_m, a);
+}
+
+TEST(Reference, LissajousVelocityIsTheDerivative) {
+  const Reference r = Reference::lissajous(Eigen::Vector3d(0, 0, 1.5), Eigen::Vector3d(1.5, 1, 0.3),
+                                           Eigen::Vector3d(0.2, 0.3, 0.1),
+                                           Eigen::Vector3d(0.1, 0.2, 0.3), 0.4, 2.0);
+  EXPECT_EQ(r.sample(1.0).velocity_mps, Eigen::Vector3d::Zero());
+  EXPECT_EQ(r.sample(1.0).position_m, r.sample(2.0).position_m);
+  for (double t : {2.5, 4.0, 7.3, 11.0}) {
+    const double e = 1e-6;
+    const Eigen::Vector3d fd =
+        (r.sample(t + e).position_m - r.sample(t - e).position_m) / (2.0 * e);
+    EXPECT_LT((fd - r.sample(t).velocity_mps).norm(), 1e-7) << t;
+    EXPECT_DOUBLE_EQ(r.sample(t).yaw_rad, 0.4);
+  }
+}
+
+// Not a pass/fail test: the wall time of the plant alone over a takeoff_land run.
+TEST(Timing, TakeoffLandPlantWallTime) {
+  const Scenario sc = loadScenario(kSourceDir + "/config/scenarios/takeoff_land.yaml");
+  const VehicleParams v = vehicle();
+  QuadrotorPlant plant(v, sc.sim, 0);
+  plant.reset(sc.start_position_m, sc.start_yaw_rad);
+  const int ticks = static_cast<int>(std::lround(sc.duration_s * 200.0));
+  const double hover = v.mass_kg * 9.81;
+  double step_s = 0.0;
+  for (int k = 0; k < ticks; ++k) {
+    // A crude altitude PD on the truth, only to move the vehicle up and down.
+    const State x = plant.state();
+    const double z_ref = sc.reference.sample(k * 0.005).position_m.z();
+    const double f = hover + v.mass_kg * (4.0 * (z_ref - x[2]) - 3.0 * x[5]);
+    const auto t0 = std::chrono::steady_clock::now();
+    plant.step(Eigen::Vector4d(f, 0, 0, 0), 0.005);
+    step_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  }
+  EXPECT_FALSE(plant.failed());
+  std::printf(
+      "[ timing ] %d ticks (%.1f s simulated), plant.step total %.3f s wall, %.1f us/tick, "
+      "internal step %.4f s\n",
+      ticks, sc.duration_s, step_s, 1e6 * step_s / ticks, plant.internalStep());
+}
+
+}  // namespace
+}  // namespace npe
