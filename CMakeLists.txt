@@ -45,6 +45,10 @@ add_library(npe_control_core
   src/core/condensing.cpp
   src/core/mpc_problem.cpp
   src/core/local_qp.cpp
+  src/core/local_law.cpp
+  src/core/validity.cpp
+  src/core/controller_table.cpp
+  src/core/table_file.cpp
   src/core/riccati.cpp
   src/core/qp_solver.cpp
   src/core/qp_file.cpp
@@ -80,6 +84,8 @@ if(benchmark_FOUND)
   add_executable(npe_microbench src/tools/bench/bench_main.cpp src/tools/bench/bench_core.cpp
     src/tools/bench/bench_qp.cpp)
   target_link_libraries(npe_microbench npe_control_core benchmark::benchmark)
+  target_compile_definitions(npe_microbench PRIVATE
+    NPE_QP_TESTSET_DIR="${CMAKE_CURRENT_SOURCE_DIR}/test/data/qp_testset")
 else()
   message(WARNING "Google Benchmark (libbenchmark-dev) not found: npe_microbench is not built")
 endif()
