@@ -115,6 +115,7 @@ if(CATKIN_ENABLE_TESTING)
   npe_add_core_test(test_model test/core/test_model.cpp)
   npe_add_core_test(test_qp_solver test/core/test_qp_solver.cpp)
   npe_add_core_test(test_nlp test/core/test_nlp.cpp)
+  npe_add_core_test(test_local_law test/core/test_local_law.cpp)
 
   catkin_add_gtest(test_sim test/sim/test_sim.cpp)
   if(TARGET test_sim)

@@ -1,0 +1,96 @@
+/// @file local_law.h
+/// A table element: the affine law of the local QP about an NLP solution (paper eqs. 8-10)
+/// and what its validity checks need, and the builder that makes one (Alg. 2, line 3).
+#pragma once
+
+#include "npe_control/core/local_qp.h"
+#include "npe_control/core/mpc_problem.h"
+#include "npe_control/core/qp_solver.h"
+
+#include <Eigen/Core>
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace npe {
+
+/// Reference entries per step that enter theta: position (3), velocity (3), yaw. Roll,
+/// pitch and rates of a reference are always 0 (MATH.md), so they are dropped from theta.
+constexpr int kRefPerStep = 7;
+/// Which state entries of a 12-vector reference enter theta, in order.
+constexpr int kRefIndex[kRefPerStep] = {kPx, kPy, kPz, kVx, kVy, kVz, kYaw};
+
+/// Number of theta entries for horizon N: 12 + 7 N.
+inline int thetaSize(int horizon) { return kNx + kRefPerStep * horizon; }
+
+/// theta = [x0 - x0* ; reduced (r - r*)] with yaw differences wrapped. No allocation.
+void computeTheta(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
+                  const Vector12& x0_nominal, const Eigen::Ref<const Eigen::VectorXd>& refs_nominal,
+                  Eigen::Ref<Eigen::VectorXd> theta);
+
+/// One learned local controller. Row indices refer to the local QP's rows (LocalQp).
+/// Matrices are stored row-major where the query reads them row by row.
+struct TableElement {
+  using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  std::uint32_t id = 0;      ///< 1, 2, ... (0 is the intermediate controller)
+  double last_used_s = 0.0;  ///< importance: time of last use [s] (LRU)
+  Vector12 x0;               ///< nominal initial state x0*
+  Eigen::VectorXd refs;      ///< nominal references r* (12 N)
+  Eigen::VectorXd U;         ///< NLP solution U* (4 N)
+  RowMatrix K;               ///< Ubar = K theta + k (4N x ntheta)
+  Eigen::VectorXd k;         ///< (4N), the local QP's solution at theta = 0 (about 0)
+  std::vector<int> active;   ///< active rows a (independent), in the law's order
+  RowMatrix L;               ///< lam_a = L theta + l (na x ntheta)
+  Eigen::VectorXd l;
+  std::vector<int> inactive;  ///< all other rows
+  RowMatrix S;                ///< inactive slacks s = S theta + s0 (ni x ntheta)
+  Eigen::VectorXd s0;
+  Eigen::VectorXd diag_h;  ///< diag of the local QP's Hessian (4N), scales the KKT test
+
+  int horizon() const { return static_cast<int>(U.size()) / kNu; }
+  int thetaSize() const { return static_cast<int>(K.cols()); }
+};
+
+/// Outcome of building an element from an NLP solution.
+enum class BuildStatus {
+  kOk,
+  kQpFailed,       ///< the local QP at theta = 0 was not solved
+  kNotStationary,  ///< |Ubar(0)|_inf > accept_max_ubar: the NLP point is not a KKT point
+  kSingular,       ///< the KKT system of the active rows could not be factorised
+  kNonFinite,      ///< NaN/Inf in the law
+};
+const char* toString(BuildStatus status);
+
+struct BuildInfo {
+  BuildStatus status = BuildStatus::kOk;
+  QpStatus qp_status = QpStatus::kOptimal;
+  int qp_iterations = 0;
+  int active_rows = 0;       ///< rows in the law
+  int dropped_rows = 0;      ///< linearly dependent active rows dropped
+  double ubar0_inf = 0.0;    ///< |Ubar(0)|_inf of the local QP
+  double local_qp_ms = 0.0;  ///< building + solving the local QP [ms]
+  double law_ms = 0.0;       ///< computing K, k, L, l, S, s0 [ms]
+};
+
+/// Makes table elements (worker thread; allocates). Not thread-safe.
+class ElementBuilder {
+ public:
+  explicit ElementBuilder(const MpcProblem& problem);
+
+  /// From an NLP solution U at (x0, refs): the local QP, its solution at theta = 0 with our
+  /// QP solver, and the affine maps of its active set. Returns false (with info.status) if
+  /// no element can be made. Never throws.
+  bool build(const Vector12& x0, const Eigen::VectorXd& refs, const Eigen::VectorXd& U,
+             TableElement& element, BuildInfo& info);
+
+  const LocalQp& localQp() const { return qp_data_; }
+  const QpSolver& qpSolver() const { return qp_; }
+
+ private:
+  const MpcProblem& problem_;
+  LocalQp qp_data_;
+  QpSolver qp_;
+};
+
+}  // namespace npe

@@ -1,0 +1,40 @@
+/// @file table_file.h
+/// Saving and loading the learned table (M_prior of Alg. 1). Binary, versioned, with a
+/// signature of the configuration and model that built it and a trailing checksum.
+/// Writes are atomic: a temporary file in the same folder, fsync, rename, fsync folder.
+#pragma once
+
+#include "npe_control/core/controller_table.h"
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace npe {
+
+constexpr std::uint32_t kTableFileVersion = 1;
+
+/// FNV-1a signature over everything that shapes an element: horizon, dt, substeps,
+/// gravity, vehicle mass and inertia, weights, terminal cost, bounds. Two problems with
+/// equal signatures build interchangeable elements.
+std::uint64_t tableSignature(const MpcProblem& problem);
+
+/// Writes the table's elements (LRU order kept) atomically. Returns false with a one-line
+/// reason in *error; the previous file, if any, is then untouched. Not real-time safe.
+bool saveTable(const std::string& path, const ControllerTable& table, const MpcProblem& problem,
+               std::string* error);
+bool saveElements(const std::string& path, const std::vector<const TableElement*>& elements,
+                  std::uint32_t next_id, const MpcProblem& problem, std::string* error);
+
+/// Reads a table file built for `problem`. A missing, truncated, corrupt (checksum),
+/// wrong-version or mismatched (signature, sizes) file is refused: false, a one-line
+/// reason in *error, and `elements` left empty. Elements come in the file's LRU order.
+bool loadTable(const std::string& path, const MpcProblem& problem,
+               std::vector<ControllerTable::ElementPtr>& elements, std::uint32_t* next_id,
+               std::string* error);
+
+/// Loads a file into `table` (which should be empty): false with a reason if refused.
+bool loadTableInto(const std::string& path, const MpcProblem& problem, ControllerTable& table,
+                   std::string* error);
+
+}  // namespace npe

@@ -1,0 +1,67 @@
+/// @file validity.h
+/// Whether a table element may be used at (x0, r) (Alg. 1 line 9; MATH.md "Validity"):
+/// the linear region test (paper eqs. 4, 5 on eq. 7), then the nonlinear KKT test (eq. 11)
+/// on a rollout of the nonlinear model.
+#pragma once
+
+#include "npe_control/core/condensing.h"
+#include "npe_control/core/local_law.h"
+#include "npe_control/core/mpc_problem.h"
+
+#include <Eigen/Core>
+
+namespace npe {
+
+/// Which test decided, in the order they run.
+enum class CheckResult {
+  kValid,
+  kNegativeMultiplier,  ///< linear test: lam_a(theta) < -tol_dual
+  kNegativeSlack,       ///< linear test: an inactive row's slack < -tol_primal
+  kStationarity,        ///< nonlinear: |dL/du_i| > eps H_ii (u_max_i - u_min_i)
+  kComplementarity,     ///< nonlinear: |lam_j g_j| > delta
+  kInfeasibleRollout,   ///< nonlinear: rollout max g > tol_g
+  kNonFinite,           ///< NaN in theta or the rollout
+  kMismatch,            ///< element built for another horizon / theta size
+};
+const char* toString(CheckResult result);
+
+/// Diagnostics of one check: which test decided and by how much.
+struct KktReport {
+  CheckResult result = CheckResult::kValid;
+  int row = -1;                  ///< offending row (local QP row index) or input entry
+  double value = 0.0;            ///< the offending quantity (multiplier, slack, ratio, ...)
+  double stationarity = 0.0;     ///< max_i |dL/du_i| / (H_ii range_i), when test 2 ran
+  double complementarity = 0.0;  ///< max_j |lam_j g_j|, when test 2 ran
+  double max_g = 0.0;            ///< max g of the rollout, when test 2 ran
+};
+
+/// Runs the checks with preallocated workspaces. Real-time safe: no allocation, no throw.
+/// One instance per thread (query thread).
+class ValidityChecker {
+ public:
+  explicit ValidityChecker(const MpcProblem& problem);
+
+  /// Computes theta for `e` at (x0, refs) (refs: 12 N).
+  void theta(const TableElement& e, const Vector12& x0,
+             const Eigen::Ref<const Eigen::VectorXd>& refs);
+  /// Test 1 on the theta of the last theta() call. True if it passes.
+  bool linearTest(const TableElement& e, KktReport& report);
+  /// Test 2 on the theta of the last theta() call, from the actual x0. True if it passes.
+  bool nonlinearTest(const TableElement& e, const Vector12& x0,
+                     const Eigen::Ref<const Eigen::VectorXd>& refs, KktReport& report);
+  /// theta, test 1, then test 2 if 1 passed. On success the command is control().
+  bool check(const TableElement& e, const Vector12& x0,
+             const Eigen::Ref<const Eigen::VectorXd>& refs, KktReport& report);
+
+  /// u0 = u0* + K[0:4] theta + k[0:4] for the last theta() (paper eq. 10).
+  Vector4 control(const TableElement& e) const;
+  const Eigen::VectorXd& lastTheta() const { return theta_; }
+
+ private:
+  const MpcProblem& problem_;
+  Eigen::VectorXd theta_, lam_, ubar_, U_, lam_rows_;
+  Trajectory traj_;
+  Eigen::VectorXd g_;
+};
+
+}  // namespace npe

@@ -1,0 +1,283 @@
+#include "npe_control/core/table_file.h"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <iterator>
+#include <sstream>
+
+namespace npe {
+namespace {
+
+constexpr char kMagic[8] = {'N', 'P', 'E', 'T', 'A', 'B', 'L', 'E'};
+
+std::uint64_t fnv1a(const void* data, std::size_t size, std::uint64_t h = 1469598103934665603ull) {
+  const auto* p = static_cast<const unsigned char*>(data);
+  for (std::size_t i = 0; i < size; ++i) {
+    h ^= p[i];
+    h *= 1099511628211ull;
+  }
+  return h;
+}
+
+class Writer {
+ public:
+  template <typename T>
+  void put(const T& v) {
+    buf_.append(reinterpret_cast<const char*>(&v), sizeof(T));
+  }
+  void putDoubles(const double* d, std::size_t n) {
+    buf_.append(reinterpret_cast<const char*>(d), n * sizeof(double));
+  }
+  void putInts(const std::vector<int>& v) {
+    for (int i : v) put<std::int32_t>(i);
+  }
+  std::string& buffer() { return buf_; }
+
+ private:
+  std::string buf_;
+};
+
+class Reader {
+ public:
+  Reader(const std::string& data, std::size_t end) : data_(data), end_(end) {}
+  template <typename T>
+  bool get(T& v) {
+    if (pos_ + sizeof(T) > end_) return false;
+    std::memcpy(&v, data_.data() + pos_, sizeof(T));
+    pos_ += sizeof(T);
+    return true;
+  }
+  bool getDoubles(double* d, std::size_t n) {
+    if (n > (end_ - pos_) / sizeof(double)) return false;
+    std::memcpy(d, data_.data() + pos_, n * sizeof(double));
+    pos_ += n * sizeof(double);
+    return true;
+  }
+  std::size_t remaining() const { return end_ - pos_; }
+
+ private:
+  const std::string& data_;
+  std::size_t end_;
+  std::size_t pos_ = 0;
+};
+
+bool setError(std::string* error, const std::string& msg) {
+  if (error) *error = msg;
+  return false;
+}
+
+}  // namespace
+
+std::uint64_t tableSignature(const MpcProblem& p) {
+  const NpeSettings& s = p.settings();
+  std::uint64_t h = fnv1a(kMagic, sizeof(kMagic));
+  auto mix = [&h](double v) { h = fnv1a(&v, sizeof(v), h); };
+  mix(p.horizon());
+  mix(s.model.dt_s);
+  mix(s.model.rk4_substeps);
+  mix(s.model.gravity_mps2);
+  mix(s.vehicle.mass_kg);
+  for (int i = 0; i < 9; ++i) mix(s.vehicle.inertia_kgm2.data()[i]);
+  for (int i = 0; i < 12; ++i) mix(s.weights.q[i]);
+  for (int i = 0; i < 4; ++i) mix(s.weights.r[i]);
+  mix(s.weights.terminal_cost ? 1.0 : 0.0);
+  for (int i = 0; i < 3; ++i) mix(s.bounds.velocity_max_mps[i]);
+  mix(s.bounds.roll_max_rad);
+  mix(s.bounds.pitch_max_rad);
+  mix(s.bounds.thrust_min_weight);
+  mix(s.bounds.thrust_max_weight);
+  for (int i = 0; i < 3; ++i) mix(s.bounds.torque_max_nm[i]);
+  return h;
+}
+
+bool saveElements(const std::string& path, const std::vector<const TableElement*>& elements,
+                  std::uint32_t next_id, const MpcProblem& p, std::string* error) {
+  const int N = p.horizon(), n = p.numInputs(), nt = thetaSize(N);
+  const int m = p.numStateRows() + 2 * n;
+  Writer w;
+  w.buffer().append(kMagic, sizeof(kMagic));
+  w.put<std::uint32_t>(kTableFileVersion);
+  w.put<std::uint64_t>(tableSignature(p));
+  w.put<std::uint32_t>(N);
+  w.put<std::uint32_t>(nt);
+  w.put<std::uint32_t>(m);
+  w.put<std::uint32_t>(static_cast<std::uint32_t>(elements.size()));
+  w.put<std::uint32_t>(next_id);
+  for (const TableElement* e : elements) {
+    if (e->horizon() != N || e->thetaSize() != nt)
+      return setError(error, path + ": element " + std::to_string(e->id) +
+                                 " does not match the problem's sizes");
+    w.put<std::uint32_t>(e->id);
+    w.put<double>(e->last_used_s);
+    w.putDoubles(e->x0.data(), kNx);
+    w.putDoubles(e->refs.data(), kNx * N);
+    w.putDoubles(e->U.data(), n);
+    w.putDoubles(e->k.data(), n);
+    w.putDoubles(e->diag_h.data(), n);
+    w.putDoubles(e->K.data(), static_cast<std::size_t>(n) * nt);
+    w.put<std::uint32_t>(static_cast<std::uint32_t>(e->active.size()));
+    w.putInts(e->active);
+    w.putDoubles(e->L.data(), e->L.size());
+    w.putDoubles(e->l.data(), e->l.size());
+    w.put<std::uint32_t>(static_cast<std::uint32_t>(e->inactive.size()));
+    w.putInts(e->inactive);
+    w.putDoubles(e->S.data(), e->S.size());
+    w.putDoubles(e->s0.data(), e->s0.size());
+  }
+  w.put<std::uint64_t>(fnv1a(w.buffer().data(), w.buffer().size()));
+
+  // Atomic replace: temp file in the same folder, fsync, rename, fsync the folder.
+  const std::string tmp = path + ".tmp." + std::to_string(::getpid());
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) return setError(error, tmp + ": cannot create (" + std::strerror(errno) + ")");
+  const std::string& buf = w.buffer();
+  std::size_t done = 0;
+  while (done < buf.size()) {
+    const ssize_t r = ::write(fd, buf.data() + done, buf.size() - done);
+    if (r < 0 && errno == EINTR) continue;
+    if (r <= 0) {
+      const std::string why = std::strerror(errno);
+      ::close(fd);
+      ::unlink(tmp.c_str());
+      return setError(error, tmp + ": write failed (" + why + ")");
+    }
+    done += static_cast<std::size_t>(r);
+  }
+  if (::fsync(fd) != 0 || ::close(fd) != 0) {
+    ::unlink(tmp.c_str());
+    return setError(error, tmp + ": fsync/close failed (" + std::strerror(errno) + ")");
+  }
+  if (::rename(tmp.c_str(), path.c_str()) != 0) {
+    const std::string why = std::strerror(errno);
+    ::unlink(tmp.c_str());
+    return setError(error, path + ": rename failed (" + why + ")");
+  }
+  const auto slash = path.find_last_of('/');
+  const std::string dir = slash == std::string::npos ? "." : path.substr(0, slash + 1);
+  const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (dfd >= 0) {
+    ::fsync(dfd);
+    ::close(dfd);
+  }
+  return true;
+}
+
+bool saveTable(const std::string& path, const ControllerTable& table, const MpcProblem& p,
+               std::string* error) {
+  std::vector<const TableElement*> elements;
+  for (const auto& e : table.elements()) elements.push_back(e.get());
+  return saveElements(path, elements, table.nextId(), p, error);
+}
+
+bool loadTable(const std::string& path, const MpcProblem& p,
+               std::vector<ControllerTable::ElementPtr>& out, std::uint32_t* next_id_out,
+               std::string* error) {
+  out.clear();
+  std::ifstream file(path, std::ios::binary);
+  if (!file) return setError(error, path + ": cannot open table file");
+  const std::string data((std::istreambuf_iterator<char>(file)), std::istreambuf_iterator<char>());
+  const std::size_t header = sizeof(kMagic) + 4 + 8 + 5 * 4;
+  if (data.size() < header + 8)
+    return setError(error, path + ": truncated (too short for a header)");
+  if (std::memcmp(data.data(), kMagic, sizeof(kMagic)) != 0)
+    return setError(error, path + ": not an npe_control table file (bad magic)");
+  std::uint64_t stored = 0;
+  std::memcpy(&stored, data.data() + data.size() - 8, 8);
+  if (stored != fnv1a(data.data(), data.size() - 8))
+    return setError(error, path + ": checksum mismatch (truncated or corrupt)");
+  Reader r(data, data.size() - 8);
+  char magic[8];
+  for (char& c : magic) r.get(c);
+  std::uint32_t version = 0, N = 0, nt = 0, m = 0, count = 0, next_id = 0;
+  std::uint64_t signature = 0;
+  r.get(version);
+  if (version != kTableFileVersion)
+    return setError(error, path + ": format version " + std::to_string(version) +
+                               ", this build reads " + std::to_string(kTableFileVersion));
+  r.get(signature);
+  r.get(N);
+  r.get(nt);
+  r.get(m);
+  r.get(count);
+  r.get(next_id);
+  if (signature != tableSignature(p))
+    return setError(error, path +
+                               ": built with another configuration or vehicle (signature "
+                               "mismatch); delete it or use the matching config");
+  const int n = p.numInputs();
+  const std::uint32_t m_expected = p.numStateRows() + 2 * n;
+  if (static_cast<int>(N) != p.horizon() || static_cast<int>(nt) != thetaSize(p.horizon()) ||
+      m != m_expected)
+    return setError(error, path + ": sizes do not match the configuration");
+  std::vector<ControllerTable::ElementPtr> elements;
+  for (std::uint32_t c = 0; c < count; ++c) {
+    const std::string where = path + ": element " + std::to_string(c) + ": ";
+    auto e = std::make_unique<TableElement>();
+    e->refs.resize(kNx * N);
+    e->U.resize(n);
+    e->k.resize(n);
+    e->diag_h.resize(n);
+    e->K.resize(n, nt);
+    std::uint32_t na = 0, ni = 0;
+    bool ok = r.get(e->id) && r.get(e->last_used_s) && r.getDoubles(e->x0.data(), kNx) &&
+              r.getDoubles(e->refs.data(), kNx * N) && r.getDoubles(e->U.data(), n) &&
+              r.getDoubles(e->k.data(), n) && r.getDoubles(e->diag_h.data(), n) &&
+              r.getDoubles(e->K.data(), static_cast<std::size_t>(n) * nt) && r.get(na);
+    if (!ok || na > m) return setError(error, where + "truncated or bad active-row count");
+    std::vector<char> seen(m, 0);
+    auto readRows = [&](std::vector<int>& rows, std::uint32_t cnt) {
+      rows.resize(cnt);
+      for (std::uint32_t i = 0; i < cnt; ++i) {
+        std::int32_t v = -1;
+        if (!r.get(v) || v < 0 || static_cast<std::uint32_t>(v) >= m || seen[v]) return false;
+        seen[v] = 1;
+        rows[i] = v;
+      }
+      return true;
+    };
+    if (!readRows(e->active, na)) return setError(error, where + "bad active row indices");
+    e->L.resize(na, nt);
+    e->l.resize(na);
+    ok = r.getDoubles(e->L.data(), e->L.size()) && r.getDoubles(e->l.data(), na) && r.get(ni);
+    if (!ok || na + ni != m) return setError(error, where + "truncated or bad inactive-row count");
+    if (!readRows(e->inactive, ni)) return setError(error, where + "bad inactive row indices");
+    e->S.resize(ni, nt);
+    e->s0.resize(ni);
+    ok = r.getDoubles(e->S.data(), e->S.size()) && r.getDoubles(e->s0.data(), ni);
+    if (!ok) return setError(error, where + "truncated");
+    if (!e->x0.allFinite() || !e->refs.allFinite() || !e->U.allFinite() || !e->k.allFinite() ||
+        !e->diag_h.allFinite() || !e->K.allFinite() || !e->L.allFinite() || !e->l.allFinite() ||
+        !e->S.allFinite() || !e->s0.allFinite() || !std::isfinite(e->last_used_s) ||
+        !(e->diag_h.minCoeff() > 0.0) || e->id == 0)
+      return setError(error, where + "non-finite or invalid values");
+    elements.push_back(std::move(e));
+  }
+  if (r.remaining() != 0) return setError(error, path + ": trailing bytes after the elements");
+  out = std::move(elements);
+  if (next_id_out) *next_id_out = next_id;
+  return true;
+}
+
+bool loadTableInto(const std::string& path, const MpcProblem& p, ControllerTable& table,
+                   std::string* error) {
+  std::vector<ControllerTable::ElementPtr> elements;
+  std::uint32_t next_id = 1;
+  if (!loadTable(path, p, elements, &next_id, error)) return false;
+  // Insert back to front so the file's LRU order is kept; keep importances.
+  for (auto it = elements.rbegin(); it != elements.rend(); ++it) {
+    const double last_used = (*it)->last_used_s;
+    if (table.size() >= table.maxSize()) break;
+    TableElement* raw = it->get();
+    table.insert(std::move(*it), last_used);
+    raw->last_used_s = last_used;
+  }
+  table.setNextId(std::max(next_id, table.nextId()));
+  return true;
+}
+
+}  // namespace npe

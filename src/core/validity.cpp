@@ -1,0 +1,179 @@
+#include "npe_control/core/validity.h"
+
+#include <cmath>
+
+namespace npe {
+
+const char* toString(CheckResult r) {
+  switch (r) {
+    case CheckResult::kValid:
+      return "valid";
+    case CheckResult::kNegativeMultiplier:
+      return "negative_multiplier";
+    case CheckResult::kNegativeSlack:
+      return "negative_slack";
+    case CheckResult::kStationarity:
+      return "stationarity";
+    case CheckResult::kComplementarity:
+      return "complementarity";
+    case CheckResult::kInfeasibleRollout:
+      return "infeasible_rollout";
+    case CheckResult::kNonFinite:
+      return "non_finite";
+    case CheckResult::kMismatch:
+      return "mismatch";
+  }
+  return "unknown";
+}
+
+ValidityChecker::ValidityChecker(const MpcProblem& p) : problem_(p), traj_(p.horizon()) {
+  const int n = p.numInputs(), m = p.numStateRows() + 2 * n;
+  theta_.setZero(thetaSize(p.horizon()));
+  lam_.setZero(m);
+  ubar_.setZero(n);
+  U_.setZero(n);
+  lam_rows_.setZero(m);
+  g_.setZero(p.numStateRows());
+}
+
+void ValidityChecker::theta(const TableElement& e, const Vector12& x0,
+                            const Eigen::Ref<const Eigen::VectorXd>& refs) {
+  computeTheta(x0, refs, e.x0, e.refs, theta_);
+}
+
+bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
+  const ValiditySettings& v = problem_.settings().validity;
+  report = KktReport();
+  if (e.thetaSize() != theta_.size() || e.horizon() != problem_.horizon()) {
+    report.result = CheckResult::kMismatch;
+    return false;
+  }
+  if (!theta_.allFinite()) {
+    report.result = CheckResult::kNonFinite;
+    return false;
+  }
+  // Multipliers first: few rows, and a negative one rejects most elements early.
+  const int na = static_cast<int>(e.active.size());
+  for (int i = 0; i < na; ++i) {
+    const double lam = e.L.row(i).dot(theta_) + e.l[i];
+    if (lam < -v.tol_dual) {
+      report.result = CheckResult::kNegativeMultiplier;
+      report.row = e.active[i];
+      report.value = lam;
+      return false;
+    }
+  }
+  const int ni = static_cast<int>(e.inactive.size());
+  for (int i = 0; i < ni; ++i) {
+    const double s = e.S.row(i).dot(theta_) + e.s0[i];
+    if (s < -v.tol_primal) {
+      report.result = CheckResult::kNegativeSlack;
+      report.row = e.inactive[i];
+      report.value = s;
+      return false;
+    }
+  }
+  return true;
+}
+
+bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
+                                    const Eigen::Ref<const Eigen::VectorXd>& refs,
+                                    KktReport& report) {
+  const ValiditySettings& v = problem_.settings().validity;
+  const int N = problem_.horizon(), n = problem_.numInputs(), ns = problem_.numStateRows();
+  const int per = problem_.rowsPerStep();
+  // U = U* + Ubar(theta), rolled out from the actual x0 with fresh A[k], B[k].
+  ubar_.noalias() = e.K * theta_;
+  ubar_ += e.k;
+  U_ = e.U + ubar_;
+  rolloutJacobians(problem_.model(), x0, U_, traj_);
+  problem_.stateConstraints(traj_.x, g_);
+  if (!traj_.x[N].allFinite()) {
+    report.result = CheckResult::kNonFinite;
+    return false;
+  }
+  // Multipliers of all rows: L theta + l on the active rows, 0 elsewhere.
+  lam_rows_.setZero();
+  const int na = static_cast<int>(e.active.size());
+  for (int i = 0; i < na; ++i) lam_rows_[e.active[i]] = e.L.row(i).dot(theta_) + e.l[i];
+
+  report.max_g = g_.maxCoeff();
+  for (int i = 0; i < n; ++i)
+    report.max_g = std::max({report.max_g, U_[i] - problem_.UMax()[i], problem_.UMin()[i] - U_[i]});
+  // Complementarity on every row.
+  double comp = 0.0;
+  int comp_row = -1;
+  for (int r = 0; r < ns; ++r) {
+    const double c = std::fabs(lam_rows_[r] * g_[r]);
+    if (c > comp) comp = c, comp_row = r;
+  }
+  for (int i = 0; i < n; ++i) {
+    const double cu = std::fabs(lam_rows_[ns + i] * (U_[i] - problem_.UMax()[i]));
+    const double cl = std::fabs(lam_rows_[ns + n + i] * (problem_.UMin()[i] - U_[i]));
+    if (cu > comp) comp = cu, comp_row = ns + i;
+    if (cl > comp) comp = cl, comp_row = ns + n + i;
+  }
+  report.complementarity = comp;
+
+  // One backward pass for the Lagrangian gradient (MATH.md):
+  //   p[N] = (Q+Pf) e[N] + Gx[N]' lam_x[N],  dL/du[k] = B[k]' p[k+1] + R (u[k]-u_h) + lam_u,
+  //   p[k] = A[k]' p[k+1] + Q e[k] + Gx[k]' lam_x[k].
+  Vector12 p = Vector12::Zero();
+  double worst = 0.0;
+  int worst_i = -1;
+  for (int k = N - 1; k >= 0; --k) {
+    // p currently holds p[k+2] propagated; add the terms of state k+1.
+    const Vector12 e_k = MpcProblem::stateError(traj_.x[k + 1], refs.segment<kNx>(kNx * k));
+    Vector12 pk = problem_.weight(k + 1) * e_k;
+    if (k + 1 < N) pk.noalias() += traj_.A[k + 1].transpose() * p;
+    for (int i = 0; i < per; ++i) {
+      const StateRow& row = problem_.stateRows()[i];
+      pk[row.index] += row.sign * lam_rows_[k * per + i];
+    }
+    p = pk;  // p[k+1]
+    Vector4 dl = traj_.B[k].transpose() * p;
+    dl += problem_.rDiag().cwiseProduct(U_.segment<kNu>(kNu * k) - problem_.uHover());
+    for (int i = 0; i < kNu; ++i) {
+      const int j = kNu * k + i;
+      dl[i] += lam_rows_[ns + j] - lam_rows_[ns + n + j];
+      const double scale = e.diag_h[j] * (problem_.UMax()[j] - problem_.UMin()[j]);
+      const double ratio = std::fabs(dl[i]) / scale;
+      if (ratio > worst) worst = ratio, worst_i = j;
+    }
+  }
+  report.stationarity = worst;
+  if (!(worst <= v.eps)) {
+    report.result = CheckResult::kStationarity;
+    report.row = worst_i;
+    report.value = worst;
+    return false;
+  }
+  if (!(comp <= v.delta)) {
+    report.result = CheckResult::kComplementarity;
+    report.row = comp_row;
+    report.value = comp;
+    return false;
+  }
+  if (!(report.max_g <= v.tol_g)) {
+    report.result = CheckResult::kInfeasibleRollout;
+    report.value = report.max_g;
+    return false;
+  }
+  report.result = CheckResult::kValid;
+  return true;
+}
+
+bool ValidityChecker::check(const TableElement& e, const Vector12& x0,
+                            const Eigen::Ref<const Eigen::VectorXd>& refs, KktReport& report) {
+  theta(e, x0, refs);
+  if (!linearTest(e, report)) return false;
+  return nonlinearTest(e, x0, refs, report);
+}
+
+Vector4 ValidityChecker::control(const TableElement& e) const {
+  Vector4 u = e.U.head<kNu>() + e.k.head<kNu>();
+  u.noalias() += e.K.topRows<kNu>() * theta_;
+  return u;
+}
+
+}  // namespace npe

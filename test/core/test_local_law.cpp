@@ -1,0 +1,334 @@
+// Affine law (paper eqs. 8-10), validity checks (eqs. 4, 5, 11), the LRU table and its file.
+// Ground truth: re-solving the local QP at theta with the QP solver, and the definitions.
+#include "npe_control/core/controller_table.h"
+#include "npe_control/core/local_law.h"
+#include "npe_control/core/nlp.h"
+#include "npe_control/core/table_file.h"
+#include "npe_control/core/validity.h"
+
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <fstream>
+#include <random>
+
+namespace npe {
+namespace {
+
+const std::string kConfig = std::string(NPE_SOURCE_DIR) + "/config/npe.yaml";
+
+struct Nominal {
+  const char* name;
+  Vector12 x0;
+  Eigen::Vector3d target;
+};
+
+Vector12 at(double x, double z, double vz = 0.0) {
+  Vector12 s = Vector12::Zero();
+  s[kPx] = x;
+  s[kPz] = z;
+  s[kVz] = vz;
+  return s;
+}
+
+class LawTest : public ::testing::Test {
+ protected:
+  LawTest()
+      : settings_(loadSettings(kConfig)),
+        problem_(settings_, settings_.model.horizon),
+        nlp_(problem_),
+        builder_(problem_),
+        checker_(problem_) {}
+
+  // NLP + element at a nominal point; fails the test if either fails.
+  std::unique_ptr<TableElement> makeElement(const Vector12& x0, const Eigen::Vector3d& target,
+                                            double yaw = 0.0) {
+    const Eigen::VectorXd refs = problem_.constantReference(target, yaw);
+    EXPECT_EQ(nlp_.solve(x0, refs, problem_.UHover()), NlpStatus::kSolved);
+    auto e = std::make_unique<TableElement>();
+    BuildInfo info;
+    EXPECT_TRUE(builder_.build(x0, refs, nlp_.solution(), *e, info)) << toString(info.status);
+    return e;
+  }
+
+  // The local QP of `e` re-solved at theta (full reference offsets), with our QP solver.
+  QpStatus resolveAt(const Vector12& x0, const Eigen::VectorXd& refs, QpSolver& qp) {
+    const LocalQp& q = builder_.localQp();
+    const Vector12 xbar = MpcProblem::stateError(x0, q.nominal.x[0]);
+    Eigen::VectorXd rbar = refs - nominal_refs_;
+    const Eigen::VectorXd h = q.h0 + q.Hx * xbar + q.Hr * rbar;
+    const Eigen::VectorXd g = q.gamma0 + q.Gx0 * xbar;
+    return qp.solve(q.H, h, q.Gamma, g);
+  }
+
+  NpeSettings settings_;
+  MpcProblem problem_;
+  NlpSolver nlp_;
+  ElementBuilder builder_;
+  ValidityChecker checker_;
+  Eigen::VectorXd nominal_refs_;
+};
+
+TEST_F(LawTest, AtItsNominalPointTheLawIsTheNlpInputAndValid) {
+  const std::vector<Nominal> points = {{"takeoff", at(0, 0), {0, 0, 1.5}},
+                                       {"landing", at(0, 1.5), {0, 0, 0}},
+                                       {"lateral", at(0, 1.5), {2, 0, 1.5}},
+                                       {"hover", at(0, 1.0), {0, 0, 1.0}}};
+  for (const Nominal& pt : points) {
+    SCOPED_TRACE(pt.name);
+    auto e = makeElement(pt.x0, pt.target);
+    const Eigen::VectorXd refs = problem_.constantReference(pt.target, 0.0);
+    KktReport report;
+    ASSERT_TRUE(checker_.check(*e, pt.x0, refs, report))
+        << toString(report.result) << " row " << report.row << " value " << report.value;
+    EXPECT_EQ(checker_.lastTheta().cwiseAbs().maxCoeff(), 0.0);
+    const Vector4 u = checker_.control(*e);
+    // Exactly the local QP's solution at theta = 0 (k), added to U*.
+    EXPECT_LT((u - (e->U.head<4>() + builder_.qpSolver().solution().head<4>())).norm(), 1e-12);
+    // The NLP's first input to within its convergence tolerance (accept_max_ubar).
+    EXPECT_LT((u - nlp_.solution().head<4>()).cwiseAbs().maxCoeff(), settings_.nlp.accept_max_ubar);
+    EXPECT_LT(report.stationarity, settings_.validity.eps);
+  }
+}
+
+TEST_F(LawTest, InsideTheLinearRegionTheLawEqualsTheResolvedQp) {
+  const Vector12 x0 = at(0, 0);
+  const Eigen::Vector3d target(0, 0, 1.5);
+  auto e = makeElement(x0, target);
+  nominal_refs_ = e->refs;
+  QpSolver qp(problem_.numInputs(), builder_.localQp().numRows());
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  int compared = 0;
+  for (int trial = 0; trial < 40; ++trial) {
+    Vector12 x = x0;
+    for (int i = 0; i < 12; ++i) x[i] += 1e-3 * n01(rng);
+    Eigen::VectorXd refs = e->refs;
+    for (int k = 0; k < problem_.horizon(); ++k) {
+      refs.segment<3>(12 * k) += 1e-3 * Eigen::Vector3d(n01(rng), n01(rng), n01(rng));
+      refs[12 * k + kYaw] += 1e-3 * n01(rng);
+    }
+    ASSERT_EQ(resolveAt(x, refs, qp), QpStatus::kOptimal);
+    std::vector<int> qa = qp.activeSet(), ea = e->active;
+    std::sort(qa.begin(), qa.end());
+    std::sort(ea.begin(), ea.end());
+    if (qa != ea) continue;  // the active set changed: outside this element's region
+    KktReport report;
+    checker_.theta(*e, x, refs);
+    EXPECT_TRUE(checker_.linearTest(*e, report)) << toString(report.result);
+    const Eigen::VectorXd ubar = e->K * checker_.lastTheta() + e->k;
+    EXPECT_LT((ubar - qp.solution()).cwiseAbs().maxCoeff(), 1e-8);
+    ++compared;
+  }
+  EXPECT_GE(compared, 30);
+}
+
+TEST_F(LawTest, AThetaThatActivatesANewRowFailsTheLinearTest) {
+  // Hover element at 1.5 m: nothing active. Pushing the reference down pulls vz towards
+  // its bound; the re-solved QP gains active rows exactly where the linear test fails.
+  const Vector12 x0 = at(0, 1.5);
+  auto e = makeElement(x0, {0, 0, 1.5});
+  nominal_refs_ = e->refs;
+  QpSolver qp(problem_.numInputs(), builder_.localQp().numRows());
+  bool saw_change = false;
+  for (double dz = 0.02; dz <= 3.0; dz += 0.02) {
+    const Eigen::VectorXd refs = problem_.constantReference({0, 0, 1.5 - dz}, 0.0);
+    ASSERT_EQ(resolveAt(x0, refs, qp), QpStatus::kOptimal);
+    KktReport report;
+    checker_.theta(*e, x0, refs);
+    const bool linear_ok = checker_.linearTest(*e, report);
+    const bool same_set = qp.activeSet().size() == e->active.size();
+    if (same_set) {
+      EXPECT_TRUE(linear_ok) << "dz " << dz;
+    } else {
+      EXPECT_FALSE(linear_ok) << "dz " << dz;
+      EXPECT_EQ(report.result, CheckResult::kNegativeSlack);
+      saw_change = true;
+      break;
+    }
+  }
+  EXPECT_TRUE(saw_change);
+}
+
+TEST_F(LawTest, NonlinearTestPassesNearAndFailsFar) {
+  const Vector12 x0 = at(0, 1.5);
+  const Eigen::Vector3d target(2, 0, 1.5);
+  auto e = makeElement(x0, target);
+  const Eigen::VectorXd refs = problem_.constantReference(target, 0.0);
+  KktReport report;
+  Vector12 near = x0;
+  near[kRoll] += 1e-3;
+  near[kVx] += 1e-3;
+  checker_.theta(*e, near, refs);
+  EXPECT_TRUE(checker_.nonlinearTest(*e, near, refs, report)) << toString(report.result);
+  const double near_residual = report.stationarity;
+  Vector12 far = x0;
+  far[kRoll] += 0.5;
+  far[kPitch] -= 0.4;
+  checker_.theta(*e, far, refs);
+  EXPECT_FALSE(checker_.nonlinearTest(*e, far, refs, report));
+  EXPECT_GT(report.stationarity, near_residual);
+
+  // eps tightens or loosens the region: with a tiny eps even `near` fails; with a huge eps
+  // the stationarity test passes far away (the others may still fail).
+  NpeSettings tight = settings_;
+  tight.validity.eps = 1e-7;
+  const MpcProblem tight_problem(tight, tight.model.horizon);
+  ValidityChecker tight_checker(tight_problem);
+  tight_checker.theta(*e, near, refs);
+  EXPECT_FALSE(tight_checker.nonlinearTest(*e, near, refs, report));
+  EXPECT_EQ(report.result, CheckResult::kStationarity);
+  NpeSettings loose = settings_;
+  loose.validity.eps = 1e6;
+  loose.validity.delta = 1e6;
+  loose.validity.tol_g = 1e6;
+  const MpcProblem loose_problem(loose, loose.model.horizon);
+  ValidityChecker loose_checker(loose_problem);
+  loose_checker.theta(*e, far, refs);
+  EXPECT_TRUE(loose_checker.nonlinearTest(*e, far, refs, report));
+  // delta: with a tiny delta the complementarity test rejects near the nominal point of an
+  // element with active rows whose rollout moved off the bound.
+  NpeSettings tight_delta = settings_;
+  tight_delta.validity.delta = 1e-14;
+  const MpcProblem td_problem(tight_delta, tight_delta.model.horizon);
+  ValidityChecker td_checker(td_problem);
+  ASSERT_FALSE(e->active.empty());
+  Vector12 moved = x0;
+  moved[kVx] += 0.01;
+  td_checker.theta(*e, moved, refs);
+  EXPECT_FALSE(td_checker.nonlinearTest(*e, moved, refs, report));
+  EXPECT_EQ(report.result, CheckResult::kComplementarity);
+}
+
+TEST_F(LawTest, TableQueriesInLruOrderAndEvicts) {
+  ControllerTable table(problem_, 2);
+  auto a = makeElement(at(0, 1.0), {0, 0, 1.0});  // hover at 1 m
+  auto b = makeElement(at(0, 0), {0, 0, 1.5});    // takeoff
+  auto c = makeElement(at(0, 1.5), {0, 0, 0});    // landing
+  EXPECT_EQ(table.insert(std::move(a), 1.0), nullptr);
+  EXPECT_EQ(table.insert(std::move(b), 2.0), nullptr);
+  ASSERT_EQ(table.size(), 2);
+  EXPECT_EQ(table.elements()[0]->id, 2u);  // most recent first
+  EXPECT_EQ(table.elements()[1]->id, 1u);
+
+  // Query at element 1's nominal point: the first valid element in LRU order wins.
+  const Eigen::VectorXd refs1 = problem_.constantReference({0, 0, 1.0}, 0.0);
+  int expected = -1;
+  for (int i = 0; i < table.size() && expected < 0; ++i) {
+    KktReport r;
+    if (checker_.check(*table.elements()[i], at(0, 1.0), refs1, r))
+      expected = static_cast<int>(table.elements()[i]->id);
+  }
+  ASSERT_GE(expected, 1);
+  QueryResult q = table.query(at(0, 1.0), refs1, 3.0);
+  ASSERT_TRUE(q.found);
+  EXPECT_EQ(static_cast<int>(q.id), expected);
+  EXPECT_EQ(table.elements()[0]->id, q.id);  // moved to the front
+  EXPECT_DOUBLE_EQ(table.elements()[0]->last_used_s, 3.0);
+
+  // A third element evicts the least recently used one.
+  const std::uint32_t lru = table.elements()[1]->id;
+  auto evicted = table.insert(std::move(c), 4.0);
+  ASSERT_NE(evicted, nullptr);
+  EXPECT_EQ(evicted->id, lru);
+  EXPECT_EQ(table.size(), 2);
+  EXPECT_EQ(table.evictions(), 1);
+  EXPECT_EQ(table.elements()[0]->id, 3u);
+
+  // A state no element covers: no element found, all checked.
+  Vector12 odd = at(5, 3, -0.9);
+  odd[kRoll] = 0.5;
+  q = table.query(odd, problem_.constantReference({-3, 2, 0.5}, 2.0), 5.0);
+  EXPECT_FALSE(q.found);
+  EXPECT_EQ(q.checked, 2);
+}
+
+class TableFileTest : public LawTest {
+ protected:
+  std::string path_ = ::testing::TempDir() + "npe_table_test.bin";
+  void TearDown() override { std::remove(path_.c_str()); }
+  std::string readAll() {
+    std::ifstream f(path_, std::ios::binary);
+    return std::string(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
+  }
+  void writeAll(const std::string& s) {
+    std::ofstream f(path_, std::ios::binary | std::ios::trunc);
+    f << s;
+  }
+  std::string refusal() {
+    ControllerTable t(problem_, 10);
+    std::string error;
+    EXPECT_FALSE(loadTableInto(path_, problem_, t, &error));
+    EXPECT_EQ(t.size(), 0);
+    EXPECT_EQ(error.find('\n'), std::string::npos);
+    return error;
+  }
+};
+
+TEST_F(TableFileTest, RoundTripGivesIdenticalCommands) {
+  ControllerTable table(problem_, 10);
+  table.insert(makeElement(at(0, 0), {0, 0, 1.5}), 1.0);
+  table.insert(makeElement(at(0, 1.5), {2, 0, 1.5}), 2.0);
+  table.insert(makeElement(at(0, 1.5), {0, 0, 0}), 3.0);
+  std::string error;
+  ASSERT_TRUE(saveTable(path_, table, problem_, &error)) << error;
+  ControllerTable loaded(problem_, 10);
+  ASSERT_TRUE(loadTableInto(path_, problem_, loaded, &error)) << error;
+  ASSERT_EQ(loaded.size(), table.size());
+  for (int i = 0; i < table.size(); ++i) {
+    EXPECT_EQ(loaded.elements()[i]->id, table.elements()[i]->id);
+    EXPECT_EQ(loaded.elements()[i]->last_used_s, table.elements()[i]->last_used_s);
+  }
+  EXPECT_EQ(loaded.nextId(), table.nextId());
+  std::mt19937_64 rng(3);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  for (int trial = 0; trial < 30; ++trial) {
+    Vector12 x = trial % 2 ? at(0, 1.5) : at(0, 0);
+    for (int i = 0; i < 12; ++i) x[i] += 0.01 * n01(rng);
+    const Eigen::VectorXd refs = problem_.constantReference({0, 0, trial % 2 ? 0.0 : 1.5}, 0.0);
+    const QueryResult a = table.query(x, refs, 10.0 + trial);
+    const QueryResult b = loaded.query(x, refs, 10.0 + trial);
+    ASSERT_EQ(a.found, b.found);
+    EXPECT_EQ(a.id, b.id);
+    EXPECT_EQ(a.u, b.u);  // bit for bit
+  }
+}
+
+TEST_F(TableFileTest, BadFilesAreRefusedWithAReason) {
+  ControllerTable table(problem_, 10);
+  table.insert(makeElement(at(0, 0), {0, 0, 1.5}), 1.0);
+  std::string error;
+  ASSERT_TRUE(saveTable(path_, table, problem_, &error)) << error;
+  const std::string good = readAll();
+
+  writeAll(good.substr(0, good.size() / 2));
+  EXPECT_NE(refusal().find("checksum"), std::string::npos);
+  writeAll(good.substr(0, 20));
+  EXPECT_NE(refusal().find("truncated"), std::string::npos);
+  std::string flipped = good;
+  flipped[good.size() / 3] ^= 0x10;
+  writeAll(flipped);
+  EXPECT_NE(refusal().find("checksum"), std::string::npos);
+  std::string magic = good;
+  magic[0] = 'X';
+  writeAll(magic);
+  EXPECT_NE(refusal().find("magic"), std::string::npos);
+  std::remove(path_.c_str());
+  EXPECT_NE(refusal().find("cannot open"), std::string::npos);
+
+  // Another configuration (different Q): signature mismatch.
+  writeAll(good);
+  NpeSettings other = settings_;
+  other.weights.q[0] = 20.0;
+  const MpcProblem other_problem(other, other.model.horizon);
+  ControllerTable t(other_problem, 10);
+  EXPECT_FALSE(loadTableInto(path_, other_problem, t, &error));
+  EXPECT_NE(error.find("signature"), std::string::npos) << error;
+  // The good file still loads.
+  ControllerTable ok(problem_, 10);
+  EXPECT_TRUE(loadTableInto(path_, problem_, ok, &error)) << error;
+  EXPECT_EQ(ok.size(), 1);
+}
+
+}  // namespace
+}  // namespace npe
