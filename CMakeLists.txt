@@ -70,6 +70,11 @@ set(NPE_SIM_SOURCES
   src/sim/scenario.cpp
 )
 add_library(npe_control_sim ${NPE_SIM_SOURCES})
+# Debian builds Simbody without NDEBUG, and SimTK::StateImpl's layout depends on it
+# (debug-only members): code that includes Simbody headers must not define NDEBUG, or
+# inline Simbody code reads the wrong offsets (a segfault in realizeTopology was seen).
+# Only quadrotor_plant.cpp includes Simbody (pimpl), so only it is compiled this way.
+set_source_files_properties(src/sim/quadrotor_plant.cpp PROPERTIES COMPILE_OPTIONS "-UNDEBUG")
 target_include_directories(npe_control_sim PUBLIC ${Simbody_INCLUDE_DIR})
 target_link_libraries(npe_control_sim PUBLIC npe_control_core ${Simbody_LIBRARIES})
 
