@@ -49,6 +49,10 @@ add_library(npe_control_core
   src/core/validity.cpp
   src/core/controller_table.cpp
   src/core/table_file.cpp
+  src/core/npe_scheduler.cpp
+  src/core/nmpc_controller.cpp
+  src/core/linear_mpc.cpp
+  src/core/pd_controller.cpp
   src/core/riccati.cpp
   src/core/qp_solver.cpp
   src/core/qp_file.cpp
@@ -83,11 +87,14 @@ target_link_libraries(npe_control_sim PUBLIC npe_control_core ${Simbody_LIBRARIE
 # ---------------------------------------------------------------------------
 add_executable(npe_qp_solve src/tools/npe_qp_solve.cpp)
 target_link_libraries(npe_qp_solve npe_control_core)
+add_executable(npe_eval src/tools/npe_eval.cpp)
+target_link_libraries(npe_eval npe_control_sim)
 
 find_package(benchmark QUIET)
 if(benchmark_FOUND)
   add_executable(npe_microbench src/tools/bench/bench_main.cpp src/tools/bench/bench_core.cpp
-    src/tools/bench/bench_qp.cpp)
+    src/tools/bench/bench_qp.cpp src/tools/bench/bench_controllers.cpp
+    src/tools/bench/bench_table.cpp)
   target_link_libraries(npe_microbench npe_control_core benchmark::benchmark)
   target_compile_definitions(npe_microbench PRIVATE
     NPE_QP_TESTSET_DIR="${CMAKE_CURRENT_SOURCE_DIR}/test/data/qp_testset")
@@ -95,7 +102,7 @@ else()
   message(WARNING "Google Benchmark (libbenchmark-dev) not found: npe_microbench is not built")
 endif()
 
-install(TARGETS npe_control_core npe_control_sim npe_qp_solve
+install(TARGETS npe_control_core npe_control_sim npe_qp_solve npe_eval
   ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
@@ -121,10 +128,21 @@ if(CATKIN_ENABLE_TESTING)
   npe_add_core_test(test_qp_solver test/core/test_qp_solver.cpp)
   npe_add_core_test(test_nlp test/core/test_nlp.cpp)
   npe_add_core_test(test_local_law test/core/test_local_law.cpp)
+  npe_add_core_test(test_scheduler test/core/test_scheduler.cpp)
+  npe_add_core_test(test_linear_mpc test/core/test_linear_mpc.cpp)
+  npe_add_core_test(test_pd_controller test/core/test_pd_controller.cpp)
 
   catkin_add_gtest(test_sim test/sim/test_sim.cpp)
   if(TARGET test_sim)
     target_link_libraries(test_sim npe_control_sim gtest_main)
     target_compile_definitions(test_sim PRIVATE ${NPE_TEST_DEFS})
   endif()
+  catkin_add_gtest(test_eval test/sim/test_eval.cpp)
+  if(TARGET test_eval)
+    add_dependencies(test_eval npe_eval)
+    target_link_libraries(test_eval gtest_main)
+    target_compile_definitions(test_eval PRIVATE ${NPE_TEST_DEFS}
+      NPE_EVAL_BIN="$<TARGET_FILE:npe_eval>")
+  endif()
 endif()
+

@@ -7,7 +7,7 @@
 # Programme: 3 + sum(2 * 6 / v) + 5 * 2 * 1.0 = 58.7 s; duration leaves 3.3 s of hover.
 name: line_laps
 duration: 62.0                      # simulated seconds
-start: { position: [-3.0, 0.0, 0.0], yaw: 0.0 }   # on the ground below a
+start: { position: [-3.0, 0.0, 1.5], yaw: 0.0 }   # hovering at a (npe_eval: z > 0 = hover)
 reference:
   type: line_laps
   a: [-3.0, 0.0, 1.5]               # m, start and end of each lap

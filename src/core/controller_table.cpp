@@ -47,6 +47,11 @@ ControllerTable::ElementPtr ControllerTable::insert(ElementPtr element, double n
   return evicted;
 }
 
+void ControllerTable::moveToBack(int position) {
+  if (position < 0 || position >= size()) return;
+  std::rotate(order_.begin() + position, order_.begin() + position + 1, order_.end());
+}
+
 std::vector<ControllerTable::ElementPtr> ControllerTable::clear() {
   std::vector<ElementPtr> out;
   out.swap(order_);

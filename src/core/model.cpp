@@ -173,4 +173,55 @@ void QuadrotorModel::stepJacobians(const Vector12& x0, const Vector4& u, Vector1
   x_next = x;
 }
 
+void QuadrotorModel::stepStages(const Vector12& x0, const Vector4& u, Vector12& x_next,
+                                Matrix12* fx, Matrix12x4* fu) const {
+  const double h = dt_ / substeps_;
+  Vector12 x = x0, k1, k2, k3, k4;
+  for (int s = 0; s < substeps_; ++s) {
+    Matrix12* fxs = fx + 4 * s;
+    Matrix12x4* fus = fu + 4 * s;
+    derivativeJacobians(x, u, k1, fxs[0], fus[0]);
+    derivativeJacobians(x + 0.5 * h * k1, u, k2, fxs[1], fus[1]);
+    derivativeJacobians(x + 0.5 * h * k2, u, k3, fxs[2], fus[2]);
+    derivativeJacobians(x + h * k3, u, k4, fxs[3], fus[3]);
+    x += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+  }
+  x_next = x;
+}
+
+void QuadrotorModel::stepAdjoint(const Matrix12* fx, const Matrix12x4* fu, const Vector12& a,
+                                 Vector12& x_bar, Vector4& u_bar) const {
+  // Reverse mode through x+ = x + h/6 (k1 + 2 k2 + 2 k3 + k4), k_i = f(z_i, u) with
+  // z1 = x, z2 = x + h/2 k1, z3 = x + h/2 k2, z4 = x + h k3; sub-steps in reverse order.
+  const double h = dt_ / substeps_;
+  Vector12 adj = a, g1, g2, g3, g4, z;
+  u_bar.setZero();
+  for (int s = substeps_ - 1; s >= 0; --s) {
+    const Matrix12* fxs = fx + 4 * s;
+    const Matrix12x4* fus = fu + 4 * s;
+    g4 = (h / 6.0) * adj;
+    g3 = (h / 3.0) * adj;
+    g2 = (h / 3.0) * adj;
+    g1 = (h / 6.0) * adj;
+    Vector12 xb = adj;
+    z.noalias() = fxs[3].transpose() * g4;
+    u_bar.noalias() += fus[3].transpose() * g4;
+    xb += z;
+    g3 += h * z;
+    z.noalias() = fxs[2].transpose() * g3;
+    u_bar.noalias() += fus[2].transpose() * g3;
+    xb += z;
+    g2 += (0.5 * h) * z;
+    z.noalias() = fxs[1].transpose() * g2;
+    u_bar.noalias() += fus[1].transpose() * g2;
+    xb += z;
+    g1 += (0.5 * h) * z;
+    z.noalias() = fxs[0].transpose() * g1;
+    u_bar.noalias() += fus[0].transpose() * g1;
+    xb += z;
+    adj = xb;
+  }
+  x_bar = adj;
+}
+
 }  // namespace npe

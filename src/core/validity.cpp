@@ -26,7 +26,11 @@ const char* toString(CheckResult r) {
   return "unknown";
 }
 
-ValidityChecker::ValidityChecker(const MpcProblem& p) : problem_(p), traj_(p.horizon()) {
+ValidityChecker::ValidityChecker(const MpcProblem& p)
+    : problem_(p),
+      xs_(p.horizon() + 1),
+      fx_(4 * p.model().substeps() * p.horizon()),
+      fu_(4 * p.model().substeps() * p.horizon()) {
   const int n = p.numInputs(), m = p.numStateRows() + 2 * n;
   theta_.setZero(thetaSize(p.horizon()));
   lam_.setZero(m);
@@ -86,9 +90,15 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
   ubar_.noalias() = e.K * theta_;
   ubar_ += e.k;
   U_ = e.U + ubar_;
-  rolloutJacobians(problem_.model(), x0, U_, traj_);
-  problem_.stateConstraints(traj_.x, g_);
-  if (!traj_.x[N].allFinite()) {
+  // Stage Jacobians only (adjoint products below): far cheaper than forming A[k], B[k].
+  const QuadrotorModel& model = problem_.model();
+  const int stages = 4 * model.substeps();
+  xs_[0] = x0;
+  for (int k = 0; k < N; ++k)
+    model.stepStages(xs_[k], U_.segment<kNu>(kNu * k), xs_[k + 1], &fx_[stages * k],
+                     &fu_[stages * k]);
+  problem_.stateConstraints(xs_, g_);
+  if (!xs_[N].allFinite()) {
     report.result = CheckResult::kNonFinite;
     return false;
   }
@@ -117,22 +127,24 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
 
   // One backward pass for the Lagrangian gradient (MATH.md):
   //   p[N] = (Q+Pf) e[N] + Gx[N]' lam_x[N],  dL/du[k] = B[k]' p[k+1] + R (u[k]-u_h) + lam_u,
-  //   p[k] = A[k]' p[k+1] + Q e[k] + Gx[k]' lam_x[k].
-  Vector12 p = Vector12::Zero();
+  //   p[k] = A[k]' p[k+1] + Q e[k] + Gx[k]' lam_x[k],
+  // with A[k]' p and B[k]' p as adjoint products through step k's RK4 stages.
+  Vector12 ap = Vector12::Zero();  // A[k+1]' p[k+2] from the previous iteration
+  Vector12 p;
+  Vector4 bp;
   double worst = 0.0;
   int worst_i = -1;
   for (int k = N - 1; k >= 0; --k) {
-    // p currently holds p[k+2] propagated; add the terms of state k+1.
-    const Vector12 e_k = MpcProblem::stateError(traj_.x[k + 1], refs.segment<kNx>(kNx * k));
-    Vector12 pk = problem_.weight(k + 1) * e_k;
-    if (k + 1 < N) pk.noalias() += traj_.A[k + 1].transpose() * p;
+    const Vector12 e_k = MpcProblem::stateError(xs_[k + 1], refs.segment<kNx>(kNx * k));
+    p.noalias() = problem_.weight(k + 1) * e_k;
+    p += ap;
     for (int i = 0; i < per; ++i) {
       const StateRow& row = problem_.stateRows()[i];
-      pk[row.index] += row.sign * lam_rows_[k * per + i];
+      p[row.index] += row.sign * lam_rows_[k * per + i];
     }
-    p = pk;  // p[k+1]
-    Vector4 dl = traj_.B[k].transpose() * p;
-    dl += problem_.rDiag().cwiseProduct(U_.segment<kNu>(kNu * k) - problem_.uHover());
+    // p is p[k+1]: A[k]' p (for p[k]) and B[k]' p (for dL/du[k]).
+    model.stepAdjoint(&fx_[stages * k], &fu_[stages * k], p, ap, bp);
+    Vector4 dl = bp + problem_.rDiag().cwiseProduct(U_.segment<kNu>(kNu * k) - problem_.uHover());
     for (int i = 0; i < kNu; ++i) {
       const int j = kNu * k + i;
       dl[i] += lam_rows_[ns + j] - lam_rows_[ns + n + j];

@@ -41,6 +41,10 @@ class ControllerTable {
   /// returned (nullptr otherwise). Real-time safe (no allocation).
   ElementPtr insert(ElementPtr element, double now_s);
 
+  /// Moves the element at `position` to the back of the LRU order (benchmarks and tests
+  /// that need a hit at the back). Real-time safe.
+  void moveToBack(int position);
+
   /// Removes every element (returns them for freeing off the real-time path).
   std::vector<ElementPtr> clear();
 

@@ -61,6 +61,16 @@ class QuadrotorModel {
   void stepJacobians(const Vector12& x, const Vector4& u, Vector12& x_next, Matrix12& A,
                      Matrix12x4& B) const;
 
+  /// Phi(x, u) keeping the continuous Jacobians of every RK4 stage (4 per sub-step:
+  /// `fx`, `fu` must point to 4 * substeps() matrices), for adjoint products with
+  /// stepAdjoint() at a fraction of the cost of forming A and B. No allocation.
+  void stepStages(const Vector12& x, const Vector4& u, Vector12& x_next, Matrix12* fx,
+                  Matrix12x4* fu) const;
+  /// Vector-Jacobian products of one step from its stages: x_bar = A' a, u_bar = B' a
+  /// (reverse-mode through the RK4 stages; equal to stepJacobians' A, B to rounding).
+  void stepAdjoint(const Matrix12* fx, const Matrix12x4* fu, const Vector12& a, Vector12& x_bar,
+                   Vector4& u_bar) const;
+
   /// Hover input u_h = [m g 0 0 0].
   Vector4 hoverInput() const;
 

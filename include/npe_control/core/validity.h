@@ -60,7 +60,9 @@ class ValidityChecker {
  private:
   const MpcProblem& problem_;
   Eigen::VectorXd theta_, lam_, ubar_, U_, lam_rows_;
-  Trajectory traj_;
+  std::vector<Vector12, Eigen::aligned_allocator<Vector12>> xs_;  // rollout x[0..N]
+  std::vector<Matrix12, Eigen::aligned_allocator<Matrix12>> fx_;  // RK4 stage Jacobians
+  std::vector<Matrix12x4, Eigen::aligned_allocator<Matrix12x4>> fu_;
   Eigen::VectorXd g_;
 };
 

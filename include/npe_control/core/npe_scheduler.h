@@ -1,0 +1,155 @@
+/// @file npe_scheduler.h
+/// NPE (Alg. 1 and 2): the 200 Hz step that queries the table and falls back to the
+/// intermediate controller, and the worker that solves NLP + local QP to grow the table.
+#pragma once
+
+#include "npe_control/core/controller_table.h"
+#include "npe_control/core/linear_mpc.h"
+#include "npe_control/core/local_law.h"
+#include "npe_control/core/mpc_problem.h"
+#include "npe_control/core/nlp.h"
+#include "npe_control/core/settings.h"
+#include "npe_control/core/timing.h"
+
+#include <atomic>
+#include <condition_variable>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+
+namespace npe {
+
+/// How the worker runs.
+enum class WorkerMode {
+  kThreaded,       ///< a long-lived worker thread (the node)
+  kDeterministic,  ///< the job runs inside step(); its element is delivered after a delay
+};
+
+/// Options of the scheduler that are not controller settings.
+struct SchedulerOptions {
+  WorkerMode mode = WorkerMode::kThreaded;
+  double control_dt_s = 0.005;  ///< period of step() [s] (200 Hz), > 0
+  /// Deterministic mode: deliver an element this many ticks after its job started; < 0
+  /// models the worker faithfully: ceil(job wall time / control_dt_s) ticks (>= 1).
+  int deliver_after_ticks = -1;
+  /// After a failed job (e.g. infeasible NLP), wait this long before the next one [s].
+  double retry_after_s = 0.05;
+  /// Test and fault-injection hook, called on the worker at the start of every job (may
+  /// sleep or throw). Empty in production.
+  std::function<void()> before_job;
+};
+
+/// What one step() did. Plain data; no allocation.
+struct StepResult {
+  Vector4 u = Vector4::Zero();      ///< command, within the input bounds
+  std::uint32_t controller_id = 0;  ///< 0 = intermediate controller, else the element's id
+  bool job_posted = false;          ///< a worker job was started in this tick
+  bool nlp_running = false;         ///< a job is in progress after this tick
+  bool element_added = false;       ///< an element arrived at the start of this tick
+  bool fallback = false;            ///< the intermediate QP failed and its safe fallback was used
+  int table_size = 0;
+  double query_ms = 0.0;
+  double intermediate_ms = 0.0;  ///< 0 if the table served the tick
+  double control_step_ms = 0.0;
+  KktReport report;  ///< last validity report of the query
+};
+
+/// Counters over the scheduler's life (read on the query thread, or after stop()).
+struct SchedulerCounters {
+  long ticks = 0, table_ticks = 0, intermediate_ticks = 0;
+  long jobs = 0, nlp_solves = 0, nlp_failures = 0, build_failures = 0;
+  long elements_added = 0, evictions = 0, worker_exceptions = 0;
+  char last_failure[160] = {0};  ///< why the last job made no element (one line)
+};
+
+/// Timings of the paper's Table I [ms] (recorded on the query thread).
+struct SchedulerTimings {
+  TimingStats query, intermediate, nlp, local_qp, add_element, control_step;
+};
+
+/// The NPE controller. Threads: step(), table(), loadTable(), saveTable(), clearTable()
+/// and the accessors belong to the query thread (one thread). The worker thread is owned
+/// by this object and never touches the table. step() never blocks on the worker, never
+/// allocates after construction and never throws.
+class NpeScheduler {
+ public:
+  NpeScheduler(const NpeSettings& settings, const SchedulerOptions& options);
+  ~NpeScheduler();  ///< stops and joins the worker
+  NpeScheduler(const NpeScheduler&) = delete;
+  NpeScheduler& operator=(const NpeScheduler&) = delete;
+
+  /// One control tick at time t_s (Alg. 1 lines 5-21): x0 state, refs (12 N) references
+  /// r1..rN at t + k dt. Real-time safe.
+  StepResult step(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs, double t_s);
+
+  /// Stops the worker (a job in progress finishes first). Idempotent.
+  void stop();
+
+  /// M_prior: load elements from a table file (false + one-line reason if refused; the
+  /// table is then left empty). Call before the first step().
+  bool loadTable(const std::string& path, std::string* error);
+  /// Atomic save of the current table. Not real-time safe (call between ticks).
+  bool saveTable(const std::string& path, std::string* error) const;
+  /// Removes every element. Not real-time safe (frees memory).
+  void clearTable();
+
+  const ControllerTable& table() const { return table_; }
+  const SchedulerCounters& counters() const { return counters_; }
+  const SchedulerTimings& timings() const { return timings_; }
+  const MpcProblem& problem() const { return problem_; }
+  bool jobRunning() const { return job_running_.load(std::memory_order_acquire); }
+
+ private:
+  struct Job {
+    Vector12 x0;
+    Eigen::VectorXd refs;
+    ControllerTable::ElementPtr to_free;  // an evicted element, freed by the worker
+  };
+  struct Result {
+    std::unique_ptr<TableElement> element;  // nullptr: the job failed
+    bool nlp_solved = false;
+    double nlp_ms = 0.0, local_qp_ms = 0.0, law_ms = 0.0;
+    char failure[160] = {0};
+  };
+
+  void workerLoop();
+  void runJob();  // worker side: NLP + element from job_, into result_
+  void takeResult(StepResult& out, double t_s);
+  void postJob(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs);
+
+  NpeSettings settings_;
+  SchedulerOptions options_;
+  MpcProblem problem_;
+  ControllerTable table_;
+  LinearMpc intermediate_;
+  // Worker-owned solvers.
+  NlpSolver nlp_;
+  ElementBuilder builder_;
+  Eigen::VectorXd u_init_;
+
+  // Hand-over: the query thread writes job_ then sets job_ready_; the worker writes
+  // result_ then sets result_ready_. Each flag has one writer per transition, so neither
+  // side ever waits for the other (single-slot mailboxes).
+  Job job_;
+  Result result_;
+  std::atomic<bool> job_ready_{false}, result_ready_{false}, job_running_{false};
+  std::atomic<bool> stop_{false};
+  std::mutex wake_mutex_;  // only the worker holds it (condition-variable wait)
+  std::condition_variable wake_;
+  std::thread worker_;
+
+  // Deterministic mode: delivery of the pending result.
+  long deliver_at_tick_ = -1;
+  double inline_job_ms_ = 0.0;  // deterministic mode: job time inside this step()
+  long tick_ = 0;
+  double retry_at_s_ = -1e300;
+  ControllerTable::ElementPtr graveyard_;  // evicted, handed to the worker with the next job
+
+  SchedulerCounters counters_;
+  SchedulerTimings timings_;
+};
+
+}  // namespace npe

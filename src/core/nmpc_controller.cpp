@@ -1,0 +1,27 @@
+#include "npe_control/core/nmpc_controller.h"
+
+namespace npe {
+
+NmpcController::NmpcController(const NpeSettings& settings)
+    : problem_(settings, settings.model.horizon), nlp_(problem_) {
+  warm_ = problem_.UHover();
+  refs_.setZero(kNx * problem_.horizon());
+}
+
+NlpStatus NmpcController::compute(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
+                                  Vector4& u) {
+  refs_ = refs.head(refs_.size());
+  const NlpStatus status = nlp_.solve(x0, refs_, warm_);
+  const Eigen::VectorXd& U = nlp_.solution();
+  if (U.allFinite()) {
+    u = U.head<kNu>();
+    warm_ = NlpSolver::shifted(U);
+  } else {
+    u = problem_.uHover();
+    warm_ = problem_.UHover();
+  }
+  u = u.cwiseMax(problem_.uMin()).cwiseMin(problem_.uMax());
+  return status;
+}
+
+}  // namespace npe

@@ -1,0 +1,206 @@
+#include "npe_control/core/npe_scheduler.h"
+
+#include "npe_control/core/table_file.h"
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <exception>
+
+namespace npe {
+namespace {
+
+void copyMessage(char* dst, std::size_t size, const char* src) {
+  std::snprintf(dst, size, "%s", src);
+}
+
+}  // namespace
+
+NpeScheduler::NpeScheduler(const NpeSettings& settings, const SchedulerOptions& options)
+    : settings_(settings),
+      options_(options),
+      problem_(settings_, settings_.model.horizon),
+      table_(problem_, settings_.table.max_size),
+      intermediate_(settings_, settings_.intermediate.horizon),
+      nlp_(problem_),
+      builder_(problem_) {
+  if (!(options_.control_dt_s > 0.0))
+    throw std::invalid_argument("NpeScheduler: control_dt_s must be > 0");
+  u_init_ = problem_.UHover();
+  job_.refs.setZero(kNx * problem_.horizon());
+  if (options_.mode == WorkerMode::kThreaded) worker_ = std::thread([this] { workerLoop(); });
+}
+
+NpeScheduler::~NpeScheduler() { stop(); }
+
+void NpeScheduler::stop() {
+  stop_.store(true, std::memory_order_release);
+  wake_.notify_all();
+  if (worker_.joinable()) worker_.join();
+}
+
+void NpeScheduler::workerLoop() {
+  while (!stop_.load(std::memory_order_acquire)) {
+    {
+      std::unique_lock<std::mutex> lock(wake_mutex_);
+      // The query thread notifies without the mutex (it must never wait for it), so a
+      // wake-up can be missed; the timed wait bounds that to 2 ms.
+      wake_.wait_for(lock, std::chrono::milliseconds(2), [this] {
+        return job_ready_.load(std::memory_order_acquire) || stop_.load(std::memory_order_acquire);
+      });
+    }
+    if (stop_.load(std::memory_order_acquire)) break;
+    if (!job_ready_.load(std::memory_order_acquire)) continue;
+    job_ready_.store(false, std::memory_order_relaxed);
+    runJob();
+    result_ready_.store(true, std::memory_order_release);
+  }
+}
+
+void NpeScheduler::runJob() {
+  // Worker side (or inside step() in deterministic mode). Everything may allocate here.
+  job_.to_free.reset();
+  result_.element.reset();
+  result_.nlp_solved = false;
+  result_.nlp_ms = result_.local_qp_ms = result_.law_ms = 0.0;
+  result_.failure[0] = '\0';
+  try {
+    if (options_.before_job) options_.before_job();
+    const NlpStatus st = nlp_.solve(job_.x0, job_.refs, u_init_);
+    result_.nlp_ms = nlp_.info().solve_time_ms;
+    if (st != NlpStatus::kSolved) {
+      std::snprintf(result_.failure, sizeof(result_.failure), "nlp %s (max violation %.3g, %s)",
+                    toString(st), nlp_.info().max_violation, nlp_.info().nlopt_message.c_str());
+      return;
+    }
+    result_.nlp_solved = true;
+    auto element = std::make_unique<TableElement>();
+    BuildInfo info;
+    const bool ok = builder_.build(job_.x0, job_.refs, nlp_.solution(), *element, info);
+    result_.local_qp_ms = info.local_qp_ms;
+    result_.law_ms = info.law_ms;
+    if (!ok) {
+      std::snprintf(result_.failure, sizeof(result_.failure),
+                    "element %s (local QP %s, |Ubar(0)| %.3g)", toString(info.status),
+                    toString(info.qp_status), info.ubar0_inf);
+      return;
+    }
+    result_.element = std::move(element);
+  } catch (const std::exception& e) {
+    std::snprintf(result_.failure, sizeof(result_.failure), "worker exception: %s", e.what());
+    result_.element.reset();
+  } catch (...) {
+    copyMessage(result_.failure, sizeof(result_.failure), "worker exception (unknown)");
+    result_.element.reset();
+  }
+}
+
+void NpeScheduler::postJob(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs) {
+  job_.x0 = x0;
+  job_.refs = refs.head(job_.refs.size());  // same size: no allocation
+  job_.to_free = std::move(graveyard_);
+  ++counters_.jobs;
+  job_running_.store(true, std::memory_order_release);
+  if (options_.mode == WorkerMode::kThreaded) {
+    job_ready_.store(true, std::memory_order_release);
+    wake_.notify_one();
+  } else {
+    const auto start = std::chrono::steady_clock::now();
+    runJob();
+    inline_job_ms_ = elapsedMs(start);
+    const double wall_s = inline_job_ms_ * 1e-3;
+    const long delay =
+        options_.deliver_after_ticks >= 0
+            ? options_.deliver_after_ticks
+            : std::max(1L, static_cast<long>(std::ceil(wall_s / options_.control_dt_s)));
+    deliver_at_tick_ = tick_ + delay;
+  }
+}
+
+void NpeScheduler::takeResult(StepResult& out, double t_s) {
+  if (options_.mode == WorkerMode::kThreaded) {
+    if (!result_ready_.load(std::memory_order_acquire)) return;
+    result_ready_.store(false, std::memory_order_relaxed);
+  } else {
+    if (deliver_at_tick_ < 0 || tick_ < deliver_at_tick_) return;
+    deliver_at_tick_ = -1;
+  }
+  const auto start = std::chrono::steady_clock::now();
+  ++counters_.nlp_solves;  // every job is one NLP solve, successful or not
+  timings_.nlp.record(result_.nlp_ms);
+  if (result_.element) {
+    timings_.local_qp.record(result_.local_qp_ms);
+    ControllerTable::ElementPtr evicted = table_.insert(std::move(result_.element), t_s);
+    if (evicted) {
+      ++counters_.evictions;
+      graveyard_ = std::move(evicted);  // freed by the worker with the next job
+    }
+    ++counters_.elements_added;
+    out.element_added = true;
+    // Table I's "add element": computing the law (worker) plus inserting it (here).
+    timings_.add_element.record(result_.law_ms + elapsedMs(start));
+  } else {
+    if (result_.nlp_solved)
+      ++counters_.build_failures;
+    else
+      ++counters_.nlp_failures;
+    copyMessage(counters_.last_failure, sizeof(counters_.last_failure), result_.failure);
+    retry_at_s_ = t_s + options_.retry_after_s;
+  }
+  job_running_.store(false, std::memory_order_release);
+}
+
+StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
+                              double t_s) {
+  const auto start = std::chrono::steady_clock::now();
+  StepResult out;
+  takeResult(out, t_s);
+  ++counters_.ticks;
+
+  const auto q_start = std::chrono::steady_clock::now();
+  const QueryResult q = table_.query(x0, refs, t_s);
+  out.query_ms = elapsedMs(q_start);
+  timings_.query.record(out.query_ms);
+  out.report = q.last_report;
+  if (q.found && q.u.allFinite()) {
+    out.u = q.u;
+    out.controller_id = q.id;
+    ++counters_.table_ticks;
+  } else {
+    out.controller_id = 0;
+    ++counters_.intermediate_ticks;
+    const auto i_start = std::chrono::steady_clock::now();
+    out.fallback = !intermediate_.compute(x0, refs, out.u);
+    out.intermediate_ms = elapsedMs(i_start);
+    timings_.intermediate.record(out.intermediate_ms);
+    // Alg. 1 lines 17-19: start the worker if it is idle (and not backing off).
+    if (!job_running_.load(std::memory_order_acquire) && t_s >= retry_at_s_ && x0.allFinite() &&
+        refs.allFinite()) {
+      postJob(x0, refs);
+      out.job_posted = true;
+    }
+  }
+  // The law may leave the bounds slightly (outside its linear region's tolerance): saturate.
+  out.u = out.u.cwiseMax(problem_.uMin()).cwiseMin(problem_.uMax());
+  if (!out.u.allFinite()) out.u = problem_.uHover();
+  ++tick_;
+  out.nlp_running = job_running_.load(std::memory_order_acquire);
+  out.table_size = table_.size();
+  // Deterministic mode runs the job inline; it is the worker's time, not this tick's.
+  out.control_step_ms = elapsedMs(start) - inline_job_ms_;
+  inline_job_ms_ = 0.0;
+  timings_.control_step.record(out.control_step_ms);
+  return out;
+}
+
+bool NpeScheduler::loadTable(const std::string& path, std::string* error) {
+  return loadTableInto(path, problem_, table_, error);
+}
+
+bool NpeScheduler::saveTable(const std::string& path, std::string* error) const {
+  return ::npe::saveTable(path, table_, problem_, error);
+}
+
+void NpeScheduler::clearTable() { table_.clear(); }
+
+}  // namespace npe

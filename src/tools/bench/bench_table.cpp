@@ -1,0 +1,169 @@
+// Table benchmarks (issue 3): element checks, queries against table size, adding an element.
+// Elements are real: NLP solutions and their laws around takeoff, landing and lateral moves.
+#include "npe_control/core/controller_table.h"
+#include "npe_control/core/local_law.h"
+#include "npe_control/core/nlp.h"
+#include "npe_control/core/settings.h"
+#include "npe_control/core/validity.h"
+
+#include <benchmark/benchmark.h>
+
+#include <memory>
+#include <random>
+#include <vector>
+
+namespace npe {
+namespace {
+
+struct Fixture {
+  NpeSettings settings = loadSettings(defaultConfigPath());
+  MpcProblem problem{settings, settings.model.horizon};
+  // (x0, refs) nominal points and their elements, in build order.
+  std::vector<Vector12, Eigen::aligned_allocator<Vector12>> x0s;
+  std::vector<Eigen::VectorXd> refs;
+  std::vector<std::unique_ptr<TableElement>> elements;
+
+  Fixture() {
+    NlpSolver nlp(problem);
+    ElementBuilder builder(problem);
+    std::mt19937_64 rng(42);
+    std::uniform_real_distribution<double> u(0.0, 1.0);
+    while (elements.size() < 160) {  // 100 for the tables, spares for BM_QueryHitBack
+      Vector12 x = Vector12::Zero();
+      x[kPx] = 4.0 * u(rng) - 2.0;
+      x[kPy] = 4.0 * u(rng) - 2.0;
+      x[kPz] = 1.5 * u(rng);
+      x[kVx] = 2.0 * u(rng) - 1.0;
+      x[kVz] = 1.6 * u(rng) - 0.8;
+      x[kPitch] = 0.3 * u(rng) - 0.15;
+      const Eigen::Vector3d target(x[kPx] + 2.0 * u(rng) - 1.0, x[kPy], u(rng) < 0.5 ? 0.0 : 1.5);
+      const Eigen::VectorXd r = problem.constantReference(target, 0.0);
+      if (nlp.solve(x, r, problem.UHover()) != NlpStatus::kSolved) continue;
+      auto e = std::make_unique<TableElement>();
+      BuildInfo info;
+      if (!builder.build(x, r, nlp.solution(), *e, info)) continue;
+      e->id = static_cast<std::uint32_t>(elements.size() + 1);
+      x0s.push_back(x);
+      refs.push_back(r);
+      elements.push_back(std::move(e));
+    }
+  }
+
+  // A table of the first n elements; element `hit` is inserted last (front) or first (back).
+  std::unique_ptr<ControllerTable> table(int n) const {
+    auto t = std::make_unique<ControllerTable>(problem, 100);
+    for (int i = n - 1; i >= 0; --i) t->insert(std::make_unique<TableElement>(*elements[i]), 0.0);
+    return t;  // front = element 0
+  }
+};
+
+const Fixture& fixture() {
+  static const Fixture f;
+  return f;
+}
+
+void BM_ElementCheckLinear(benchmark::State& state) {
+  const Fixture& f = fixture();
+  ValidityChecker checker(f.problem);
+  const TableElement& e = *f.elements[0];
+  Vector12 x = f.x0s[0];
+  x[kVz] += 1e-4;  // near the nominal point: the full linear test runs (no early exit)
+  KktReport report;
+  for (auto _ : state) {
+    checker.theta(e, x, f.refs[0]);
+    benchmark::DoNotOptimize(checker.linearTest(e, report));
+  }
+  if (report.result != CheckResult::kValid) state.SkipWithError("linear test did not pass");
+}
+BENCHMARK(BM_ElementCheckLinear);
+
+void BM_ElementCheckNonlinear(benchmark::State& state) {
+  const Fixture& f = fixture();
+  ValidityChecker checker(f.problem);
+  const TableElement& e = *f.elements[0];
+  Vector12 x = f.x0s[0];
+  x[kVz] += 1e-4;
+  KktReport report;
+  checker.theta(e, x, f.refs[0]);
+  for (auto _ : state) benchmark::DoNotOptimize(checker.nonlinearTest(e, x, f.refs[0], report));
+  if (report.result != CheckResult::kValid) state.SkipWithError("nonlinear test did not pass");
+}
+BENCHMARK(BM_ElementCheckNonlinear);
+
+// Query where the front element is valid.
+void BM_QueryHitFront(benchmark::State& state) {
+  const Fixture& f = fixture();
+  auto table = f.table(static_cast<int>(state.range(0)));
+  QueryResult q;
+  for (auto _ : state) q = table->query(f.x0s[0], f.refs[0], 1.0);
+  if (!q.found || q.position != 0) state.SkipWithError("no hit at the front");
+}
+BENCHMARK(BM_QueryHitFront)->Arg(1)->Arg(10)->Arg(36)->Arg(100);
+
+// Query where only the back element is valid: the target is an element at whose nominal
+// point none of the n - 1 others is valid (found in set-up), put at the back.
+void BM_QueryHitBack(benchmark::State& state) {
+  const Fixture& f = fixture();
+  const int n = static_cast<int>(state.range(0));
+  ValidityChecker checker(f.problem);
+  int target = -1;
+  std::vector<int> others;
+  for (int t = 0; t < static_cast<int>(f.elements.size()) && target < 0; ++t) {
+    others.clear();
+    KktReport r;
+    for (int i = 0;
+         i < static_cast<int>(f.elements.size()) && static_cast<int>(others.size()) < n - 1; ++i)
+      if (i != t && !checker.check(*f.elements[i], f.x0s[t], f.refs[t], r)) others.push_back(i);
+    if (static_cast<int>(others.size()) == n - 1) target = t;
+  }
+  if (target < 0) {
+    state.SkipWithError("no element with n - 1 others invalid at its nominal point");
+    return;
+  }
+  ControllerTable table(f.problem, 100);
+  table.insert(std::make_unique<TableElement>(*f.elements[target]), 0.0);
+  for (int i : others) table.insert(std::make_unique<TableElement>(*f.elements[i]), 0.0);
+  QueryResult q;
+  for (auto _ : state) {
+    q = table.query(f.x0s[target], f.refs[target], 1.0);
+    state.PauseTiming();
+    table.moveToBack(0);
+    state.ResumeTiming();
+  }
+  if (!q.found || q.position != n - 1) state.SkipWithError("the hit was not at the back");
+  state.counters["nonlinear_checked"] = q.nonlinear_checked;
+}
+BENCHMARK(BM_QueryHitBack)->Arg(1)->Arg(10)->Arg(36)->Arg(100);
+
+// Query that no element covers: every element is checked.
+void BM_QueryMiss(benchmark::State& state) {
+  const Fixture& f = fixture();
+  auto table = f.table(static_cast<int>(state.range(0)));
+  Vector12 x = Vector12::Zero();
+  x[kPz] = 1.0;
+  x[kVx] = 2.5;
+  x[kRoll] = 0.4;
+  const Eigen::VectorXd r = f.problem.constantReference({3.0, -2.0, 1.0}, 1.0);
+  QueryResult q;
+  for (auto _ : state) q = table->query(x, r, 1.0);
+  if (q.found) state.SkipWithError("unexpected hit");
+  state.counters["nonlinear_checked"] = q.nonlinear_checked;
+}
+BENCHMARK(BM_QueryMiss)->Arg(1)->Arg(10)->Arg(36)->Arg(100);
+
+// Alg. 2 line 3: local QP + affine law from an NLP solution.
+void BM_AddElement(benchmark::State& state) {
+  const Fixture& f = fixture();
+  NlpSolver nlp(f.problem);
+  nlp.solve(f.x0s[0], f.refs[0], f.problem.UHover());
+  ElementBuilder builder(f.problem);
+  TableElement e;
+  BuildInfo info;
+  for (auto _ : state)
+    benchmark::DoNotOptimize(builder.build(f.x0s[0], f.refs[0], nlp.solution(), e, info));
+  state.counters["active_rows"] = info.active_rows;
+}
+BENCHMARK(BM_AddElement)->Unit(benchmark::kMicrosecond);
+
+}  // namespace
+}  // namespace npe

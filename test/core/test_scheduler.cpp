@@ -1,0 +1,202 @@
+// NPE scheduler (Alg. 1 + 2): closed loop on the nonlinear model, table reuse from a file,
+// the worker thread's hand-over (never blocking the 200 Hz side), faults, allocations.
+#include "npe_control/core/npe_scheduler.h"
+
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <cstdio>
+#include <stdexcept>
+#include <thread>
+
+// After the system headers: it redeclares malloc and friends.
+#include "../common/alloc_counter.h"
+
+namespace npe {
+namespace {
+
+const std::string kConfig = std::string(NPE_SOURCE_DIR) + "/config/npe.yaml";
+constexpr double kDt = 0.005;  // 200 Hz
+
+struct FlightStats {
+  double rms_z = 0.0, max_vz = 0.0, z_at_top = 0.0, z_at_bottom = 0.0;
+  long intermediate_ticks = 0;
+};
+
+// Takeoff/land cycles 0 -> 1.5 -> 0 m (6 s each) on the nonlinear model at 200 Hz, with
+// the ground as a floor.
+FlightStats fly(NpeScheduler& sched, int cycles) {
+  const QuadrotorModel plant(sched.problem().settings().vehicle, 9.81, kDt, 1);
+  Vector12 x = Vector12::Zero();
+  FlightStats f;
+  const long ticks = static_cast<long>(cycles * 12.0 / kDt);
+  double err2 = 0.0;
+  for (long i = 0; i < ticks; ++i) {
+    const double t = i * kDt;
+    const double z_ref = std::fmod(t, 12.0) < 6.0 ? 1.5 : 0.0;
+    const Eigen::VectorXd refs = sched.problem().constantReference({0, 0, z_ref}, 0.0);
+    const StepResult r = sched.step(x, refs, t);
+    if (r.controller_id == 0) ++f.intermediate_ticks;
+    x = plant.step(x, r.u);
+    if (x[kPz] < 0.0) {
+      x[kPz] = 0.0;
+      x[kVz] = std::max(0.0, x[kVz]);
+    }
+    err2 += (x[kPz] - z_ref) * (x[kPz] - z_ref);
+    f.max_vz = std::max(f.max_vz, std::fabs(x[kVz]));
+    if (std::fabs(std::fmod(t, 12.0) - 5.9) < 1e-9) f.z_at_top = x[kPz];
+    if (std::fabs(std::fmod(t, 12.0) - 11.9) < 1e-9) f.z_at_bottom = x[kPz];
+  }
+  f.rms_z = std::sqrt(err2 / ticks);
+  return f;
+}
+
+TEST(Scheduler, TakeoffLandLearnsATableAndReusesItFromAFile) {
+  const NpeSettings s = loadSettings(kConfig);
+  SchedulerOptions opt;
+  opt.mode = WorkerMode::kDeterministic;
+  opt.control_dt_s = kDt;
+  opt.deliver_after_ticks = 1;
+  const std::string path = ::testing::TempDir() + "npe_sched_table.bin";
+  long first_cycle_elements = 0;
+  {
+    NpeScheduler sched(s, opt);
+    const FlightStats one = fly(sched, 1);
+    first_cycle_elements = sched.counters().elements_added;
+    const FlightStats more = fly(sched, 2);  // same table, two more cycles (restarts at t=0)
+    const SchedulerCounters& c = sched.counters();
+    std::printf("NLP solves %ld, elements %ld (first cycle %ld), intermediate %ld of %ld ticks\n",
+                c.nlp_solves, c.elements_added, first_cycle_elements, c.intermediate_ticks,
+                c.ticks);
+    EXPECT_GT(first_cycle_elements, 5);
+    EXPECT_LE(c.nlp_solves, 80);  // against 7200 for NMPC at every tick
+    EXPECT_EQ(c.nlp_failures, 0) << c.last_failure;
+    EXPECT_LT(static_cast<double>(c.intermediate_ticks) / c.ticks, 0.05);
+    // Later cycles need (almost) nothing new.
+    EXPECT_LE(c.elements_added - first_cycle_elements, 5);
+    // Flight quality: reaches and holds 1.5 m, lands, respects |vz| <= 1 (model = plant).
+    for (const FlightStats& f : {one, more}) {
+      EXPECT_NEAR(f.z_at_top, 1.5, 0.02);
+      EXPECT_NEAR(f.z_at_bottom, 0.0, 0.02);
+      EXPECT_LE(f.max_vz, 1.0 + 1e-3);
+    }
+    std::string error;
+    ASSERT_TRUE(sched.saveTable(path, &error)) << error;
+  }
+  // Fig. 5 of the paper: started from the saved table, the intermediate controller is not
+  // needed.
+  NpeScheduler again(s, opt);
+  std::string error;
+  ASSERT_TRUE(again.loadTable(path, &error)) << error;
+  EXPECT_GT(again.table().size(), 0);
+  const FlightStats f = fly(again, 1);
+  EXPECT_EQ(f.intermediate_ticks, 0);
+  EXPECT_EQ(again.counters().nlp_solves, 0);
+  EXPECT_NEAR(f.z_at_top, 1.5, 0.02);
+  std::remove(path.c_str());
+}
+
+TEST(Scheduler, SlowWorkerNeverBlocksTheControlStep) {
+  const NpeSettings s = loadSettings(kConfig);
+  SchedulerOptions opt;
+  opt.mode = WorkerMode::kThreaded;
+  opt.control_dt_s = kDt;
+  std::atomic<int> jobs_started{0};
+  opt.before_job = [&] {
+    ++jobs_started;
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  };
+  NpeScheduler sched(s, opt);
+  Vector12 x = Vector12::Zero();
+  x[kPz] = 1.0;
+  const Eigen::VectorXd refs = sched.problem().constantReference({0, 0, 1.0}, 0.0);
+  double worst_ms = 0.0;
+  long ticks_until_element = -1;
+  StepResult r;
+  auto next = std::chrono::steady_clock::now();
+  for (long i = 0; i < 200 && ticks_until_element < 0; ++i) {  // up to 1 s
+    next += std::chrono::microseconds(5000);
+    const auto t0 = std::chrono::steady_clock::now();
+    r = sched.step(x, refs, i * kDt);
+    worst_ms = std::max(
+        worst_ms,
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    if (r.element_added) ticks_until_element = i;
+    // While the job runs, no second job starts.
+    if (i > 0 && ticks_until_element < 0) {
+      EXPECT_LE(jobs_started.load(), 1);
+    }
+    std::this_thread::sleep_until(next);
+  }
+  // A blocking step would take >= 300 ms (the worker's sleep); measured worst case here is
+  // well under a millisecond, the bound leaves room for a loaded machine.
+  EXPECT_LT(worst_ms, 100.0);
+  ASSERT_GE(ticks_until_element, 55);  // 300 ms / 5 ms = 60 ticks, minus slack
+  EXPECT_EQ(sched.counters().jobs, 1);
+  // The element made at this very state is used in the tick it arrived in.
+  EXPECT_EQ(r.controller_id, sched.table().elements()[0]->id);
+  EXPECT_NE(r.controller_id, 0u);
+  std::printf("worst step %.3f ms while the worker slept 300 ms\n", worst_ms);
+}
+
+TEST(Scheduler, WorkerExceptionIsReportedAndTheNextJobRuns) {
+  const NpeSettings s = loadSettings(kConfig);
+  SchedulerOptions opt;
+  opt.mode = WorkerMode::kThreaded;
+  opt.control_dt_s = kDt;
+  opt.retry_after_s = 0.0;
+  std::atomic<int> calls{0};
+  opt.before_job = [&] {
+    if (calls++ == 0) throw std::runtime_error("injected fault");
+  };
+  NpeScheduler sched(s, opt);
+  Vector12 x = Vector12::Zero();
+  x[kPz] = 1.0;
+  const Eigen::VectorXd refs = sched.problem().constantReference({0, 0, 1.0}, 0.0);
+  bool saw_failure = false;
+  for (int i = 0; i < 400 && sched.table().size() == 0; ++i) {
+    const StepResult r = sched.step(x, refs, i * kDt);
+    EXPECT_TRUE(r.u.allFinite());
+    if (sched.counters().nlp_failures > 0 && !saw_failure) {
+      saw_failure = true;
+      EXPECT_NE(std::string(sched.counters().last_failure).find("injected fault"),
+                std::string::npos);
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  EXPECT_TRUE(saw_failure);
+  EXPECT_EQ(sched.table().size(), 1);
+  EXPECT_GE(calls.load(), 2);
+}
+
+TEST(Scheduler, ControlStepDoesNotAllocate) {
+  const NpeSettings s = loadSettings(kConfig);
+  SchedulerOptions opt;
+  opt.mode = WorkerMode::kThreaded;
+  opt.control_dt_s = kDt;
+  NpeScheduler sched(s, opt);
+  const QuadrotorModel plant(s.vehicle, 9.81, kDt, 1);
+  Vector12 x = Vector12::Zero();
+  Eigen::VectorXd refs = sched.problem().constantReference({0, 0, 1.5}, 0.0);
+  countThisThread();  // the worker's allocations (NLP, element) do not count
+  g_allocations = 0;
+  g_count_allocations = true;
+  long table_ticks = 0, intermediate_ticks = 0, added = 0;
+  for (int i = 0; i < 1200; ++i) {  // 6 s: intermediate ticks, hand-overs, table ticks
+    const StepResult r = sched.step(x, refs, i * kDt);
+    (r.controller_id == 0 ? intermediate_ticks : table_ticks)++;
+    added += r.element_added;
+    x = plant.step(x, r.u);
+    x[kPz] = std::max(0.0, x[kPz]);
+    if (i % 20 == 0) std::this_thread::sleep_for(std::chrono::milliseconds(3));
+  }
+  g_count_allocations = false;
+  EXPECT_GT(table_ticks, 0);
+  EXPECT_GT(intermediate_ticks, 0);
+  EXPECT_GT(added, 0);
+  EXPECT_EQ(g_allocations.load(), 0)
+      << (NPE_COUNT_MALLOC ? "operator new + malloc counted" : "operator new counted");
+}
+
+}  // namespace
+}  // namespace npe

@@ -1,0 +1,136 @@
+// npe_eval end to end: the tool as users and scripts call it (CONTRACTS.md), on the
+// shipped scenarios and the Simbody plant.
+#include <gtest/gtest.h>
+
+#include <sys/wait.h>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <regex>
+#include <sstream>
+#include <string>
+#include <vector>
+
+namespace {
+
+const std::string kSource = NPE_SOURCE_DIR;
+const std::string kEval = NPE_EVAL_BIN;
+
+struct ToolRun {
+  int exit_code = -1;
+  std::string out;  // stdout and stderr
+};
+
+ToolRun run(const std::string& args) {
+  ToolRun r;
+  const std::string cmd = kEval + " " + args + " 2>&1";
+  FILE* p = popen(cmd.c_str(), "r");
+  if (!p) return r;
+  char buf[4096];
+  while (std::fgets(buf, sizeof(buf), p)) r.out += buf;
+  const int status = pclose(p);
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+// The number after "key": in a JSON text (first occurrence); NaN if absent or null.
+double jsonNumber(const std::string& json, const std::string& key) {
+  const std::regex re("\"" + key + "\": (-?[0-9.eE+-]+)");
+  std::smatch m;
+  if (!std::regex_search(json, m, re)) return std::nan("");
+  return std::stod(m[1]);
+}
+
+std::string readFile(const std::string& path) {
+  std::ifstream f(path);
+  return std::string(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
+}
+
+std::string scenario(const std::string& name) {
+  return kSource + "/config/scenarios/" + name + ".yaml";
+}
+
+TEST(Eval, NpeLearnsOnTakeoffLandAndReusesTheTable) {
+  const std::string tmp = ::testing::TempDir();
+  const std::string table = tmp + "eval_table.bin", csv = tmp + "eval.csv", json = tmp + "e.json";
+  ToolRun r =
+      run("--scenario " + scenario("takeoff_land") + " --controller npe --quiet --table-out " +
+          table + " --csv " + csv + " --json " + json + " --latency-ticks 1");
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const std::string j = readFile(json);
+  EXPECT_NE(j.find("\"diverged\": false"), std::string::npos) << j;
+  EXPECT_EQ(jsonNumber(j, "ticks"), 20800);
+  const double nlp = jsonNumber(j, "nlp_solves");
+  EXPECT_GT(nlp, 5);
+  EXPECT_LE(nlp, 80);
+  EXPECT_EQ(jsonNumber(j, "size_final"), jsonNumber(j, "elements_added"));
+  EXPECT_LT(jsonNumber(j, "rms_position_m"), 0.5);
+  EXPECT_LT(jsonNumber(j, "velocity"), 0.1);  // motor lag: small violations only
+
+  // Intermediate ticks per repetition (13 s each) fall: the table takes over.
+  std::ifstream in(csv);
+  std::string line;
+  std::getline(in, line);  // header
+  std::vector<int> per_rep(8, 0);
+  while (std::getline(in, line)) {
+    std::vector<std::string> cols;
+    std::stringstream ss(line);
+    std::string c;
+    while (std::getline(ss, c, ',')) cols.push_back(c);
+    ASSERT_EQ(cols.size(), 28u);
+    const int rep = std::min(7, static_cast<int>(std::stod(cols[0]) / 13.0));
+    if (std::stoi(cols[24]) == 0) ++per_rep[rep];
+  }
+  EXPECT_GT(per_rep[0], 0);
+  int later = 0;
+  for (int i = 2; i < 8; ++i) later += per_rep[i];
+  EXPECT_LE(later, per_rep[0] / 2) << "intermediate ticks of repetitions 3-8";
+
+  // Started from the saved table: no intermediate tick, no NLP (the paper's Fig. 5).
+  r = run("--scenario " + scenario("takeoff_land") + " --controller npe --quiet --table-in " +
+          table + " --json " + json);
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const std::string j2 = readFile(json);
+  EXPECT_EQ(jsonNumber(j2, "intermediate_ticks"), 0);
+  EXPECT_EQ(jsonNumber(j2, "nlp_solves"), 0);
+  std::remove(table.c_str());
+  std::remove(csv.c_str());
+  std::remove(json.c_str());
+}
+
+TEST(Eval, BaselinesFlyTakeoffLandWithoutDiverging) {
+  for (const std::string controller : {"lmpc", "pd", "nmpc"}) {
+    SCOPED_TRACE(controller);
+    // The ideal NMPC solves an NLP every tick: two repetitions keep the test short.
+    const std::string duration = controller == "nmpc" ? " --duration 26" : "";
+    const ToolRun r = run("--scenario " + scenario("takeoff_land") + " --controller " + controller +
+                          " --quiet" + duration);
+    ASSERT_EQ(r.exit_code, 0) << r.out;
+    EXPECT_NE(r.out.find("\"diverged\": false"), std::string::npos) << r.out;
+    EXPECT_LT(jsonNumber(r.out, "rms_position_m"), 0.6) << r.out;
+    EXPECT_NE(r.out.find("\"intermediate_fraction\": null"), std::string::npos);
+  }
+}
+
+TEST(Eval, BadInputExitsNonZeroNamingTheProblem) {
+  const std::string bad = ::testing::TempDir() + "bad_scenario.yaml";
+  {
+    std::ofstream f(bad);
+    f << readFile(scenario("takeoff_land")) << "\nwindy: true\n";
+  }
+  ToolRun r = run("--scenario " + bad + " --controller npe");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.out.find("windy"), std::string::npos) << r.out;
+  r = run("--scenario " + scenario("takeoff_land") + " --controller mpc");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.out.find("--controller"), std::string::npos) << r.out;
+  r = run("--scenario /nonexistent.yaml --controller pd");
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.out.find("/nonexistent.yaml"), std::string::npos) << r.out;
+  r = run("--scenario " + scenario("takeoff_land") + " --controller npe --table-in " + bad);
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.out.find("magic"), std::string::npos) << r.out;
+  std::remove(bad.c_str());
+}
+
+}  // namespace
