@@ -149,13 +149,26 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs,
   e.s0.resize(ni);
   // s_r(theta) = gamma_r(theta) - Gamma_r (K theta + k). State rows by one product; input
   // rows are +-identity rows, so their slacks are -+ (K theta + k) plus gamma_r.
-  const int ns = problem_.numStateRows();
-  const Eigen::MatrixXd gk = q.Gamma.topRows(ns) * u_all;  // ns x (nt+1)
+  // Gamma_r = sign * BB row (12 k + index): the state rows come in +- pairs on the same
+  // state entry, and block row k of BB is zero beyond 4 (k + 1) columns, so BB u_all is
+  // formed once per (step, state entry) over the nonzero columns only.
+  const int ns = problem_.numStateRows(), per = problem_.rowsPerStep();
+  Eigen::MatrixXd bbu(kNx * N, nt + 1);
+  std::vector<char> needed(kNx, 0);
+  for (const StateRow& row : problem_.stateRows()) needed[row.index] = 1;
+  for (int k = 0; k < N; ++k) {
+    const int c = kNu * (k + 1);
+    for (int idx = 0; idx < kNx; ++idx)
+      if (needed[idx])
+        bbu.row(kNx * k + idx).noalias() = q.BB.row(kNx * k + idx).head(c) * u_all.topRows(c);
+  }
   for (int i = 0; i < ni; ++i) {
     const int r = e.inactive[i];
     if (r < ns) {
-      e.S.row(i) = g_theta.row(r).head(nt) - gk.row(r).head(nt);
-      e.s0[i] = g_theta(r, nt) - gk(r, nt);
+      const StateRow& row = problem_.stateRows()[r % per];
+      const auto gk = bbu.row(kNx * (r / per) + row.index);
+      e.S.row(i) = g_theta.row(r).head(nt) - row.sign * gk.head(nt);
+      e.s0[i] = g_theta(r, nt) - row.sign * gk(nt);
     } else {
       const double sign = r < ns + n ? 1.0 : -1.0;
       const int j = (r - ns) % n;

@@ -24,21 +24,29 @@ void buildLocalQp(const MpcProblem& p, const Vector12& x0, const Eigen::VectorXd
   rolloutJacobians(p.model(), x0, U, qp.nominal);
   condense(qp.nominal, qp.AA, qp.BB);
 
-  // QQ BB and QQ E*, block by block (QQ is block diagonal).
-  Eigen::MatrixXd qbb(kNx * N, n);
+  // QQ BB and QQ E*, block by block (QQ is block diagonal). Block row k of BB is zero
+  // beyond its first 4 (k + 1) columns (causality), so every product below is restricted
+  // to those columns: H = sum_k BB_k' W_k BB_k costs about a third of the dense product.
+  Eigen::MatrixXd qbb = Eigen::MatrixXd::Zero(kNx * N, n);
   Eigen::VectorXd qe(kNx * N);
+  qp.H.setZero();
+  qp.h0.setZero();
+  qp.Hx.setZero();
   for (int k = 0; k < N; ++k) {
+    const int c = kNu * (k + 1);
     const Matrix12& w = p.weight(k + 1);
-    qbb.middleRows<kNx>(kNx * k).noalias() = w * qp.BB.middleRows<kNx>(kNx * k);
+    const auto bb_k = qp.BB.block(kNx * k, 0, kNx, c);
+    auto qbb_k = qbb.block(kNx * k, 0, kNx, c);
+    qbb_k.noalias() = w * bb_k;
     qe.segment<kNx>(kNx * k).noalias() =
         w * MpcProblem::stateError(qp.nominal.x[k + 1], refs.segment<kNx>(kNx * k));
+    qp.H.topLeftCorner(c, c).noalias() += bb_k.transpose() * qbb_k;
+    qp.h0.head(c).noalias() += bb_k.transpose() * qe.segment<kNx>(kNx * k);
+    qp.Hx.topRows(c).noalias() += qbb_k.transpose() * qp.AA.middleRows<kNx>(kNx * k);
   }
-  qp.H.noalias() = qp.BB.transpose() * qbb;
   qp.H.diagonal() += p.rDiag().replicate(N, 1);
   qp.H = 0.5 * (qp.H + qp.H.transpose()).eval();
-  qp.h0.noalias() = qp.BB.transpose() * qe;
   qp.h0.array() += (p.rDiag().replicate(N, 1).array() * (U - p.UHover()).array());
-  qp.Hx.noalias() = qbb.transpose() * qp.AA;
   qp.Hr = -qbb.transpose();
 
   // State rows: sign * (x*[k+1] + AA_k xbar0 + BB_k Ubar)[index] <= bound.
