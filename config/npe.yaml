@@ -42,7 +42,8 @@ qp:                        # our active-set solver (local QP, intermediate MPC)
 validity:                  # when a table element may be used (MATH.md "Validity")
   tol_dual: 1.0e-6         # linear test: active multipliers >= -tol_dual
   tol_primal: 1.0e-6       # linear test: inactive slacks >= -tol_primal
-  eps: 0.05                # nonlinear test: |dL/du_i| <= eps * H_ii * (u_max_i - u_min_i)
+  eps: 0.1                 # nonlinear test: |dL/du_i| <= eps * H_ii * (u_max_i - u_min_i); (0, 1]
+                           # 0.05 -> 0.1 cut line_laps rms 0.112 -> 0.086 m (fewer intermediate ticks)
   delta: 1.0e-2            # nonlinear test: |lam_j g_j| <= delta [cost units]
   tol_g: 1.0e-3            # nonlinear test: rollout max g <= tol_g [constraint units]
 

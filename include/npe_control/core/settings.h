@@ -62,7 +62,7 @@ struct QpSolverSettings {
 struct ValiditySettings {
   double tol_dual = 1e-6;    ///< lam_a(theta) >= -tol_dual, >= 0
   double tol_primal = 1e-6;  ///< inactive slack >= -tol_primal, >= 0
-  double eps = 0.05;         ///< scaled Lagrangian gradient bound (paper eq. 11), > 0
+  double eps = 0.1;          ///< scaled Lagrangian gradient bound (paper eq. 11), > 0
   double delta = 1e-2;       ///< |lam_j g_j| <= delta [cost units], > 0
   double tol_g = 1e-3;       ///< nonlinear rollout feasibility max g <= tol_g, >= 0
 };
