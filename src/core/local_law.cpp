@@ -44,6 +44,12 @@ ElementBuilder::ElementBuilder(const MpcProblem& problem)
   qp_data_.resize(problem);
 }
 
+void ElementBuilder::setQpMaxIterations(int iterations) {
+  QpSettings qs = qp_.settings();
+  qs.max_iterations = iterations;
+  qp_.setSettings(qs);
+}
+
 bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs,
                            const Eigen::VectorXd& U, TableElement& e, BuildInfo& info) {
   info = BuildInfo();
@@ -51,6 +57,12 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs,
   const int N = problem_.horizon(), n = problem_.numInputs();
   const int nt = thetaSize(N);
   buildLocalQp(problem_, x0, refs, U, qp_data_);
+  if (inject_infeasible_) {
+    // Ubar_0 <= -1 and -Ubar_0 <= -1: no Ubar satisfies both.
+    const int ns = problem_.numStateRows();
+    qp_data_.gamma0[ns] = -1.0;
+    qp_data_.gamma0[ns + n] = -1.0;
+  }
   const LocalQp& q = qp_data_;
   info.qp_status = qp_.solve(q.H, q.h0, q.Gamma, q.gamma0);
   info.qp_iterations = qp_.info().iterations;

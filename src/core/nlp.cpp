@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstring>
 #include <exception>
 
@@ -85,8 +86,15 @@ void NlpSolver::evaluate(const double* s) {
   cache_valid_ = true;
 }
 
+void NlpSolver::setTimeLimit(double seconds) { opt_->set_maxtime(seconds); }
+
 double NlpSolver::objective(const double* s, double* grad) {
   ++evaluations_;
+  if (fault_ == Fault::kForcedStop) opt_->force_stop();
+  if (fault_ == Fault::kNaNObjective) {
+    if (grad) std::fill(grad, grad + problem_.numInputs(), std::nan(""));
+    return std::nan("");
+  }
   evaluate(s);
   if (grad) {
     const int n = problem_.numInputs();

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdio>
 #include <exception>
+#include <stdexcept>
 
 namespace npe {
 namespace {
@@ -15,6 +16,26 @@ void copyMessage(char* dst, std::size_t size, const char* src) {
 }
 
 }  // namespace
+
+const char* toString(WorkerFault f) {
+  switch (f) {
+    case WorkerFault::kNone:
+      return "none";
+    case WorkerFault::kNlpFailure:
+      return "nlp_failure";
+    case WorkerFault::kNlpTimeout:
+      return "nlp_timeout";
+    case WorkerFault::kNlpNaN:
+      return "nlp_nan";
+    case WorkerFault::kQpInfeasible:
+      return "qp_infeasible";
+    case WorkerFault::kQpMaxIterations:
+      return "qp_max_iterations";
+    case WorkerFault::kException:
+      return "exception";
+  }
+  return "unknown";
+}
 
 NpeScheduler::NpeScheduler(const NpeSettings& settings, const SchedulerOptions& options)
     : settings_(settings),
@@ -64,8 +85,18 @@ void NpeScheduler::runJob() {
   result_.nlp_solved = false;
   result_.nlp_ms = result_.local_qp_ms = result_.law_ms = 0.0;
   result_.failure[0] = '\0';
+  const WorkerFault fault = options_.fault_for_job ? options_.fault_for_job() : WorkerFault::kNone;
+  // Drills arm the solvers' real failure paths; they are disarmed after the job.
+  nlp_.setFault(fault == WorkerFault::kNlpFailure ? NlpSolver::Fault::kForcedStop
+                : fault == WorkerFault::kNlpNaN   ? NlpSolver::Fault::kNaNObjective
+                                                  : NlpSolver::Fault::kNone);
+  nlp_.setTimeLimit(fault == WorkerFault::kNlpTimeout ? 1e-6 : settings_.nlp.time_limit_s);
+  builder_.setInjectInfeasible(fault == WorkerFault::kQpInfeasible);
+  builder_.setQpMaxIterations(fault == WorkerFault::kQpMaxIterations ? 1
+                                                                     : settings_.qp.max_iterations);
   try {
     if (options_.before_job) options_.before_job();
+    if (fault == WorkerFault::kException) throw std::runtime_error("injected worker exception");
     const NlpStatus st = nlp_.solve(job_.x0, job_.refs, u_init_);
     result_.nlp_ms = nlp_.info().solve_time_ms;
     if (st != NlpStatus::kSolved) {

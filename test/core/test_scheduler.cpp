@@ -169,6 +169,51 @@ TEST(Scheduler, WorkerExceptionIsReportedAndTheNextJobRuns) {
   EXPECT_GE(calls.load(), 2);
 }
 
+TEST(Scheduler, EveryInjectedFaultIsReportedAndTheWorkerRecovers) {
+  const NpeSettings s = loadSettings(kConfig);
+  const struct {
+    WorkerFault fault;
+    const char* reason;  // expected in the failure message
+    bool nlp_ok;         // the NLP itself succeeded (the element failed)
+  } drills[] = {
+      {WorkerFault::kNlpFailure, "nlp failed", false},
+      {WorkerFault::kNlpTimeout, "", false},  // time limit: NLP or element rejected
+      {WorkerFault::kNlpNaN, "nlp failed", false},
+      {WorkerFault::kQpInfeasible, "local QP infeasible", true},
+      {WorkerFault::kQpMaxIterations, "local QP max_iterations", true},
+      {WorkerFault::kException, "injected worker exception", false},
+  };
+  for (const auto& d : drills) {
+    SCOPED_TRACE(toString(d.fault));
+    SchedulerOptions opt;
+    opt.mode = WorkerMode::kDeterministic;
+    opt.control_dt_s = kDt;
+    opt.deliver_after_ticks = 1;
+    opt.retry_after_s = 0.0;
+    int jobs = 0;
+    opt.fault_for_job = [&] { return jobs++ == 0 ? d.fault : WorkerFault::kNone; };
+    NpeScheduler sched(s, opt);
+    // On the ground, reference 1.5 m: hover inputs are far from the optimum, and the local
+    // QP has several active rows (full thrust, then |vz| <= 1).
+    const Vector12 x = Vector12::Zero();
+    const Eigen::VectorXd refs = sched.problem().constantReference({0, 0, 1.5}, 0.0);
+    for (int i = 0; i < 10; ++i) {
+      const StepResult r = sched.step(x, refs, i * kDt);
+      ASSERT_TRUE(r.u.allFinite());
+      EXPECT_TRUE((r.u.array() >= sched.problem().uMin().array() - 1e-12).all());
+      EXPECT_TRUE((r.u.array() <= sched.problem().uMax().array() + 1e-12).all());
+    }
+    const SchedulerCounters& c = sched.counters();
+    EXPECT_EQ(c.nlp_failures + c.build_failures, 1) << c.last_failure;
+    if (d.nlp_ok) EXPECT_EQ(c.build_failures, 1);
+    EXPECT_NE(std::string(c.last_failure), "");
+    EXPECT_NE(std::string(c.last_failure).find(d.reason), std::string::npos) << c.last_failure;
+    std::printf("%-18s -> %s\n", toString(d.fault), c.last_failure);
+    EXPECT_EQ(sched.table().size(), 1) << "the next job must succeed";
+    EXPECT_GE(jobs, 2);
+  }
+}
+
 TEST(Scheduler, ControlStepDoesNotAllocate) {
   const NpeSettings s = loadSettings(kConfig);
   SchedulerOptions opt;

@@ -84,6 +84,11 @@ class ElementBuilder {
   bool build(const Vector12& x0, const Eigen::VectorXd& refs, const Eigen::VectorXd& U,
              TableElement& element, BuildInfo& info);
 
+  /// Fault drills (tests only): an infeasible local QP (two contradicting input rows), or
+  /// the QP's iteration limit (restored by setQpMaxIterations(settings value)).
+  void setInjectInfeasible(bool on) { inject_infeasible_ = on; }
+  void setQpMaxIterations(int iterations);
+
   const LocalQp& localQp() const { return qp_data_; }
   const QpSolver& qpSolver() const { return qp_; }
 
@@ -91,6 +96,7 @@ class ElementBuilder {
   const MpcProblem& problem_;
   LocalQp qp_data_;
   QpSolver qp_;
+  bool inject_infeasible_ = false;
 };
 
 }  // namespace npe

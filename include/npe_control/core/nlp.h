@@ -57,6 +57,12 @@ class NlpSolver {
   const NlpInfo& info() const { return info_; }
   const MpcProblem& problem() const { return problem_; }
 
+  /// Fault drills (tests only): make the objective return NaN, or make NLopt stop with
+  /// forced_stop at the first evaluation; and change the wall-time limit [s] (> 0).
+  enum class Fault { kNone, kNaNObjective, kForcedStop };
+  void setFault(Fault fault) { fault_ = fault; }
+  void setTimeLimit(double seconds);
+
   /// Warm start for the next tick: U shifted one step earlier, last input repeated.
   static Eigen::VectorXd shifted(const Eigen::VectorXd& U);
 
@@ -78,6 +84,7 @@ class NlpSolver {
   double cost_ = 0.0;
   int evaluations_ = 0;
   NlpInfo info_;
+  Fault fault_ = Fault::kNone;
 };
 
 }  // namespace npe

@@ -28,6 +28,19 @@ enum class WorkerMode {
   kDeterministic,  ///< the job runs inside step(); its element is delivered after a delay
 };
 
+/// Faults the worker can be made to suffer (tests and fault drills). Each one drives the
+/// real failure path of the solvers, not a stand-in.
+enum class WorkerFault {
+  kNone,
+  kNlpFailure,       ///< NLopt stops with forced_stop
+  kNlpTimeout,       ///< the NLP's wall-time limit is 1 us
+  kNlpNaN,           ///< the NLP's objective returns NaN
+  kQpInfeasible,     ///< the local QP has contradicting rows
+  kQpMaxIterations,  ///< the local QP may take 1 iteration
+  kException,        ///< the job throws
+};
+const char* toString(WorkerFault fault);
+
 /// Options of the scheduler that are not controller settings.
 struct SchedulerOptions {
   WorkerMode mode = WorkerMode::kThreaded;
@@ -40,6 +53,8 @@ struct SchedulerOptions {
   /// Test and fault-injection hook, called on the worker at the start of every job (may
   /// sleep or throw). Empty in production.
   std::function<void()> before_job;
+  /// Fault drill hook, asked on the worker at the start of every job. Empty: no faults.
+  std::function<WorkerFault()> fault_for_job;
 };
 
 /// What one step() did. Plain data; no allocation.
