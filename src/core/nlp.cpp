@@ -183,6 +183,7 @@ NlpStatus NlpSolver::solve(const Vector12& x0, const Eigen::VectorXd& refs,
       info_.status = NlpStatus::kSolved;
     } else if (threw || !std::isfinite(cost_)) {
       info_.status = NlpStatus::kFailed;
+      if (info_.nlopt_message.empty()) info_.nlopt_message = "non-finite cost";
     } else if (info_.nlopt_code == nlopt::MAXTIME_REACHED ||
                info_.nlopt_code == nlopt::MAXEVAL_REACHED) {
       info_.status = NlpStatus::kTimeLimit;
