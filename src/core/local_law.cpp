@@ -4,6 +4,7 @@
 
 #include <Eigen/Dense>
 
+#include <algorithm>
 #include <chrono>
 
 namespace npe {
@@ -156,15 +157,15 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs,
   for (int r : active) is_active[r] = 1;
   for (int r = 0; r < q.numRows(); ++r)
     if (!is_active[r]) e.inactive.push_back(r);
-  const int ni = static_cast<int>(e.inactive.size());
-  e.S.resize(ni, nt);
-  e.s0.resize(ni);
-  // s_r(theta) = gamma_r(theta) - Gamma_r (K theta + k). State rows by one product; input
-  // rows are +-identity rows, so their slacks are -+ (K theta + k) plus gamma_r.
-  // Gamma_r = sign * BB row (12 k + index): the state rows come in +- pairs on the same
-  // state entry, and block row k of BB is zero beyond 4 (k + 1) columns, so BB u_all is
-  // formed once per (step, state entry) over the nonzero columns only.
   const int ns = problem_.numStateRows(), per = problem_.rowsPerStep();
+  const int ni_state = static_cast<int>(std::lower_bound(e.inactive.begin(), e.inactive.end(), ns) -
+                                        e.inactive.begin());
+  e.S.resize(ni_state, nt);
+  e.s0.resize(ni_state);
+  // s_r(theta) = gamma_r(theta) - Gamma_r (K theta + k), Gamma_r = sign * BB row
+  // (12 k + index): the state rows come in +- pairs on the same state entry, and block row
+  // k of BB is zero beyond 4 (k + 1) columns, so BB u_all is formed once per (step, state
+  // entry) over the nonzero columns only.
   Eigen::MatrixXd bbu(kNx * N, nt + 1);
   std::vector<char> needed(kNx, 0);
   for (const StateRow& row : problem_.stateRows()) needed[row.index] = 1;
@@ -174,19 +175,12 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs,
       if (needed[idx])
         bbu.row(kNx * k + idx).noalias() = q.BB.row(kNx * k + idx).head(c) * u_all.topRows(c);
   }
-  for (int i = 0; i < ni; ++i) {
+  for (int i = 0; i < ni_state; ++i) {
     const int r = e.inactive[i];
-    if (r < ns) {
-      const StateRow& row = problem_.stateRows()[r % per];
-      const auto gk = bbu.row(kNx * (r / per) + row.index);
-      e.S.row(i) = g_theta.row(r).head(nt) - row.sign * gk.head(nt);
-      e.s0[i] = g_theta(r, nt) - row.sign * gk(nt);
-    } else {
-      const double sign = r < ns + n ? 1.0 : -1.0;
-      const int j = (r - ns) % n;
-      e.S.row(i) = -sign * u_all.row(j).head(nt);
-      e.s0[i] = g_theta(r, nt) - sign * u_all(j, nt);
-    }
+    const StateRow& row = problem_.stateRows()[r % per];
+    const auto gk = bbu.row(kNx * (r / per) + row.index);
+    e.S.row(i) = g_theta.row(r).head(nt) - row.sign * gk.head(nt);
+    e.s0[i] = g_theta(r, nt) - row.sign * gk(nt);
   }
   e.diag_h = q.H.diagonal();
   info.law_ms = elapsedMs(start);

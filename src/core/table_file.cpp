@@ -3,6 +3,7 @@
 #include <fcntl.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstring>
@@ -31,6 +32,7 @@ class Writer {
     buf_.append(reinterpret_cast<const char*>(&v), sizeof(T));
   }
   void putDoubles(const double* d, std::size_t n) {
+    if (n == 0) return;  // empty L or S: data() may be null (see Reader::getDoubles)
     buf_.append(reinterpret_cast<const char*>(d), n * sizeof(double));
   }
   void putInts(const std::vector<int>& v) {
@@ -54,6 +56,9 @@ class Reader {
   }
   bool getDoubles(double* d, std::size_t n) {
     if (n > (end_ - pos_) / sizeof(double)) return false;
+    // Fix (issue 6, UBSan in fuzz_table_file): an element with no active (or no inactive)
+    // rows has an empty L (S) whose data() is null, and memcpy(nullptr, ..., 0) is UB.
+    if (n == 0) return true;
     std::memcpy(d, data_.data() + pos_, n * sizeof(double));
     pos_ += n * sizeof(double);
     return true;
@@ -246,9 +251,15 @@ bool loadTable(const std::string& path, const MpcProblem& p,
     ok = r.getDoubles(e->L.data(), e->L.size()) && r.getDoubles(e->l.data(), na) && r.get(ni);
     if (!ok || na + ni != m) return setError(error, where + "truncated or bad inactive-row count");
     if (!readRows(e->inactive, ni)) return setError(error, where + "bad inactive row indices");
-    e->S.resize(ni, nt);
-    e->s0.resize(ni);
-    ok = r.getDoubles(e->S.data(), e->S.size()) && r.getDoubles(e->s0.data(), ni);
+    // S holds the inactive state rows only (the leading entries of the ascending list).
+    if (!std::is_sorted(e->inactive.begin(), e->inactive.end()))
+      return setError(error, where + "inactive rows not ascending");
+    const int ni_state = static_cast<int>(
+        std::lower_bound(e->inactive.begin(), e->inactive.end(), p.numStateRows()) -
+        e->inactive.begin());
+    e->S.resize(ni_state, nt);
+    e->s0.resize(ni_state);
+    ok = r.getDoubles(e->S.data(), e->S.size()) && r.getDoubles(e->s0.data(), ni_state);
     if (!ok) return setError(error, where + "truncated");
     if (!e->x0.allFinite() || !e->refs.allFinite() || !e->U.allFinite() || !e->k.allFinite() ||
         !e->diag_h.allFinite() || !e->K.allFinite() || !e->L.allFinite() || !e->l.allFinite() ||

@@ -43,6 +43,7 @@ ValidityChecker::ValidityChecker(const MpcProblem& p)
 void ValidityChecker::theta(const TableElement& e, const Vector12& x0,
                             const Eigen::Ref<const Eigen::VectorXd>& refs) {
   computeTheta(x0, refs, e.x0, e.refs, theta_);
+  ubar_valid_ = false;
 }
 
 bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
@@ -67,8 +68,24 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
       return false;
     }
   }
-  const int ni = static_cast<int>(e.inactive.size());
-  for (int i = 0; i < ni; ++i) {
+  // Input rows: U* + Ubar(theta) within the bounds (active input rows sit on them).
+  ubar_.noalias() = e.K * theta_;
+  ubar_ += e.k;
+  ubar_valid_ = true;
+  const int n = problem_.numInputs(), ns = problem_.numStateRows();
+  for (int j = 0; j < n; ++j) {
+    const double u = e.U[j] + ubar_[j];
+    const double s_up = problem_.UMax()[j] - u, s_lo = u - problem_.UMin()[j];
+    if (s_up < -v.tol_primal || s_lo < -v.tol_primal) {
+      report.result = CheckResult::kNegativeSlack;
+      report.row = s_up < s_lo ? ns + j : ns + n + j;
+      report.value = std::min(s_up, s_lo);
+      return false;
+    }
+  }
+  // Inactive state rows.
+  const int ni_state = static_cast<int>(e.S.rows());
+  for (int i = 0; i < ni_state; ++i) {
     const double s = e.S.row(i).dot(theta_) + e.s0[i];
     if (s < -v.tol_primal) {
       report.result = CheckResult::kNegativeSlack;
@@ -86,9 +103,11 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
   const ValiditySettings& v = problem_.settings().validity;
   const int N = problem_.horizon(), n = problem_.numInputs(), ns = problem_.numStateRows();
   const int per = problem_.rowsPerStep();
-  // U = U* + Ubar(theta), rolled out from the actual x0 with fresh A[k], B[k].
-  ubar_.noalias() = e.K * theta_;
-  ubar_ += e.k;
+  // U = U* + Ubar(theta) (Ubar from the linear test when it ran on this theta).
+  if (!ubar_valid_) {
+    ubar_.noalias() = e.K * theta_;
+    ubar_ += e.k;
+  }
   U_ = e.U + ubar_;
   // Stage Jacobians only (adjoint products below): far cheaper than forming A[k], B[k].
   const QuadrotorModel& model = problem_.model();

@@ -43,8 +43,10 @@ struct TableElement {
   std::vector<int> active;   ///< active rows a (independent), in the law's order
   RowMatrix L;               ///< lam_a = L theta + l (na x ntheta)
   Eigen::VectorXd l;
-  std::vector<int> inactive;  ///< all other rows
-  RowMatrix S;                ///< inactive slacks s = S theta + s0 (ni x ntheta)
+  std::vector<int> inactive;  ///< all other rows, ascending (state rows come first)
+  /// Slacks of the inactive STATE rows s = S theta + s0 (the first S.rows() entries of
+  /// `inactive`). Input rows need no map: their slacks are the bounds minus U* + Ubar.
+  RowMatrix S;
   Eigen::VectorXd s0;
   Eigen::VectorXd diag_h;  ///< diag of the local QP's Hessian (4N), scales the KKT test
 
