@@ -13,6 +13,8 @@
 
 #include <gtest/gtest.h>
 
+#include "../common/test_util.h"
+
 #include <Eigen/Dense>
 
 #include <algorithm>
@@ -35,19 +37,9 @@ namespace {
 using Eigen::MatrixXd;
 using Eigen::VectorXd;
 
-const std::string kConfig = std::string(NPE_SOURCE_DIR) + "/config/npe.yaml";
-
-const NpeSettings& shipped() {
-  static const NpeSettings s = loadSettings(kConfig);
-  return s;
-}
-
-Vector12 hoverState(const Eigen::Vector3d& p, double yaw) {
-  Vector12 x = Vector12::Zero();
-  x.segment<3>(kPx) = p;
-  x[kYaw] = yaw;
-  return x;
-}
+using test::hoverState;
+using test::kConfig;
+using test::shipped;
 
 // References r1..rH at position p, yaw, zero velocity (12 * steps).
 VectorXd stepReference(int steps, const Eigen::Vector3d& p, double yaw) {

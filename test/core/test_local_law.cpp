@@ -8,6 +8,8 @@
 
 #include <gtest/gtest.h>
 
+#include "../common/test_util.h"
+
 #include <cstdio>
 #include <fstream>
 #include <random>
@@ -15,7 +17,7 @@
 namespace npe {
 namespace {
 
-const std::string kConfig = std::string(NPE_SOURCE_DIR) + "/config/npe.yaml";
+using test::kConfig;
 
 struct Nominal {
   const char* name;

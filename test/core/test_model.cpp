@@ -5,14 +5,16 @@
 #include "npe_control/core/settings.h"
 
 #include <gtest/gtest.h>
+
 #include <Eigen/Dense>
+#include "../common/test_util.h"
 
 #include <random>
 
 namespace npe {
 namespace {
 
-const std::string kConfig = std::string(NPE_SOURCE_DIR) + "/config/npe.yaml";
+using test::kConfig;
 
 Vector12 randomState(std::mt19937_64& rng) {
   std::uniform_real_distribution<double> u(-1.0, 1.0);

@@ -7,12 +7,14 @@
 
 #include <gtest/gtest.h>
 
+#include "../common/test_util.h"
+
 #include <random>
 
 namespace npe {
 namespace {
 
-const std::string kConfig = std::string(NPE_SOURCE_DIR) + "/config/npe.yaml";
+using test::kConfig;
 
 struct Case {
   const char* name;

@@ -7,6 +7,8 @@
 
 #include <gtest/gtest.h>
 
+#include "../common/test_util.h"
+
 #include <Eigen/Dense>
 
 #include <algorithm>
@@ -24,19 +26,9 @@
 namespace npe {
 namespace {
 
-const std::string kConfig = std::string(NPE_SOURCE_DIR) + "/config/npe.yaml";
-
-const NpeSettings& shipped() {
-  static const NpeSettings s = loadSettings(kConfig);
-  return s;
-}
-
-Vector12 hoverState(const Eigen::Vector3d& p, double yaw) {
-  Vector12 x = Vector12::Zero();
-  x.segment<3>(kPx) = p;
-  x[kYaw] = yaw;
-  return x;
-}
+using test::hoverState;
+using test::kConfig;
+using test::shipped;
 
 bool withinBounds(const Vector4& u, const PdController& pd) {
   return u.allFinite() && (u.array() >= pd.uMin().array()).all() &&

@@ -4,6 +4,8 @@
 
 #include <gtest/gtest.h>
 
+#include "../common/test_util.h"
+
 #include <chrono>
 #include <cstdio>
 #include <stdexcept>
@@ -15,7 +17,7 @@
 namespace npe {
 namespace {
 
-const std::string kConfig = std::string(NPE_SOURCE_DIR) + "/config/npe.yaml";
+using test::kConfig;
 constexpr double kDt = 0.005;  // 200 Hz
 
 struct FlightStats {
