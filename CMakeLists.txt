@@ -146,3 +146,48 @@ if(CATKIN_ENABLE_TESTING)
   endif()
 endif()
 
+# ==== ROS layer (nodes, rostests) BEGIN ====
+# Thin nodes around the core and sim libraries (src/node), their rostests (test/ros).
+find_package(roslib REQUIRED)         # ros::package::getPath
+find_package(rosgraph_msgs REQUIRED)  # /clock
+set(NPE_NODE_INCLUDES ${catkin_INCLUDE_DIRS} ${roslib_INCLUDE_DIRS} ${rosgraph_msgs_INCLUDE_DIRS})
+set(NPE_NODE_LIBS ${catkin_LIBRARIES} ${roslib_LIBRARIES})
+
+add_library(npe_control_conversions src/node/conversions.cpp)
+target_include_directories(npe_control_conversions PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> ${NPE_NODE_INCLUDES})
+target_link_libraries(npe_control_conversions PUBLIC npe_control_core ${NPE_NODE_LIBS})
+
+function(npe_add_node name source)
+  add_executable(${name} ${source})
+  target_link_libraries(${name} npe_control_conversions ${ARGN} ${NPE_NODE_LIBS})
+  add_dependencies(${name} ${${PROJECT_NAME}_EXPORTED_TARGETS} ${catkin_EXPORTED_TARGETS})
+endfunction()
+npe_add_node(npe_controller src/node/npe_controller_node.cpp npe_control_core)
+npe_add_node(quadrotor_sim src/node/quadrotor_sim_node.cpp npe_control_sim)
+npe_add_node(reference_player src/node/reference_player_node.cpp npe_control_sim)
+add_custom_target(npe_nodes DEPENDS npe_controller quadrotor_sim reference_player)
+
+catkin_install_python(PROGRAMS scripts/analyze_bag.py test/ros/flight_checks.py
+  DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+install(TARGETS npe_control_conversions npe_controller quadrotor_sim reference_player
+  ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
+  LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
+  RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+
+if(CATKIN_ENABLE_TESTING)
+  # Conversions: plain gtest, no roscore.
+  catkin_add_gtest(test_conversions test/ros/test_conversions.cpp)
+  if(TARGET test_conversions)
+    target_link_libraries(test_conversions npe_control_conversions gtest_main)
+  endif()
+  # rostests: each launches the real nodes (run them one at a time: they measure rates).
+  find_package(rostest REQUIRED)
+  set(NPE_ROSTEST_DEPS npe_controller quadrotor_sim reference_player)
+  add_rostest(test/ros/hover.test DEPENDENCIES ${NPE_ROSTEST_DEPS})
+  add_rostest(test/ros/rate_and_analysis.test DEPENDENCIES ${NPE_ROSTEST_DEPS})
+  add_rostest(test/ros/takeoff_land_learn.test DEPENDENCIES ${NPE_ROSTEST_DEPS})
+  add_rostest(test/ros/takeoff_land_reuse.test DEPENDENCIES ${NPE_ROSTEST_DEPS})
+  add_rostest(test/ros/bad_input.test DEPENDENCIES ${NPE_ROSTEST_DEPS})
+endif()
+# ==== ROS layer END ====

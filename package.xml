@@ -32,6 +32,17 @@
   <build_depend>message_generation</build_depend>
   <exec_depend>message_runtime</exec_depend>
 
+  <!-- ROS layer: nodes, launch files, bag analysis, rostests -->
+  <depend>roslib</depend>
+  <depend>rosgraph_msgs</depend>
+  <exec_depend>rosbag</exec_depend>
+  <exec_depend>rviz</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <test_depend>rospy</test_depend>
+  <test_depend>std_srvs</test_depend>
+
   <test_depend>gtest</test_depend>
   <test_depend>rostest</test_depend>
   <test_depend>benchmark</test_depend>

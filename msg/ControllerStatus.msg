@@ -14,3 +14,37 @@ float64 nlp_ms
 float64 local_qp_ms
 float64 add_element_ms
 uint64 deadline_misses
+# ---- added by the ROS layer (npe_controller) ----
+# mode of this tick: why the command is what it is
+uint8 MODE_CONTROL=0         # the controller ran on valid odometry
+uint8 MODE_NO_ODOMETRY=1     # no valid odometry yet: zero thrust
+uint8 MODE_STALE_HOVER=2     # odometry stale/invalid, recently valid: hover thrust, zero moments
+uint8 MODE_STALE_ZERO=3      # odometry stale/invalid for longer than hover_hold_time: zero thrust
+uint8 mode
+# the controller's name: npe, lmpc, pd or nmpc
+string controller
+# counters since start (ticks of the query thread)
+uint64 ticks
+uint64 table_ticks           # ticks served by a table element
+uint64 intermediate_ticks    # ticks served by the intermediate controller (id 0)
+uint64 safe_ticks            # ticks with a safe command (mode != MODE_CONTROL)
+uint64 jobs_posted           # worker jobs started
+uint64 elements_added
+uint64 nlp_failures          # jobs whose NLP failed or whose element was refused
+uint64 bad_odometry          # odometry messages refused (non-finite, bad quaternion)
+uint64 bad_reference         # reference/setpoint messages refused
+# this tick's events
+bool job_posted
+bool element_added           # an element arrived at the start of this tick
+bool fallback                # the intermediate QP failed; its safe fallback was used
+# wall time from posting the last finished job to its delivery on the query thread [ms]
+float64 job_ms
+# state and reference of this tick (world frame): position [m], velocity [m/s],
+# attitude [roll pitch yaw] [rad]; reference r1 position [m] and yaw [rad]
+float64[3] position
+float64[3] velocity
+float64[3] attitude
+float64[3] reference_position
+float64 reference_yaw
+# command of this tick [F tau_x tau_y tau_z] [N, N m] (also on command/wrench)
+float64[4] command

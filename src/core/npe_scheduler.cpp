@@ -159,6 +159,8 @@ void NpeScheduler::takeResult(StepResult& out, double t_s) {
   const auto start = std::chrono::steady_clock::now();
   ++counters_.nlp_solves;  // every job is one NLP solve, successful or not
   timings_.nlp.record(result_.nlp_ms);
+  out.job_finished = true;
+  out.job_nlp_ms = result_.nlp_ms;
   if (result_.element) {
     timings_.local_qp.record(result_.local_qp_ms);
     ControllerTable::ElementPtr evicted = table_.insert(std::move(result_.element), t_s);
@@ -169,7 +171,9 @@ void NpeScheduler::takeResult(StepResult& out, double t_s) {
     ++counters_.elements_added;
     out.element_added = true;
     // Table I's "add element": computing the law (worker) plus inserting it (here).
-    timings_.add_element.record(result_.law_ms + elapsedMs(start));
+    out.job_local_qp_ms = result_.local_qp_ms;
+    out.job_add_element_ms = result_.law_ms + elapsedMs(start);
+    timings_.add_element.record(out.job_add_element_ms);
   } else {
     if (result_.nlp_solved)
       ++counters_.build_failures;

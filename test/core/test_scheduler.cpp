@@ -207,7 +207,9 @@ TEST(Scheduler, EveryInjectedFaultIsReportedAndTheWorkerRecovers) {
     }
     const SchedulerCounters& c = sched.counters();
     EXPECT_EQ(c.nlp_failures + c.build_failures, 1) << c.last_failure;
-    if (d.nlp_ok) EXPECT_EQ(c.build_failures, 1);
+    if (d.nlp_ok) {
+      EXPECT_EQ(c.build_failures, 1);
+    }
     EXPECT_NE(std::string(c.last_failure), "");
     EXPECT_NE(std::string(c.last_failure).find(d.reason), std::string::npos) << c.last_failure;
     std::printf("%-18s -> %s\n", toString(d.fault), c.last_failure);

@@ -64,6 +64,10 @@ struct StepResult {
   bool job_posted = false;          ///< a worker job was started in this tick
   bool nlp_running = false;         ///< a job is in progress after this tick
   bool element_added = false;       ///< an element arrived at the start of this tick
+  bool job_finished = false;        ///< a worker job's result was taken in this tick
+  double job_nlp_ms = 0.0;          ///< that job's NLP time [ms] (if job_finished)
+  double job_local_qp_ms = 0.0;     ///< its local QP time [ms] (if an element was made)
+  double job_add_element_ms = 0.0;  ///< its law + insert time [ms] (if an element was made)
   bool fallback = false;            ///< the intermediate QP failed and its safe fallback was used
   int table_size = 0;
   double query_ms = 0.0;

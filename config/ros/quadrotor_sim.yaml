@@ -1,0 +1,12 @@
+# Parameters of the quadrotor_sim node (private namespace ~).
+scenario: ""             # scenario file: start pose and `sim:` block (plant mismatch, drag, wind,
+                         # odometry noise); set by the launch file
+config: ""               # controller settings whose model.urdf gives the vehicle; "" = package's npe.yaml
+rate: 200.0              # [Hz] simulation step and odometry rate (real time), [10, 5000]
+command_timeout: 0.1     # [s] no command/wrench for this long: rotors off (zero wrench), > 0
+marker_rate: 10.0        # [Hz] vehicle/markers (body and rotors for rviz), > 0
+seed: 0                  # odometry noise seed, >= 0
+world_frame: world
+body_frame: base_link
+# Global /use_sim_time: true makes the node publish /clock (sim time = 1 s + plant time).
+realtime_priority: 0     # SCHED_FIFO priority of the stepping loop, [0, 99]; 0 = normal scheduling

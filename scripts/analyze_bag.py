@@ -1,0 +1,276 @@
+#!/usr/bin/python3
+"""Analyse a bag of an npe_control flight (topics of launch/sim_common.launch).
+
+    analyze_bag.py BAG [--out DIR] [--config npe.yaml] [--period S]
+
+Writes DIR/table1.md (the paper's Table I from the npe/status timings) and the figures
+DIR/fig2_tracking.png, DIR/fig3_usage.png, DIR/fig4_constraints.png,
+DIR/fig6_switching.png; prints the table and the paths. Everything is read from
+/npe/status (one message per 200 Hz tick: state, reference r1, command, controller id,
+timings), so the bag needs only that topic.
+
+Table I rows: query, intermediate and control_step are per tick (ticks in which the
+component ran); nlp is one sample per finished worker job (the tick where nlp_running
+falls), local_qp and add_element one per added element (elements_added rises).
+Repetitions (Fig. 3, 6): one per rise of the reference's z above the midpoint of its range
+(takeoff_land: one takeoff-and-landing cycle), else windows of --period seconds.
+"""
+import argparse
+import os
+import sys
+import xml.etree.ElementTree as ET
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import rosbag  # noqa: E402
+import yaml  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+DEFAULT_CONFIG = os.path.join(HERE, "..", "config", "npe.yaml")
+COMPONENTS = ["query", "intermediate", "nlp", "local_qp", "add_element", "control_step"]
+
+
+def load_bounds(config_path):
+    """Velocity and thrust bounds as the controller computes them (settings.h defaults)."""
+    b = {"velocity_max_mps": [3.5, 3.5, 1.0], "thrust_min_weight": 0.3, "thrust_max_weight": 2.0}
+    g, urdf, mass = 9.81, "quadrotor.urdf", None
+    try:
+        with open(config_path) as f:
+            cfg = yaml.safe_load(f) or {}
+        b.update(cfg.get("bounds", {}) or {})
+        model = cfg.get("model", {}) or {}
+        g = float(model.get("gravity_mps2", g))
+        urdf = model.get("urdf", urdf)
+        root = ET.parse(os.path.join(os.path.dirname(os.path.abspath(config_path)), urdf)).getroot()
+        for link in root.findall("link"):
+            if link.get("name") == "base_link":
+                mass = float(link.find("inertial/mass").get("value"))
+    except (OSError, ET.ParseError, AttributeError, yaml.YAMLError) as e:
+        print("analyze_bag: could not read the bounds from %s (%s): thrust bounds not drawn"
+              % (config_path, e), file=sys.stderr)
+    out = {"vz_max": float(b["velocity_max_mps"][2])}
+    if mass is not None:
+        out["thrust_min"] = float(b["thrust_min_weight"]) * mass * g
+        out["thrust_max"] = float(b["thrust_max_weight"]) * mass * g
+    return out
+
+
+def read_status(bag_path):
+    cols = {k: [] for k in ["t", "id", "size", "mode", "running", "elements", "query",
+                            "intermediate", "control_step", "nlp", "local_qp", "add_element",
+                            "p", "v", "att", "r", "yaw_r", "u", "misses", "int_ticks",
+                            "table_ticks"]}
+    controller = "?"
+    with rosbag.Bag(bag_path) as bag:
+        for _, m, _ in bag.read_messages(topics=["/npe/status"]):
+            controller = m.controller or controller
+            cols["t"].append(m.header.stamp.to_sec())
+            cols["id"].append(m.active_id)
+            cols["size"].append(m.table_size)
+            cols["mode"].append(m.mode)
+            cols["running"].append(m.nlp_running)
+            cols["elements"].append(m.elements_added)
+            cols["query"].append(m.query_ms)
+            cols["intermediate"].append(m.intermediate_ms)
+            cols["control_step"].append(m.control_step_ms)
+            cols["nlp"].append(m.nlp_ms)
+            cols["local_qp"].append(m.local_qp_ms)
+            cols["add_element"].append(m.add_element_ms)
+            cols["p"].append(list(m.position))
+            cols["v"].append(list(m.velocity))
+            cols["att"].append(list(m.attitude))
+            cols["r"].append(list(m.reference_position))
+            cols["yaw_r"].append(m.reference_yaw)
+            cols["u"].append(list(m.command))
+            cols["misses"].append(m.deadline_misses)
+            cols["int_ticks"].append(m.intermediate_ticks)
+            cols["table_ticks"].append(m.table_ticks)
+    if not cols["t"]:
+        raise SystemExit("analyze_bag: %s has no /npe/status messages" % bag_path)
+    d = {k: np.asarray(v) for k, v in cols.items()}
+    d["t"] = d["t"] - d["t"][0]
+    d["controller"] = controller
+    return d
+
+
+def timing_samples(d):
+    ok = d["mode"] == 0
+    running = d["running"].astype(bool)
+    job_done = np.zeros_like(running)
+    job_done[1:] = running[:-1] & ~running[1:]
+    # A job may end and the next start in the same tick (running stays true): nlp_ms changes.
+    job_done[1:] |= d["nlp"][1:] != d["nlp"][:-1]
+    added = np.zeros_like(running)
+    added[1:] = np.diff(d["elements"]) > 0
+    return {
+        "query": d["query"][ok & (d["query"] > 0)],
+        "intermediate": d["intermediate"][ok & (d["id"] == 0) & (d["intermediate"] > 0)],
+        "nlp": d["nlp"][job_done & (d["nlp"] > 0)],
+        "local_qp": d["local_qp"][added],
+        "add_element": d["add_element"][added],
+        "control_step": d["control_step"][ok],
+    }
+
+
+def table1(d):
+    lines = ["# Table I: computation times [ms] (%s, %d ticks, %.1f s)"
+             % (d["controller"], len(d["t"]), d["t"][-1]), "",
+             "| component | count | mean | std | p50 | p99 | max |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for name, x in timing_samples(d).items():
+        if len(x) == 0:
+            lines.append("| %s | 0 | - | - | - | - | - |" % name)
+        else:
+            lines.append("| %s | %d | %.4f | %.4f | %.4f | %.4f | %.4f |" % (
+                name, len(x), x.mean(), x.std(ddof=1) if len(x) > 1 else 0.0,
+                np.percentile(x, 50), np.percentile(x, 99), x.max()))
+    n_int, n_tab = int(d["int_ticks"][-1]), int(d["table_ticks"][-1])
+    lines += ["", "Table ticks %d, intermediate ticks %d (%.2f %%), final table size %d, "
+              "deadline misses %d." % (n_tab, n_int, 100.0 * n_int / max(1, n_int + n_tab),
+                                       int(d["size"][-1]), int(d["misses"][-1]))]
+    return "\n".join(lines) + "\n"
+
+
+def repetitions(d, period):
+    """Start times of the repetitions."""
+    z = d["r"][:, 2]
+    lo, hi = z.min(), z.max()
+    if hi - lo > 0.2:
+        above = z > 0.5 * (lo + hi)
+        rises = np.nonzero(above[1:] & ~above[:-1])[0] + 1
+        if len(rises) >= 1:
+            return d["t"][rises]
+    return np.arange(0.0, d["t"][-1], period)
+
+
+def fig_tracking(d, path):
+    t, p, r, att = d["t"], d["p"], d["r"], d["att"]
+    fig, ax = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    for i, (name, c) in enumerate(zip("xyz", ["C0", "C1", "C2"])):
+        ax[0].plot(t, p[:, i], c, label=name)
+        ax[0].plot(t, r[:, i], c + "--", lw=0.8, label=name + " ref")
+    ax[0].set_ylabel("position [m]")
+    ax[0].legend(ncol=6, fontsize=8)
+    ax[1].plot(t, np.linalg.norm(p - r, axis=1), "k")
+    ax[1].set_ylabel("|p - r1| [m]")
+    for i, name in enumerate(["roll", "pitch", "yaw"]):
+        ax[2].plot(t, att[:, i], label=name)
+    ax[2].set_ylabel("attitude [rad]")
+    ax[2].set_xlabel("time [s]")
+    ax[2].legend(ncol=3, fontsize=8)
+    fig.suptitle("Tracking (%s)" % d["controller"])
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def fig_usage(d, starts, path):
+    ids = d["id"]
+    controlled = d["mode"] == 0
+    uniq = sorted(set(ids[controlled].tolist()) | {0}) if d["controller"] == "npe" else \
+        sorted(set(ids[controlled].tolist()) or {-1})
+    col = {c: i for i, c in enumerate(uniq)}
+    edges = list(starts) + [d["t"][-1] + 1e-9]
+    if edges[0] > 0:
+        edges = [0.0] + edges  # ticks before the first repetition: row 0
+    usage = np.zeros((len(edges) - 1, len(uniq)))
+    dt = np.median(np.diff(d["t"])) if len(d["t"]) > 1 else 0.005
+    rep = np.searchsorted(edges, d["t"], side="right") - 1
+    for k in np.nonzero(controlled)[0]:
+        if 0 <= rep[k] < usage.shape[0]:
+            usage[rep[k], col[ids[k]]] += dt
+    fig, ax = plt.subplots(figsize=(max(6, 0.25 * len(uniq) + 3), 0.35 * usage.shape[0] + 2.5))
+    im = ax.imshow(np.where(usage > 0, usage, np.nan), aspect="auto", cmap="viridis",
+                   interpolation="nearest")
+    ax.set_xlabel("controller id (column 0 = intermediate controller)")
+    ax.set_ylabel("repetition")
+    pre = 1 if len(edges) - 1 > len(starts) else 0
+    ax.set_yticks(range(usage.shape[0]))
+    ax.set_yticklabels((["before"] if pre else []) + [str(k) for k in range(len(starts))])
+    step = max(1, len(uniq) // 20)
+    ax.set_xticks(range(0, len(uniq), step))
+    ax.set_xticklabels([str(u) for u in uniq][::step])
+    fig.colorbar(im, ax=ax, label="time in use [s]")
+    ax.set_title("Controller usage per repetition (%s)" % d["controller"])
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def fig_constraints(d, bounds, path):
+    t = d["t"]
+    fig, ax = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    ax[0].plot(t, d["v"][:, 2], "C0", label="v_z")
+    for s in (1, -1):
+        ax[0].axhline(s * bounds["vz_max"], color="r", ls="--", lw=0.8)
+    ax[0].set_ylabel("v_z [m/s]")
+    ax[1].plot(t, d["u"][:, 0], "C1", label="thrust")
+    for key in ("thrust_min", "thrust_max"):
+        if key in bounds:
+            ax[1].axhline(bounds[key], color="r", ls="--", lw=0.8)
+    ax[1].set_ylabel("thrust F [N]")
+    ax[1].set_xlabel("time [s]")
+    fig.suptitle("Constraints: z velocity and thrust with their bounds (%s)" % d["controller"])
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def fig_switching(d, starts, path):
+    fig, ax = plt.subplots(figsize=(10, 5))
+    edges = list(starts) + [d["t"][-1]]
+    cmap = plt.get_cmap("viridis")
+    n = max(1, len(edges) - 1)
+    for k in range(len(edges) - 1):
+        sel = (d["t"] >= edges[k]) & (d["t"] < edges[k + 1])
+        if not sel.any():
+            continue
+        ids = np.where(d["mode"][sel] == 0, d["id"][sel], np.nan)  # safe ticks: gaps
+        ax.step(d["t"][sel] - edges[k], ids, where="post", color=cmap(k / n), lw=1.0,
+                label="rep %d" % k)
+    ax.set_xlabel("time within repetition [s]")
+    ax.set_ylabel("active controller id (0 = intermediate)")
+    ax.set_title("Controller switches overlaid across repetitions (%s)" % d["controller"])
+    if len(edges) - 1 <= 12:
+        ax.legend(fontsize=8, ncol=4)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("bag")
+    ap.add_argument("--out", default=None, help="output folder (default: next to the bag)")
+    ap.add_argument("--config", default=DEFAULT_CONFIG, help="npe.yaml for the bounds")
+    ap.add_argument("--period", type=float, default=10.0,
+                    help="[s] repetition length when the reference has no take-off steps")
+    a = ap.parse_args()
+    if not os.path.isfile(a.bag):
+        raise SystemExit("analyze_bag: no such bag: %s" % a.bag)
+    out = a.out or os.path.splitext(os.path.abspath(a.bag))[0] + "_analysis"
+    os.makedirs(out, exist_ok=True)
+    d = read_status(a.bag)
+    text = table1(d)
+    paths = {"table1": os.path.join(out, "table1.md")}
+    with open(paths["table1"], "w") as f:
+        f.write(text)
+    starts = repetitions(d, a.period)
+    paths["fig2"] = os.path.join(out, "fig2_tracking.png")
+    fig_tracking(d, paths["fig2"])
+    paths["fig3"] = os.path.join(out, "fig3_usage.png")
+    fig_usage(d, starts, paths["fig3"])
+    paths["fig4"] = os.path.join(out, "fig4_constraints.png")
+    fig_constraints(d, load_bounds(a.config), paths["fig4"])
+    paths["fig6"] = os.path.join(out, "fig6_switching.png")
+    fig_switching(d, starts, paths["fig6"])
+    print(text)
+    for p in paths.values():
+        print(p)
+
+
+if __name__ == "__main__":
+    main()

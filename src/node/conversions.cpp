@@ -1,0 +1,224 @@
+#include "npe_control/node/conversions.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace npe {
+namespace {
+
+bool finite3(double a, double b, double c) {
+  return std::isfinite(a) && std::isfinite(b) && std::isfinite(c);
+}
+
+}  // namespace
+
+Eigen::Vector3d eulerZyxFromQuaternion(const Eigen::Quaterniond& q) {
+  const Eigen::Matrix3d R = q.normalized().toRotationMatrix();
+  // R = Rz(yaw) Ry(pitch) Rx(roll): R(2,0) = -sin(pitch), R(2,1) / R(2,2) = tan(roll),
+  // R(1,0) / R(0,0) = tan(yaw).
+  const double pitch = std::asin(std::clamp(-R(2, 0), -1.0, 1.0));
+  const double roll = std::atan2(R(2, 1), R(2, 2));
+  const double yaw = std::atan2(R(1, 0), R(0, 0));
+  return Eigen::Vector3d(roll, pitch, wrapAngle(yaw));
+}
+
+Eigen::Quaterniond quaternionFromEulerZyx(double roll, double pitch, double yaw) {
+  return Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()) *
+                            Eigen::AngleAxisd(pitch, Eigen::Vector3d::UnitY()) *
+                            Eigen::AngleAxisd(roll, Eigen::Vector3d::UnitX()));
+}
+
+double yawFromQuaternion(const Eigen::Quaterniond& q) { return eulerZyxFromQuaternion(q)(2); }
+
+const char* toString(OdometryCheck check) {
+  switch (check) {
+    case OdometryCheck::kOk:
+      return "ok";
+    case OdometryCheck::kNonFinite:
+      return "non-finite entry";
+    case OdometryCheck::kBadQuaternion:
+      return "orientation is not a unit quaternion";
+  }
+  return "unknown";
+}
+
+OdometryCheck stateFromOdometry(const nav_msgs::Odometry& msg, Vector12& x) {
+  const auto& p = msg.pose.pose.position;
+  const auto& o = msg.pose.pose.orientation;
+  const auto& v = msg.twist.twist.linear;
+  const auto& w = msg.twist.twist.angular;
+  if (!finite3(p.x, p.y, p.z) || !finite3(o.x, o.y, o.z) || !std::isfinite(o.w) ||
+      !finite3(v.x, v.y, v.z) || !finite3(w.x, w.y, w.z))
+    return OdometryCheck::kNonFinite;
+  const Eigen::Quaterniond q(o.w, o.x, o.y, o.z);
+  const double norm = q.norm();
+  if (!(norm >= 0.5 && norm <= 1.5)) return OdometryCheck::kBadQuaternion;
+  const Eigen::Quaterniond qn = q.normalized();
+  const Eigen::Vector3d xi = eulerZyxFromQuaternion(qn);
+  const Eigen::Vector3d w_body = qn.toRotationMatrix().transpose() * Eigen::Vector3d(w.x, w.y, w.z);
+  x << p.x, p.y, p.z, v.x, v.y, v.z, xi(0), xi(1), xi(2), w_body(0), w_body(1), w_body(2);
+  return OdometryCheck::kOk;
+}
+
+void odometryFromState(const Vector12& x, nav_msgs::Odometry& msg) {
+  const Eigen::Quaterniond q = quaternionFromEulerZyx(x(kRoll), x(kPitch), x(kYaw));
+  const Eigen::Vector3d w_world = q.toRotationMatrix() * x.segment<3>(kWx);
+  auto& pose = msg.pose.pose;
+  pose.position.x = x(kPx);
+  pose.position.y = x(kPy);
+  pose.position.z = x(kPz);
+  pose.orientation.w = q.w();
+  pose.orientation.x = q.x();
+  pose.orientation.y = q.y();
+  pose.orientation.z = q.z();
+  auto& twist = msg.twist.twist;
+  twist.linear.x = x(kVx);
+  twist.linear.y = x(kVy);
+  twist.linear.z = x(kVz);
+  twist.angular.x = w_world(0);
+  twist.angular.y = w_world(1);
+  twist.angular.z = w_world(2);
+}
+
+void wrenchFromInput(const Vector4& u, geometry_msgs::Wrench& msg) {
+  msg.force.x = 0.0;
+  msg.force.y = 0.0;
+  msg.force.z = u(0);
+  msg.torque.x = u(1);
+  msg.torque.y = u(2);
+  msg.torque.z = u(3);
+}
+
+bool inputFromWrench(const geometry_msgs::Wrench& msg, Vector4& u) {
+  if (!finite3(msg.torque.x, msg.torque.y, msg.torque.z) || !std::isfinite(msg.force.z))
+    return false;
+  u << msg.force.z, msg.torque.x, msg.torque.y, msg.torque.z;
+  return true;
+}
+
+const char* toString(ReferenceCheck check) {
+  switch (check) {
+    case ReferenceCheck::kOk:
+      return "ok";
+    case ReferenceCheck::kEmpty:
+      return "no points (or a point without transforms)";
+    case ReferenceCheck::kNonFinite:
+      return "non-finite entry";
+    case ReferenceCheck::kTimesNotIncreasing:
+      return "time_from_start decreases along the points";
+  }
+  return "unknown";
+}
+
+ReferenceCheck referenceFromTrajectory(const trajectory_msgs::MultiDOFJointTrajectory& msg,
+                                       double receipt_time_s, ReferenceSamples& out) {
+  const int n = std::min<int>(static_cast<int>(msg.points.size()), ReferenceSamples::kMaxPoints);
+  if (n == 0) return ReferenceCheck::kEmpty;
+  const double stamp = msg.header.stamp.isZero() ? receipt_time_s : msg.header.stamp.toSec();
+  // Validate everything first so that `out` is only written for a good message.
+  double last_t = -1e300;
+  for (int k = 0; k < n; ++k) {
+    const auto& pt = msg.points[k];
+    if (pt.transforms.empty()) return ReferenceCheck::kEmpty;
+    const auto& tr = pt.transforms[0].translation;
+    const auto& q = pt.transforms[0].rotation;
+    if (!finite3(tr.x, tr.y, tr.z) || !finite3(q.x, q.y, q.z) || !std::isfinite(q.w))
+      return ReferenceCheck::kNonFinite;
+    if (!pt.velocities.empty()) {
+      const auto& v = pt.velocities[0].linear;
+      if (!finite3(v.x, v.y, v.z)) return ReferenceCheck::kNonFinite;
+    }
+    const double t = pt.time_from_start.toSec();
+    if (t < last_t) return ReferenceCheck::kTimesNotIncreasing;
+    last_t = t;
+  }
+  out.count = n;
+  for (int k = 0; k < n; ++k) {
+    const auto& pt = msg.points[k];
+    const auto& tr = pt.transforms[0].translation;
+    const auto& q = pt.transforms[0].rotation;
+    out.time_s[k] = stamp + pt.time_from_start.toSec();
+    out.position_m[k] = Eigen::Vector3d(tr.x, tr.y, tr.z);
+    out.velocity_mps[k] = Eigen::Vector3d::Zero();
+    if (!pt.velocities.empty()) {
+      const auto& v = pt.velocities[0].linear;
+      out.velocity_mps[k] = Eigen::Vector3d(v.x, v.y, v.z);
+    }
+    // An all-zero quaternion means "no orientation given": yaw 0.
+    const Eigen::Quaterniond qq(q.w, q.x, q.y, q.z);
+    double yaw = qq.norm() > 1e-9 ? yawFromQuaternion(qq) : 0.0;
+    if (k > 0) yaw = out.yaw_rad[k - 1] + wrapAngle(yaw - out.yaw_rad[k - 1]);  // unwrap
+    out.yaw_rad[k] = yaw;
+  }
+  return ReferenceCheck::kOk;
+}
+
+ReferenceCheck referenceFromPose(const geometry_msgs::PoseStamped& msg, ReferenceSamples& out) {
+  const auto& p = msg.pose.position;
+  const auto& q = msg.pose.orientation;
+  if (!finite3(p.x, p.y, p.z) || !finite3(q.x, q.y, q.z) || !std::isfinite(q.w))
+    return ReferenceCheck::kNonFinite;
+  const Eigen::Quaterniond qq(q.w, q.x, q.y, q.z);
+  out.count = 1;
+  out.time_s[0] = msg.header.stamp.toSec();
+  out.position_m[0] = Eigen::Vector3d(p.x, p.y, p.z);
+  out.velocity_mps[0] = Eigen::Vector3d::Zero();
+  out.yaw_rad[0] = qq.norm() > 1e-9 ? yawFromQuaternion(qq) : 0.0;
+  return ReferenceCheck::kOk;
+}
+
+void sampleReference(const ReferenceSamples& ref, double t_s, double dt_s, int n,
+                     Eigen::Ref<Eigen::VectorXd> refs) {
+  refs.setZero();
+  if (ref.count <= 0) return;
+  int seg = 0;  // samples are sorted and so are the query times: walk forward once
+  for (int k = 1; k <= n; ++k) {
+    const double t = t_s + k * dt_s;
+    Eigen::Vector3d p, v;
+    double yaw;
+    if (ref.count == 1 || t <= ref.time_s[0]) {
+      p = ref.position_m[0];
+      v = ref.count == 1 ? Eigen::Vector3d::Zero() : ref.velocity_mps[0];
+      yaw = ref.yaw_rad[0];
+    } else if (t >= ref.time_s[ref.count - 1]) {
+      p = ref.position_m[ref.count - 1];
+      v = ref.velocity_mps[ref.count - 1];
+      yaw = ref.yaw_rad[ref.count - 1];
+    } else {
+      while (seg + 1 < ref.count - 1 && ref.time_s[seg + 1] <= t) ++seg;
+      const double span = ref.time_s[seg + 1] - ref.time_s[seg];
+      const double a = span > 1e-12 ? (t - ref.time_s[seg]) / span : 1.0;
+      p = (1.0 - a) * ref.position_m[seg] + a * ref.position_m[seg + 1];
+      v = (1.0 - a) * ref.velocity_mps[seg] + a * ref.velocity_mps[seg + 1];
+      yaw = (1.0 - a) * ref.yaw_rad[seg] + a * ref.yaw_rad[seg + 1];
+    }
+    auto r = refs.segment<kNx>(kNx * (k - 1));
+    r.segment<3>(kPx) = p;
+    r.segment<3>(kVx) = v;
+    r(kYaw) = wrapAngle(yaw);
+  }
+}
+
+void trajectoryPoint(const Eigen::Vector3d& position_m, const Eigen::Vector3d& velocity_mps,
+                     double yaw_rad, double time_from_start_s,
+                     trajectory_msgs::MultiDOFJointTrajectoryPoint& point) {
+  point.transforms.resize(1);
+  point.velocities.resize(1);
+  point.accelerations.clear();
+  auto& tr = point.transforms[0];
+  tr.translation.x = position_m.x();
+  tr.translation.y = position_m.y();
+  tr.translation.z = position_m.z();
+  tr.rotation.w = std::cos(0.5 * yaw_rad);
+  tr.rotation.x = 0.0;
+  tr.rotation.y = 0.0;
+  tr.rotation.z = std::sin(0.5 * yaw_rad);
+  auto& v = point.velocities[0];
+  v.linear.x = velocity_mps.x();
+  v.linear.y = velocity_mps.y();
+  v.linear.z = velocity_mps.z();
+  v.angular.x = v.angular.y = v.angular.z = 0.0;
+  point.time_from_start = ros::Duration(time_from_start_s);
+}
+
+}  // namespace npe

@@ -1,0 +1,825 @@
+// npe_controller: the ROS wrapper of NpeScheduler (and of the baselines lmpc, pd, nmpc).
+//
+// Threads:
+//  - query thread (this file's QueryLoop): 200 Hz on absolute steady-clock deadlines
+//    (sleep_until), reads the newest odometry and reference from RealtimeBuffers without
+//    waiting, runs one controller step, publishes command/wrench and npe/status, carries out
+//    save/clear requests between ticks. Owns the scheduler (hence the table).
+//  - the scheduler's worker thread (NpeScheduler, threaded mode): NLP + local QP.
+//  - ROS spinner threads: callbacks copy messages into the buffers; the marker and log
+//    timers read what the query thread hands them through lock-free or try-lock buffers.
+#include "npe_control/ControllerStatus.h"
+#include "npe_control/core/linear_mpc.h"
+#include "npe_control/core/nmpc_controller.h"
+#include "npe_control/core/npe_scheduler.h"
+#include "npe_control/core/pd_controller.h"
+#include "npe_control/core/settings.h"
+#include "npe_control/node/conversions.h"
+#include "npe_control/node/realtime_buffer.h"
+
+#include <geometry_msgs/PoseStamped.h>
+#include <geometry_msgs/WrenchStamped.h>
+#include <nav_msgs/Odometry.h>
+#include <ros/package.h>
+#include <ros/ros.h>
+#include <std_srvs/Trigger.h>
+#include <trajectory_msgs/MultiDOFJointTrajectory.h>
+#include <visualization_msgs/MarkerArray.h>
+
+#include <pthread.h>
+#include <sched.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <memory>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace npe {
+namespace {
+
+using SteadyClock = std::chrono::steady_clock;
+using npe_control::ControllerStatus;
+
+double secondsSince(SteadyClock::time_point since, SteadyClock::time_point now) {
+  return std::chrono::duration<double>(now - since).count();
+}
+
+enum class ControllerKind { kNpe, kLmpc, kPd, kNmpc };
+
+bool parseControllerKind(const std::string& name, ControllerKind& kind) {
+  if (name == "npe") {
+    kind = ControllerKind::kNpe;
+  } else if (name == "lmpc") {
+    kind = ControllerKind::kLmpc;
+  } else if (name == "pd") {
+    kind = ControllerKind::kPd;
+  } else if (name == "nmpc") {
+    kind = ControllerKind::kNmpc;
+  } else {
+    return false;
+  }
+  return true;
+}
+
+/// The latest odometry as the callbacks leave it for the query thread.
+struct OdometrySample {
+  Vector12 x = Vector12::Zero();  ///< last GOOD state
+  SteadyClock::time_point good_received{};
+  bool have_good = false;     ///< some good message arrived
+  bool last_was_bad = false;  ///< the newest message was refused
+};
+
+/// One point of the flown path (query thread -> marker timer).
+struct PathSample {
+  Eigen::Vector3d p;
+  int id;
+};
+
+/// Table elements' nominal positions (query thread -> marker timer), preallocated.
+struct TableSnapshot {
+  std::vector<Eigen::Vector3d> positions;
+  std::vector<std::uint32_t> ids;
+  int size = 0;
+};
+
+/// Colour of a controller id: 0 (intermediate) red, -1 (baseline) white, elements by a
+/// golden-ratio walk over the hues green..magenta so that neighbouring ids differ.
+std_msgs::ColorRGBA colourOf(int id) {
+  std_msgs::ColorRGBA c;
+  c.a = 1.0f;
+  if (id == 0) {
+    c.r = 1.0f, c.g = 0.1f, c.b = 0.1f;
+    return c;
+  }
+  if (id < 0) {
+    c.r = c.g = c.b = 0.9f;
+    return c;
+  }
+  const double h = 0.2 + 0.7 * std::fmod(0.618033988749895 * id, 1.0);  // hue in [0.2, 0.9)
+  const double s = 0.9, v = 1.0;
+  const int i = static_cast<int>(h * 6.0);
+  const double f = h * 6.0 - i, p = v * (1 - s), q = v * (1 - f * s), t = v * (1 - (1 - f) * s);
+  double r = 0, g = 0, b = 0;
+  switch (i % 6) {
+    case 0:
+      r = v, g = t, b = p;
+      break;
+    case 1:
+      r = q, g = v, b = p;
+      break;
+    case 2:
+      r = p, g = v, b = t;
+      break;
+    case 3:
+      r = p, g = q, b = v;
+      break;
+    case 4:
+      r = t, g = p, b = v;
+      break;
+    default:
+      r = v, g = p, b = q;
+      break;
+  }
+  c.r = static_cast<float>(r), c.g = static_cast<float>(g), c.b = static_cast<float>(b);
+  return c;
+}
+
+// Requests from the service callbacks to the query thread.
+enum Request : int { kNone = 0, kSave = 1, kClear = 2 };
+
+class NpeControllerNode {
+ public:
+  NpeControllerNode(ros::NodeHandle& nh, ros::NodeHandle& pnh) : nh_(nh), pnh_(pnh) {}
+  ~NpeControllerNode() { stop(); }
+
+  /// Reads parameters, builds the controller, loads the table. false + ROS_FATAL on error.
+  bool init();
+  /// Starts the query thread.
+  void start();
+  /// Stops the query thread and the worker, saves table_out. Idempotent.
+  void stop();
+
+ private:
+  void onOdometry(const nav_msgs::Odometry::ConstPtr& msg);
+  void onReference(const trajectory_msgs::MultiDOFJointTrajectory::ConstPtr& msg);
+  void onSetpoint(const geometry_msgs::PoseStamped::ConstPtr& msg);
+  bool onSave(std_srvs::Trigger::Request& req, std_srvs::Trigger::Response& res);
+  bool onClear(std_srvs::Trigger::Request& req, std_srvs::Trigger::Response& res);
+  bool callQueryThread(Request request, std_srvs::Trigger::Response& res);
+  void onMarkerTimer(const ros::WallTimerEvent&);
+  void onLogTimer(const ros::WallTimerEvent&);
+
+  void queryLoop();
+  void tick(SteadyClock::time_point now);
+  void serveRequest();
+  void snapshotTable();
+  void saveAtShutdown();
+
+  ros::NodeHandle nh_, pnh_;
+  // Parameters.
+  std::string controller_name_ = "npe", config_path_, table_in_, table_out_;
+  std::string world_frame_ = "world", body_frame_ = "base_link";
+  double odometry_timeout_s_ = 0.1, hover_hold_time_s_ = 2.0, rate_hz_ = 200.0;
+  double marker_rate_hz_ = 5.0;
+  int path_length_ = 5000, path_decimation_ = 4, realtime_priority_ = 0;
+  ControllerKind kind_ = ControllerKind::kNpe;
+
+  // Controllers (only the selected one is built).
+  NpeSettings settings_;
+  std::unique_ptr<MpcProblem> problem_;  // for N, dt, hover input
+  std::unique_ptr<NpeScheduler> scheduler_;
+  std::unique_ptr<LinearMpc> lmpc_;
+  std::unique_ptr<PdController> pd_;
+  std::unique_ptr<NmpcController> nmpc_;
+  int horizon_ = 10;
+  double dt_s_ = 0.02;
+  Vector4 u_hover_ = Vector4::Zero();
+
+  // Callback -> query thread.
+  std::unique_ptr<RealtimeBuffer<OdometrySample>> odometry_;
+  OdometrySample odometry_cb_;  // callback-side copy (one callback thread at a time)
+  std::mutex odometry_cb_mutex_;
+  std::unique_ptr<RealtimeBuffer<ReferenceSamples>> reference_;
+  ReferenceSamples reference_cb_;  // callback-side scratch
+  std::mutex reference_cb_mutex_;
+  std::atomic<long> bad_odometry_{0}, bad_reference_{0};
+
+  // Query thread state (touched by the query thread only after start()).
+  std::thread query_thread_;
+  std::atomic<bool> running_{false};
+  bool stopped_ = false;
+  SteadyClock::time_point t0_;
+  Eigen::VectorXd refs_;
+  bool have_hold_ = false;
+  ReferenceSamples hold_reference_;
+  long ticks_ = 0, safe_ticks_ = 0, table_ticks_ = 0, intermediate_ticks_ = 0, jobs_ = 0;
+  long elements_ = 0, job_failures_ = 0;
+  double last_nlp_ms_ = 0, last_qp_ms_ = 0, last_add_ms_ = 0;  // of the last finished job
+  bool was_running_ = false;
+  SteadyClock::time_point job_posted_at_{};
+  double job_ms_ = 0.0;
+  int last_table_size_ = -1;
+  bool table_dirty_ = true;
+  geometry_msgs::WrenchStamped wrench_msg_;
+  ControllerStatus status_msg_;
+  ros::Publisher wrench_pub_, status_pub_, marker_pub_;
+
+  // Query thread -> non-real-time side.
+  SpscRing<PathSample, 4096> path_ring_;
+  std::unique_ptr<RealtimeToNonRtBuffer<TableSnapshot>> table_out_buf_;
+  TableSnapshot table_rt_;  // query-thread scratch, preallocated
+  std::atomic<int> mode_{ControllerStatus::MODE_NO_ODOMETRY};
+  std::atomic<double> odometry_age_s_{0.0};
+  std::atomic<long> deadline_misses_{0};
+  std::atomic<int> last_id_{0};
+  std::atomic<int> table_size_{0};
+
+  // Services.
+  std::mutex service_mutex_;  // one request at a time
+  std::atomic<int> request_{kNone};
+  std::atomic<bool> reply_ok_{false};
+  char reply_text_[256] = {0};
+
+  // Markers (non-real-time side).
+  std::vector<PathSample> path_;
+  TableSnapshot table_nrt_;
+  visualization_msgs::MarkerArray markers_;
+
+  std::vector<ros::Subscriber> subs_;
+  std::vector<ros::ServiceServer> services_;
+  ros::WallTimer marker_timer_, log_timer_;
+};
+
+bool NpeControllerNode::init() {
+  pnh_.param<std::string>("controller", controller_name_, "npe");
+  const std::string default_config =
+      ros::package::getPath("npe_control").empty()
+          ? defaultConfigPath()
+          : ros::package::getPath("npe_control") + "/config/npe.yaml";
+  pnh_.param<std::string>("config", config_path_, default_config);
+  if (config_path_.empty()) config_path_ = default_config;
+  pnh_.param<std::string>("table_in", table_in_, "");
+  pnh_.param<std::string>("table_out", table_out_, "");
+  pnh_.param("odometry_timeout", odometry_timeout_s_, 0.1);
+  pnh_.param("hover_hold_time", hover_hold_time_s_, 2.0);
+  pnh_.param("rate", rate_hz_, 200.0);
+  pnh_.param("marker_rate", marker_rate_hz_, 5.0);
+  pnh_.param("path_length", path_length_, 5000);
+  pnh_.param("realtime_priority", realtime_priority_, 0);
+  pnh_.param<std::string>("world_frame", world_frame_, "world");
+  pnh_.param<std::string>("body_frame", body_frame_, "base_link");
+
+  if (!parseControllerKind(controller_name_, kind_)) {
+    ROS_FATAL("npe_controller: parameter controller: '%s' is not one of npe, lmpc, pd, nmpc",
+              controller_name_.c_str());
+    return false;
+  }
+  if (!(odometry_timeout_s_ > 0.0) || !(hover_hold_time_s_ >= 0.0) || !(rate_hz_ >= 1.0) ||
+      !(rate_hz_ <= 2000.0) || !(marker_rate_hz_ > 0.0) || path_length_ < 2 ||
+      realtime_priority_ < 0 || realtime_priority_ > 99) {
+    ROS_FATAL(
+        "npe_controller: bad parameter: need odometry_timeout > 0, hover_hold_time >= 0, rate in "
+        "[1, 2000], marker_rate > 0, path_length >= 2, realtime_priority in [0, 99]");
+    return false;
+  }
+  try {
+    settings_ = loadSettings(config_path_);
+    problem_ = std::make_unique<MpcProblem>(settings_, settings_.model.horizon);
+    horizon_ = problem_->horizon();
+    dt_s_ = problem_->model().dt();
+    u_hover_ = problem_->uHover();
+    switch (kind_) {
+      case ControllerKind::kNpe: {
+        SchedulerOptions options;
+        options.mode = WorkerMode::kThreaded;
+        options.control_dt_s = 1.0 / rate_hz_;
+        scheduler_ = std::make_unique<NpeScheduler>(settings_, options);
+        break;
+      }
+      case ControllerKind::kLmpc:
+        lmpc_ = std::make_unique<LinearMpc>(settings_, settings_.model.horizon);
+        break;
+      case ControllerKind::kPd:
+        pd_ = std::make_unique<PdController>(settings_);
+        break;
+      case ControllerKind::kNmpc:
+        nmpc_ = std::make_unique<NmpcController>(settings_);
+        ROS_WARN(
+            "npe_controller: controller nmpc solves the NLP inside the query thread: it cannot "
+            "keep %.0f Hz (deadline misses are counted in npe/status)",
+            rate_hz_);
+        break;
+    }
+  } catch (const std::exception& e) {
+    ROS_FATAL("npe_controller: %s", e.what());
+    return false;
+  }
+  if (scheduler_ && !table_in_.empty()) {
+    std::string why;
+    if (scheduler_->loadTable(table_in_, &why)) {
+      ROS_INFO("npe_controller: loaded %d table elements from %s", scheduler_->table().size(),
+               table_in_.c_str());
+    } else {
+      ROS_WARN("npe_controller: table_in %s refused (%s): starting with an empty table",
+               table_in_.c_str(), why.c_str());
+    }
+  }
+
+  // Preallocate everything the query thread touches.
+  refs_ = Eigen::VectorXd::Zero(kNx * horizon_);
+  odometry_ = std::make_unique<RealtimeBuffer<OdometrySample>>();
+  reference_ = std::make_unique<RealtimeBuffer<ReferenceSamples>>();
+  TableSnapshot empty;
+  const std::size_t cap = static_cast<std::size_t>(settings_.table.max_size);
+  empty.positions.reserve(cap);
+  empty.ids.reserve(cap);
+  table_rt_ = empty;
+  table_rt_.positions.reserve(cap);
+  table_rt_.ids.reserve(cap);
+  table_out_buf_ = std::make_unique<RealtimeToNonRtBuffer<TableSnapshot>>(empty);
+  table_nrt_.positions.reserve(cap);
+  table_nrt_.ids.reserve(cap);
+  path_.reserve(static_cast<std::size_t>(path_length_));
+
+  wrench_msg_.header.frame_id = body_frame_;
+  status_msg_.header.frame_id = world_frame_;
+  status_msg_.controller = controller_name_;
+
+  wrench_pub_ = nh_.advertise<geometry_msgs::WrenchStamped>("command/wrench", 10);
+  status_pub_ = nh_.advertise<ControllerStatus>("npe/status", 50);
+  marker_pub_ = nh_.advertise<visualization_msgs::MarkerArray>("npe/markers", 2);
+  const auto hints = ros::TransportHints().tcpNoDelay();
+  subs_.push_back(nh_.subscribe("odometry", 5, &NpeControllerNode::onOdometry, this, hints));
+  subs_.push_back(nh_.subscribe("reference", 5, &NpeControllerNode::onReference, this, hints));
+  subs_.push_back(nh_.subscribe("setpoint", 5, &NpeControllerNode::onSetpoint, this, hints));
+  services_.push_back(nh_.advertiseService("npe/save_table", &NpeControllerNode::onSave, this));
+  services_.push_back(nh_.advertiseService("npe/clear_table", &NpeControllerNode::onClear, this));
+  marker_timer_ = nh_.createWallTimer(ros::WallDuration(1.0 / marker_rate_hz_),
+                                      &NpeControllerNode::onMarkerTimer, this);
+  log_timer_ = nh_.createWallTimer(ros::WallDuration(0.5), &NpeControllerNode::onLogTimer, this);
+  ROS_INFO(
+      "npe_controller: controller %s, config %s, N = %d, dt = %.3f s, %.0f Hz, odometry_timeout "
+      "%.3f s, table_out '%s'",
+      controller_name_.c_str(), config_path_.c_str(), horizon_, dt_s_, rate_hz_,
+      odometry_timeout_s_, table_out_.c_str());
+  return true;
+}
+
+void NpeControllerNode::start() {
+  t0_ = SteadyClock::now();
+  running_.store(true);
+  query_thread_ = std::thread(&NpeControllerNode::queryLoop, this);
+}
+
+void NpeControllerNode::stop() {
+  if (stopped_) return;
+  stopped_ = true;
+  running_.store(false);
+  if (query_thread_.joinable()) query_thread_.join();
+  if (scheduler_) scheduler_->stop();
+  saveAtShutdown();
+}
+
+void NpeControllerNode::saveAtShutdown() {
+  if (!scheduler_ || table_out_.empty()) return;
+  std::string why;
+  if (scheduler_->saveTable(table_out_, &why)) {
+    ROS_INFO("npe_controller: saved %d table elements to %s", scheduler_->table().size(),
+             table_out_.c_str());
+  } else {
+    ROS_ERROR("npe_controller: could not save the table to %s: %s", table_out_.c_str(),
+              why.c_str());
+  }
+}
+
+// ---------------------------------------------------------------------------------------
+// Callbacks: convert, copy into a buffer, return.
+
+void NpeControllerNode::onOdometry(const nav_msgs::Odometry::ConstPtr& msg) {
+  std::lock_guard<std::mutex> lock(odometry_cb_mutex_);
+  Vector12 x;
+  const OdometryCheck check = stateFromOdometry(*msg, x);
+  const auto now = SteadyClock::now();
+  bool stale_stamp = false;
+  if (check == OdometryCheck::kOk && !msg->header.stamp.isZero()) {
+    const double age = (ros::Time::now() - msg->header.stamp).toSec();
+    stale_stamp = age > odometry_timeout_s_;
+    if (stale_stamp)
+      ROS_WARN_THROTTLE(1.0,
+                        "npe_controller: refused odometry stamped %.3f s ago (odometry_timeout "
+                        "%.3f s): stale",
+                        age, odometry_timeout_s_);
+  }
+  if (check != OdometryCheck::kOk || stale_stamp) {
+    if (check != OdometryCheck::kOk)
+      ROS_WARN_THROTTLE(1.0, "npe_controller: refused odometry: %s", toString(check));
+    ++bad_odometry_;
+    odometry_cb_.last_was_bad = true;
+  } else {
+    odometry_cb_.x = x;
+    odometry_cb_.good_received = now;
+    odometry_cb_.have_good = true;
+    odometry_cb_.last_was_bad = false;
+  }
+  odometry_->write(odometry_cb_);
+}
+
+void NpeControllerNode::onReference(const trajectory_msgs::MultiDOFJointTrajectory::ConstPtr& msg) {
+  std::lock_guard<std::mutex> lock(reference_cb_mutex_);
+  const ReferenceCheck check =
+      referenceFromTrajectory(*msg, ros::Time::now().toSec(), reference_cb_);
+  if (check != ReferenceCheck::kOk) {
+    ++bad_reference_;
+    ROS_WARN_THROTTLE(1.0, "npe_controller: refused reference: %s", toString(check));
+    return;
+  }
+  reference_->write(reference_cb_);
+}
+
+void NpeControllerNode::onSetpoint(const geometry_msgs::PoseStamped::ConstPtr& msg) {
+  ReferenceSamples tmp;
+  const ReferenceCheck check = referenceFromPose(*msg, tmp);
+  if (check != ReferenceCheck::kOk) {
+    ++bad_reference_;
+    ROS_WARN_THROTTLE(1.0, "npe_controller: refused setpoint: %s", toString(check));
+    return;
+  }
+  reference_->write(tmp);
+  std::lock_guard<std::mutex> lock(reference_cb_mutex_);
+  reference_cb_ = tmp;  // for the markers
+}
+
+bool NpeControllerNode::callQueryThread(Request request, std_srvs::Trigger::Response& res) {
+  std::lock_guard<std::mutex> lock(service_mutex_);
+  if (!scheduler_) {
+    res.success = false;
+    res.message = "controller " + controller_name_ + " has no table";
+    return true;
+  }
+  request_.store(request, std::memory_order_release);
+  // The query thread answers between two ticks; poll (never make it wait on us).
+  const auto give_up = SteadyClock::now() + std::chrono::seconds(10);
+  while (request_.load(std::memory_order_acquire) != kNone) {
+    if (SteadyClock::now() > give_up || !running_.load()) {
+      int expected = request;
+      if (request_.compare_exchange_strong(expected, kNone)) {
+        res.success = false;
+        res.message = "the query thread did not answer within 10 s";
+        return true;
+      }
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  res.success = reply_ok_.load(std::memory_order_acquire);
+  res.message = reply_text_;
+  return true;
+}
+
+bool NpeControllerNode::onSave(std_srvs::Trigger::Request&, std_srvs::Trigger::Response& res) {
+  if (table_out_.empty()) {
+    res.success = false;
+    res.message = "parameter table_out is empty: nowhere to save";
+    return true;
+  }
+  return callQueryThread(kSave, res);
+}
+
+bool NpeControllerNode::onClear(std_srvs::Trigger::Request&, std_srvs::Trigger::Response& res) {
+  return callQueryThread(kClear, res);
+}
+
+// ---------------------------------------------------------------------------------------
+// Query thread.
+
+void NpeControllerNode::queryLoop() {
+  if (realtime_priority_ > 0) {
+    sched_param sp{};
+    sp.sched_priority = realtime_priority_;
+    const int rc = pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp);
+    if (rc != 0)
+      ROS_WARN("npe_controller: SCHED_FIFO priority %d refused (%s): normal scheduling",
+               realtime_priority_, std::strerror(rc));
+  }
+  const auto period = std::chrono::duration_cast<SteadyClock::duration>(
+      std::chrono::duration<double>(1.0 / rate_hz_));
+  auto deadline = SteadyClock::now();
+  while (running_.load(std::memory_order_relaxed) && ros::ok()) {
+    tick(SteadyClock::now());
+    serveRequest();
+    deadline += period;
+    const auto now = SteadyClock::now();
+    if (now > deadline) {
+      // Missed: skip the lost periods instead of running a burst of late ticks.
+      deadline_misses_.fetch_add(1, std::memory_order_relaxed);
+      const auto behind = (now - deadline) / period + 1;
+      deadline += behind * period;
+    }
+    std::this_thread::sleep_until(deadline);
+  }
+}
+
+void NpeControllerNode::serveRequest() {
+  const int request = request_.load(std::memory_order_acquire);
+  if (request == kNone) return;
+  std::string why;
+  bool ok = true;
+  if (request == kSave) {
+    ok = scheduler_->saveTable(table_out_, &why);
+    if (ok)
+      why = "saved " + std::to_string(scheduler_->table().size()) + " elements to " + table_out_;
+  } else if (request == kClear) {
+    const int n = scheduler_->table().size();
+    scheduler_->clearTable();
+    why = "cleared " + std::to_string(n) + " elements";
+    table_dirty_ = true;
+  }
+  std::snprintf(reply_text_, sizeof(reply_text_), "%s", why.c_str());
+  reply_ok_.store(ok, std::memory_order_release);
+  int expected = request;
+  request_.compare_exchange_strong(expected, kNone, std::memory_order_acq_rel);
+}
+
+void NpeControllerNode::snapshotTable() {
+  const auto& elements = scheduler_->table().elements();
+  table_rt_.positions.clear();
+  table_rt_.ids.clear();
+  for (const auto& e : elements) {
+    if (table_rt_.positions.size() == table_rt_.positions.capacity()) break;
+    table_rt_.positions.push_back(e->x0.segment<3>(kPx));
+    table_rt_.ids.push_back(e->id);
+  }
+  table_rt_.size = static_cast<int>(elements.size());
+  if (table_out_buf_->tryWriteFromRT(table_rt_)) table_dirty_ = false;
+}
+
+void NpeControllerNode::tick(SteadyClock::time_point now) {
+  const auto start = now;
+  const double t_ros = ros::Time::now().toSec();
+  const double t_s = secondsSince(t0_, now);
+  const OdometrySample& odo = odometry_->readFromRT();
+  bool new_ref = false;
+  const ReferenceSamples& received = reference_->readFromRT(&new_ref);
+
+  // Is the state usable?
+  const double age = odo.have_good ? secondsSince(odo.good_received, now) : 1e9;
+  odometry_age_s_.store(age, std::memory_order_relaxed);
+  std::uint8_t mode = ControllerStatus::MODE_CONTROL;
+  if (!odo.have_good)
+    mode = ControllerStatus::MODE_NO_ODOMETRY;
+  else if (odo.last_was_bad || age > odometry_timeout_s_)
+    mode = age <= hover_hold_time_s_ ? ControllerStatus::MODE_STALE_HOVER
+                                     : ControllerStatus::MODE_STALE_ZERO;
+  mode_.store(mode, std::memory_order_relaxed);
+
+  // The reference: the newest received, else hold the first valid pose.
+  if (!have_hold_ && odo.have_good) {
+    hold_reference_.count = 1;
+    hold_reference_.time_s[0] = t_ros;
+    hold_reference_.position_m[0] = odo.x.segment<3>(kPx);
+    hold_reference_.velocity_mps[0].setZero();
+    hold_reference_.yaw_rad[0] = odo.x(kYaw);
+    have_hold_ = true;
+  }
+  const ReferenceSamples& ref = received.count > 0 ? received : hold_reference_;
+  sampleReference(ref, t_ros, dt_s_, horizon_, refs_);
+
+  Vector4 u = Vector4::Zero();
+  int id = -1;
+  StepResult res;
+  if (mode != ControllerStatus::MODE_CONTROL) {
+    ++safe_ticks_;
+    if (mode == ControllerStatus::MODE_STALE_HOVER) u = u_hover_;  // else zero thrust
+  } else {
+    switch (kind_) {
+      case ControllerKind::kNpe:
+        res = scheduler_->step(odo.x, refs_, t_s);
+        u = res.u;
+        id = static_cast<int>(res.controller_id);
+        if (id == 0)
+          ++intermediate_ticks_;
+        else
+          ++table_ticks_;
+        break;
+      case ControllerKind::kLmpc:
+        lmpc_->compute(odo.x, refs_, u);
+        res.fallback = lmpc_->info().fallback;
+        break;
+      case ControllerKind::kPd:
+        pd_->compute(odo.x, refs_.segment<3>(kPx), refs_.segment<3>(kVx), refs_(kYaw), u);
+        break;
+      case ControllerKind::kNmpc:
+        nmpc_->compute(odo.x, refs_, u);
+        break;
+    }
+    if (!u.allFinite()) u = u_hover_;  // the libraries promise finite output; belt and braces
+  }
+
+  // Worker bookkeeping (NPE only).
+  if (scheduler_) {
+    if (res.job_posted) {
+      ++jobs_;
+      job_posted_at_ = now;
+    }
+    const bool running = scheduler_->jobRunning();
+    if (was_running_ && !running) job_ms_ = secondsSince(job_posted_at_, now) * 1e3;
+    was_running_ = running;
+    if (res.job_finished) {  // this tick took a worker job's result: its timings
+      last_nlp_ms_ = res.job_nlp_ms;
+      last_qp_ms_ = res.job_local_qp_ms;
+      last_add_ms_ = res.job_add_element_ms;
+    }
+    const auto& c = scheduler_->counters();
+    elements_ = c.elements_added;
+    job_failures_ = c.nlp_failures + c.build_failures;
+    const int size = scheduler_->table().size();
+    if (size != last_table_size_ || res.element_added) table_dirty_ = true;
+    last_table_size_ = size;
+    table_size_.store(size, std::memory_order_relaxed);
+    if (table_dirty_) snapshotTable();
+  }
+  ++ticks_;
+  last_id_.store(id, std::memory_order_relaxed);
+
+  // Publish.
+  const ros::Time stamp = ros::Time::now();
+  wrench_msg_.header.stamp = stamp;
+  wrenchFromInput(u, wrench_msg_.wrench);
+  wrench_pub_.publish(wrench_msg_);
+
+  auto& s = status_msg_;
+  s.header.stamp = stamp;
+  s.active_id = id;
+  s.table_size = scheduler_ ? static_cast<std::uint32_t>(scheduler_->table().size()) : 0u;
+  s.nlp_running = scheduler_ && scheduler_->jobRunning();
+  s.query_ms = res.query_ms;
+  s.intermediate_ms = res.intermediate_ms;
+  s.nlp_ms = last_nlp_ms_;
+  s.local_qp_ms = last_qp_ms_;
+  s.add_element_ms = last_add_ms_;
+  s.deadline_misses = static_cast<std::uint64_t>(deadline_misses_.load());
+  s.mode = mode;
+  s.ticks = ticks_;
+  s.table_ticks = table_ticks_;
+  s.intermediate_ticks = intermediate_ticks_;
+  s.safe_ticks = safe_ticks_;
+  s.jobs_posted = jobs_;
+  s.elements_added = elements_;
+  s.nlp_failures = job_failures_;
+  s.bad_odometry = bad_odometry_.load(std::memory_order_relaxed);
+  s.bad_reference = bad_reference_.load(std::memory_order_relaxed);
+  s.job_posted = res.job_posted;
+  s.element_added = res.element_added;
+  s.fallback = res.fallback;
+  s.job_ms = job_ms_;
+  for (int i = 0; i < 3; ++i) {
+    s.position[i] = odo.x(kPx + i);
+    s.velocity[i] = odo.x(kVx + i);
+    s.attitude[i] = odo.x(kRoll + i);
+    s.reference_position[i] = refs_(kPx + i);
+  }
+  s.reference_yaw = refs_(kYaw);
+  for (int i = 0; i < 4; ++i) s.command[i] = u(i);
+  // Everything this thread did in the tick (the scheduler's own control_step_ms excludes
+  // conversion and publishing; the baselines have no other measure).
+  s.control_step_ms =
+      kind_ == ControllerKind::kNpe && mode == ControllerStatus::MODE_CONTROL
+          ? res.control_step_ms
+          : std::chrono::duration<double, std::milli>(SteadyClock::now() - start).count();
+  status_pub_.publish(s);
+
+  if (odo.have_good && ticks_ % path_decimation_ == 0)
+    path_ring_.push(
+        PathSample{odo.x.segment<3>(kPx), mode == ControllerStatus::MODE_CONTROL ? id : -2});
+}
+
+// ---------------------------------------------------------------------------------------
+// Non-real-time side: markers and logs.
+
+void NpeControllerNode::onMarkerTimer(const ros::WallTimerEvent&) {
+  PathSample p;
+  while (path_ring_.pop(p)) {
+    if (static_cast<int>(path_.size()) >= path_length_) path_.erase(path_.begin());
+    path_.push_back(p);
+  }
+  table_out_buf_->readIfNew(table_nrt_);
+  if (marker_pub_.getNumSubscribers() == 0) return;
+
+  const ros::Time stamp = ros::Time::now();
+  markers_.markers.resize(4);
+  auto& path = markers_.markers[0];
+  path.header.frame_id = world_frame_;
+  path.header.stamp = stamp;
+  path.ns = "path";
+  path.id = 0;
+  path.type = visualization_msgs::Marker::LINE_LIST;
+  path.action = visualization_msgs::Marker::ADD;
+  path.pose.orientation.w = 1.0;
+  path.scale.x = 0.02;
+  path.points.clear();
+  path.colors.clear();
+  for (std::size_t i = 1; i < path_.size(); ++i) {
+    geometry_msgs::Point a, b;
+    a.x = path_[i - 1].p.x(), a.y = path_[i - 1].p.y(), a.z = path_[i - 1].p.z();
+    b.x = path_[i].p.x(), b.y = path_[i].p.y(), b.z = path_[i].p.z();
+    std_msgs::ColorRGBA c = path_[i].id == -2 ? std_msgs::ColorRGBA() : colourOf(path_[i].id);
+    if (path_[i].id == -2) c.r = c.g = c.b = 0.4f, c.a = 1.0f;  // safe command: grey
+    path.points.push_back(a);
+    path.points.push_back(b);
+    path.colors.push_back(c);
+    path.colors.push_back(c);
+  }
+  if (path.points.empty()) path.action = visualization_msgs::Marker::DELETE;
+
+  auto& table = markers_.markers[1];
+  table.header.frame_id = world_frame_;
+  table.header.stamp = stamp;
+  table.ns = "table";
+  table.id = 0;
+  table.type = visualization_msgs::Marker::SPHERE_LIST;
+  table.action = visualization_msgs::Marker::ADD;
+  table.pose.orientation.w = 1.0;
+  table.scale.x = table.scale.y = table.scale.z = 0.06;
+  table.points.clear();
+  table.colors.clear();
+  for (std::size_t i = 0; i < table_nrt_.positions.size(); ++i) {
+    geometry_msgs::Point q;
+    q.x = table_nrt_.positions[i].x(), q.y = table_nrt_.positions[i].y();
+    q.z = table_nrt_.positions[i].z();
+    table.points.push_back(q);
+    std_msgs::ColorRGBA c = colourOf(static_cast<int>(table_nrt_.ids[i]));
+    c.a = 0.8f;
+    table.colors.push_back(c);
+  }
+  if (table.points.empty()) table.action = visualization_msgs::Marker::DELETE;
+
+  auto& text = markers_.markers[2];
+  text.header.frame_id = world_frame_;
+  text.header.stamp = stamp;
+  text.ns = "label";
+  text.id = 0;
+  text.type = visualization_msgs::Marker::TEXT_VIEW_FACING;
+  text.action = visualization_msgs::Marker::ADD;
+  text.pose.orientation.w = 1.0;
+  if (!path_.empty()) {
+    text.pose.position.x = path_.back().p.x();
+    text.pose.position.y = path_.back().p.y();
+    text.pose.position.z = path_.back().p.z() + 0.35;
+  }
+  text.scale.z = 0.09;
+  text.color = colourOf(last_id_.load());
+  const int id = last_id_.load();
+  const int mode = mode_.load();
+  char label[128];
+  if (mode != ControllerStatus::MODE_CONTROL)
+    std::snprintf(label, sizeof(label), "%s: SAFE (mode %d)", controller_name_.c_str(), mode);
+  else if (kind_ == ControllerKind::kNpe)
+    std::snprintf(label, sizeof(label), "npe: %s %d | table %d",
+                  id == 0 ? "intermediate" : "element", id, table_size_.load());
+  else
+    std::snprintf(label, sizeof(label), "%s", controller_name_.c_str());
+  text.text = label;
+
+  // The reference as received (r1..rN), green.
+  auto& reference = markers_.markers[3];
+  reference.header.frame_id = world_frame_;
+  reference.header.stamp = stamp;
+  reference.ns = "reference";
+  reference.id = 0;
+  reference.type = visualization_msgs::Marker::SPHERE_LIST;
+  reference.action = visualization_msgs::Marker::ADD;
+  reference.pose.orientation.w = 1.0;
+  reference.scale.x = reference.scale.y = reference.scale.z = 0.04;
+  reference.color.g = 0.9f, reference.color.r = 0.2f, reference.color.b = 0.2f;
+  reference.color.a = 0.9f;
+  reference.points.clear();
+  {
+    std::lock_guard<std::mutex> lock(reference_cb_mutex_);
+    for (int k = 0; k < reference_cb_.count; ++k) {
+      geometry_msgs::Point q;
+      q.x = reference_cb_.position_m[k].x(), q.y = reference_cb_.position_m[k].y();
+      q.z = reference_cb_.position_m[k].z();
+      reference.points.push_back(q);
+    }
+  }
+  if (reference.points.empty()) reference.action = visualization_msgs::Marker::DELETE;
+  marker_pub_.publish(markers_);
+}
+
+void NpeControllerNode::onLogTimer(const ros::WallTimerEvent&) {
+  const int mode = mode_.load();
+  const double age = odometry_age_s_.load();
+  if (mode == ControllerStatus::MODE_NO_ODOMETRY) {
+    ROS_WARN_THROTTLE(5.0, "npe_controller: no valid odometry yet: commanding zero thrust");
+  } else if (mode == ControllerStatus::MODE_STALE_HOVER) {
+    ROS_WARN_THROTTLE(1.0,
+                      "npe_controller: odometry stale or invalid (last valid %.3f s ago, timeout "
+                      "%.3f s): holding hover thrust with zero moments",
+                      age, odometry_timeout_s_);
+  } else if (mode == ControllerStatus::MODE_STALE_ZERO) {
+    ROS_WARN_THROTTLE(1.0,
+                      "npe_controller: odometry stale or invalid for %.1f s (> hover_hold_time "
+                      "%.1f s): commanding zero thrust",
+                      age, hover_hold_time_s_);
+  }
+}
+
+}  // namespace
+}  // namespace npe
+
+int main(int argc, char** argv) {
+  ros::init(argc, argv, "npe_controller");
+  ros::NodeHandle nh, pnh("~");
+  npe::NpeControllerNode node(nh, pnh);
+  if (!node.init()) return 1;
+  ros::AsyncSpinner spinner(2);
+  spinner.start();
+  node.start();
+  ros::waitForShutdown();
+  spinner.stop();
+  node.stop();
+  return 0;
+}

@@ -1,0 +1,242 @@
+// quadrotor_sim: QuadrotorPlant (Simbody) stepped in real time at a fixed rate on absolute
+// steady-clock deadlines. The command/wrench callback copies the wrench into a
+// RealtimeBuffer that the stepping loop reads without waiting; each step publishes the
+// plant's (noisy) odometry, tf world -> base_link, and /clock when use_sim_time is set.
+#include "npe_control/core/settings.h"
+#include "npe_control/node/conversions.h"
+#include "npe_control/node/realtime_buffer.h"
+#include "npe_control/sim/quadrotor_plant.h"
+#include "npe_control/sim/scenario.h"
+
+#include <geometry_msgs/TransformStamped.h>
+#include <geometry_msgs/WrenchStamped.h>
+#include <nav_msgs/Odometry.h>
+#include <ros/package.h>
+#include <ros/ros.h>
+#include <rosgraph_msgs/Clock.h>
+#include <tf2_ros/transform_broadcaster.h>
+#include <visualization_msgs/MarkerArray.h>
+
+#include <pthread.h>
+#include <sched.h>
+
+#include <atomic>
+#include <chrono>
+#include <cstring>
+#include <memory>
+#include <string>
+#include <thread>
+
+namespace npe {
+namespace {
+
+using SteadyClock = std::chrono::steady_clock;
+
+struct CommandSample {
+  Eigen::Vector4d u = Eigen::Vector4d::Zero();
+  SteadyClock::time_point received{};
+  bool valid = false;
+};
+
+class QuadrotorSimNode {
+ public:
+  QuadrotorSimNode(ros::NodeHandle& nh, ros::NodeHandle& pnh) : nh_(nh), pnh_(pnh) {}
+  bool init();
+  void run();  // until shutdown
+
+ private:
+  void onWrench(const geometry_msgs::WrenchStamped::ConstPtr& msg);
+  void publishVehicleMarker(const ros::Time& stamp);
+
+  ros::NodeHandle nh_, pnh_;
+  std::string scenario_path_, config_path_, world_frame_ = "world", body_frame_ = "base_link";
+  double rate_hz_ = 200.0, command_timeout_s_ = 0.1, marker_rate_hz_ = 10.0;
+  int seed_ = 0, realtime_priority_ = 0;
+  bool sim_time_ = false;
+  Scenario scenario_;
+  VehicleParams vehicle_;
+  std::unique_ptr<QuadrotorPlant> plant_;
+  RealtimeBuffer<CommandSample> command_;
+  std::atomic<long> bad_commands_{0};
+
+  ros::Publisher odom_pub_, clock_pub_, marker_pub_;
+  ros::Subscriber wrench_sub_;
+  std::unique_ptr<tf2_ros::TransformBroadcaster> tf_;
+  nav_msgs::Odometry odom_msg_;
+  geometry_msgs::TransformStamped tf_msg_;
+  rosgraph_msgs::Clock clock_msg_;
+  visualization_msgs::MarkerArray vehicle_markers_;
+};
+
+bool QuadrotorSimNode::init() {
+  const std::string share = ros::package::getPath("npe_control");
+  pnh_.param<std::string>("scenario", scenario_path_,
+                          share + "/config/scenarios/takeoff_land.yaml");
+  pnh_.param<std::string>("config", config_path_, share + "/config/npe.yaml");
+  if (config_path_.empty()) config_path_ = share + "/config/npe.yaml";
+  pnh_.param("rate", rate_hz_, 200.0);
+  pnh_.param("command_timeout", command_timeout_s_, 0.1);
+  pnh_.param("marker_rate", marker_rate_hz_, 10.0);
+  pnh_.param("seed", seed_, 0);
+  pnh_.param("realtime_priority", realtime_priority_, 0);
+  pnh_.param<std::string>("world_frame", world_frame_, "world");
+  pnh_.param<std::string>("body_frame", body_frame_, "base_link");
+  nh_.param("/use_sim_time", sim_time_, false);
+  if (!(rate_hz_ >= 10.0 && rate_hz_ <= 5000.0) || !(command_timeout_s_ > 0.0) ||
+      !(marker_rate_hz_ > 0.0) || seed_ < 0) {
+    ROS_FATAL(
+        "quadrotor_sim: bad parameter: need rate in [10, 5000] Hz, command_timeout > 0, "
+        "marker_rate > 0, seed >= 0");
+    return false;
+  }
+  try {
+    scenario_ = loadScenario(scenario_path_);
+    vehicle_ = loadSettings(config_path_).vehicle;
+    plant_ = std::make_unique<QuadrotorPlant>(vehicle_, scenario_.sim,
+                                              static_cast<std::uint64_t>(seed_));
+    plant_->reset(scenario_.start_position_m, scenario_.start_yaw_rad);
+  } catch (const std::exception& e) {
+    ROS_FATAL("quadrotor_sim: %s", e.what());
+    return false;
+  }
+  odom_pub_ = nh_.advertise<nav_msgs::Odometry>("odometry", 10);
+  marker_pub_ = nh_.advertise<visualization_msgs::MarkerArray>("vehicle/markers", 2);
+  if (sim_time_) clock_pub_ = nh_.advertise<rosgraph_msgs::Clock>("/clock", 10);
+  wrench_sub_ = nh_.subscribe("command/wrench", 5, &QuadrotorSimNode::onWrench, this,
+                              ros::TransportHints().tcpNoDelay());
+  tf_ = std::make_unique<tf2_ros::TransformBroadcaster>();
+  odom_msg_.header.frame_id = world_frame_;
+  odom_msg_.child_frame_id = body_frame_;
+  tf_msg_.header.frame_id = world_frame_;
+  tf_msg_.child_frame_id = body_frame_;
+
+  // The vehicle for rviz: a body box and four rotor discs, in the body frame.
+  vehicle_markers_.markers.resize(5);
+  for (int i = 0; i < 5; ++i) {
+    auto& m = vehicle_markers_.markers[i];
+    m.header.frame_id = body_frame_;
+    m.ns = "vehicle";
+    m.id = i;
+    m.action = visualization_msgs::Marker::ADD;
+    m.pose.orientation.w = 1.0;
+    m.color.a = 1.0f;
+    if (i == 0) {
+      m.type = visualization_msgs::Marker::CUBE;
+      m.scale.x = 0.12, m.scale.y = 0.12, m.scale.z = 0.05;
+      m.color.r = 0.2f, m.color.g = 0.2f, m.color.b = 0.25f;
+    } else {
+      const Eigen::Vector3d& r = vehicle_.rotor_position_m[i - 1];
+      m.type = visualization_msgs::Marker::CYLINDER;
+      m.pose.position.x = r.x(), m.pose.position.y = r.y(), m.pose.position.z = r.z() + 0.02;
+      m.scale.x = m.scale.y = 0.16, m.scale.z = 0.01;
+      const bool front = r.x() > 0.0;  // front rotors orange, rear ones grey-blue
+      m.color.r = front ? 1.0f : 0.3f, m.color.g = front ? 0.5f : 0.4f;
+      m.color.b = front ? 0.0f : 0.7f;
+      m.color.a = 0.8f;
+    }
+  }
+  ROS_INFO("quadrotor_sim: scenario %s (%s), %.0f Hz, mass %.3f kg, start (%.2f, %.2f, %.2f)%s",
+           scenario_.name.c_str(), scenario_path_.c_str(), rate_hz_, plant_->mass(),
+           scenario_.start_position_m.x(), scenario_.start_position_m.y(),
+           scenario_.start_position_m.z(), sim_time_ ? ", publishing /clock" : "");
+  return true;
+}
+
+void QuadrotorSimNode::onWrench(const geometry_msgs::WrenchStamped::ConstPtr& msg) {
+  CommandSample c;
+  if (!inputFromWrench(msg->wrench, c.u)) {
+    ++bad_commands_;
+    ROS_WARN_THROTTLE(1.0,
+                      "quadrotor_sim: refused a non-finite command/wrench (rotors keep the "
+                      "last good command until command_timeout)");
+    return;
+  }
+  c.received = SteadyClock::now();
+  c.valid = true;
+  command_.write(c);
+}
+
+void QuadrotorSimNode::publishVehicleMarker(const ros::Time& stamp) {
+  for (auto& m : vehicle_markers_.markers) m.header.stamp = stamp;
+  marker_pub_.publish(vehicle_markers_);
+}
+
+void QuadrotorSimNode::run() {
+  if (realtime_priority_ > 0) {
+    sched_param sp{};
+    sp.sched_priority = std::min(realtime_priority_, 99);
+    const int rc = pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp);
+    if (rc != 0)
+      ROS_WARN("quadrotor_sim: SCHED_FIFO priority %d refused (%s): normal scheduling",
+               realtime_priority_, std::strerror(rc));
+  }
+  const double dt = 1.0 / rate_hz_;
+  const auto period =
+      std::chrono::duration_cast<SteadyClock::duration>(std::chrono::duration<double>(dt));
+  const int marker_every = std::max(1, static_cast<int>(std::lround(rate_hz_ / marker_rate_hz_)));
+  auto deadline = SteadyClock::now();
+  long steps = 0, misses = 0;
+  bool timed_out_logged = false;
+  while (ros::ok()) {
+    const auto now = SteadyClock::now();
+    const CommandSample& c = command_.readFromRT();
+    Eigen::Vector4d u = Eigen::Vector4d::Zero();
+    const bool fresh =
+        c.valid && std::chrono::duration<double>(now - c.received).count() <= command_timeout_s_;
+    if (fresh) {
+      u = c.u;
+      timed_out_logged = false;
+    } else if (c.valid && !timed_out_logged) {
+      ROS_WARN("quadrotor_sim: no command/wrench for %.3f s: rotors off", command_timeout_s_);
+      timed_out_logged = true;
+    }
+    plant_->step(u, dt);
+    ++steps;
+    if (plant_->failed()) {
+      ROS_ERROR_THROTTLE(5.0, "quadrotor_sim: the simulation failed (non-finite state)");
+    }
+    const ros::Time stamp = sim_time_ ? ros::Time(1.0 + plant_->time()) : ros::Time::now();
+    if (sim_time_) {
+      clock_msg_.clock = stamp;
+      clock_pub_.publish(clock_msg_);
+    }
+    const QuadrotorPlant::State x = plant_->odometry();
+    odom_msg_.header.stamp = stamp;
+    odometryFromState(x, odom_msg_);
+    odom_pub_.publish(odom_msg_);
+    tf_msg_.header.stamp = stamp;
+    tf_msg_.transform.translation.x = odom_msg_.pose.pose.position.x;
+    tf_msg_.transform.translation.y = odom_msg_.pose.pose.position.y;
+    tf_msg_.transform.translation.z = odom_msg_.pose.pose.position.z;
+    tf_msg_.transform.rotation = odom_msg_.pose.pose.orientation;
+    tf_->sendTransform(tf_msg_);
+    if (steps % marker_every == 0) publishVehicleMarker(stamp);
+
+    deadline += period;
+    const auto after = SteadyClock::now();
+    if (after > deadline) {
+      ++misses;
+      ROS_WARN_THROTTLE(10.0, "quadrotor_sim: %ld steps overran the %.1f ms period", misses,
+                        dt * 1e3);
+      deadline += ((after - deadline) / period + 1) * period;  // skip, do not burst
+    }
+    std::this_thread::sleep_until(deadline);
+  }
+  ROS_INFO("quadrotor_sim: %ld steps, %ld overruns, %.1f s simulated", steps, misses,
+           plant_->time());
+}
+
+}  // namespace
+}  // namespace npe
+
+int main(int argc, char** argv) {
+  ros::init(argc, argv, "quadrotor_sim");
+  ros::NodeHandle nh, pnh("~");
+  npe::QuadrotorSimNode node(nh, pnh);
+  if (!node.init()) return 1;
+  ros::AsyncSpinner spinner(1);
+  spinner.start();
+  node.run();
+  spinner.stop();
+  return 0;
+}
