@@ -679,6 +679,18 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
 // ---------------------------------------------------------------------------------------
 // Non-real-time side: markers and logs.
 
+// Header, namespace, type and identity pose of one of the node's markers (action ADD).
+void startMarker(visualization_msgs::Marker& m, const std::string& frame, const ros::Time& stamp,
+                 const char* ns, int type) {
+  m.header.frame_id = frame;
+  m.header.stamp = stamp;
+  m.ns = ns;
+  m.id = 0;
+  m.type = type;
+  m.action = visualization_msgs::Marker::ADD;
+  m.pose.orientation.w = 1.0;
+}
+
 void NpeControllerNode::onMarkerTimer(const ros::WallTimerEvent&) {
   PathSample p;
   while (path_ring_.pop(p)) {
@@ -691,13 +703,7 @@ void NpeControllerNode::onMarkerTimer(const ros::WallTimerEvent&) {
   const ros::Time stamp = ros::Time::now();
   markers_.markers.resize(4);
   auto& path = markers_.markers[0];
-  path.header.frame_id = world_frame_;
-  path.header.stamp = stamp;
-  path.ns = "path";
-  path.id = 0;
-  path.type = visualization_msgs::Marker::LINE_LIST;
-  path.action = visualization_msgs::Marker::ADD;
-  path.pose.orientation.w = 1.0;
+  startMarker(path, world_frame_, stamp, "path", visualization_msgs::Marker::LINE_LIST);
   path.scale.x = 0.02;
   path.points.clear();
   path.colors.clear();
@@ -715,13 +721,7 @@ void NpeControllerNode::onMarkerTimer(const ros::WallTimerEvent&) {
   if (path.points.empty()) path.action = visualization_msgs::Marker::DELETE;
 
   auto& table = markers_.markers[1];
-  table.header.frame_id = world_frame_;
-  table.header.stamp = stamp;
-  table.ns = "table";
-  table.id = 0;
-  table.type = visualization_msgs::Marker::SPHERE_LIST;
-  table.action = visualization_msgs::Marker::ADD;
-  table.pose.orientation.w = 1.0;
+  startMarker(table, world_frame_, stamp, "table", visualization_msgs::Marker::SPHERE_LIST);
   table.scale.x = table.scale.y = table.scale.z = 0.06;
   table.points.clear();
   table.colors.clear();
@@ -737,13 +737,7 @@ void NpeControllerNode::onMarkerTimer(const ros::WallTimerEvent&) {
   if (table.points.empty()) table.action = visualization_msgs::Marker::DELETE;
 
   auto& text = markers_.markers[2];
-  text.header.frame_id = world_frame_;
-  text.header.stamp = stamp;
-  text.ns = "label";
-  text.id = 0;
-  text.type = visualization_msgs::Marker::TEXT_VIEW_FACING;
-  text.action = visualization_msgs::Marker::ADD;
-  text.pose.orientation.w = 1.0;
+  startMarker(text, world_frame_, stamp, "label", visualization_msgs::Marker::TEXT_VIEW_FACING);
   if (!path_.empty()) {
     text.pose.position.x = path_.back().p.x();
     text.pose.position.y = path_.back().p.y();
@@ -765,13 +759,7 @@ void NpeControllerNode::onMarkerTimer(const ros::WallTimerEvent&) {
 
   // The reference as received (r1..rN), green.
   auto& reference = markers_.markers[3];
-  reference.header.frame_id = world_frame_;
-  reference.header.stamp = stamp;
-  reference.ns = "reference";
-  reference.id = 0;
-  reference.type = visualization_msgs::Marker::SPHERE_LIST;
-  reference.action = visualization_msgs::Marker::ADD;
-  reference.pose.orientation.w = 1.0;
+  startMarker(reference, world_frame_, stamp, "reference", visualization_msgs::Marker::SPHERE_LIST);
   reference.scale.x = reference.scale.y = reference.scale.z = 0.04;
   reference.color.g = 0.9f, reference.color.r = 0.2f, reference.color.b = 0.2f;
   reference.color.a = 0.9f;
