@@ -32,6 +32,7 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <csignal>
 #include <cstring>
 #include <memory>
 #include <string>
@@ -798,8 +799,13 @@ void NpeControllerNode::onLogTimer(const ros::WallTimerEvent&) {
 }  // namespace
 }  // namespace npe
 
+// SIGTERM (systemd, docker stop, kill) shuts down like roscpp's own SIGINT handler does, so
+// the table is saved to table_out instead of being lost.
+void onSigterm(int) { ros::requestShutdown(); }
+
 int main(int argc, char** argv) {
   ros::init(argc, argv, "npe_controller");
+  std::signal(SIGTERM, onSigterm);
   ros::NodeHandle nh, pnh("~");
   npe::NpeControllerNode node(nh, pnh);
   if (!node.init()) return 1;
