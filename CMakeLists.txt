@@ -131,6 +131,7 @@ if(CATKIN_ENABLE_TESTING)
   npe_add_core_test(test_scheduler test/core/test_scheduler.cpp)
   npe_add_core_test(test_linear_mpc test/core/test_linear_mpc.cpp)
   npe_add_core_test(test_pd_controller test/core/test_pd_controller.cpp)
+  npe_add_core_test(test_table_crash test/core/test_table_crash.cpp)
 
   catkin_add_gtest(test_sim test/sim/test_sim.cpp)
   if(TARGET test_sim)

@@ -103,6 +103,12 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs,
   Eigen::LDLT<Eigen::MatrixXd> mf;
   auto factorActive = [&]() {
     const int na = static_cast<int>(active.size());
+    if (na == 0) {  // Eigen's triangular solve takes &rhs(0, 0) even of an empty rhs (UBSan)
+      ga.resize(0, n);
+      hinv_gat.resize(n, 0);
+      m.resize(0, 0);
+      return true;
+    }
     ga.resize(na, n);
     for (int i = 0; i < na; ++i) ga.row(i) = q.Gamma.row(active[i]);
     hinv_gat = llt.solve(ga.transpose());

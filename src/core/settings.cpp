@@ -176,7 +176,11 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
     }
     s.validate();
   } catch (const ConfigError& e) {
-    throw ConfigError(origin + ": " + e.what());
+    throw ConfigError(yaml::oneLine(origin + ": " + e.what()));
+  } catch (const YAML::Exception& e) {
+    // Fix (issue 6, review for fuzz_scenario): yaml-cpp errors outside YAML::Load (a
+    // conversion or subscript on an odd node) escaped as YAML::Exception, not ConfigError.
+    throw ConfigError(yaml::oneLine(origin + ": " + e.what()));
   }
   return s;
 }

@@ -266,6 +266,13 @@ bool loadTable(const std::string& path, const MpcProblem& p,
         !e->S.allFinite() || !e->s0.allFinite() || !std::isfinite(e->last_used_s) ||
         !(e->diag_h.minCoeff() > 0.0) || e->id == 0)
       return setError(error, where + "non-finite or invalid values");
+    // Fix (issue 6, found writing fuzz_table_file's checks): ids were not checked against each
+    // other or against next_id. saveTable() never writes a duplicate id or an id >= next_id (the
+    // table assigns ids from next_id), so such a file is corrupt; accepted, the next learned
+    // element would reuse a loaded element's id in the status and the markers.
+    if (e->id >= next_id) return setError(error, where + "id not below the file's next id");
+    for (const auto& other : elements)
+      if (other->id == e->id) return setError(error, where + "duplicate element id");
     elements.push_back(std::move(e));
   }
   if (r.remaining() != 0) return setError(error, path + ": trailing bytes after the elements");
@@ -280,11 +287,16 @@ bool loadTableInto(const std::string& path, const MpcProblem& p, ControllerTable
   std::uint32_t next_id = 1;
   if (!loadTable(path, p, elements, &next_id, error)) return false;
   // Insert back to front so the file's LRU order is kept; keep importances.
-  for (auto it = elements.rbegin(); it != elements.rend(); ++it) {
-    const double last_used = (*it)->last_used_s;
-    if (table.size() >= table.maxSize()) break;
-    TableElement* raw = it->get();
-    table.insert(std::move(*it), last_used);
+  // Fix (issue 6, found writing fuzz_table_file's checks): when the file holds more elements than
+  // the table has room for (table.max_size lowered since the save), the loop used to start at the
+  // file's least recently used element and stop when full, keeping the OLDEST elements and dropping
+  // the most recently used ones. Start at the last element that fits instead.
+  const std::size_t room = static_cast<std::size_t>(std::max(0, table.maxSize() - table.size()));
+  const std::size_t keep = std::min(elements.size(), room);
+  for (std::size_t i = keep; i-- > 0;) {
+    const double last_used = elements[i]->last_used_s;
+    TableElement* raw = elements[i].get();
+    table.insert(std::move(elements[i]), last_used);
     raw->last_used_s = last_used;
   }
   table.setNextId(std::max(next_id, table.nextId()));

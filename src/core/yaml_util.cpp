@@ -26,6 +26,29 @@ double toFiniteDouble(const YAML::Node& node, const std::string& path) {
 
 }  // namespace
 
+// Fix (issue 6, found by fuzz_scenario): ConfigError promises one line, but yaml-cpp's
+// messages quote the offending character (a raw newline, NUL, ...) and our messages quote
+// keys and scalars from the file, which may hold any control character. Every loader's
+// outermost catch passes its message through this.
+std::string oneLine(const std::string& text) {
+  std::string out;
+  out.reserve(text.size());
+  for (const char ch : text) {
+    const auto c = static_cast<unsigned char>(ch);
+    if (c == '\n') {
+      out += "\\n";
+    } else if (c < 0x20 || c == 0x7f) {
+      static const char kHex[] = "0123456789abcdef";
+      out += "\\x";
+      out += kHex[c >> 4];
+      out += kHex[c & 0xf];
+    } else {
+      out += ch;
+    }
+  }
+  return out;
+}
+
 void requireMap(const YAML::Node& node, const std::string& path) {
   if (!node.IsMap()) throw ConfigError((path.empty() ? "document" : path) + ": expected a map");
 }
@@ -34,6 +57,10 @@ void requireKnownKeys(const YAML::Node& node, const std::string& path,
                       std::initializer_list<const char*> allowed) {
   requireMap(node, path);
   for (const auto& kv : node) {
+    // Fix (issue 6, review for fuzz_scenario): a list or map used as a key ("? [a]: 1")
+    // made as<>() throw YAML::BadConversion, which parseSettings() let escape.
+    if (!kv.first.IsScalar())
+      throw ConfigError((path.empty() ? "document" : path) + ": keys must be plain names");
     const std::string key = kv.first.as<std::string>();
     bool known = false;
     for (const char* a : allowed) known = known || key == a;
@@ -139,9 +166,9 @@ YAML::Node loadFile(const std::string& file) {
   try {
     return YAML::LoadFile(file);
   } catch (const YAML::BadFile&) {
-    throw ConfigError(file + ": cannot open file");
+    throw ConfigError(oneLine(file + ": cannot open file"));
   } catch (const YAML::Exception& e) {
-    throw ConfigError(file + ": " + e.what());
+    throw ConfigError(oneLine(file + ": " + e.what()));
   }
 }
 

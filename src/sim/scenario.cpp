@@ -219,6 +219,17 @@ ReferencePoint Reference::sample(double t) const {
 
 namespace {
 
+// Fix (issue 6, found with fuzz_scenario's finite-reference check): positions were only
+// required to be finite, so a: [-1e308, 0, 1], b: [1e308, 0, 1] was accepted and the line's
+// length overflowed to inf, making every reference sample NaN (likewise center + amplitude
+// of a Lissajous figure). 1e6 m is far beyond any flight and keeps every sum finite.
+constexpr double kMaxPosition_m = 1e6;
+
+void checkPosition(const std::string& path, const Eigen::Vector3d& v) {
+  for (int i = 0; i < 3; ++i)
+    yaml::checkRange(path + "[" + std::to_string(i) + "]", v[i], -kMaxPosition_m, kMaxPosition_m);
+}
+
 void checkPositiveVectorEntries(const std::string& path, const Eigen::VectorXd& v) {
   for (int i = 0; i < v.size(); ++i)
     yaml::checkPositive(path + "[" + std::to_string(i) + "]", v[i]);
@@ -242,6 +253,7 @@ Reference parseReference(const YAML::Node& node, const Eigen::Vector3d& start_po
       yaml::requireKnownKeys(points[i], p, {"position", "yaw", "hold"});
       Setpoint sp;
       yaml::readVector3(points[i], p, "position", sp.position_m, true);
+      checkPosition(p + ".position", sp.position_m);
       yaml::readDouble(points[i], p, "yaw", sp.yaw_rad);
       yaml::readDouble(points[i], p, "hold", sp.hold_s, true);
       yaml::checkPositive(p + ".hold", sp.hold_s);
@@ -259,6 +271,8 @@ Reference parseReference(const YAML::Node& node, const Eigen::Vector3d& start_po
     double yaw = 0.0, pause = 1.0, lead_in = 3.0;
     yaml::readVector3(node, path, "a", a, true);
     yaml::readVector3(node, path, "b", b, true);
+    checkPosition("reference.a", a);
+    checkPosition("reference.b", b);
     yaml::readVector(node, path, "speeds", speeds, -1, true);
     checkPositiveVectorEntries("reference.speeds", speeds);
     yaml::readDouble(node, path, "yaw", yaw);
@@ -278,6 +292,8 @@ Reference parseReference(const YAML::Node& node, const Eigen::Vector3d& start_po
     double yaw = 0.0, lead_in = 3.0;
     yaml::readVector3(node, path, "center", center, true);
     yaml::readVector3(node, path, "amplitude", amplitude, true);
+    checkPosition("reference.center", center);
+    checkPosition("reference.amplitude", amplitude);
     yaml::readVector3(node, path, "frequency", frequency, true);
     for (int i = 0; i < 3; ++i)
       yaml::checkRange("reference.frequency[" + std::to_string(i) + "]", frequency[i], 0.0, 100.0);
@@ -335,6 +351,7 @@ Scenario loadScenario(const std::string& file) {
     if (const YAML::Node start = root["start"]) {
       yaml::requireKnownKeys(start, "start", {"position", "yaw"});
       yaml::readVector3(start, "start", "position", sc.start_position_m);
+      checkPosition("start.position", sc.start_position_m);
       yaml::readDouble(start, "start", "yaw", sc.start_yaw_rad);
     }
     if (sc.start_position_m.z() < 0.0)
@@ -345,9 +362,10 @@ Scenario loadScenario(const std::string& file) {
     const YAML::Node sim = root["sim"];
     if (sim && !sim.IsNull()) sc.sim = parseSim(sim);
   } catch (const ConfigError& e) {
-    throw ConfigError(file + ": " + e.what());
+    // yaml::oneLine: fix (issue 6, fuzz_scenario) for messages that quoted a raw newline.
+    throw ConfigError(yaml::oneLine(file + ": " + e.what()));
   } catch (const YAML::Exception& e) {
-    throw ConfigError(file + ": " + e.what());
+    throw ConfigError(yaml::oneLine(file + ": " + e.what()));
   }
   return sc;
 }

@@ -12,7 +12,8 @@
 
 namespace npe {
 
-constexpr std::uint32_t kTableFileVersion = 1;
+/// 2: S maps only the inactive state rows (1: all inactive rows).
+constexpr std::uint32_t kTableFileVersion = 2;
 
 /// FNV-1a signature over everything that shapes an element: horizon, dt, substeps,
 /// gravity, vehicle mass and inertia, weights, terminal cost, bounds. Two problems with

@@ -48,6 +48,10 @@ void checkPositive(const std::string& path, double value);
 void checkNonNegative(const std::string& path, double value);
 void checkRange(const std::string& path, double value, double lo, double hi);
 
+/// `text` with newlines and other control characters escaped (\n, \xNN), so that a
+/// ConfigError quoting a file's keys or yaml-cpp's messages stays one line.
+std::string oneLine(const std::string& text);
+
 /// Loads a file; throws ConfigError "<file>: <parser message>" on syntax errors.
 YAML::Node loadFile(const std::string& file);
 

@@ -164,6 +164,8 @@ struct Scenario {
 /// sim keys: mass_scale, inertia_scale, motor_time_constant, drag [3], wind [3],
 /// odometry_noise {position, velocity, attitude, rate}, gravity, integrator_step,
 /// ground_stiffness, ground_damping_ratio, ground_friction (see SimSettings).
+/// Every position and amplitude (start, points, a, b, center, amplitude) must lie within
+/// +-1e6 m, so that derived lengths and samples stay finite.
 Scenario loadScenario(const std::string& file);
 
 }  // namespace npe

@@ -1,0 +1,1 @@
+{name: l, duration: 20, start: {position: [0, 0, 0.5], yaw: 3.5}, reference: {type: line_laps, a: [0, 0, 1], b: [1e3, -2, 1], speeds: [0.5, 3], yaw: -7, pause: 0, lead_in: 0}, sim: {gravity: 0, integrator_step: 1e-6, ground_stiffness: 1e7, ground_damping_ratio: 5, ground_friction: 0}}

@@ -1,0 +1,63 @@
+# npe_control controller configuration. Every key is optional (the defaults are the
+# values shown); unknown keys are refused with a message naming the key.
+# Read by npe::loadSettings() (src/core/settings.cpp) in the nodes and in every tool.
+
+model:
+  urdf: quadrotor.urdf     # vehicle URDF (mass, inertia, rotors), relative to this file
+  gravity_mps2: 9.81       # [m/s^2] > 0
+  horizon: 10              # N, prediction steps [1, 50]
+  dt_s: 0.02               # [s] prediction step (0, 0.2]
+  rk4_substeps: 1          # RK4 sub-steps per prediction step [1, 20]
+
+weights:
+  # diag(Q) on [px py pz vx vy vz roll pitch yaw wx wy wz] (>= 0; units 1/m^2, s^2/m^2,
+  # 1/rad^2, s^2/rad^2). Roll, pitch and rates have reference 0.
+  q: [10, 10, 10, 1, 1, 1, 1, 1, 1, 0.1, 0.1, 0.1]
+  # diag(R) on [F tau_x tau_y tau_z] about hover (> 0; 1/N^2, 1/(N m)^2)
+  r: [0.1, 10, 10, 10]
+  terminal_cost: true      # Pf = DARE(A_hover, B_hover, Q, R) on the last state (MATH.md)
+
+bounds:
+  velocity_max_mps: [3.5, 3.5, 1.0]  # |v| per world axis [m/s] > 0
+  roll_max_rad: 0.6                  # |roll| [rad] (0, 1.5]
+  pitch_max_rad: 0.6                 # |pitch| [rad] (0, 1.5]
+  thrust_min_weight: 0.3             # F >= this * m g  [0, 1)
+  thrust_max_weight: 2.0             # F <= this * m g  (1, 4 * rotor max thrust / m g]
+  torque_max_nm: [0.5, 0.5, 0.1]     # |tau_x|, |tau_y|, |tau_z| [N m] > 0 (yaw: rotor drag
+                                     # gives at most kappa * 2 * 6 N = 0.19 N m)
+
+nlp:                       # NLopt LD_SLSQP
+  ftol_rel: 1.0e-12        # relative cost change to stop (> 0); 1e-8 left |Ubar(0)| > 1e-3
+  xtol_rel: 1.0e-8
+  constraint_tol: 1.0e-8   # tolerance on each state-bound row (> 0)
+  max_evaluations: 500     # cost evaluations per solve (>= 1)
+  time_limit_s: 0.5        # [s] wall time per solve (> 0)
+  accept_max_violation: 1.0e-6  # accept a solution only if its rollout has max g <= this
+  accept_max_ubar: 1.0e-3       # ... and the local QP at theta = 0 gives |Ubar|_inf <= this
+
+qp:                        # our active-set solver (local QP, intermediate MPC)
+  tolerance: 1.0e-9        # feasibility / dual-sign tolerance (0, 1e-3]
+  max_iterations: 500      # active-set changes per solve (>= 1)
+
+validity:                  # when a table element may be used (MATH.md "Validity")
+  tol_dual: 1.0e-6         # linear test: active multipliers >= -tol_dual
+  tol_primal: 1.0e-6       # linear test: inactive slacks >= -tol_primal
+  eps: 0.1                 # nonlinear test: |dL/du_i| <= eps * H_ii * (u_max_i - u_min_i); (0, 1]
+                           # 0.05 -> 0.1 cut line_laps rms 0.112 -> 0.086 m (fewer intermediate ticks)
+  delta: 1.0e-2            # nonlinear test: |lam_j g_j| <= delta [cost units]
+  tol_g: 1.0e-3            # nonlinear test: rollout max g <= tol_g [constraint units]
+
+table:
+  max_size: 100            # elements kept, least recently used evicted [1, 10000]
+
+intermediate:              # soft-constrained linear MPC about hover (paper eqs. 12-13)
+  horizon: 5               # Nt [1, model.horizon]
+  slack_quadratic: 1.0e4   # P in 1/2 c'Pc (> 0)
+  slack_linear: 100.0      # rho in rho 1'c, makes the penalty exact (>= 0)
+
+pd:                        # cascaded PD baseline (not used by NPE)
+  kp_position: [4.0, 4.0, 6.0]        # [1/s^2] > 0: commanded acceleration per m of error
+  kd_position: [3.0, 3.0, 4.0]        # [1/s] >= 0: per m/s of velocity error
+  kp_attitude: [150.0, 150.0, 40.0]   # [1/s^2] > 0: angular acceleration per rad (roll, pitch, yaw)
+  kd_attitude: [25.0, 25.0, 12.0]     # [1/s] >= 0: per rad/s of body rate
+  max_tilt_rad: 0.6                   # (0, 1.5] limit on the commanded roll/pitch
