@@ -26,6 +26,22 @@ const char* toString(CheckResult r) {
   return "unknown";
 }
 
+namespace {
+
+// First row i with M.row(i) theta + c[i] < bound (its value in `value`), or -1. Stops at the
+// first such row: the affine maps are scanned row by row for an early rejection.
+int firstBelow(const TableElement::RowMatrix& M, const Eigen::VectorXd& c,
+               const Eigen::VectorXd& theta, double bound, double& value) {
+  const int rows = static_cast<int>(M.rows());
+  for (int i = 0; i < rows; ++i) {
+    value = M.row(i).dot(theta) + c[i];
+    if (value < bound) return i;
+  }
+  return -1;
+}
+
+}  // namespace
+
 ValidityChecker::ValidityChecker(const MpcProblem& p)
     : problem_(p),
       xs_(p.horizon() + 1),
@@ -58,15 +74,13 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     return false;
   }
   // Multipliers first: few rows, and a negative one rejects most elements early.
-  const int na = static_cast<int>(e.active.size());
-  for (int i = 0; i < na; ++i) {
-    const double lam = e.L.row(i).dot(theta_) + e.l[i];
-    if (lam < -v.tol_dual) {
-      report.result = CheckResult::kNegativeMultiplier;
-      report.row = e.active[i];
-      report.value = lam;
-      return false;
-    }
+  double value = 0.0;
+  const int neg_lam = firstBelow(e.L, e.l, theta_, -v.tol_dual, value);
+  if (neg_lam >= 0) {
+    report.result = CheckResult::kNegativeMultiplier;
+    report.row = e.active[neg_lam];
+    report.value = value;
+    return false;
   }
   // Input rows: U* + Ubar(theta) within the bounds (active input rows sit on them).
   ubar_.noalias() = e.K * theta_;
@@ -84,15 +98,12 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     }
   }
   // Inactive state rows.
-  const int ni_state = static_cast<int>(e.S.rows());
-  for (int i = 0; i < ni_state; ++i) {
-    const double s = e.S.row(i).dot(theta_) + e.s0[i];
-    if (s < -v.tol_primal) {
-      report.result = CheckResult::kNegativeSlack;
-      report.row = e.inactive[i];
-      report.value = s;
-      return false;
-    }
+  const int neg_slack = firstBelow(e.S, e.s0, theta_, -v.tol_primal, value);
+  if (neg_slack >= 0) {
+    report.result = CheckResult::kNegativeSlack;
+    report.row = e.inactive[neg_slack];
+    report.value = value;
+    return false;
   }
   return true;
 }
