@@ -5,6 +5,8 @@
 #include "npe_control/core/model.h"
 #include "npe_control/core/settings.h"
 
+#include <fstream>
+#include <iterator>
 #include <string>
 
 namespace npe {
@@ -25,6 +27,18 @@ inline Vector12 hoverState(const Eigen::Vector3d& p, double yaw) {
   x.segment<3>(kPx) = p;
   x[kYaw] = yaw;
   return x;
+}
+
+/// The whole file as bytes ("" if it cannot be read).
+inline std::string readFile(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
+}
+
+/// Replaces the file with `bytes`.
+inline void writeFile(const std::string& path, const std::string& bytes) {
+  std::ofstream f(path, std::ios::binary | std::ios::trunc);
+  f << bytes;
 }
 
 }  // namespace test

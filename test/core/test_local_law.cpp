@@ -249,14 +249,8 @@ class TableFileTest : public LawTest {
  protected:
   std::string path_ = ::testing::TempDir() + "npe_table_test.bin";
   void TearDown() override { std::remove(path_.c_str()); }
-  std::string readAll() {
-    std::ifstream f(path_, std::ios::binary);
-    return std::string(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
-  }
-  void writeAll(const std::string& s) {
-    std::ofstream f(path_, std::ios::binary | std::ios::trunc);
-    f << s;
-  }
+  std::string readAll() { return test::readFile(path_); }
+  void writeAll(const std::string& s) { test::writeFile(path_, s); }
   std::string refusal() {
     ControllerTable t(problem_, 10);
     std::string error;

@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include "../common/test_util.h"
+
 #include <cstdio>
 #include <fstream>
 #include <string>
@@ -11,10 +13,7 @@ namespace {
 
 const std::string kConfigDir = std::string(NPE_SOURCE_DIR) + "/config";
 
-std::string readFile(const std::string& path) {
-  std::ifstream f(path);
-  return std::string(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
-}
+using test::readFile;
 
 // Expects parseSettings(yaml) to throw a ConfigError whose message contains `needle`.
 void expectConfigError(const std::string& yaml, const std::string& needle) {

@@ -20,6 +20,8 @@
 
 #include <gtest/gtest.h>
 
+#include "../common/test_util.h"
+
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -34,17 +36,9 @@
 namespace npe {
 namespace {
 
-const std::string kConfig = std::string(NPE_SOURCE_DIR) + "/config/npe.yaml";
-
-std::string readAll(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  return std::string(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
-}
-
-void writeAll(const std::string& path, const std::string& bytes) {
-  std::ofstream f(path, std::ios::binary | std::ios::trunc);
-  f << bytes;
-}
+using test::kConfig;
+const auto readAll = test::readFile;
+const auto writeAll = test::writeFile;
 
 // Names in `dir` that start with `prefix` (the table's temporary files).
 std::vector<std::string> filesStartingWith(const std::string& dir, const std::string& prefix) {
