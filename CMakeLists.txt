@@ -154,7 +154,7 @@ find_package(rosgraph_msgs REQUIRED)  # /clock
 set(NPE_NODE_INCLUDES ${catkin_INCLUDE_DIRS} ${roslib_INCLUDE_DIRS} ${rosgraph_msgs_INCLUDE_DIRS})
 set(NPE_NODE_LIBS ${catkin_LIBRARIES} ${roslib_LIBRARIES})
 
-add_library(npe_control_conversions src/node/conversions.cpp)
+add_library(npe_control_conversions src/node/conversions.cpp src/node/params.cpp)
 target_include_directories(npe_control_conversions PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> ${NPE_NODE_INCLUDES})
 target_link_libraries(npe_control_conversions PUBLIC npe_control_core ${NPE_NODE_LIBS})
@@ -181,6 +181,10 @@ if(CATKIN_ENABLE_TESTING)
   catkin_add_gtest(test_conversions test/ros/test_conversions.cpp)
   if(TARGET test_conversions)
     target_link_libraries(test_conversions npe_control_conversions gtest_main)
+  endif()
+  catkin_add_gtest(test_params test/ros/test_params.cpp)
+  if(TARGET test_params)
+    target_link_libraries(test_params npe_control_conversions gtest_main)
   endif()
   # rostests: each launches the real nodes (run them one at a time: they measure rates).
   find_package(rostest REQUIRED)

@@ -13,7 +13,7 @@ float64 control_step_ms
 float64 nlp_ms
 float64 local_qp_ms
 float64 add_element_ms
-uint64 deadline_misses
+uint64 deadline_misses       # ticks that ended after the next tick's deadline (skipped, not burst)
 # ---- added by the ROS layer (npe_controller) ----
 # mode of this tick: why the command is what it is
 uint8 MODE_CONTROL=0         # the controller ran on valid odometry
@@ -31,8 +31,21 @@ uint64 safe_ticks            # ticks with a safe command (mode != MODE_CONTROL)
 uint64 jobs_posted           # worker jobs started
 uint64 elements_added
 uint64 nlp_failures          # jobs whose NLP failed or whose element was refused
-uint64 bad_odometry          # odometry messages refused (non-finite, bad quaternion)
-uint64 bad_reference         # reference/setpoint messages refused
+uint64 bad_odometry          # odometry messages refused (the sum of the odometry_* below)
+uint64 bad_reference         # reference/setpoint messages refused (the sum of reference_*)
+# refused messages by reason (README "Bad input and safe behaviour")
+uint64 odometry_non_finite
+uint64 odometry_bad_quaternion   # | |q| - 1 | > 0.01
+uint64 odometry_wrong_frame      # header.frame_id neither empty nor world_frame
+uint64 odometry_stale            # stamped more than odometry_timeout ago
+uint64 odometry_future_stamp     # stamped more than odometry_timeout ahead of now
+uint64 odometry_time_backwards   # stamped before the last accepted odometry
+uint64 reference_empty           # no points, or a point without transforms
+uint64 reference_non_finite
+uint64 reference_out_of_range    # |position| > 1e6 m or |velocity| > 100 m/s
+uint64 reference_time_not_increasing
+uint64 reference_wrong_frame
+uint64 reference_jump            # a step larger than max_reference_jump
 # this tick's events
 bool job_posted
 bool element_added           # an element arrived at the start of this tick
@@ -48,3 +61,9 @@ float64[3] reference_position
 float64 reference_yaw
 # command of this tick [F tau_x tau_y tau_z] [N, N m] (also on command/wrench)
 float64[4] command
+# query thread timing [ms]: the previous tick's duration and the longest since start (state
+# check, controller, status, publishing), and the latest wake-up after a deadline since start
+# (scheduling latency)
+float64 last_tick_ms
+float64 worst_tick_ms
+float64 worst_wakeup_late_ms

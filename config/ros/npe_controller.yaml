@@ -1,5 +1,6 @@
 # Parameters of the npe_controller node (private namespace ~). Loaded by launch/sim_common.launch;
-# launch arguments override controller, table_in and table_out.
+# launch arguments override controller, table_in and table_out. Keys not listed here, values of
+# the wrong type and values outside the given range stop the node with a one-line error.
 controller: npe          # npe | lmpc | pd | nmpc. nmpc solves the NLP inside the 200 Hz thread
                          # and cannot keep the rate (it is the offline ideal; see npe_eval)
 config: ""               # path of the controller settings (npe.yaml); "" = <package>/config/npe.yaml
@@ -12,9 +13,14 @@ odometry_timeout: 0.1    # [s] odometry older than this (by receipt, or by its h
                          # is stale: safe command. > 0
 hover_hold_time: 2.0     # [s] after the last valid odometry, the safe command is hover thrust
                          # with zero moments for this long, then zero thrust. >= 0
-marker_rate: 5.0         # [Hz] npe/markers publishing rate, > 0
-path_length: 5000        # flown-path samples kept for the markers (50 per second), >= 2
-world_frame: world       # frame of odometry, markers and status
+max_reference_jump: 5.0  # [m] a reference or setpoint that asks for a step larger than this
+                         # (between its samples, or from the reference in effect / the
+                         # vehicle's position at its receipt) is refused: the last valid
+                         # reference is held. > 0
+marker_rate: 5.0         # [Hz] npe/markers publishing rate, (0, 100]
+path_length: 5000        # flown-path samples kept for the markers (50 per second), [2, 1e6]
+world_frame: world       # frame of odometry, references, markers and status: messages stamped
+                         # with another frame_id are refused ("" and "/world" are accepted)
 body_frame: base_link    # frame of command/wrench
 realtime_priority: 0     # SCHED_FIFO priority of the query thread, [0, 99]; 0 = normal
                          # scheduling (needs root or CAP_SYS_NICE; refused: a warning)

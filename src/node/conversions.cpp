@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace npe {
 namespace {
@@ -38,6 +39,16 @@ const char* toString(OdometryCheck check) {
       return "non-finite entry";
     case OdometryCheck::kBadQuaternion:
       return "orientation is not a unit quaternion";
+    case OdometryCheck::kWrongFrame:
+      return "header.frame_id is not the world frame";
+    case OdometryCheck::kStale:
+      return "stale: stamped longer than odometry_timeout ago";
+    case OdometryCheck::kFutureStamp:
+      return "stamped in the future by more than odometry_timeout (clocks not synchronised?)";
+    case OdometryCheck::kTimeBackwards:
+      return "stamp went backwards (older than the last accepted odometry)";
+    case OdometryCheck::kCount:
+      break;
   }
   return "unknown";
 }
@@ -51,12 +62,37 @@ OdometryCheck stateFromOdometry(const nav_msgs::Odometry& msg, Vector12& x) {
       !finite3(v.x, v.y, v.z) || !finite3(w.x, w.y, w.z))
     return OdometryCheck::kNonFinite;
   const Eigen::Quaterniond q(o.w, o.x, o.y, o.z);
-  const double norm = q.norm();
-  if (!(norm >= 0.5 && norm <= 1.5)) return OdometryCheck::kBadQuaternion;
+  if (!(std::abs(q.norm() - 1.0) <= kQuaternionNormTolerance)) return OdometryCheck::kBadQuaternion;
   const Eigen::Quaterniond qn = q.normalized();
   const Eigen::Vector3d xi = eulerZyxFromQuaternion(qn);
   const Eigen::Vector3d w_body = qn.toRotationMatrix().transpose() * Eigen::Vector3d(w.x, w.y, w.z);
   x << p.x, p.y, p.z, v.x, v.y, v.z, xi(0), xi(1), xi(2), w_body(0), w_body(1), w_body(2);
+  return OdometryCheck::kOk;
+}
+
+bool isWorldFrame(const std::string& frame_id, const std::string& world_frame) {
+  if (frame_id.empty()) return true;
+  const std::size_t a = frame_id[0] == '/' ? 1 : 0;
+  const std::size_t b = !world_frame.empty() && world_frame[0] == '/' ? 1 : 0;
+  return frame_id.compare(a, std::string::npos, world_frame, b, std::string::npos) == 0;
+}
+
+OdometryCheck checkOdometry(const nav_msgs::Odometry& msg, const std::string& world_frame,
+                            double now_s, double timeout_s, double* last_stamp_s, Vector12& x) {
+  Vector12 candidate;
+  const OdometryCheck content = stateFromOdometry(msg, candidate);
+  if (content != OdometryCheck::kOk) return content;
+  if (!isWorldFrame(msg.header.frame_id, world_frame)) return OdometryCheck::kWrongFrame;
+  const double stamp = msg.header.stamp.isZero() ? now_s : msg.header.stamp.toSec();
+  const double age = now_s - stamp;
+  if (age > timeout_s) return OdometryCheck::kStale;
+  if (age < -timeout_s) return OdometryCheck::kFutureStamp;
+  // ROS time itself went back (a restarted simulator or bag under use_sim_time): the old
+  // last stamp lies in the future and would refuse everything from now on; start over.
+  if (*last_stamp_s > now_s + timeout_s) *last_stamp_s = -std::numeric_limits<double>::infinity();
+  if (stamp < *last_stamp_s) return OdometryCheck::kTimeBackwards;
+  *last_stamp_s = stamp;
+  x = candidate;
   return OdometryCheck::kOk;
 }
 
@@ -104,14 +140,31 @@ const char* toString(ReferenceCheck check) {
       return "no points (or a point without transforms)";
     case ReferenceCheck::kNonFinite:
       return "non-finite entry";
+    case ReferenceCheck::kOutOfRange:
+      return "position beyond 1e6 m or velocity beyond 100 m/s";
     case ReferenceCheck::kTimesNotIncreasing:
       return "time_from_start decreases along the points";
+    case ReferenceCheck::kWrongFrame:
+      return "header.frame_id is not the world frame";
+    case ReferenceCheck::kJump:
+      return "jump larger than max_reference_jump";
+    case ReferenceCheck::kCount:
+      break;
   }
   return "unknown";
 }
 
+namespace {
+
+bool inRange(double x, double y, double z, double limit) {
+  return std::abs(x) <= limit && std::abs(y) <= limit && std::abs(z) <= limit;
+}
+
+}  // namespace
+
 ReferenceCheck referenceFromTrajectory(const trajectory_msgs::MultiDOFJointTrajectory& msg,
-                                       double receipt_time_s, ReferenceSamples& out) {
+                                       double receipt_time_s, const std::string& world_frame,
+                                       ReferenceSamples& out) {
   const int n = std::min<int>(static_cast<int>(msg.points.size()), ReferenceSamples::kMaxPoints);
   if (n == 0) return ReferenceCheck::kEmpty;
   const double stamp = msg.header.stamp.isZero() ? receipt_time_s : msg.header.stamp.toSec();
@@ -124,14 +177,17 @@ ReferenceCheck referenceFromTrajectory(const trajectory_msgs::MultiDOFJointTraje
     const auto& q = pt.transforms[0].rotation;
     if (!finite3(tr.x, tr.y, tr.z) || !finite3(q.x, q.y, q.z) || !std::isfinite(q.w))
       return ReferenceCheck::kNonFinite;
+    if (!inRange(tr.x, tr.y, tr.z, kMaxReferencePosition)) return ReferenceCheck::kOutOfRange;
     if (!pt.velocities.empty()) {
       const auto& v = pt.velocities[0].linear;
       if (!finite3(v.x, v.y, v.z)) return ReferenceCheck::kNonFinite;
+      if (!inRange(v.x, v.y, v.z, kMaxReferenceSpeed)) return ReferenceCheck::kOutOfRange;
     }
     const double t = pt.time_from_start.toSec();
     if (t < last_t) return ReferenceCheck::kTimesNotIncreasing;
     last_t = t;
   }
+  if (!isWorldFrame(msg.header.frame_id, world_frame)) return ReferenceCheck::kWrongFrame;
   out.count = n;
   for (int k = 0; k < n; ++k) {
     const auto& pt = msg.points[k];
@@ -153,18 +209,42 @@ ReferenceCheck referenceFromTrajectory(const trajectory_msgs::MultiDOFJointTraje
   return ReferenceCheck::kOk;
 }
 
-ReferenceCheck referenceFromPose(const geometry_msgs::PoseStamped& msg, ReferenceSamples& out) {
+ReferenceCheck referenceFromPose(const geometry_msgs::PoseStamped& msg, double receipt_time_s,
+                                 const std::string& world_frame, ReferenceSamples& out) {
   const auto& p = msg.pose.position;
   const auto& q = msg.pose.orientation;
   if (!finite3(p.x, p.y, p.z) || !finite3(q.x, q.y, q.z) || !std::isfinite(q.w))
     return ReferenceCheck::kNonFinite;
+  if (!inRange(p.x, p.y, p.z, kMaxReferencePosition)) return ReferenceCheck::kOutOfRange;
+  if (!isWorldFrame(msg.header.frame_id, world_frame)) return ReferenceCheck::kWrongFrame;
   const Eigen::Quaterniond qq(q.w, q.x, q.y, q.z);
   out.count = 1;
-  out.time_s[0] = msg.header.stamp.toSec();
+  out.time_s[0] = msg.header.stamp.isZero() ? receipt_time_s : msg.header.stamp.toSec();
   out.position_m[0] = Eigen::Vector3d(p.x, p.y, p.z);
   out.velocity_mps[0] = Eigen::Vector3d::Zero();
   out.yaw_rad[0] = qq.norm() > 1e-9 ? yawFromQuaternion(qq) : 0.0;
   return ReferenceCheck::kOk;
+}
+
+Eigen::Vector3d referencePositionAt(const ReferenceSamples& ref, double t_s) {
+  const int n = ref.count;
+  if (n == 1 || t_s <= ref.time_s[0]) return ref.position_m[0];
+  if (t_s >= ref.time_s[n - 1]) return ref.position_m[n - 1];
+  int seg = 0;
+  while (seg + 1 < n - 1 && ref.time_s[seg + 1] <= t_s) ++seg;
+  const double span = ref.time_s[seg + 1] - ref.time_s[seg];
+  const double a = span > 1e-12 ? (t_s - ref.time_s[seg]) / span : 1.0;
+  return (1.0 - a) * ref.position_m[seg] + a * ref.position_m[seg + 1];
+}
+
+ReferenceCheck checkReferenceJumps(const ReferenceSamples& ref, double now_s,
+                                   const Eigen::Vector3d& current_m, double max_jump_m,
+                                   double* jump_m) {
+  double worst = ref.count > 0 ? (referencePositionAt(ref, now_s) - current_m).norm() : 0.0;
+  for (int k = 1; k < ref.count; ++k)
+    worst = std::max(worst, (ref.position_m[k] - ref.position_m[k - 1]).norm());
+  if (jump_m) *jump_m = worst;
+  return worst > max_jump_m ? ReferenceCheck::kJump : ReferenceCheck::kOk;
 }
 
 void sampleReference(const ReferenceSamples& ref, double t_s, double dt_s, int n,

@@ -15,6 +15,7 @@
 #include "npe_control/core/pd_controller.h"
 #include "npe_control/core/settings.h"
 #include "npe_control/node/conversions.h"
+#include "npe_control/node/params.h"
 #include "npe_control/node/realtime_buffer.h"
 
 #include <geometry_msgs/PoseStamped.h>
@@ -29,11 +30,14 @@
 #include <pthread.h>
 #include <sched.h>
 
+#include <algorithm>
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <cmath>
 #include <csignal>
 #include <cstring>
+#include <limits>
 #include <memory>
 #include <string>
 #include <thread>
@@ -148,6 +152,9 @@ class NpeControllerNode {
   void onOdometry(const nav_msgs::Odometry::ConstPtr& msg);
   void onReference(const trajectory_msgs::MultiDOFJointTrajectory::ConstPtr& msg);
   void onSetpoint(const geometry_msgs::PoseStamped::ConstPtr& msg);
+  /// Jump check of candidate_ and hand-over to the query thread (reference_cb_mutex_ held).
+  void offerReference(ReferenceCheck check, double now_s, const char* what,
+                      const std::string& frame_id);
   bool onSave(std_srvs::Trigger::Request& req, std_srvs::Trigger::Response& res);
   bool onClear(std_srvs::Trigger::Request& req, std_srvs::Trigger::Response& res);
   bool callQueryThread(Request request, std_srvs::Trigger::Response& res);
@@ -165,7 +172,7 @@ class NpeControllerNode {
   std::string controller_name_ = "npe", config_path_, table_in_, table_out_;
   std::string world_frame_ = "world", body_frame_ = "base_link";
   double odometry_timeout_s_ = 0.1, hover_hold_time_s_ = 2.0, rate_hz_ = 200.0;
-  double marker_rate_hz_ = 5.0;
+  double marker_rate_hz_ = 5.0, max_reference_jump_m_ = 5.0;
   int path_length_ = 5000, path_decimation_ = 4, realtime_priority_ = 0;
   ControllerKind kind_ = ControllerKind::kNpe;
 
@@ -183,11 +190,16 @@ class NpeControllerNode {
   // Callback -> query thread.
   std::unique_ptr<RealtimeBuffer<OdometrySample>> odometry_;
   OdometrySample odometry_cb_;  // callback-side copy (one callback thread at a time)
-  std::mutex odometry_cb_mutex_;
+  double last_odometry_stamp_s_ = -std::numeric_limits<double>::infinity();
+  std::mutex odometry_cb_mutex_;  // guards odometry_cb_, last_odometry_stamp_s_
   std::unique_ptr<RealtimeBuffer<ReferenceSamples>> reference_;
-  ReferenceSamples reference_cb_;  // callback-side scratch
-  std::mutex reference_cb_mutex_;
+  ReferenceSamples reference_cb_;  // the last accepted reference (callback side, markers)
+  ReferenceSamples candidate_;     // callback-side scratch
+  std::mutex reference_cb_mutex_;  // guards reference_cb_, candidate_; taken before odometry's
   std::atomic<long> bad_odometry_{0}, bad_reference_{0};
+  std::array<std::atomic<long>, static_cast<std::size_t>(OdometryCheck::kCount)> odometry_refused_{};
+  std::array<std::atomic<long>, static_cast<std::size_t>(ReferenceCheck::kCount)>
+      reference_refused_{};
 
   // Query thread state (touched by the query thread only after start()).
   std::thread query_thread_;
@@ -216,6 +228,7 @@ class NpeControllerNode {
   std::atomic<int> mode_{ControllerStatus::MODE_NO_ODOMETRY};
   std::atomic<double> odometry_age_s_{0.0};
   std::atomic<long> deadline_misses_{0};
+  double worst_tick_ms_ = 0.0, last_tick_ms_ = 0.0, worst_wakeup_late_ms_ = 0.0;  // query thread
   std::atomic<int> last_id_{0};
   std::atomic<int> table_size_{0};
 
@@ -236,35 +249,36 @@ class NpeControllerNode {
 };
 
 bool NpeControllerNode::init() {
-  pnh_.param<std::string>("controller", controller_name_, "npe");
-  const std::string default_config =
-      ros::package::getPath("npe_control").empty()
-          ? defaultConfigPath()
-          : ros::package::getPath("npe_control") + "/config/npe.yaml";
-  pnh_.param<std::string>("config", config_path_, default_config);
+  const std::string share = ros::package::getPath("npe_control");
+  const std::string default_config = share.empty() ? defaultConfigPath() : share + "/config/npe.yaml";
+  config_path_ = default_config;
+  // Every key of config/ros/npe_controller.yaml, with its unit and range; others are refused.
+  ParamReader params("npe_controller", privateParams(pnh_));
+  params.read("controller", controller_name_);
+  params.read("config", config_path_);
+  params.read("table_in", table_in_);
+  params.read("table_out", table_out_);
+  params.read("rate", rate_hz_, Range::closed(1.0, 2000.0), "Hz");
+  params.read("odometry_timeout", odometry_timeout_s_, Range::above(0.0), "s");
+  params.read("hover_hold_time", hover_hold_time_s_, Range::atLeast(0.0), "s");
+  params.read("max_reference_jump", max_reference_jump_m_, Range::above(0.0), "m");
+  params.read("marker_rate", marker_rate_hz_, Range::aboveUpTo(0.0, 100.0), "Hz");
+  params.read("path_length", path_length_, Range::closed(2, 1000000));
+  params.read("world_frame", world_frame_);
+  params.read("body_frame", body_frame_);
+  params.read("realtime_priority", realtime_priority_, Range::closed(0, 99));
+  if (!params.ok()) {
+    ROS_FATAL("%s", params.error().c_str());
+    return false;
+  }
   if (config_path_.empty()) config_path_ = default_config;
-  pnh_.param<std::string>("table_in", table_in_, "");
-  pnh_.param<std::string>("table_out", table_out_, "");
-  pnh_.param("odometry_timeout", odometry_timeout_s_, 0.1);
-  pnh_.param("hover_hold_time", hover_hold_time_s_, 2.0);
-  pnh_.param("rate", rate_hz_, 200.0);
-  pnh_.param("marker_rate", marker_rate_hz_, 5.0);
-  pnh_.param("path_length", path_length_, 5000);
-  pnh_.param("realtime_priority", realtime_priority_, 0);
-  pnh_.param<std::string>("world_frame", world_frame_, "world");
-  pnh_.param<std::string>("body_frame", body_frame_, "base_link");
-
   if (!parseControllerKind(controller_name_, kind_)) {
-    ROS_FATAL("npe_controller: parameter controller: '%s' is not one of npe, lmpc, pd, nmpc",
+    ROS_FATAL("npe_controller: parameter ~controller: '%s' is not one of npe, lmpc, pd, nmpc",
               controller_name_.c_str());
     return false;
   }
-  if (!(odometry_timeout_s_ > 0.0) || !(hover_hold_time_s_ >= 0.0) || !(rate_hz_ >= 1.0) ||
-      !(rate_hz_ <= 2000.0) || !(marker_rate_hz_ > 0.0) || path_length_ < 2 ||
-      realtime_priority_ < 0 || realtime_priority_ > 99) {
-    ROS_FATAL(
-        "npe_controller: bad parameter: need odometry_timeout > 0, hover_hold_time >= 0, rate in "
-        "[1, 2000], marker_rate > 0, path_length >= 2, realtime_priority in [0, 99]");
+  if (world_frame_.empty() || body_frame_.empty()) {
+    ROS_FATAL("npe_controller: parameters ~world_frame and ~body_frame must not be empty");
     return false;
   }
   try {
@@ -381,28 +395,23 @@ void NpeControllerNode::saveAtShutdown() {
 // Callbacks: convert, copy into a buffer, return.
 
 void NpeControllerNode::onOdometry(const nav_msgs::Odometry::ConstPtr& msg) {
+  const double now_s = ros::Time::now().toSec();
   std::lock_guard<std::mutex> lock(odometry_cb_mutex_);
   Vector12 x;
-  const OdometryCheck check = stateFromOdometry(*msg, x);
-  const auto now = SteadyClock::now();
-  bool stale_stamp = false;
-  if (check == OdometryCheck::kOk && !msg->header.stamp.isZero()) {
-    const double age = (ros::Time::now() - msg->header.stamp).toSec();
-    stale_stamp = age > odometry_timeout_s_;
-    if (stale_stamp)
-      ROS_WARN_THROTTLE(1.0,
-                        "npe_controller: refused odometry stamped %.3f s ago (odometry_timeout "
-                        "%.3f s): stale",
-                        age, odometry_timeout_s_);
-  }
-  if (check != OdometryCheck::kOk || stale_stamp) {
-    if (check != OdometryCheck::kOk)
-      ROS_WARN_THROTTLE(1.0, "npe_controller: refused odometry: %s", toString(check));
+  const OdometryCheck check =
+      checkOdometry(*msg, world_frame_, now_s, odometry_timeout_s_, &last_odometry_stamp_s_, x);
+  if (check != OdometryCheck::kOk) {
     ++bad_odometry_;
+    ++odometry_refused_[static_cast<std::size_t>(check)];
+    ROS_WARN_THROTTLE(1.0,
+                      "npe_controller: refused odometry: %s (frame '%s', stamp %.3f s, now %.3f "
+                      "s, odometry_timeout %.3f s)",
+                      toString(check), msg->header.frame_id.c_str(), msg->header.stamp.toSec(),
+                      now_s, odometry_timeout_s_);
     odometry_cb_.last_was_bad = true;
   } else {
     odometry_cb_.x = x;
-    odometry_cb_.good_received = now;
+    odometry_cb_.good_received = SteadyClock::now();
     odometry_cb_.have_good = true;
     odometry_cb_.last_was_bad = false;
   }
@@ -410,28 +419,49 @@ void NpeControllerNode::onOdometry(const nav_msgs::Odometry::ConstPtr& msg) {
 }
 
 void NpeControllerNode::onReference(const trajectory_msgs::MultiDOFJointTrajectory::ConstPtr& msg) {
+  const double now_s = ros::Time::now().toSec();
   std::lock_guard<std::mutex> lock(reference_cb_mutex_);
-  const ReferenceCheck check =
-      referenceFromTrajectory(*msg, ros::Time::now().toSec(), reference_cb_);
-  if (check != ReferenceCheck::kOk) {
-    ++bad_reference_;
-    ROS_WARN_THROTTLE(1.0, "npe_controller: refused reference: %s", toString(check));
-    return;
-  }
-  reference_->write(reference_cb_);
+  offerReference(referenceFromTrajectory(*msg, now_s, world_frame_, candidate_), now_s,
+                 "reference", msg->header.frame_id);
 }
 
 void NpeControllerNode::onSetpoint(const geometry_msgs::PoseStamped::ConstPtr& msg) {
-  ReferenceSamples tmp;
-  const ReferenceCheck check = referenceFromPose(*msg, tmp);
+  const double now_s = ros::Time::now().toSec();
+  std::lock_guard<std::mutex> lock(reference_cb_mutex_);
+  offerReference(referenceFromPose(*msg, now_s, world_frame_, candidate_), now_s, "setpoint",
+                 msg->header.frame_id);
+}
+
+void NpeControllerNode::offerReference(ReferenceCheck check, double now_s, const char* what,
+                                       const std::string& frame_id) {
+  double jump_m = 0.0;
+  if (check == ReferenceCheck::kOk) {
+    // Jumps are measured from what the reference in effect asks for now; before the first
+    // reference that is where the vehicle is (the query thread holds that pose).
+    Eigen::Vector3d current = referencePositionAt(candidate_, now_s);
+    if (reference_cb_.count > 0) {
+      current = referencePositionAt(reference_cb_, now_s);
+    } else {
+      std::lock_guard<std::mutex> lock(odometry_cb_mutex_);
+      if (odometry_cb_.have_good) current = odometry_cb_.x.segment<3>(kPx);
+    }
+    check = checkReferenceJumps(candidate_, now_s, current, max_reference_jump_m_, &jump_m);
+  }
   if (check != ReferenceCheck::kOk) {
     ++bad_reference_;
-    ROS_WARN_THROTTLE(1.0, "npe_controller: refused setpoint: %s", toString(check));
+    ++reference_refused_[static_cast<std::size_t>(check)];
+    char detail[96] = "";
+    if (check == ReferenceCheck::kJump)
+      std::snprintf(detail, sizeof(detail), ": %.3f m > max_reference_jump %.3f m", jump_m,
+                    max_reference_jump_m_);
+    ROS_WARN_THROTTLE(1.0,
+                      "npe_controller: refused %s: %s%s (frame '%s'); holding the last valid "
+                      "reference",
+                      what, toString(check), detail, frame_id.c_str());
     return;
   }
-  reference_->write(tmp);
-  std::lock_guard<std::mutex> lock(reference_cb_mutex_);
-  reference_cb_ = tmp;  // for the markers
+  reference_cb_ = candidate_;
+  reference_->write(reference_cb_);
 }
 
 bool NpeControllerNode::callQueryThread(Request request, std_srvs::Trigger::Response& res) {
@@ -489,10 +519,15 @@ void NpeControllerNode::queryLoop() {
       std::chrono::duration<double>(1.0 / rate_hz_));
   auto deadline = SteadyClock::now();
   while (running_.load(std::memory_order_relaxed) && ros::ok()) {
-    tick(SteadyClock::now());
+    const auto woke = SteadyClock::now();
+    worst_wakeup_late_ms_ = std::max(worst_wakeup_late_ms_,
+                                     std::chrono::duration<double, std::milli>(woke - deadline).count());
+    tick(woke);
     serveRequest();
-    deadline += period;
     const auto now = SteadyClock::now();
+    last_tick_ms_ = std::chrono::duration<double, std::milli>(now - woke).count();
+    worst_tick_ms_ = std::max(worst_tick_ms_, last_tick_ms_);
+    deadline += period;
     if (now > deadline) {
       // Missed: skip the lost periods instead of running a burst of late ticks.
       deadline_misses_.fetch_add(1, std::memory_order_relaxed);
@@ -652,6 +687,27 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   s.nlp_failures = job_failures_;
   s.bad_odometry = bad_odometry_.load(std::memory_order_relaxed);
   s.bad_reference = bad_reference_.load(std::memory_order_relaxed);
+  const auto odometry = [this](OdometryCheck c) {
+    return static_cast<std::uint64_t>(odometry_refused_[static_cast<std::size_t>(c)].load());
+  };
+  const auto reference = [this](ReferenceCheck c) {
+    return static_cast<std::uint64_t>(reference_refused_[static_cast<std::size_t>(c)].load());
+  };
+  s.odometry_non_finite = odometry(OdometryCheck::kNonFinite);
+  s.odometry_bad_quaternion = odometry(OdometryCheck::kBadQuaternion);
+  s.odometry_wrong_frame = odometry(OdometryCheck::kWrongFrame);
+  s.odometry_stale = odometry(OdometryCheck::kStale);
+  s.odometry_future_stamp = odometry(OdometryCheck::kFutureStamp);
+  s.odometry_time_backwards = odometry(OdometryCheck::kTimeBackwards);
+  s.reference_empty = reference(ReferenceCheck::kEmpty);
+  s.reference_non_finite = reference(ReferenceCheck::kNonFinite);
+  s.reference_out_of_range = reference(ReferenceCheck::kOutOfRange);
+  s.reference_time_not_increasing = reference(ReferenceCheck::kTimesNotIncreasing);
+  s.reference_wrong_frame = reference(ReferenceCheck::kWrongFrame);
+  s.reference_jump = reference(ReferenceCheck::kJump);
+  s.worst_tick_ms = worst_tick_ms_;
+  s.last_tick_ms = last_tick_ms_;
+  s.worst_wakeup_late_ms = worst_wakeup_late_ms_;
   s.job_posted = res.job_posted;
   s.element_added = res.element_added;
   s.fallback = res.fallback;

@@ -4,6 +4,7 @@
 // plant's (noisy) odometry, tf world -> base_link, and /clock when use_sim_time is set.
 #include "npe_control/core/settings.h"
 #include "npe_control/node/conversions.h"
+#include "npe_control/node/params.h"
 #include "npe_control/node/realtime_buffer.h"
 #include "npe_control/sim/quadrotor_plant.h"
 #include "npe_control/sim/scenario.h"
@@ -70,25 +71,26 @@ class QuadrotorSimNode {
 
 bool QuadrotorSimNode::init() {
   const std::string share = ros::package::getPath("npe_control");
-  pnh_.param<std::string>("scenario", scenario_path_,
-                          share + "/config/scenarios/takeoff_land.yaml");
-  pnh_.param<std::string>("config", config_path_, share + "/config/npe.yaml");
-  if (config_path_.empty()) config_path_ = share + "/config/npe.yaml";
-  pnh_.param("rate", rate_hz_, 200.0);
-  pnh_.param("command_timeout", command_timeout_s_, 0.1);
-  pnh_.param("marker_rate", marker_rate_hz_, 10.0);
-  pnh_.param("seed", seed_, 0);
-  pnh_.param("realtime_priority", realtime_priority_, 0);
-  pnh_.param<std::string>("world_frame", world_frame_, "world");
-  pnh_.param<std::string>("body_frame", body_frame_, "base_link");
-  nh_.param("/use_sim_time", sim_time_, false);
-  if (!(rate_hz_ >= 10.0 && rate_hz_ <= 5000.0) || !(command_timeout_s_ > 0.0) ||
-      !(marker_rate_hz_ > 0.0) || seed_ < 0) {
-    ROS_FATAL(
-        "quadrotor_sim: bad parameter: need rate in [10, 5000] Hz, command_timeout > 0, "
-        "marker_rate > 0, seed >= 0");
+  scenario_path_ = share + "/config/scenarios/takeoff_land.yaml";
+  config_path_ = share + "/config/npe.yaml";
+  // Every key of config/ros/quadrotor_sim.yaml, with its unit and range; others are refused.
+  ParamReader params("quadrotor_sim", privateParams(pnh_));
+  params.read("scenario", scenario_path_);
+  params.read("config", config_path_);
+  params.read("rate", rate_hz_, Range::closed(10.0, 5000.0), "Hz");
+  params.read("command_timeout", command_timeout_s_, Range::above(0.0), "s");
+  params.read("marker_rate", marker_rate_hz_, Range::aboveUpTo(0.0, 100.0), "Hz");
+  params.read("seed", seed_, Range::atLeast(0));
+  params.read("realtime_priority", realtime_priority_, Range::closed(0, 99));
+  params.read("world_frame", world_frame_);
+  params.read("body_frame", body_frame_);
+  if (!params.ok()) {
+    ROS_FATAL("%s", params.error().c_str());
     return false;
   }
+  if (scenario_path_.empty()) scenario_path_ = share + "/config/scenarios/takeoff_land.yaml";
+  if (config_path_.empty()) config_path_ = share + "/config/npe.yaml";
+  nh_.param("/use_sim_time", sim_time_, false);
   try {
     scenario_ = loadScenario(scenario_path_);
     vehicle_ = loadSettings(config_path_).vehicle;

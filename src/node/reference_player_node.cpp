@@ -3,6 +3,7 @@
 // fixed rate on ROS time (so it follows /clock under use_sim_time).
 #include "npe_control/core/settings.h"
 #include "npe_control/node/conversions.h"
+#include "npe_control/node/params.h"
 #include "npe_control/sim/scenario.h"
 
 #include <ros/package.h>
@@ -18,19 +19,24 @@ int main(int argc, char** argv) {
   std::string scenario_path, config_path, frame;
   double rate_hz = 50.0, duration_s = 0.0, start_delay_s = 2.0;
   bool exit_at_end = true;
-  pnh.param<std::string>("scenario", scenario_path, share + "/config/scenarios/takeoff_land.yaml");
-  pnh.param<std::string>("config", config_path, share + "/config/npe.yaml");
-  if (config_path.empty()) config_path = share + "/config/npe.yaml";
-  pnh.param("rate", rate_hz, 50.0);
-  pnh.param("duration", duration_s, 0.0);
-  pnh.param("start_delay", start_delay_s, 2.0);
-  pnh.param("exit_at_end", exit_at_end, true);
-  pnh.param<std::string>("world_frame", frame, "world");
-  if (!(rate_hz > 0.0 && rate_hz <= 1000.0) || !(start_delay_s >= 0.0) ||
-      !std::isfinite(duration_s)) {
-    ROS_FATAL("reference_player: bad parameter: need rate in (0, 1000] Hz, start_delay >= 0");
+  scenario_path = share + "/config/scenarios/takeoff_land.yaml";
+  config_path = share + "/config/npe.yaml";
+  frame = "world";
+  // Every key of config/ros/reference_player.yaml, with its unit and range; others are refused.
+  npe::ParamReader params("reference_player", npe::privateParams(pnh));
+  params.read("scenario", scenario_path);
+  params.read("config", config_path);
+  params.read("rate", rate_hz, npe::Range::aboveUpTo(0.0, 1000.0), "Hz");
+  params.read("duration", duration_s, npe::Range::any(), "s");
+  params.read("start_delay", start_delay_s, npe::Range::atLeast(0.0), "s");
+  params.read("exit_at_end", exit_at_end);
+  params.read("world_frame", frame);
+  if (!params.ok()) {
+    ROS_FATAL("%s", params.error().c_str());
     return 1;
   }
+  if (scenario_path.empty()) scenario_path = share + "/config/scenarios/takeoff_land.yaml";
+  if (config_path.empty()) config_path = share + "/config/npe.yaml";
   npe::Scenario scenario;
   int horizon = 0;
   double dt_s = 0.0;

@@ -49,7 +49,154 @@ TEST(Conversions, OdometryRefusesGarbage) {
   msg.twist.twist.angular.y = 0.0;
   msg.pose.pose.orientation.w = 0.0;  // zero quaternion
   EXPECT_EQ(stateFromOdometry(msg, y), OdometryCheck::kBadQuaternion);
+  msg.pose.pose.orientation.w = 1.02;  // 2 % off: a bug upstream, not rounding
+  EXPECT_EQ(stateFromOdometry(msg, y), OdometryCheck::kBadQuaternion);
   EXPECT_EQ(x, y);  // untouched
+  msg.pose.pose.orientation.w = 1.005;  // within kQuaternionNormTolerance: normalised
+  EXPECT_EQ(stateFromOdometry(msg, y), OdometryCheck::kOk);
+  EXPECT_EQ(y(kRoll), 0.0);
+}
+
+// One good message, then each bad class of issue 6 against it; the state and the last
+// accepted stamp are written for accepted messages only.
+TEST(InputChecks, OdometryFrameAndStampClasses) {
+  nav_msgs::Odometry msg;
+  msg.header.frame_id = "world";
+  msg.pose.pose.orientation.w = 1.0;
+  msg.pose.pose.position.z = 2.0;
+  const double timeout = 0.1;
+  double last = -std::numeric_limits<double>::infinity();
+  Vector12 x = Vector12::Constant(7.0);
+  msg.header.stamp = ros::Time(100.0);
+  ASSERT_EQ(checkOdometry(msg, "world", 100.05, timeout, &last, x), OdometryCheck::kOk);
+  EXPECT_EQ(last, 100.0);
+  EXPECT_EQ(x(kPz), 2.0);
+
+  const Vector12 good = x;
+  msg.pose.pose.position.z = 3.0;  // a refused message must not move the state
+  msg.header.stamp = ros::Time(99.99);  // within the timeout but before the last one
+  EXPECT_EQ(checkOdometry(msg, "world", 100.06, timeout, &last, x), OdometryCheck::kTimeBackwards);
+  msg.header.stamp = ros::Time(99.9);  // 0.2 s old
+  EXPECT_EQ(checkOdometry(msg, "world", 100.1, timeout, &last, x), OdometryCheck::kStale);
+  msg.header.stamp = ros::Time(100.5);  // 0.4 s ahead
+  EXPECT_EQ(checkOdometry(msg, "world", 100.1, timeout, &last, x), OdometryCheck::kFutureStamp);
+  msg.header.stamp = ros::Time(100.1);
+  msg.header.frame_id = "odom";
+  EXPECT_EQ(checkOdometry(msg, "world", 100.1, timeout, &last, x), OdometryCheck::kWrongFrame);
+  msg.header.frame_id = "world";
+  msg.pose.pose.orientation.x = 0.5;  // |q| = 1.118
+  EXPECT_EQ(checkOdometry(msg, "world", 100.1, timeout, &last, x), OdometryCheck::kBadQuaternion);
+  msg.pose.pose.orientation.x = 0.0;
+  msg.twist.twist.linear.x = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_EQ(checkOdometry(msg, "world", 100.1, timeout, &last, x), OdometryCheck::kNonFinite);
+  EXPECT_EQ(x, good);
+  EXPECT_EQ(last, 100.0);
+
+  msg.twist.twist.linear.x = 0.0;
+  msg.header.frame_id = "/world";  // tf1 style: the same frame
+  ASSERT_EQ(checkOdometry(msg, "world", 100.1, timeout, &last, x), OdometryCheck::kOk);
+  EXPECT_EQ(x(kPz), 3.0);
+  EXPECT_EQ(last, 100.1);
+  msg.header.stamp = ros::Time(0);  // unstamped: taken as "now", and now >= last
+  msg.header.frame_id = "";
+  EXPECT_EQ(checkOdometry(msg, "world", 100.2, timeout, &last, x), OdometryCheck::kOk);
+  EXPECT_EQ(last, 100.2);
+  // The clock restarts (simulator relaunched, use_sim_time): stamps near the new "now" are
+  // accepted again instead of being "backwards" forever.
+  msg.header.stamp = ros::Time(3.0);
+  EXPECT_EQ(checkOdometry(msg, "world", 3.01, timeout, &last, x), OdometryCheck::kOk);
+  EXPECT_EQ(last, 3.0);
+  for (int c = 0; c < static_cast<int>(OdometryCheck::kCount); ++c)
+    EXPECT_STRNE(toString(static_cast<OdometryCheck>(c)), "unknown");
+}
+
+TEST(InputChecks, FrameNames) {
+  EXPECT_TRUE(isWorldFrame("", "world"));
+  EXPECT_TRUE(isWorldFrame("world", "world"));
+  EXPECT_TRUE(isWorldFrame("/world", "world"));
+  EXPECT_TRUE(isWorldFrame("world", "/world"));
+  EXPECT_FALSE(isWorldFrame("worl", "world"));
+  EXPECT_FALSE(isWorldFrame("world2", "world"));
+  EXPECT_FALSE(isWorldFrame("map", "world"));
+  EXPECT_FALSE(isWorldFrame("/", "world"));
+}
+
+trajectory_msgs::MultiDOFJointTrajectory ramp(double stamp_s, int n, double speed_mps) {
+  trajectory_msgs::MultiDOFJointTrajectory msg;
+  msg.header.stamp = ros::Time(stamp_s);
+  msg.header.frame_id = "world";
+  msg.points.resize(n);
+  for (int k = 0; k < n; ++k)
+    trajectoryPoint(Eigen::Vector3d(speed_mps * 0.02 * k, 0, 1), Eigen::Vector3d(speed_mps, 0, 0),
+                    0.0, 0.02 * k, msg.points[k]);
+  return msg;
+}
+
+TEST(InputChecks, ReferenceClasses) {
+  ReferenceSamples out, untouched;
+  out.count = untouched.count = 3;  // a marker: refused messages leave it
+  auto msg = ramp(10.0, 5, 1.0);
+  EXPECT_EQ(referenceFromTrajectory(msg, 0.0, "world", out), ReferenceCheck::kOk);
+  EXPECT_EQ(out.count, 5);
+  out.count = 3;
+
+  msg.header.frame_id = "base_link";
+  EXPECT_EQ(referenceFromTrajectory(msg, 0.0, "world", out), ReferenceCheck::kWrongFrame);
+  msg.header.frame_id = "world";
+  msg.points[2].time_from_start = ros::Duration(0.001);
+  EXPECT_EQ(referenceFromTrajectory(msg, 0.0, "world", out), ReferenceCheck::kTimesNotIncreasing);
+  msg = ramp(10.0, 5, 1.0);
+  msg.points[4].transforms[0].translation.z = 2e6;
+  EXPECT_EQ(referenceFromTrajectory(msg, 0.0, "world", out), ReferenceCheck::kOutOfRange);
+  msg = ramp(10.0, 5, 1.0);
+  msg.points[1].velocities[0].linear.y = -150.0;
+  EXPECT_EQ(referenceFromTrajectory(msg, 0.0, "world", out), ReferenceCheck::kOutOfRange);
+  msg.points[1].velocities[0].linear.y = std::numeric_limits<double>::infinity();
+  EXPECT_EQ(referenceFromTrajectory(msg, 0.0, "world", out), ReferenceCheck::kNonFinite);
+  msg = ramp(10.0, 5, 1.0);
+  msg.points[3].transforms.clear();
+  EXPECT_EQ(referenceFromTrajectory(msg, 0.0, "world", out), ReferenceCheck::kEmpty);
+  EXPECT_EQ(out.count, 3);
+
+  geometry_msgs::PoseStamped pose;
+  pose.header.frame_id = "map";
+  pose.pose.orientation.w = 1.0;
+  EXPECT_EQ(referenceFromPose(pose, 5.0, "world", out), ReferenceCheck::kWrongFrame);
+  pose.header.frame_id = "";
+  pose.pose.position.x = -1e7;
+  EXPECT_EQ(referenceFromPose(pose, 5.0, "world", out), ReferenceCheck::kOutOfRange);
+  pose.pose.position.x = std::nan("");
+  EXPECT_EQ(referenceFromPose(pose, 5.0, "world", out), ReferenceCheck::kNonFinite);
+  EXPECT_EQ(out.count, 3);
+  pose.pose.position.x = 1.0;
+  ASSERT_EQ(referenceFromPose(pose, 5.0, "world", out), ReferenceCheck::kOk);
+  EXPECT_EQ(out.time_s[0], 5.0);  // unstamped: the receipt time
+  for (int c = 0; c < static_cast<int>(ReferenceCheck::kCount); ++c)
+    EXPECT_STRNE(toString(static_cast<ReferenceCheck>(c)), "unknown");
+}
+
+// Jumps: against the position in effect now, and between consecutive samples; distances are
+// computed by hand here (ground truth), not by the code under test.
+TEST(InputChecks, ReferenceJumps) {
+  ReferenceSamples ref;
+  ASSERT_EQ(referenceFromTrajectory(ramp(10.0, 11, 2.0), 0.0, "world", ref), ReferenceCheck::kOk);
+  // Samples (0.04 k, 0, 1) at t = 10 + 0.02 k. At t = 10.05 the reference is at x = 0.1.
+  EXPECT_NEAR(referencePositionAt(ref, 10.05).x(), 0.1, 1e-12);
+  EXPECT_NEAR(referencePositionAt(ref, 0.0).x(), 0.0, 1e-12);   // before: first sample
+  EXPECT_NEAR(referencePositionAt(ref, 99.0).x(), 0.4, 1e-12);  // after: last sample
+  double jump = -1.0;
+  const Eigen::Vector3d here(0.1, 0.0, 1.0);
+  EXPECT_EQ(checkReferenceJumps(ref, 10.05, here, 0.5, &jump), ReferenceCheck::kOk);
+  EXPECT_NEAR(jump, 0.04, 1e-12);  // largest step: consecutive samples
+  // Current position 3 m (x) and 4 m (z) away: 5 m.
+  const Eigen::Vector3d far(0.1 + 3.0, 0.0, 1.0 + 4.0);
+  EXPECT_EQ(checkReferenceJumps(ref, 10.05, far, 5.1, &jump), ReferenceCheck::kOk);
+  EXPECT_NEAR(jump, 5.0, 1e-9);
+  EXPECT_EQ(checkReferenceJumps(ref, 10.05, far, 4.9, &jump), ReferenceCheck::kJump);
+  // A step inside the trajectory.
+  ref.position_m[6].y() += 2.0;
+  EXPECT_EQ(checkReferenceJumps(ref, 10.05, here, 1.9, &jump), ReferenceCheck::kJump);
+  EXPECT_NEAR(jump, std::sqrt(0.04 * 0.04 + 4.0), 1e-9);
 }
 
 TEST(Conversions, WrenchRoundTrip) {
@@ -72,7 +219,7 @@ TEST(Conversions, SetpointIsHeldOverTheHorizon) {
   pose.pose.orientation.w = q.w();
   pose.pose.orientation.z = q.z();
   ReferenceSamples ref;
-  ASSERT_EQ(referenceFromPose(pose, ref), ReferenceCheck::kOk);
+  ASSERT_EQ(referenceFromPose(pose, 0.0, "world", ref), ReferenceCheck::kOk);
   Eigen::VectorXd refs(12 * 10);
   sampleReference(ref, 100.0, 0.02, 10, refs);
   for (int k = 0; k < 10; ++k) {
@@ -91,7 +238,7 @@ TEST(Conversions, TrajectoryIsResampledAtTheHorizonTimes) {
     trajectoryPoint(Eigen::Vector3d(50.0 + 0.02 * k, 0, 0), Eigen::Vector3d(1, 0, 0), 3.1, 0.02 * k,
                     msg.points[k - 1]);
   ReferenceSamples ref;
-  ASSERT_EQ(referenceFromTrajectory(msg, 0.0, ref), ReferenceCheck::kOk);
+  ASSERT_EQ(referenceFromTrajectory(msg, 0.0, "world", ref), ReferenceCheck::kOk);
   Eigen::VectorXd refs(12 * 10);
   const double t = 50.013;  // 13 ms after the stamp: between the samples
   sampleReference(ref, t, 0.02, 10, refs);
@@ -103,9 +250,9 @@ TEST(Conversions, TrajectoryIsResampledAtTheHorizonTimes) {
   EXPECT_NEAR(refs(12 * 9 + kPx), 50.2, 1e-9);  // past the last sample: clamped
 
   msg.points[3].transforms[0].translation.y = std::nan("");
-  EXPECT_EQ(referenceFromTrajectory(msg, 0.0, ref), ReferenceCheck::kNonFinite);
+  EXPECT_EQ(referenceFromTrajectory(msg, 0.0, "world", ref), ReferenceCheck::kNonFinite);
   msg.points.clear();
-  EXPECT_EQ(referenceFromTrajectory(msg, 0.0, ref), ReferenceCheck::kEmpty);
+  EXPECT_EQ(referenceFromTrajectory(msg, 0.0, "world", ref), ReferenceCheck::kEmpty);
 }
 
 TEST(Conversions, YawIsUnwrappedBetweenSamples) {
@@ -115,7 +262,7 @@ TEST(Conversions, YawIsUnwrappedBetweenSamples) {
   trajectoryPoint(Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero(), 3.0, 0.0, msg.points[0]);
   trajectoryPoint(Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero(), -3.0, 1.0, msg.points[1]);
   ReferenceSamples ref;
-  ASSERT_EQ(referenceFromTrajectory(msg, 0.0, ref), ReferenceCheck::kOk);
+  ASSERT_EQ(referenceFromTrajectory(msg, 0.0, "world", ref), ReferenceCheck::kOk);
   Eigen::VectorXd refs(12);
   sampleReference(ref, 1.5 - 0.02, 0.02, 1, refs);  // halfway: through pi, not through 0
   EXPECT_NEAR(std::abs(refs(kYaw)), M_PI, 1e-9);

@@ -30,6 +30,7 @@
 #include <Eigen/Geometry>
 
 #include <array>
+#include <string>
 
 namespace npe {
 
@@ -40,14 +41,38 @@ Eigen::Quaterniond quaternionFromEulerZyx(double roll, double pitch, double yaw)
 /// Yaw of a quaternion (ZYX).
 double yawFromQuaternion(const Eigen::Quaterniond& q);
 
-/// Why an odometry message was refused.
-enum class OdometryCheck { kOk, kNonFinite, kBadQuaternion };
+/// Why an odometry message was refused (kCount = number of reasons, for counters).
+enum class OdometryCheck {
+  kOk,
+  kNonFinite,      ///< a NaN or infinite entry
+  kBadQuaternion,  ///< | |q| - 1 | > kQuaternionNormTolerance
+  kWrongFrame,     ///< header.frame_id is neither empty nor the world frame
+  kStale,          ///< stamped more than the timeout before now
+  kFutureStamp,    ///< stamped more than the timeout after now (clocks not synchronised)
+  kTimeBackwards,  ///< stamped before the last accepted message
+  kCount
+};
 const char* toString(OdometryCheck check);
 
+/// Accepted deviation of an orientation quaternion's norm from 1 (it is normalised after).
+constexpr double kQuaternionNormTolerance = 1e-2;
+
 /// Odometry -> state (see the file comment for frames). Refuses non-finite entries and
-/// quaternions whose norm is not within [0.5, 1.5] (it is normalised otherwise). x is only
-/// written when the result is kOk. No allocation.
+/// quaternions whose norm is off by more than kQuaternionNormTolerance. x is only written
+/// when the result is kOk. Checks the content only (see checkOdometry). No allocation.
 OdometryCheck stateFromOdometry(const nav_msgs::Odometry& msg, Vector12& x);
+
+/// "" and `world_frame` are the world frame; a leading '/' (tf1 style) is ignored on both.
+bool isWorldFrame(const std::string& frame_id, const std::string& world_frame);
+
+/// Everything about one odometry message received at ROS time now_s: its content
+/// (stateFromOdometry), its frame, and, when it is stamped (a zero stamp means "now"), that
+/// the stamp is within timeout_s of now_s and not before *last_stamp_s (the last accepted
+/// stamp, -inf at start). When ROS time itself went back (now_s + timeout_s before
+/// *last_stamp_s: a restarted simulator or bag under use_sim_time) the last stamp is
+/// forgotten. On kOk writes x and *last_stamp_s. No allocation.
+OdometryCheck checkOdometry(const nav_msgs::Odometry& msg, const std::string& world_frame,
+                            double now_s, double timeout_s, double* last_stamp_s, Vector12& x);
 
 /// State -> odometry (pose and twist; header and frame ids are left to the caller).
 void odometryFromState(const Vector12& x, nav_msgs::Odometry& msg);
@@ -68,16 +93,44 @@ struct ReferenceSamples {
   std::array<double, kMaxPoints> yaw_rad;  ///< unwrapped along the samples
 };
 
-/// Why a reference message was refused.
-enum class ReferenceCheck { kOk, kEmpty, kNonFinite, kTimesNotIncreasing };
+/// Why a reference message was refused (kCount = number of reasons, for counters).
+enum class ReferenceCheck {
+  kOk,
+  kEmpty,               ///< no points, or a point without transforms
+  kNonFinite,           ///< a NaN or infinite entry
+  kOutOfRange,          ///< |position| > kMaxReferencePosition or |velocity| > kMaxReferenceSpeed
+  kTimesNotIncreasing,  ///< time_from_start decreases along the points
+  kWrongFrame,          ///< header.frame_id is neither empty nor the world frame
+  kJump,                ///< a step larger than the allowed jump (see checkReferenceJumps)
+  kCount
+};
 const char* toString(ReferenceCheck check);
 
+constexpr double kMaxReferencePosition = 1e6;  ///< [m] per axis
+constexpr double kMaxReferenceSpeed = 100.0;   ///< [m/s] per axis
+
 /// Trajectory -> samples. `receipt_time_s` replaces a zero header stamp. At most
-/// kMaxPoints points are used (the rest are ignored). out is only written when kOk.
+/// kMaxPoints points are used (the rest are ignored). Checks content and frame. out is
+/// only written when kOk.
 ReferenceCheck referenceFromTrajectory(const trajectory_msgs::MultiDOFJointTrajectory& msg,
-                                       double receipt_time_s, ReferenceSamples& out);
+                                       double receipt_time_s, const std::string& world_frame,
+                                       ReferenceSamples& out);
 /// A pose setpoint -> a one-sample reference (zero velocity, yaw of the orientation).
-ReferenceCheck referenceFromPose(const geometry_msgs::PoseStamped& msg, ReferenceSamples& out);
+/// `receipt_time_s` replaces a zero header stamp.
+ReferenceCheck referenceFromPose(const geometry_msgs::PoseStamped& msg, double receipt_time_s,
+                                 const std::string& world_frame, ReferenceSamples& out);
+
+/// Position of a reference at time t_s (linear interpolation, clamped at both ends, as
+/// sampleReference). ref.count must be > 0.
+Eigen::Vector3d referencePositionAt(const ReferenceSamples& ref, double t_s);
+
+/// Jump check of a new reference: no two consecutive samples more than max_jump_m apart,
+/// and its position at now_s no more than max_jump_m from `current_m` (the position the
+/// reference in effect asks for now, or the vehicle's position when there is none yet).
+/// *jump_m (optional) gets the largest step found. kOk or kJump.
+ReferenceCheck checkReferenceJumps(const ReferenceSamples& ref, double now_s,
+                                   const Eigen::Vector3d& current_m, double max_jump_m,
+                                   double* jump_m = nullptr);
 
 /// Fills refs (12 n) with r_k at times t_s + k dt_s, k = 1..n: position and yaw linearly
 /// interpolated between samples (clamped at both ends, so a single sample is a setpoint),
