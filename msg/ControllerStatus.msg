@@ -62,8 +62,9 @@ float64 reference_yaw
 # command of this tick [F tau_x tau_y tau_z] [N, N m] (also on command/wrench)
 float64[4] command
 # query thread timing [ms]: the previous tick's duration and the longest since start (state
-# check, controller, status, publishing), and the latest wake-up after a deadline since start
-# (scheduling latency)
+# check, controller, status, publishing); how late after its deadline this tick woke up, and
+# the latest wake-up since start (scheduling latency)
 float64 last_tick_ms
 float64 worst_tick_ms
+float64 wakeup_late_ms
 float64 worst_wakeup_late_ms

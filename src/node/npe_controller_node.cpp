@@ -228,7 +228,9 @@ class NpeControllerNode {
   std::atomic<int> mode_{ControllerStatus::MODE_NO_ODOMETRY};
   std::atomic<double> odometry_age_s_{0.0};
   std::atomic<long> deadline_misses_{0};
-  double worst_tick_ms_ = 0.0, last_tick_ms_ = 0.0, worst_wakeup_late_ms_ = 0.0;  // query thread
+  // Query thread timing [ms].
+  double worst_tick_ms_ = 0.0, last_tick_ms_ = 0.0, wakeup_late_ms_ = 0.0;
+  double worst_wakeup_late_ms_ = 0.0;
   std::atomic<int> last_id_{0};
   std::atomic<int> table_size_{0};
 
@@ -452,7 +454,7 @@ void NpeControllerNode::offerReference(ReferenceCheck check, double now_s, const
     ++reference_refused_[static_cast<std::size_t>(check)];
     char detail[96] = "";
     if (check == ReferenceCheck::kJump)
-      std::snprintf(detail, sizeof(detail), ": %.3f m > max_reference_jump %.3f m", jump_m,
+      std::snprintf(detail, sizeof(detail), " (%.3f m > %.3f m)", jump_m,
                     max_reference_jump_m_);
     ROS_WARN_THROTTLE(1.0,
                       "npe_controller: refused %s: %s%s (frame '%s'); holding the last valid "
@@ -520,8 +522,8 @@ void NpeControllerNode::queryLoop() {
   auto deadline = SteadyClock::now();
   while (running_.load(std::memory_order_relaxed) && ros::ok()) {
     const auto woke = SteadyClock::now();
-    worst_wakeup_late_ms_ = std::max(worst_wakeup_late_ms_,
-                                     std::chrono::duration<double, std::milli>(woke - deadline).count());
+    wakeup_late_ms_ = std::chrono::duration<double, std::milli>(woke - deadline).count();
+    worst_wakeup_late_ms_ = std::max(worst_wakeup_late_ms_, wakeup_late_ms_);
     tick(woke);
     serveRequest();
     const auto now = SteadyClock::now();
@@ -707,6 +709,7 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   s.reference_jump = reference(ReferenceCheck::kJump);
   s.worst_tick_ms = worst_tick_ms_;
   s.last_tick_ms = last_tick_ms_;
+  s.wakeup_late_ms = wakeup_late_ms_;
   s.worst_wakeup_late_ms = worst_wakeup_late_ms_;
   s.job_posted = res.job_posted;
   s.element_added = res.element_added;

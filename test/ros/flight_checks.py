@@ -8,9 +8,15 @@ Private parameter ~check selects the test case:
   learn          setpoint 1.5 m then 0: the table grows, the vehicle reaches 1.5 m and lands;
                  npe/save_table writes ~table (for takeoff_land_reuse.test)
   reuse          the same flight with table_in = ~table: no intermediate-controller ticks
-  bad_input      no simulator: this node publishes odometry itself (good, non-finite,
-                 stale-stamped, then none): every command is finite, the safe commands are
-                 hover thrust / zero thrust, and the controller logs why
+  bad_input      no simulator: this node publishes odometry and references itself, every
+                 bad-input class (non-finite, bad quaternion, wrong frame, stale, future and
+                 backwards stamps; reference jumps, wrong frames, non-finite, out of range,
+                 empty; then no odometry): every command is finite and in bounds, the safe
+                 actions are taken, each refusal is counted by reason and logged
+  stress         takeoff and landing while one busy process per core loads the machine:
+                 reports missed deadlines, worst tick and wake-up latency, command rate
+  bad_params     npe_controller started with a misspelt key, a wrong type or a value out of
+                 range exits with status 1 and one FATAL line naming the key
 """
 import math
 import os
@@ -22,10 +28,11 @@ import unittest
 
 import rospy
 import rostest
-from geometry_msgs.msg import PoseStamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped, Transform, Twist, WrenchStamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Log
 from std_srvs.srv import Trigger
+from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 from npe_control.msg import ControllerStatus
 
@@ -183,6 +190,60 @@ class FlightChecks(unittest.TestCase):
         for row in ["query", "intermediate", "nlp", "local_qp", "add_element", "control_step"]:
             self.assertIn("| %s |" % row, text)
 
+    def check_stress(self):
+        """Takeoff and landing while one busy process per core competes for the CPUs."""
+        min_rate = rospy.get_param("~min_rate", 150.0)
+        cores = os.cpu_count() or 2
+        load = [subprocess.Popen(["/usr/bin/python3", "-c", "while True: pass"])
+                for _ in range(cores)]
+        try:
+            time.sleep(1.0)  # let the load settle in
+            with self.rec.lock:
+                self.rec.wrenches = []
+                self.rec.statuses = []
+                self.rec.keep_status = True
+            started = time.time()
+            for _ in range(rospy.get_param("~cycles", 3)):
+                self.fly_to(1.5, 30.0)
+                time.sleep(1.0)
+                self.fly_to(0.0, 30.0, tol=0.05)
+                time.sleep(1.0)
+            elapsed = time.time() - started
+        finally:
+            for p in load:
+                p.kill()
+                p.wait()
+        with self.rec.lock:
+            w = list(self.rec.wrenches)
+            st = list(self.rec.statuses)
+            self.rec.keep_status = False
+        self.assertTrue(st and w, "no status/commands recorded")
+        # The controller's own tick count over its status stamps (a loaded subscriber here may
+        # drop messages; the received-command rate is printed as well).
+        n_ticks = st[-1].ticks - st[0].ticks
+        rate = n_ticks / (st[-1].header.stamp - st[0].header.stamp).to_sec()
+        stamps = sorted(x[0] for x in w)
+        received = (len(stamps) - 1) / (stamps[-1] - stamps[0])
+        gaps = [b - a for a, b in zip(stamps, stamps[1:])]
+        ticks = sorted(s.last_tick_ms for s in st)
+        late = sorted(s.wakeup_late_ms for s in st)
+
+        def p99(v):
+            return v[min(len(v) - 1, int(0.99 * len(v)))]
+        misses = st[-1].deadline_misses - st[0].deadline_misses
+        print("STRESS (%d busy processes, realtime_priority %s): %.1f s flight, %d ticks, "
+              "%d deadline misses (%.2f %%), tick time worst %.3f ms / p99 %.3f ms, wake-up late "
+              "worst %.3f ms / p99 %.3f ms, tick rate %.1f Hz (commands received here %.1f Hz, "
+              "max gap %.1f ms), %d NLP jobs, table %d"
+              % (cores, rospy.get_param("~priority", "?"), elapsed, n_ticks, misses,
+                 100.0 * misses / max(1, n_ticks), ticks[-1], p99(ticks), late[-1], p99(late),
+                 rate, received, 1e3 * max(gaps), st[-1].jobs_posted - st[0].jobs_posted,
+                 st[-1].table_size))
+        self.assertTrue(all(math.isfinite(x[2]) and all(math.isfinite(t) for t in x[3])
+                            for x in w))
+        self.assertTrue(all(s.mode == ControllerStatus.MODE_CONTROL for s in st))
+        self.assertGreaterEqual(rate, min_rate)
+
     def check_learn(self):
         table = rospy.get_param("~table")
         if os.path.exists(table):
@@ -220,63 +281,196 @@ class FlightChecks(unittest.TestCase):
                              "%d intermediate ticks with the prior table" % s.intermediate_ticks)
 
     def check_bad_input(self):
-        pub = rospy.Publisher("odometry", Odometry, queue_size=10, tcp_nodelay=True)
+        """Every bad-input class of issue 6 against the running controller (no simulator).
+
+        The safe action of refused odometry is hover thrust with zero moments (then zero
+        thrust after hover_hold_time); of a refused reference, holding the last valid one.
+        Every command must be finite and within the thrust bounds, every refusal counted by
+        its reason in npe/status and logged."""
+        pub = rospy.Publisher("odometry", Odometry, queue_size=50, tcp_nodelay=True)
+        ref_pub = rospy.Publisher("reference", MultiDOFJointTrajectory, queue_size=10)
+        sp_pub = rospy.Publisher("setpoint", PoseStamped, queue_size=10)
         hover = rospy.get_param("~hover_thrust")
         hold = rospy.get_param("~hover_hold_time")
+        max_thrust = rospy.get_param("~max_thrust")
+        sent = {}  # reason -> bad messages published
 
-        def odom(value=None, age=0.0):
+        def odom(value=None, age=0.0, frame="world", qw=1.0):
             m = Odometry()
             m.header.stamp = rospy.Time.now() - rospy.Duration(age)
-            m.header.frame_id = "world"
+            m.header.frame_id = frame
             m.pose.pose.position.z = 1.0 if value is None else value
-            m.pose.pose.orientation.w = 1.0
+            m.pose.pose.orientation.w = qw
             pub.publish(m)
 
-        def phase(seconds, **kw):
+        def phase(seconds, reason=None, every=None, **kw):
+            """Publishes odometry every 5 ms for `seconds`; returns the wrenches received.
+            every=(n, good_kw): each n-th message is a good one with good_kw instead."""
             with self.rec.lock:
                 self.rec.wrenches = []
             end = time.time() + seconds
+            i = 0
             while time.time() < end:
                 if kw.get("publish", True):
-                    odom(kw.get("value"), kw.get("age", 0.0))
+                    if every and i % every[0] == 0:
+                        odom(**every[1])
+                    else:
+                        odom(kw.get("value"), kw.get("age", 0.0), kw.get("frame", "world"),
+                             kw.get("qw", 1.0))
+                        if reason:
+                            sent[reason] = sent.get(reason, 0) + 1
+                i += 1
                 time.sleep(0.005)
             with self.rec.lock:
                 return list(self.rec.wrenches)
 
-        def finite(w):
-            return all(math.isfinite(x[2]) and all(math.isfinite(t) for t in x[3]) for x in w)
+        def sane(w):
+            return all(math.isfinite(x[2]) and all(math.isfinite(t) for t in x[3])
+                       and -1e-9 <= x[2] <= max_thrust + 1e-9 for x in w)
+
+        def hovering(w):
+            return all(abs(x[2] - hover) < 1e-6 and x[3] == (0.0, 0.0, 0.0) for x in w)
+
+        def expect_refused(w, field, mode=ControllerStatus.MODE_STALE_HOVER):
+            s = self.rec.latest()
+            self.assertTrue(len(w) > 50 and sane(w), field + ": command not finite/in bounds")
+            self.assertGreater(getattr(s, field), 0, field + " not counted")
+            if mode is not None:
+                self.assertEqual(s.mode, mode, field)
 
         time.sleep(1.0)  # connections
         w = phase(2.0)
-        self.assertTrue(len(w) > 100 and finite(w))
+        self.assertTrue(len(w) > 100 and sane(w))
         self.assertEqual(self.rec.latest().mode, ControllerStatus.MODE_CONTROL)
 
-        w = phase(1.0, value=float("nan"))
-        self.assertTrue(len(w) > 100 and finite(w), "non-finite command from NaN odometry")
-        late = w[len(w) // 2:]
-        self.assertTrue(all(abs(x[2] - hover) < 1e-6 and x[3] == (0.0, 0.0, 0.0) for x in late),
-                        "NaN odometry: not hover thrust with zero moments")
-        self.assertEqual(self.rec.latest().mode, ControllerStatus.MODE_STALE_HOVER)
+        w = phase(1.0, "odometry_non_finite", value=float("nan"))
+        expect_refused(w, "odometry_non_finite")
+        self.assertTrue(hovering(w[len(w) // 2:]), "NaN odometry: not hover thrust, zero moments")
 
         phase(0.5)  # recover
         self.assertEqual(self.rec.latest().mode, ControllerStatus.MODE_CONTROL)
-        w = phase(1.0, age=1.0)  # stamped 1 s ago: stale
-        self.assertTrue(finite(w))
-        self.assertEqual(self.rec.latest().mode, ControllerStatus.MODE_STALE_HOVER)
+        w = phase(1.0, "odometry_stale", age=1.0)  # stamped 1 s ago
+        expect_refused(w, "odometry_stale")
+        phase(0.5)
+        w = phase(0.5, "odometry_wrong_frame", frame="map")
+        expect_refused(w, "odometry_wrong_frame")
+        self.assertTrue(hovering(w[len(w) // 2:]), "wrong frame: not the hover command")
+        phase(0.5)
+        w = phase(0.5, "odometry_bad_quaternion", qw=1.2)
+        expect_refused(w, "odometry_bad_quaternion")
+        phase(0.5)
+        w = phase(0.5, "odometry_future_stamp", age=-1.0)  # 1 s ahead of now
+        expect_refused(w, "odometry_future_stamp")
+        phase(0.5)
+        # Backwards: a message stamped 90 ms ahead (accepted: within odometry_timeout), then
+        # messages stamped now, i.e. before it; every 20th message is another one ahead.
+        w = phase(1.0, "odometry_time_backwards", every=(20, {"age": -0.09}))
+        expect_refused(w, "odometry_time_backwards", mode=None)
+        phase(0.5)
+        self.assertEqual(self.rec.latest().mode, ControllerStatus.MODE_CONTROL)
+
+        # References, with good odometry at (0, 0, 1): the hold reference is that pose.
+        def reference_phase(make, reason, seconds=0.5):
+            with self.rec.lock:
+                self.rec.wrenches = []
+            end = time.time() + seconds
+            i = 0
+            while time.time() < end:
+                if i % 4 == 0 and make is not None:
+                    make()
+                    if reason:
+                        sent[reason] = sent.get(reason, 0) + 1
+                odom()
+                i += 1
+                time.sleep(0.005)
+            with self.rec.lock:
+                return list(self.rec.wrenches)
+
+        def pose_msg(x, z=1.0, frame="world"):
+            m = PoseStamped()
+            m.header.stamp = rospy.Time.now()
+            m.header.frame_id = frame
+            m.pose.position.x, m.pose.position.z = x, z
+            m.pose.orientation.w = 1.0
+            return m
+
+        def trajectory(frame="world", n=3, x0=0.0, nan=False):
+            m = MultiDOFJointTrajectory()
+            m.header.stamp = rospy.Time.now()
+            m.header.frame_id = frame
+            for k in range(n):
+                pt = MultiDOFJointTrajectoryPoint()
+                tr = Transform()
+                tr.translation.x = float("nan") if nan and k == 1 else x0 + 0.01 * k
+                tr.translation.z = 1.0
+                tr.rotation.w = 1.0
+                pt.transforms.append(tr)
+                pt.velocities.append(Twist())
+                pt.time_from_start = rospy.Duration(0.02 * (k + 1))
+                m.points.append(pt)
+            return m
+
+        held = list(self.rec.latest().reference_position)
+        cases = [
+            (lambda: sp_pub.publish(pose_msg(20.0)), "reference_jump"),
+            (lambda: sp_pub.publish(pose_msg(0.5, frame="base_link")), "reference_wrong_frame"),
+            (lambda: sp_pub.publish(pose_msg(float("inf"))), "reference_non_finite"),
+            (lambda: ref_pub.publish(trajectory(frame="odom")), "reference_wrong_frame"),
+            (lambda: ref_pub.publish(trajectory(nan=True)), "reference_non_finite"),
+            (lambda: ref_pub.publish(trajectory(n=0)), "reference_empty"),
+            (lambda: ref_pub.publish(trajectory(x0=2e6)), "reference_out_of_range"),
+            (lambda: ref_pub.publish(trajectory(x0=8.0)), "reference_jump"),
+        ]
+        for make, reason in cases:
+            w = reference_phase(make, reason)
+            s = self.rec.latest()
+            self.assertTrue(len(w) > 50 and sane(w), reason + ": command not finite/in bounds")
+            self.assertGreater(getattr(s, reason), 0, reason + " not counted")
+            self.assertEqual(list(s.reference_position), held,
+                             reason + ": the held reference moved")
+            self.assertEqual(s.mode, ControllerStatus.MODE_CONTROL)
+        reference_phase(lambda: sp_pub.publish(pose_msg(1.0)), None)  # valid: 1 m step
+        self.assertAlmostEqual(self.rec.latest().reference_position[0], 1.0, places=9)
 
         w = phase(hold + 1.5, publish=False)  # no odometry at all
-        self.assertTrue(len(w) > 100 and finite(w))
+        self.assertTrue(len(w) > 100 and sane(w))
         self.assertTrue(all(x[2] == 0.0 for x in w[-50:]), "no zero thrust after hover_hold_time")
         self.assertEqual(self.rec.latest().mode, ControllerStatus.MODE_STALE_ZERO)
         time.sleep(1.0)
+        s = self.rec.latest()
         with self.rec.lock:
             logs = list(self.rec.logs)
         text = "\n".join(logs)
         print("CONTROLLER LOG:\n" + text)
-        self.assertIn("non-finite", text)
-        self.assertIn("stale", text)
-        self.assertIn("zero thrust", text)
-        self.assertGreater(self.rec.latest().bad_odometry, 0)
+        for phrase in ["non-finite", "stale", "zero thrust", "not the world frame",
+                       "not a unit quaternion", "future", "backwards", "max_reference_jump",
+                       "holding the last valid reference"]:
+            self.assertIn(phrase, text)
+        counted = {r: getattr(s, r) for r in sent}
+        print("BAD INPUTS: %d messages in %d classes sent, %d refused by the controller "
+              "(bad_odometry %d + bad_reference %d); per class sent/refused: %s"
+              % (sum(sent.values()), len(sent), s.bad_odometry + s.bad_reference,
+                 s.bad_odometry, s.bad_reference,
+                 ", ".join("%s %d/%d" % (r, sent[r], counted[r]) for r in sorted(sent))))
+        for r in sent:  # a message can be dropped by a queue, never accepted
+            self.assertLessEqual(counted[r], sent[r], r)
+            self.assertGreaterEqual(counted[r], sent[r] // 2, r)
+        self.assertEqual(s.bad_odometry, sum(getattr(s, r) for r in sent if r.startswith("odom")))
+
+    def check_bad_params(self):
+        """npe_controller refuses to start on a misspelt key, a wrong type, a bad range."""
+        cases = [("_odometry_timout:=0.2", "unknown parameter ~odometry_timout"),
+                 ("_rate:=fast", "parameter ~rate: expected a number [Hz], got a string"),
+                 ("_hover_hold_time:=-1.0", "parameter ~hover_hold_time: -1 s is outside >= 0")]
+        for i, (arg, expected) in enumerate(cases):
+            r = subprocess.run(["rosrun", PKG, "npe_controller", "__name:=bad_params_%d" % i, arg],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, timeout=60)
+            out = r.stdout.decode()
+            print("BAD PARAMS %s -> exit %d: %s" % (arg, r.returncode, out.strip()))
+            self.assertEqual(r.returncode, 1, out)
+            self.assertIn(expected, out)
+            fatal = [line for line in out.splitlines() if "FATAL" in line]
+            self.assertEqual(len(fatal), 1, out)  # one line
 
 
 if __name__ == "__main__":
