@@ -10,6 +10,7 @@ namespace npe {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
+constexpr double kMaxWindMps = 30.0;  // [m/s] per axis (SimSettings::wind_mps)
 
 double wrapYaw(double a) {
   if (a > -kPi && a <= kPi) return a;  // keep in-range values bit-exact
@@ -42,8 +43,8 @@ void SimSettings::validate() const {
     checkNonNegative("sim.drag[" + std::to_string(i) + "]", drag_nspm[i]);
     if (!std::isfinite(drag_nspm[i]))
       throw ConfigError("sim.drag[" + std::to_string(i) + "]: must be finite");
-    if (!std::isfinite(wind_mps[i]))
-      throw ConfigError("sim.wind[" + std::to_string(i) + "]: must be finite");
+    // Fix (issue 6, reliability): wind was only checked for finiteness; 1e300 m/s passed.
+    checkRange("sim.wind[" + std::to_string(i) + "]", wind_mps[i], -kMaxWindMps, kMaxWindMps);
   }
   checkRange("sim.odometry_noise.position", odometry_noise.position_m, 0.0, 10.0);
   checkRange("sim.odometry_noise.velocity", odometry_noise.velocity_mps, 0.0, 10.0);

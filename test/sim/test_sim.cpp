@@ -370,6 +370,21 @@ TEST(Scenario, BadFilesThrowNamingTheKey) {
   EXPECT_THROW(loadScenario("/nonexistent/scenario.yaml"), ConfigError);
 }
 
+TEST(Scenario, WindIsLimitedTo30MetresPerSecondPerAxis) {
+  const std::string good = kGood;
+  EXPECT_NE(errorOf("wind_y", good + "sim: { drag: [0.1, 0.1, 0.1], wind: [0, 30.5, 0] }\n")
+                .find("sim.wind[1]: must be in [-30.000000, 30.000000] (got 30.500000)"),
+            std::string::npos);
+  EXPECT_NE(errorOf("wind_z", good + "sim: { wind: [0, 0, -1e300] }\n").find("sim.wind[2]: "),
+            std::string::npos);
+  const Scenario edge =
+      loadScenario(writeTemp("wind_edge", good + "sim: { wind: [30, -30, 0] }\n"));
+  EXPECT_EQ(edge.sim.wind_mps, Eigen::Vector3d(30, -30, 0));
+  SimSettings s;
+  s.wind_mps.x() = -31.0;
+  EXPECT_THROW(s.validate(), ConfigError);
+}
+
 TEST(Scenario, ShippedScenariosLoad) {
   const std::string dir = kSourceDir + "/config/scenarios/";
   const Scenario tl = loadScenario(dir + "takeoff_land.yaml");

@@ -32,7 +32,8 @@ struct SimSettings {
   /// [N per m/s] linear drag per world axis on the air-relative velocity:
   /// F_drag = -drag .* (v - wind). Each >= 0, default 0.
   Eigen::Vector3d drag_nspm = Eigen::Vector3d::Zero();
-  /// [m/s] constant wind velocity, world axes (acts only through the drag). Default 0.
+  /// [m/s] constant wind velocity, world axes (acts only through the drag). Each in
+  /// [-30, 30], default 0.
   Eigen::Vector3d wind_mps = Eigen::Vector3d::Zero();
   /// Odometry noise standard deviations (default: none).
   OdometryNoise odometry_noise;
@@ -161,9 +162,10 @@ struct Scenario {
 ///   1.0), lead_in (s, default 3.0)
 /// - lissajous: center [3], amplitude [3], frequency [3] (Hz, >= 0), phase [3] (rad,
 ///   default 0), yaw (default 0), lead_in (s, default 3.0)
-/// sim keys: mass_scale, inertia_scale, motor_time_constant, drag [3], wind [3],
-/// odometry_noise {position, velocity, attitude, rate}, gravity, integrator_step,
-/// ground_stiffness, ground_damping_ratio, ground_friction (see SimSettings).
+/// sim keys: mass_scale, inertia_scale, motor_time_constant, drag [3], wind [3] (m/s, each
+/// in [-30, 30]), odometry_noise {position, velocity, attitude, rate}, gravity,
+/// integrator_step, ground_stiffness, ground_damping_ratio, ground_friction (see
+/// SimSettings).
 /// Every position and amplitude (start, points, a, b, center, amplitude) must lie within
 /// +-1e6 m, so that derived lengths and samples stay finite.
 Scenario loadScenario(const std::string& file);

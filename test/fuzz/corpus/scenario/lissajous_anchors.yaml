@@ -9,7 +9,7 @@ reference:
   phase: [-1, 1, 3.14159]
 sim:
   drag: [1, 0, 2.5]
-  wind: [-1, 0, 1e3]
+  wind: [-1, 0, 30]
   odometry_noise: {position: 10, rate: 0}
   mass_scale: 0.001
   inertia_scale: 10
