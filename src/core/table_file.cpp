@@ -1,6 +1,8 @@
 #include "npe_control/core/table_file.h"
 
+#include <dirent.h>
 #include <fcntl.h>
+#include <signal.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -76,6 +78,36 @@ bool setError(std::string* error, const std::string& msg) {
   return false;
 }
 
+// The folder of `path`, with a trailing slash.
+std::string dirOf(const std::string& path) {
+  const auto slash = path.find_last_of('/');
+  return slash == std::string::npos ? "./" : path.substr(0, slash + 1);
+}
+
+// Fix (issue 6, reliability): a process killed between creating "<path>.tmp.<pid>" and the
+// rename left that file forever. Removes the siblings "<base>.tmp.<pid>" whose process is
+// gone (kill(pid, 0) fails with ESRCH); a live process's temporary file (also our own,
+// which the save truncates) and any other name are kept. Best effort: errors are ignored.
+void removeStaleTemporaries(const std::string& path) {
+  const auto slash = path.find_last_of('/');
+  const std::string prefix = (slash == std::string::npos ? path : path.substr(slash + 1)) + ".tmp.";
+  const std::string dir = dirOf(path);
+  DIR* d = ::opendir(dir.c_str());
+  if (!d) return;
+  while (const dirent* e = ::readdir(d)) {
+    const std::string name = e->d_name;
+    if (name.size() <= prefix.size() || name.compare(0, prefix.size(), prefix) != 0) continue;
+    const std::string digits = name.substr(prefix.size());
+    // Only names saveElements() writes: a positive pid in decimal without leading zeros.
+    if (digits.size() > 9 || digits[0] == '0' ||
+        digits.find_first_not_of("0123456789") != std::string::npos)
+      continue;
+    const pid_t pid = static_cast<pid_t>(std::stol(digits));
+    if (::kill(pid, 0) != 0 && errno == ESRCH) ::unlink((dir + name).c_str());
+  }
+  ::closedir(d);
+}
+
 }  // namespace
 
 std::uint64_t tableSignature(const MpcProblem& p) {
@@ -137,6 +169,7 @@ bool saveElements(const std::string& path, const std::vector<const TableElement*
   w.put<std::uint64_t>(fnv1a(w.buffer().data(), w.buffer().size()));
 
   // Atomic replace: temp file in the same folder, fsync, rename, fsync the folder.
+  removeStaleTemporaries(path);
   const std::string tmp = path + ".tmp." + std::to_string(::getpid());
   const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
   if (fd < 0) return setError(error, tmp + ": cannot create (" + std::strerror(errno) + ")");
@@ -162,9 +195,7 @@ bool saveElements(const std::string& path, const std::vector<const TableElement*
     ::unlink(tmp.c_str());
     return setError(error, path + ": rename failed (" + why + ")");
   }
-  const auto slash = path.find_last_of('/');
-  const std::string dir = slash == std::string::npos ? "." : path.substr(0, slash + 1);
-  const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  const int dfd = ::open(dirOf(path).c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
   if (dfd >= 0) {
     ::fsync(dfd);
     ::close(dfd);

@@ -22,6 +22,8 @@
 
 #include "../common/test_util.h"
 
+#include <algorithm>
+#include <cerrno>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -31,6 +33,7 @@
 #include <random>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 namespace npe {
@@ -256,6 +259,55 @@ TEST_F(TableCrashTest, SaveIntoReadOnlyFolderFailsAndKeepsTheOldFile) {
   std::string error;
   EXPECT_TRUE(loads(path_, &error)) << error;
   EXPECT_TRUE(filesStartingWith(dir_, "table.bin.tmp.").empty());
+}
+
+TEST_F(TableCrashTest, SaveRemovesTemporariesOfDeadProcessesOnly) {
+  // A pid that is certainly dead: a child that has exited and been reaped.
+  const pid_t dead = ::fork();
+  ASSERT_GE(dead, 0);
+  if (dead == 0) ::_exit(0);
+  ASSERT_EQ(::waitpid(dead, nullptr, 0), dead);
+  ASSERT_TRUE(::kill(dead, 0) != 0 && errno == ESRCH);
+  const std::string d = std::to_string(dead);
+  const std::string me = std::to_string(::getpid()), parent = std::to_string(::getppid());
+
+  // Each save runs in a child, so that the test's own pid is a live process's temporary
+  // file like any other; once with an absolute path, once relative to the folder.
+  for (const bool relative : {false, true}) {
+    SCOPED_TRACE(relative ? "relative path" : "absolute path");
+    const std::string stale = "table.bin.tmp." + d;
+    const std::vector<std::string> kept = {
+        "table.bin.tmp." + me,      "table.bin.tmp." + parent, "table.bin.tmp.abc",
+        "table.bin.tmp." + d + "x", "table.bin.tmp.",          "other.tmp.123",
+        "other.tmp." + d,           "xtable.bin.tmp." + d,     "table.bin.tmp.0" + d};
+    writeAll(dir_ + "/" + stale, "stale");
+    for (const auto& name : kept) writeAll(dir_ + "/" + name, "keep");
+
+    const auto v = copies(3, 1);
+    const pid_t saver = ::fork();
+    ASSERT_GE(saver, 0);
+    if (saver == 0) {
+      if (relative && ::chdir(dir_.c_str()) != 0) ::_exit(2);
+      const bool ok =
+          saveElements(relative ? "table.bin" : path_, pointers(v), 4, problem_, nullptr);
+      ::_exit(ok ? 0 : 1);
+    }
+    int status = 0;
+    ASSERT_EQ(::waitpid(saver, &status, 0), saver);
+    ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << "the save failed";
+
+    std::string error;
+    EXPECT_TRUE(loads(path_, &error)) << error;
+    EXPECT_NE(::access((dir_ + "/" + stale).c_str(), F_OK), 0) << stale << " was not removed";
+    for (const auto& name : kept) EXPECT_EQ(readAll(dir_ + "/" + name), "keep") << name;
+    // Only the names written above are left: the saver's own temporary file was renamed.
+    std::vector<std::string> files = filesStartingWith(dir_, "");
+    files.erase(std::remove_if(files.begin(), files.end(),
+                               [](const std::string& f) { return f == "." || f == ".."; }),
+                files.end());
+    EXPECT_EQ(files.size(), kept.size() + 1);  // + table.bin
+    for (const auto& name : kept) std::remove((dir_ + "/" + name).c_str());
+  }
 }
 
 }  // namespace

@@ -22,6 +22,13 @@ std::uint64_t tableSignature(const MpcProblem& problem);
 
 /// Writes the table's elements (LRU order kept) atomically. Returns false with a one-line
 /// reason in *error; the previous file, if any, is then untouched. Not real-time safe.
+///
+/// The temporary file is "<path>.tmp.<pid>". Before writing, a save removes the stale
+/// temporary files of killed savers: siblings named exactly "<basename of path>.tmp.<pid>"
+/// (decimal pid) whose process no longer exists (kill(pid, 0) fails with ESRCH). The
+/// temporary file of a live process, or of a pid reused since, and every other name are
+/// kept. (A saver in another pid namespace sharing the folder looks dead: its temporary
+/// file may be removed, and its save then fails without touching the table file.)
 bool saveTable(const std::string& path, const ControllerTable& table, const MpcProblem& problem,
                std::string* error);
 bool saveElements(const std::string& path, const std::vector<const TableElement*>& elements,
