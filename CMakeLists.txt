@@ -40,6 +40,7 @@ catkin_package(
 add_library(npe_control_core
   src/core/settings.cpp
   src/core/yaml_util.cpp
+  src/core/file_util.cpp
   src/core/vehicle.cpp
   src/core/model.cpp
   src/core/condensing.cpp

@@ -1,9 +1,10 @@
 #include "npe_control/core/qp_file.h"
 
+#include "npe_control/core/file_util.h"
+
 #include <cerrno>
 #include <cmath>
 #include <cstdlib>
-#include <fstream>
 #include <sstream>
 #include <stdexcept>
 #include <vector>
@@ -139,12 +140,13 @@ QpProblem parseQpText(const std::string& text, const std::string& origin) {
 }
 
 QpProblem readQpFile(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw std::runtime_error(path + ":0: cannot open file");
-  std::stringstream buffer;
-  buffer << in.rdbuf();
-  if (in.bad()) throw std::runtime_error(path + ":0: read error");
-  return parseQpText(buffer.str(), path);
+  // Fix (issue 6, reliability): std::ifstream read devices and FIFOs (see file_util.h).
+  // The largest test-set file is 62 kB; 64 MiB leaves room for much bigger problems.
+  constexpr std::size_t kMaxQpFileBytes = 64u << 20;
+  std::string text, why;
+  if (!readRegularFile(path, kMaxQpFileBytes, &text, &why))
+    throw std::runtime_error(path + ":0: " + why);
+  return parseQpText(text, path);
 }
 
 }  // namespace npe

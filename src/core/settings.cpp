@@ -1,8 +1,8 @@
 #include "npe_control/core/settings.h"
 
+#include "npe_control/core/file_util.h"
+
 #include <cmath>
-#include <fstream>
-#include <sstream>
 
 namespace npe {
 namespace {
@@ -186,11 +186,12 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
 }
 
 NpeSettings loadSettings(const std::string& yaml_file) {
-  std::ifstream file(yaml_file);
-  if (!file) throw ConfigError(yaml_file + ": cannot open file");
-  std::stringstream text;
-  text << file.rdbuf();
-  return parseSettings(text.str(), dirName(yaml_file), yaml_file);
+  // Fix (issue 6, reliability): read through readRegularFile(), so a device, FIFO,
+  // directory or huge file is refused with a reason instead of hanging or filling memory.
+  std::string text, why;
+  if (!readRegularFile(yaml_file, kMaxTextFileBytes, &text, &why))
+    throw ConfigError(yaml::oneLine(yaml_file + ": " + why));
+  return parseSettings(text, dirName(yaml_file), yaml_file);
 }
 
 std::string defaultConfigPath() { return std::string(NPE_DEFAULT_CONFIG_DIR) + "/npe.yaml"; }

@@ -1,5 +1,7 @@
 #include "npe_control/core/table_file.h"
 
+#include "npe_control/core/file_util.h"
+
 #include <dirent.h>
 #include <fcntl.h>
 #include <signal.h>
@@ -9,8 +11,6 @@
 #include <cerrno>
 #include <cmath>
 #include <cstring>
-#include <fstream>
-#include <iterator>
 #include <sstream>
 
 namespace npe {
@@ -76,6 +76,20 @@ class Reader {
 bool setError(std::string* error, const std::string& msg) {
   if (error) *error = msg;
   return false;
+}
+
+constexpr std::size_t kHeaderBytes = sizeof(kMagic) + 4 + 8 + 5 * 4;
+constexpr std::size_t kMaxElements = 10000;  // the top of table.max_size's range (settings.h)
+
+// The largest file loadTable() can accept for `p`: kMaxElements elements (a file may hold
+// more than this configuration's max_size, see loadTableInto) of the largest size, where
+// every one of the m rows stores a row of L or S plus its index and offset.
+std::size_t maxTableFileBytes(const MpcProblem& p) {
+  const std::size_t N = p.horizon(), n = p.numInputs(), nt = thetaSize(p.horizon());
+  const std::size_t m = p.numStateRows() + 2 * n;
+  const std::size_t element =
+      4 + 8 + 8 * (kNx + kNx * N + 3 * n + n * nt) + 4 + 4 + m * (4 + 8 * (nt + 1));
+  return kHeaderBytes + kMaxElements * element + 8;
 }
 
 // The folder of `path`, with a trailing slash.
@@ -214,11 +228,12 @@ bool loadTable(const std::string& path, const MpcProblem& p,
                std::vector<ControllerTable::ElementPtr>& out, std::uint32_t* next_id_out,
                std::string* error) {
   out.clear();
-  std::ifstream file(path, std::ios::binary);
-  if (!file) return setError(error, path + ": cannot open table file");
-  const std::string data((std::istreambuf_iterator<char>(file)), std::istreambuf_iterator<char>());
-  const std::size_t header = sizeof(kMagic) + 4 + 8 + 5 * 4;
-  if (data.size() < header + 8)
+  // Fix (issue 6, reliability): std::ifstream read /dev/zero until memory ran out and
+  // blocked on a FIFO; readRegularFile() refuses both, and files no valid table can fill.
+  std::string data, why;
+  if (!readRegularFile(path, maxTableFileBytes(p), &data, &why, "table file"))
+    return setError(error, path + ": " + why);
+  if (data.size() < kHeaderBytes + 8)
     return setError(error, path + ": truncated (too short for a header)");
   if (std::memcmp(data.data(), kMagic, sizeof(kMagic)) != 0)
     return setError(error, path + ": not an npe_control table file (bad magic)");

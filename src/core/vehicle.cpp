@@ -1,12 +1,12 @@
 #include "npe_control/core/vehicle.h"
 
+#include "npe_control/core/file_util.h"
+
 #include <urdf_parser/urdf_parser.h>
 
 #include <Eigen/Eigenvalues>
 
 #include <cmath>
-#include <fstream>
-#include <sstream>
 #include <stdexcept>
 
 namespace npe {
@@ -76,11 +76,11 @@ VehicleParams parseVehicleUrdf(const std::string& urdf_xml, const std::string& o
 }
 
 VehicleParams loadVehicleFromUrdf(const std::string& urdf_path) {
-  std::ifstream file(urdf_path);
-  if (!file) throw std::runtime_error(urdf_path + ": cannot open URDF file");
-  std::stringstream text;
-  text << file.rdbuf();
-  return parseVehicleUrdf(text.str(), urdf_path);
+  // Fix (issue 6, reliability): model.urdf: /dev/zero filled memory (see file_util.h).
+  std::string text, why;
+  if (!readRegularFile(urdf_path, kMaxTextFileBytes, &text, &why, "URDF file"))
+    fail(urdf_path, why);
+  return parseVehicleUrdf(text, urdf_path);
 }
 
 Eigen::Matrix4d allocationMatrix(const VehicleParams& v) {

@@ -1,5 +1,7 @@
 #include "npe_control/core/yaml_util.h"
 
+#include "npe_control/core/file_util.h"
+
 #include <cmath>
 #include <sstream>
 
@@ -163,10 +165,13 @@ void checkRange(const std::string& path, double value, double lo, double hi) {
 }
 
 YAML::Node loadFile(const std::string& file) {
+  // Fix (issue 6, reliability): YAML::LoadFile() opened any path with std::ifstream; a
+  // scenario path naming /dev/zero filled memory and a FIFO blocked (see file_util.h).
+  std::string text, why;
+  if (!readRegularFile(file, kMaxTextFileBytes, &text, &why))
+    throw ConfigError(oneLine(file + ": " + why));
   try {
-    return YAML::LoadFile(file);
-  } catch (const YAML::BadFile&) {
-    throw ConfigError(oneLine(file + ": cannot open file"));
+    return YAML::Load(text);
   } catch (const YAML::Exception& e) {
     throw ConfigError(oneLine(file + ": " + e.what()));
   }

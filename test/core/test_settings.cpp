@@ -1,4 +1,10 @@
+#include "npe_control/core/file_util.h"
+#include "npe_control/core/qp_file.h"
 #include "npe_control/core/settings.h"
+#include "npe_control/core/yaml_util.h"
+
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include <gtest/gtest.h>
 
@@ -7,6 +13,8 @@
 #include <cstdio>
 #include <fstream>
 #include <string>
+#include <utility>
+#include <vector>
 
 namespace npe {
 namespace {
@@ -124,6 +132,118 @@ TEST(Settings, AllocationMatrixMapsRotorThrustsToWrench) {
   EXPECT_NEAR(left[3], 0.016, 1e-12);
   // Front rotor (+x): negative pitch moment.
   EXPECT_NEAR((m * Eigen::Vector4d(1, 0, 0, 0))[2], -0.17, 1e-12);
+}
+
+// ---------------------------------------------------------------------------------------
+// Reading files (file_util.h): only regular files of bounded size
+// ---------------------------------------------------------------------------------------
+
+// A scratch folder holding a subfolder and a FIFO, each with a .yaml name, and the three
+// paths that are not regular files with the type the reason must name.
+class FileReadingTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    ASSERT_EQ(::mkdir(folder_.c_str(), 0755), 0);
+    ASSERT_EQ(::mkfifo(fifo_.c_str(), 0644), 0);
+  }
+
+  test::ScratchDir dir_;
+  const std::string folder_ = dir_ / "folder.yaml";
+  const std::string fifo_ = dir_ / "fifo.yaml";
+  const std::vector<std::pair<std::string, std::string>> not_regular_ = {
+      {"/dev/zero", "character device"}, {folder_, "directory"}, {fifo_, "FIFO"}};
+};
+
+// What loadSettings(path) throws, from a child process (see test::inChild).
+std::string settingsError(const std::string& path) {
+  return test::inChild([&] {
+    try {
+      loadSettings(path);
+      return std::string("loaded");
+    } catch (const ConfigError& e) {
+      return std::string(e.what());
+    }
+  });
+}
+
+TEST_F(FileReadingTest, SettingsFileMustBeARegularFile) {
+  for (const auto& [path, type] : not_regular_) {
+    const std::string msg = settingsError(path);
+    EXPECT_EQ(msg, path + ": not a regular file (" + type + ")");
+    EXPECT_EQ(msg.find('\n'), std::string::npos) << msg;
+  }
+  const std::string missing = dir_ / "missing.yaml";
+  EXPECT_EQ(settingsError(missing), missing + ": cannot open file (No such file or directory)");
+}
+
+TEST_F(FileReadingTest, UrdfPathMustBeARegularFile) {
+  for (const auto& [path, type] : not_regular_) {
+    const std::string yaml = dir_ / "settings.yaml";
+    test::writeFile(yaml, "model: {urdf: " + path + "}\n");
+    const std::string msg = settingsError(yaml);
+    EXPECT_EQ(msg, yaml + ": model.urdf: " + path + ": not a regular file (" + type + ")");
+    EXPECT_EQ(msg.find('\n'), std::string::npos) << msg;
+  }
+}
+
+TEST_F(FileReadingTest, YamlLoaderOfScenariosRefusesFilesThatAreNotRegular) {
+  for (const auto& [path, type] : not_regular_) {
+    const std::string msg = test::inChild([&] {
+      try {
+        yaml::loadFile(path);
+        return std::string("loaded");
+      } catch (const ConfigError& e) {
+        return std::string(e.what());
+      }
+    });
+    EXPECT_EQ(msg, path + ": not a regular file (" + type + ")");
+  }
+}
+
+TEST_F(FileReadingTest, QpFileMustBeARegularFile) {
+  for (const auto& [path, type] : not_regular_) {
+    const std::string msg = test::inChild([&] {
+      try {
+        readQpFile(path);
+        return std::string("loaded");
+      } catch (const std::runtime_error& e) {
+        return std::string(e.what());
+      }
+    });
+    EXPECT_EQ(msg, path + ":0: not a regular file (" + type + ")");
+  }
+}
+
+TEST_F(FileReadingTest, OversizeFilesAreRefusedBeforeReading) {
+  // Sparse files: the size is what stat() reports, no disk space is used.
+  const std::string big = dir_ / "big.yaml";
+  test::writeFile(big, "{}\n");
+  ASSERT_EQ(::truncate(big.c_str(), (16 << 20) + 1), 0);
+  EXPECT_EQ(settingsError(big), big + ": too large (16777217 bytes, limit 16777216)");
+  // A file of exactly the limit is read whole.
+  ASSERT_EQ(::truncate(big.c_str(), 16 << 20), 0);
+  std::string text, why;
+  EXPECT_TRUE(readRegularFile(big, 16 << 20, &text, &why)) << why;
+  EXPECT_EQ(text.size(), 16u << 20);
+  EXPECT_EQ(text.substr(0, 3), "{}\n");
+
+  const std::string urdf = dir_ / "big.urdf";
+  test::writeFile(urdf, "");
+  ASSERT_EQ(::truncate(urdf.c_str(), 1ll << 36), 0);  // 64 GiB
+  const std::string yaml = dir_ / "settings.yaml";
+  test::writeFile(yaml, "model: {urdf: big.urdf}\n");
+  EXPECT_EQ(settingsError(yaml),
+            yaml + ": model.urdf: " + urdf + ": too large (68719476736 bytes, limit 16777216)");
+}
+
+TEST_F(FileReadingTest, RegularFilesStillLoad) {
+  // The shipped settings read through the same path, and a symlink to a file is followed.
+  const std::string link = dir_ / "link.yaml";
+  test::writeFile(dir_ / "quadrotor.urdf", readFile(kConfigDir + "/quadrotor.urdf"));
+  test::writeFile(dir_ / "real.yaml", readFile(kConfigDir + "/npe.yaml"));
+  ASSERT_EQ(::symlink((dir_ / "real.yaml").c_str(), link.c_str()), 0);
+  EXPECT_EQ(settingsError(link), "loaded");
+  EXPECT_EQ(readQpFile(std::string(NPE_QP_TESTSET_DIR) + "/LIPMWALK0.qp").name, "LIPMWALK0");
 }
 
 }  // namespace

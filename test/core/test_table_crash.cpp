@@ -261,6 +261,35 @@ TEST_F(TableCrashTest, SaveIntoReadOnlyFolderFailsAndKeepsTheOldFile) {
   EXPECT_TRUE(filesStartingWith(dir_, "table.bin.tmp.").empty());
 }
 
+TEST_F(TableCrashTest, LoadRefusesDevicesFoldersFifosAndOversizeFiles) {
+  const std::string folder = dir_ + "/folder.bin", fifo = dir_ + "/fifo.bin";
+  ASSERT_EQ(::mkdir(folder.c_str(), 0755), 0);
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0644), 0);
+  // In a child (test::inChild): before the fix /dev/zero filled memory, the FIFO blocked.
+  auto refusal = [this](const std::string& path) {
+    return test::inChild([&] {
+      std::string error;
+      return loads(path, &error) ? std::string("loaded") : error;
+    });
+  };
+  const std::vector<std::pair<std::string, std::string>> not_regular = {
+      {"/dev/zero", "character device"}, {folder, "directory"}, {fifo, "FIFO"}};
+  for (const auto& [path, type] : not_regular) {
+    const std::string error = refusal(path);
+    EXPECT_EQ(error, path + ": not a regular file (" + type + ")");
+    EXPECT_EQ(error.find('\n'), std::string::npos) << error;
+  }
+  // A sparse file of 64 GiB, far above any table of the shipped configuration: refused
+  // from its size, not read.
+  saveCopies(path_, 1, 1);
+  ASSERT_EQ(::truncate(path_.c_str(), 1ll << 36), 0);
+  const std::string error = refusal(path_);
+  EXPECT_EQ(error.rfind(path_ + ": too large (68719476736 bytes, limit ", 0), 0u) << error;
+  EXPECT_EQ(error.find('\n'), std::string::npos) << error;
+  std::remove(path_.c_str());
+  EXPECT_EQ(refusal(path_), path_ + ": cannot open table file (No such file or directory)");
+}
+
 TEST_F(TableCrashTest, SaveRemovesTemporariesOfDeadProcessesOnly) {
   // A pid that is certainly dead: a child that has exited and been reaped.
   const pid_t dead = ::fork();

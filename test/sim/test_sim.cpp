@@ -5,7 +5,12 @@
 #include "npe_control/sim/quadrotor_plant.h"
 #include "npe_control/sim/scenario.h"
 
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <gtest/gtest.h>
+
+#include "../common/test_util.h"
 
 #include <Eigen/LU>
 
@@ -15,6 +20,8 @@
 #include <fstream>
 #include <random>
 #include <string>
+#include <utility>
+#include <vector>
 
 namespace npe {
 namespace {
@@ -383,6 +390,34 @@ TEST(Scenario, WindIsLimitedTo30MetresPerSecondPerAxis) {
   SimSettings s;
   s.wind_mps.x() = -31.0;
   EXPECT_THROW(s.validate(), ConfigError);
+}
+
+TEST(Scenario, FilesThatAreNotRegularAreRefusedAtOnce) {
+  test::ScratchDir dir;
+  const std::string folder = dir / "folder.yaml", fifo = dir / "fifo.yaml";
+  ASSERT_EQ(::mkdir(folder.c_str(), 0755), 0);
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0644), 0);
+  const std::string big = writeTemp("big", kGood);
+  ASSERT_EQ(::truncate(big.c_str(), (16 << 20) + 1), 0);  // sparse: no disk space used
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"/dev/zero", "not a regular file (character device)"},
+      {folder, "not a regular file (directory)"},
+      {fifo, "not a regular file (FIFO)"},
+      {big, "too large (16777217 bytes, limit 16777216)"}};
+  for (const auto& [path, reason] : cases) {
+    // In a child (test::inChild): before the fix /dev/zero filled memory, the FIFO blocked.
+    const std::string msg = test::inChild([&] {
+      try {
+        loadScenario(path);
+        return std::string("loaded");
+      } catch (const ConfigError& e) {
+        return std::string(e.what());
+      }
+    });
+    EXPECT_EQ(msg, path + ": " + reason);
+    EXPECT_EQ(msg.find('\n'), std::string::npos) << msg;
+  }
+  std::remove(big.c_str());
 }
 
 TEST(Scenario, ShippedScenariosLoad) {

@@ -37,6 +37,8 @@ bool saveElements(const std::string& path, const std::vector<const TableElement*
 /// Reads a table file built for `problem`. A missing, truncated, corrupt (checksum),
 /// wrong-version or mismatched (signature, sizes) file is refused: false, a one-line
 /// reason in *error, and `elements` left empty. Elements come in the file's LRU order.
+/// A path that is not a regular file (device, FIFO, directory) or a file larger than any
+/// table of 10000 elements for `problem` could be is refused before it is read.
 bool loadTable(const std::string& path, const MpcProblem& problem,
                std::vector<ControllerTable::ElementPtr>& elements, std::uint32_t* next_id,
                std::string* error);

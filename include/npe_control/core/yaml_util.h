@@ -52,7 +52,8 @@ void checkRange(const std::string& path, double value, double lo, double hi);
 /// ConfigError quoting a file's keys or yaml-cpp's messages stays one line.
 std::string oneLine(const std::string& text);
 
-/// Loads a file; throws ConfigError "<file>: <parser message>" on syntax errors.
+/// Loads a file; throws ConfigError "<file>: <parser message>" on syntax errors and
+/// "<file>: <reason>" on a file readRegularFile() refuses (not regular, over 16 MiB).
 YAML::Node loadFile(const std::string& file);
 
 }  // namespace yaml

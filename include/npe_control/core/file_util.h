@@ -1,0 +1,25 @@
+/// @file file_util.h
+/// The one file reader of every loader (settings, URDF, scenarios, table files, QP files):
+/// only regular files of bounded size are read, so that a path naming a device, a FIFO or
+/// a directory is refused at once with a reason instead of hanging or filling memory.
+#pragma once
+
+#include <cstddef>
+#include <string>
+
+namespace npe {
+
+/// Cap for text files a person writes (YAML settings and scenarios, URDF) [bytes].
+constexpr std::size_t kMaxTextFileBytes = 16u << 20;  // 16 MiB
+
+/// Reads the whole regular file `path` (following symlinks) into *contents, at most
+/// `max_bytes` bytes. Returns false with a one-line reason in *why, without the path:
+/// "not a regular file (character device)" (also directory, block device, FIFO, socket),
+/// "too large (N bytes, limit M)", "cannot open <kind> (<strerror>)", "read error
+/// (<strerror>)". `kind` names the file in the open error ("file", "URDF file", ...).
+/// Never opens a non-regular file; never blocks on a FIFO swapped in after the check.
+/// Setup time only (allocates, blocking I/O); thread-safe.
+bool readRegularFile(const std::string& path, std::size_t max_bytes, std::string* contents,
+                     std::string* why, const char* kind = "file");
+
+}  // namespace npe

@@ -1,0 +1,77 @@
+#include "npe_control/core/file_util.h"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <utility>
+
+namespace npe {
+namespace {
+
+std::string notRegular(mode_t mode) {
+  const char* type = S_ISDIR(mode)    ? "directory"
+                     : S_ISCHR(mode)  ? "character device"
+                     : S_ISBLK(mode)  ? "block device"
+                     : S_ISFIFO(mode) ? "FIFO"
+                     : S_ISSOCK(mode) ? "socket"
+                                      : "unknown file type";
+  return std::string("not a regular file (") + type + ")";
+}
+
+std::string tooLarge(std::size_t size, std::size_t max_bytes) {
+  return "too large (" + std::to_string(size) + " bytes, limit " + std::to_string(max_bytes) + ")";
+}
+
+std::string withErrno(const std::string& what) { return what + " (" + std::strerror(errno) + ")"; }
+
+bool fail(std::string* why, const std::string& reason) {
+  if (why) *why = reason;
+  return false;
+}
+
+struct Fd {
+  int fd;
+  ~Fd() {
+    if (fd >= 0) ::close(fd);
+  }
+};
+
+}  // namespace
+
+// Fix (issue 6, reliability): the loaders opened paths with std::ifstream, so /dev/zero or
+// /dev/urandom filled memory, a FIFO blocked forever and a directory gave a confusing
+// parse error. stat() first (opening a device may have side effects), then open with
+// O_NONBLOCK (a FIFO swapped in after the stat cannot block the open) and check type and
+// size of the open file with fstat(); the read stops past max_bytes if the file grows.
+bool readRegularFile(const std::string& path, std::size_t max_bytes, std::string* contents,
+                     std::string* why, const char* kind) {
+  contents->clear();
+  const std::string cannot_open = std::string("cannot open ") + kind;
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0) return fail(why, withErrno(cannot_open));
+  if (!S_ISREG(st.st_mode)) return fail(why, notRegular(st.st_mode));
+  const Fd file{::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_NOCTTY | O_CLOEXEC)};
+  if (file.fd < 0) return fail(why, withErrno(cannot_open));
+  if (::fstat(file.fd, &st) != 0) return fail(why, withErrno("read error"));
+  if (!S_ISREG(st.st_mode)) return fail(why, notRegular(st.st_mode));
+  if (static_cast<std::size_t>(st.st_size) > max_bytes)
+    return fail(why, tooLarge(static_cast<std::size_t>(st.st_size), max_bytes));
+  std::string data;
+  data.reserve(static_cast<std::size_t>(st.st_size));
+  char buf[65536];
+  for (;;) {
+    const ssize_t r = ::read(file.fd, buf, sizeof(buf));
+    if (r < 0 && errno == EINTR) continue;
+    if (r < 0) return fail(why, withErrno("read error"));
+    if (r == 0) break;
+    data.append(buf, static_cast<std::size_t>(r));
+    if (data.size() > max_bytes) return fail(why, tooLarge(data.size(), max_bytes));
+  }
+  *contents = std::move(data);
+  return true;
+}
+
+}  // namespace npe
