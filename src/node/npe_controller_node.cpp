@@ -197,7 +197,8 @@ class NpeControllerNode {
   ReferenceSamples candidate_;     // callback-side scratch
   std::mutex reference_cb_mutex_;  // guards reference_cb_, candidate_; taken before odometry's
   std::atomic<long> bad_odometry_{0}, bad_reference_{0};
-  std::array<std::atomic<long>, static_cast<std::size_t>(OdometryCheck::kCount)> odometry_refused_{};
+  std::array<std::atomic<long>, static_cast<std::size_t>(OdometryCheck::kCount)>
+      odometry_refused_{};
   std::array<std::atomic<long>, static_cast<std::size_t>(ReferenceCheck::kCount)>
       reference_refused_{};
 
@@ -252,7 +253,8 @@ class NpeControllerNode {
 
 bool NpeControllerNode::init() {
   const std::string share = ros::package::getPath("npe_control");
-  const std::string default_config = share.empty() ? defaultConfigPath() : share + "/config/npe.yaml";
+  const std::string default_config =
+      share.empty() ? defaultConfigPath() : share + "/config/npe.yaml";
   config_path_ = default_config;
   // Every key of config/ros/npe_controller.yaml, with its unit and range; others are refused.
   ParamReader params("npe_controller", privateParams(pnh_));
@@ -423,8 +425,8 @@ void NpeControllerNode::onOdometry(const nav_msgs::Odometry::ConstPtr& msg) {
 void NpeControllerNode::onReference(const trajectory_msgs::MultiDOFJointTrajectory::ConstPtr& msg) {
   const double now_s = ros::Time::now().toSec();
   std::lock_guard<std::mutex> lock(reference_cb_mutex_);
-  offerReference(referenceFromTrajectory(*msg, now_s, world_frame_, candidate_), now_s,
-                 "reference", msg->header.frame_id);
+  offerReference(referenceFromTrajectory(*msg, now_s, world_frame_, candidate_), now_s, "reference",
+                 msg->header.frame_id);
 }
 
 void NpeControllerNode::onSetpoint(const geometry_msgs::PoseStamped::ConstPtr& msg) {
@@ -454,8 +456,7 @@ void NpeControllerNode::offerReference(ReferenceCheck check, double now_s, const
     ++reference_refused_[static_cast<std::size_t>(check)];
     char detail[96] = "";
     if (check == ReferenceCheck::kJump)
-      std::snprintf(detail, sizeof(detail), " (%.3f m > %.3f m)", jump_m,
-                    max_reference_jump_m_);
+      std::snprintf(detail, sizeof(detail), " (%.3f m > %.3f m)", jump_m, max_reference_jump_m_);
     ROS_WARN_THROTTLE(1.0,
                       "npe_controller: refused %s: %s%s (frame '%s'); holding the last valid "
                       "reference",

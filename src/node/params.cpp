@@ -1,7 +1,7 @@
 #include "npe_control/node/params.h"
 
-#include <ros/param.h>
 #include <ros/node_handle.h>
+#include <ros/param.h>
 
 #include <cmath>
 #include <sstream>
@@ -46,7 +46,8 @@ bool Range::contains(double v) const {
 
 std::string Range::describe() const {
   if (has_lo && has_hi)
-    return std::string(lo_open ? "(" : "[") + number(lo) + ", " + number(hi) + (hi_open ? ")" : "]");
+    return std::string(lo_open ? "(" : "[") + number(lo) + ", " + number(hi) +
+           (hi_open ? ")" : "]");
   if (has_lo) return std::string(lo_open ? "> " : ">= ") + number(lo);
   if (has_hi) return std::string(hi_open ? "< " : "<= ") + number(hi);
   return "finite";
@@ -122,8 +123,8 @@ void ParamReader::read(const std::string& key, std::string& value) {
   const XmlRpc::XmlRpcValue* v = find(key);
   if (!v) return;
   if (v->getType() != XmlRpc::XmlRpcValue::TypeString) {
-    problems_.push_back("parameter ~" + key + ": expected a string, got " +
-                        typeName(v->getType()) + " (quote it in YAML, or type=\"str\" in a launch file)");
+    problems_.push_back("parameter ~" + key + ": expected a string, got " + typeName(v->getType()) +
+                        " (quote it in YAML, or type=\"str\" in a launch file)");
     return;
   }
   value = static_cast<const std::string&>(*v);

@@ -51,7 +51,7 @@ TEST(Conversions, OdometryRefusesGarbage) {
   EXPECT_EQ(stateFromOdometry(msg, y), OdometryCheck::kBadQuaternion);
   msg.pose.pose.orientation.w = 1.02;  // 2 % off: a bug upstream, not rounding
   EXPECT_EQ(stateFromOdometry(msg, y), OdometryCheck::kBadQuaternion);
-  EXPECT_EQ(x, y);  // untouched
+  EXPECT_EQ(x, y);                      // untouched
   msg.pose.pose.orientation.w = 1.005;  // within kQuaternionNormTolerance: normalised
   EXPECT_EQ(stateFromOdometry(msg, y), OdometryCheck::kOk);
   EXPECT_EQ(y(kRoll), 0.0);
@@ -73,7 +73,7 @@ TEST(InputChecks, OdometryFrameAndStampClasses) {
   EXPECT_EQ(x(kPz), 2.0);
 
   const Vector12 good = x;
-  msg.pose.pose.position.z = 3.0;  // a refused message must not move the state
+  msg.pose.pose.position.z = 3.0;       // a refused message must not move the state
   msg.header.stamp = ros::Time(99.99);  // within the timeout but before the last one
   EXPECT_EQ(checkOdometry(msg, "world", 100.06, timeout, &last, x), OdometryCheck::kTimeBackwards);
   msg.header.stamp = ros::Time(99.9);  // 0.2 s old
