@@ -27,9 +27,6 @@
 #include <trajectory_msgs/MultiDOFJointTrajectory.h>
 #include <visualization_msgs/MarkerArray.h>
 
-#include <pthread.h>
-#include <sched.h>
-
 #include <algorithm>
 #include <array>
 #include <atomic>
@@ -510,14 +507,10 @@ bool NpeControllerNode::onClear(std_srvs::Trigger::Request&, std_srvs::Trigger::
 // Query thread.
 
 void NpeControllerNode::queryLoop() {
-  if (realtime_priority_ > 0) {
-    sched_param sp{};
-    sp.sched_priority = realtime_priority_;
-    const int rc = pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp);
-    if (rc != 0)
-      ROS_WARN("npe_controller: SCHED_FIFO priority %d refused (%s): normal scheduling",
-               realtime_priority_, std::strerror(rc));
-  }
+  const std::string refused = setThisThreadFifoPriority(realtime_priority_);
+  if (!refused.empty())
+    ROS_WARN("npe_controller: SCHED_FIFO priority %d refused (%s): normal scheduling",
+             realtime_priority_, refused.c_str());
   const auto period = std::chrono::duration_cast<SteadyClock::duration>(
       std::chrono::duration<double>(1.0 / rate_hz_));
   auto deadline = SteadyClock::now();

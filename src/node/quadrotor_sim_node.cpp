@@ -18,9 +18,6 @@
 #include <tf2_ros/transform_broadcaster.h>
 #include <visualization_msgs/MarkerArray.h>
 
-#include <pthread.h>
-#include <sched.h>
-
 #include <atomic>
 #include <chrono>
 #include <cstring>
@@ -164,14 +161,10 @@ void QuadrotorSimNode::publishVehicleMarker(const ros::Time& stamp) {
 }
 
 void QuadrotorSimNode::run() {
-  if (realtime_priority_ > 0) {
-    sched_param sp{};
-    sp.sched_priority = std::min(realtime_priority_, 99);
-    const int rc = pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp);
-    if (rc != 0)
-      ROS_WARN("quadrotor_sim: SCHED_FIFO priority %d refused (%s): normal scheduling",
-               realtime_priority_, std::strerror(rc));
-  }
+  const std::string refused = setThisThreadFifoPriority(realtime_priority_);
+  if (!refused.empty())
+    ROS_WARN("quadrotor_sim: SCHED_FIFO priority %d refused (%s): normal scheduling",
+             realtime_priority_, refused.c_str());
   const double dt = 1.0 / rate_hz_;
   const auto period =
       std::chrono::duration_cast<SteadyClock::duration>(std::chrono::duration<double>(dt));

@@ -3,12 +3,28 @@
 /// and the 200 Hz query thread, such that the real-time side never waits.
 #pragma once
 
+#include <pthread.h>
+#include <sched.h>
+
 #include <atomic>
 #include <cstddef>
+#include <cstring>
 #include <mutex>
+#include <string>
 #include <utility>
 
 namespace npe {
+
+/// Puts the calling thread under SCHED_FIFO at `priority` (1..99; 0 = leave it alone).
+/// Returns "" on success, else the reason (needs root or CAP_SYS_NICE) for a warning: the
+/// thread then keeps normal scheduling. Call once, at the start of the thread.
+inline std::string setThisThreadFifoPriority(int priority) {
+  if (priority <= 0) return "";
+  sched_param sp{};
+  sp.sched_priority = priority > 99 ? 99 : priority;
+  const int rc = pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp);
+  return rc == 0 ? "" : std::strerror(rc);
+}
 
 /// Double buffer in the manner of ros_control's RealtimeBuffer: the non-real-time writer
 /// copies into the back slot under a mutex; the real-time reader try-locks it and, if new
