@@ -8,6 +8,16 @@
 #include <chrono>
 
 namespace npe {
+namespace {
+
+// Eigen's allFinite() compares coefficient by coefficient, not vectorised (7 % of build()
+// in callgrind). x - x is 0 for finite x and NaN otherwise, and a NaN survives the sum.
+template <typename Derived>
+bool allFinite(const Eigen::DenseBase<Derived>& m) {
+  return m.size() == 0 || (m.derived().array() - m.derived().array()).sum() == 0.0;
+}
+
+}  // namespace
 
 const char* toString(BuildStatus s) {
   switch (s) {
@@ -79,42 +89,52 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs,
   }
   start = std::chrono::steady_clock::now();
 
-  // theta-derivatives of h and gamma in the reduced theta: [x0 (12) | r (7 per step)].
-  Eigen::MatrixXd h_theta(n, nt + 1), g_theta(q.numRows(), nt + 1);
-  h_theta.leftCols<kNx>() = q.Hx;
-  g_theta.setZero();
-  g_theta.leftCols<kNx>() = q.Gx0;
-  for (int k = 0; k < N; ++k)
-    for (int j = 0; j < kRefPerStep; ++j)
-      h_theta.col(kNx + kRefPerStep * k + j) = q.Hr.col(kNx * k + kRefIndex[j]);
-  h_theta.col(nt) = q.h0;  // last column: the constant part
-  g_theta.col(nt) = q.gamma0;
-
-  // KKT of the active rows, affine in theta:  H U + Ga' lam = -h(theta), Ga U = gamma_a(theta).
-  //   lam = -(Ga H^-1 Ga')^-1 (gamma_a + Ga H^-1 h),  U = -H^-1 (h + Ga' lam).
-  const Eigen::LLT<Eigen::MatrixXd> llt(q.H);
-  if (llt.info() != Eigen::Success) {
+  // The law is computed in the reversed variable order P (P U = [u(N-1) .. u0]): with the
+  // Cholesky factor Lr of P H P, a right-hand side that is zero below row 4 (k + 1) in the
+  // natural order (the columns of h_theta for the reference of step k, by causality) is
+  // zero above row 4 (N - k - 1) after P, and so is Lr^-1 of it: the forward solve runs
+  // over the trailing 4 (k + 1) rows only. With Y = Lr^-1 P h_theta, Z = Lr^-1 P Ga':
+  //   lam = -(Z' Z)^-1 (gamma_a + Z' Y),  U = -P Lr^-T (Y + Z lam),
+  // the KKT of the active rows (H U + Ga' lam = -h(theta), Ga U = gamma_a(theta)) with
+  // Z' Z = Ga H^-1 Ga' and Z' Y = Ga H^-1 h_theta.
+  hrev_ = q.H.reverse();
+  llt_.compute(hrev_);
+  if (llt_.info() != Eigen::Success) {
     info.status = BuildStatus::kSingular;
     return false;
   }
-  const Eigen::MatrixXd hinv_h = llt.solve(h_theta);  // n x (nt+1)
+  const auto lr = llt_.matrixL();
+  const Eigen::MatrixXd& lr_dense = llt_.matrixLLT();
+  // Columns of Y: [x0 (12) | r (7 per step) | constant], as theta plus the constant part.
+  y_.resize(n, nt + 1);
+  y_.leftCols<kNx>() = q.Hx.colwise().reverse();
+  y_.col(nt) = q.h0.reverse();
+  for (int k = 0; k < N; ++k) {
+    const int c = kNu * (k + 1), col = kNx + kRefPerStep * k;
+    y_.block(0, col, n - c, kRefPerStep).setZero();
+    for (int j = 0; j < kRefPerStep; ++j)
+      y_.col(col + j).tail(c) = q.Hr.col(kNx * k + kRefIndex[j]).head(c).reverse();
+    lr_dense.bottomRightCorner(c, c).triangularView<Eigen::Lower>().solveInPlace(
+        y_.block(n - c, col, c, kRefPerStep));
+  }
+  lr.solveInPlace(y_.leftCols<kNx>());
+  lr.solveInPlace(y_.col(nt));
+
   std::vector<int> active = qp_.activeSet();
-  Eigen::MatrixXd ga, hinv_gat, m;
-  Eigen::LDLT<Eigen::MatrixXd> mf;
+  Eigen::MatrixXd& z = z_;
+  Eigen::LDLT<Eigen::MatrixXd>& mf = mf_;
   auto factorActive = [&]() {
     const int na = static_cast<int>(active.size());
     if (na == 0) {  // Eigen's triangular solve takes &rhs(0, 0) even of an empty rhs (UBSan)
-      ga.resize(0, n);
-      hinv_gat.resize(n, 0);
-      m.resize(0, 0);
+      z.resize(n, 0);
       return true;
     }
-    ga.resize(na, n);
-    for (int i = 0; i < na; ++i) ga.row(i) = q.Gamma.row(active[i]);
-    hinv_gat = llt.solve(ga.transpose());
-    m = ga * hinv_gat;
-    if (na == 0) return true;
-    mf.compute(m);
+    z.resize(n, na);
+    for (int i = 0; i < na; ++i) z.col(i) = q.Gamma.row(active[i]).reverse().transpose();
+    lr.solveInPlace(z);
+    m_.resize(na, na);
+    m_.noalias() = z.transpose() * z;
+    mf.compute(m_);
     const double dmax = mf.vectorD().cwiseAbs().maxCoeff();
     return mf.info() == Eigen::Success && mf.vectorD().minCoeff() > 1e-12 * dmax;
   };
@@ -143,21 +163,31 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs,
   }
   const int na = static_cast<int>(active.size());
   info.active_rows = na;
-  Eigen::MatrixXd gamma_a(na, nt + 1);
-  for (int i = 0; i < na; ++i) gamma_a.row(i) = g_theta.row(active[i]);
-  Eigen::MatrixXd lam_all(na, nt + 1);
-  if (na > 0) lam_all = -mf.solve(gamma_a + ga * hinv_h);
-  Eigen::MatrixXd u_all = -hinv_h;
-  if (na > 0) u_all.noalias() -= hinv_gat * lam_all;
+  // gamma_a(theta) = gamma0_a + Gx0_a xbar0: no reference columns.
+  lam_.resize(na, nt + 1);
+  if (na > 0) {
+    for (int i = 0; i < na; ++i) {
+      const int r = active[i];
+      lam_.row(i).head<kNx>() = q.Gx0.row(r);
+      lam_.row(i).segment(kNx, nt - kNx).setZero();
+      lam_(i, nt) = q.gamma0[r];
+    }
+    lam_.noalias() += z.transpose() * y_;
+    mf.solveInPlace(lam_);
+    lam_ = -lam_;
+    y_.noalias() += z * lam_;
+  }
+  llt_.matrixU().solveInPlace(y_);
+  u_all_ = -y_.colwise().reverse();
 
   e.x0 = x0;
   e.refs = refs;
   e.U = U;
-  e.K = u_all.leftCols(nt);
-  e.k = u_all.col(nt);
+  e.K = u_all_.leftCols(nt);
+  e.k = u_all_.col(nt);
   e.active = active;
-  e.L = lam_all.leftCols(nt);
-  e.l = lam_all.col(nt);
+  e.L = lam_.leftCols(nt);
+  e.l = lam_.col(nt);
   e.inactive.clear();
   std::vector<char> is_active(q.numRows(), 0);
   for (int r : active) is_active[r] = 1;
@@ -172,26 +202,27 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs,
   // (12 k + index): the state rows come in +- pairs on the same state entry, and block row
   // k of BB is zero beyond 4 (k + 1) columns, so BB u_all is formed once per (step, state
   // entry) over the nonzero columns only.
-  Eigen::MatrixXd bbu(kNx * N, nt + 1);
+  bbu_.resize(kNx * N, nt + 1);
   std::vector<char> needed(kNx, 0);
   for (const StateRow& row : problem_.stateRows()) needed[row.index] = 1;
   for (int k = 0; k < N; ++k) {
     const int c = kNu * (k + 1);
     for (int idx = 0; idx < kNx; ++idx)
       if (needed[idx])
-        bbu.row(kNx * k + idx).noalias() = q.BB.row(kNx * k + idx).head(c) * u_all.topRows(c);
+        bbu_.row(kNx * k + idx).noalias() = q.BB.row(kNx * k + idx).head(c) * u_all_.topRows(c);
   }
   for (int i = 0; i < ni_state; ++i) {
     const int r = e.inactive[i];
     const StateRow& row = problem_.stateRows()[r % per];
-    const auto gk = bbu.row(kNx * (r / per) + row.index);
-    e.S.row(i) = g_theta.row(r).head(nt) - row.sign * gk.head(nt);
-    e.s0[i] = g_theta(r, nt) - row.sign * gk(nt);
+    const auto gk = bbu_.row(kNx * (r / per) + row.index);
+    e.S.row(i).head<kNx>() = q.Gx0.row(r) - row.sign * gk.head<kNx>();
+    e.S.row(i).tail(nt - kNx) = -row.sign * gk.segment(kNx, nt - kNx);
+    e.s0[i] = q.gamma0[r] - row.sign * gk(nt);
   }
   e.diag_h = q.H.diagonal();
   info.law_ms = elapsedMs(start);
-  if (!e.K.allFinite() || !e.k.allFinite() || !e.L.allFinite() || !e.l.allFinite() ||
-      !e.S.allFinite() || !e.s0.allFinite()) {
+  if (!allFinite(e.K) || !allFinite(e.k) || !allFinite(e.L) || !allFinite(e.l) || !allFinite(e.S) ||
+      !allFinite(e.s0)) {
     info.status = BuildStatus::kNonFinite;
     return false;
   }

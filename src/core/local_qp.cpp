@@ -24,11 +24,11 @@ void buildLocalQp(const MpcProblem& p, const Vector12& x0, const Eigen::VectorXd
   rolloutJacobians(p.model(), x0, U, qp.nominal);
   condense(qp.nominal, qp.AA, qp.BB);
 
-  // QQ BB and QQ E*, block by block (QQ is block diagonal). Block row k of BB is zero
-  // beyond its first 4 (k + 1) columns (causality), so every product below is restricted
-  // to those columns: H = sum_k BB_k' W_k BB_k costs about a third of the dense product.
-  Eigen::MatrixXd qbb = Eigen::MatrixXd::Zero(kNx * N, n);
-  Eigen::VectorXd qe(kNx * N);
+  // Block row k of BB is zero beyond its first 4 (k + 1) columns (causality), and QQ is
+  // block diagonal, so every product below is restricted to those columns. Hr = -(QQ BB)'
+  // is written block by block (rows 4 (k + 1) .. 4N of block column k stay zero) and serves
+  // as -BB' W_k in the sums; H is accumulated in its lower triangle only (it is symmetric)
+  // and mirrored once at the end.
   qp.H.setZero();
   qp.h0.setZero();
   qp.Hx.setZero();
@@ -36,18 +36,26 @@ void buildLocalQp(const MpcProblem& p, const Vector12& x0, const Eigen::VectorXd
     const int c = kNu * (k + 1);
     const Matrix12& w = p.weight(k + 1);
     const auto bb_k = qp.BB.block(kNx * k, 0, kNx, c);
-    auto qbb_k = qbb.block(kNx * k, 0, kNx, c);
-    qbb_k.noalias() = w * bb_k;
-    qe.segment<kNx>(kNx * k).noalias() =
-        w * MpcProblem::stateError(qp.nominal.x[k + 1], refs.segment<kNx>(kNx * k));
-    qp.H.topLeftCorner(c, c).noalias() += bb_k.transpose() * qbb_k;
-    qp.h0.head(c).noalias() += bb_k.transpose() * qe.segment<kNx>(kNx * k);
-    qp.Hx.topRows(c).noalias() += qbb_k.transpose() * qp.AA.middleRows<kNx>(kNx * k);
+    auto hr_k = qp.Hr.block(0, kNx * k, c, kNx);
+    // W_k = Q is diagonal before the last step (Q + Pf is not): a column scaling then, which
+    // gives the product's values bit for bit.
+    bool diagonal = true;
+    for (int j = 0; j < kNx && diagonal; ++j)
+      for (int i = 0; i < kNx && diagonal; ++i) diagonal = i == j || w(i, j) == 0.0;
+    if (diagonal)
+      hr_k = -(bb_k.transpose() * w.diagonal().asDiagonal());
+    else
+      hr_k.noalias() = -(bb_k.transpose() * w.transpose());
+    qp.Hr.block(c, kNx * k, n - c, kNx).setZero();
+    const Vector12 e_k = MpcProblem::stateError(qp.nominal.x[k + 1], refs.segment<kNx>(kNx * k));
+    qp.h0.head(c).noalias() -= hr_k * e_k;
+    qp.Hx.topRows(c).noalias() -= hr_k * qp.AA.middleRows<kNx>(kNx * k);
+    qp.H.topLeftCorner(c, c).triangularView<Eigen::Lower>() -= hr_k * bb_k;
   }
   qp.H.diagonal() += p.rDiag().replicate(N, 1);
-  qp.H = 0.5 * (qp.H + qp.H.transpose()).eval();
+  for (int j = 1; j < n; ++j)
+    for (int i = 0; i < j; ++i) qp.H(i, j) = qp.H(j, i);
   qp.h0.array() += (p.rDiag().replicate(N, 1).array() * (U - p.UHover()).array());
-  qp.Hr = -qbb.transpose();
 
   // State rows: sign * (x*[k+1] + AA_k xbar0 + BB_k Ubar)[index] <= bound.
   for (int k = 0; k < N; ++k) {

@@ -7,6 +7,7 @@
 #include "npe_control/core/mpc_problem.h"
 #include "npe_control/core/qp_solver.h"
 
+#include <Eigen/Cholesky>
 #include <Eigen/Core>
 
 #include <cstdint>
@@ -99,6 +100,16 @@ class ElementBuilder {
   LocalQp qp_data_;
   QpSolver qp_;
   bool inject_infeasible_ = false;
+  // Workspaces of the law (build()), kept to avoid re-allocating them per element.
+  Eigen::MatrixXd hrev_;             // P H P, P = reversal of the variable order
+  Eigen::LLT<Eigen::MatrixXd> llt_;  // of hrev_
+  TableElement::RowMatrix y_;        // Lr^-1 P h_theta, then P U (n x (ntheta + 1))
+  Eigen::MatrixXd z_;                // Lr^-1 P Ga' (n x na)
+  Eigen::MatrixXd m_;                // Ga H^-1 Ga' = z_' z_
+  Eigen::LDLT<Eigen::MatrixXd> mf_;  // of m_
+  Eigen::MatrixXd lam_;              // [L l]
+  Eigen::MatrixXd u_all_;            // [K k]
+  Eigen::MatrixXd bbu_;              // BB [K k] on the constrained state entries
 };
 
 }  // namespace npe

@@ -20,7 +20,9 @@ struct LocalQp {
   Eigen::MatrixXd H;       ///< Gauss-Newton Hessian BB' QQ BB + RR (4N x 4N)
   Eigen::VectorXd h0;      ///< gradient of the NLP cost at U*: BB' QQ E* + RR (U* - U_h)
   Eigen::MatrixXd Hx;      ///< dh/dxbar0 = BB' QQ AA (4N x 12)
-  Eigen::MatrixXd Hr;      ///< dh/drbar = -BB' QQ (4N x 12N)
+  /// dh/drbar = -BB' QQ (4N x 12N); by causality block column k (the reference of step
+  /// k + 1) is zero below row 4 (k + 1), which the law's solves rely on.
+  Eigen::MatrixXd Hr;
   Eigen::MatrixXd Gamma;   ///< constraint rows (m x 4N)
   Eigen::VectorXd gamma0;  ///< right-hand side at theta = 0 (m), = -g(X*, U*)
   Eigen::MatrixXd Gx0;     ///< dgamma/dxbar0 (m x 12): -Gx AA on state rows, 0 on input rows
