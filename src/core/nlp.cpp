@@ -171,11 +171,12 @@ NlpStatus NlpSolver::solve(const Vector12& x0, const Eigen::VectorXd& refs,
   if (!U_.allFinite()) {
     info_.status = NlpStatus::kFailed;
   } else {
-    // Judge the point itself: a fresh nonlinear rollout.
+    // Judge the point itself: a fresh nonlinear rollout (states only: no Jacobians, no
+    // condensing; the cache no longer matches AA_, BB_ afterwards).
     cache_valid_ = false;
-    for (int i = 0; i < n; ++i) u[i] = (U_[i] - problem_.UHover()[i]) / scale_[i];
-    evaluate(u.data());
-    U_ = u_cached_;
+    rolloutStates(problem_.model(), x0_, U_, traj_.x);
+    cost_ = problem_.cost(traj_.x, refs_, U_);
+    problem_.stateConstraints(traj_.x, g_);
     info_.cost = cost_;
     info_.max_violation = std::max(0.0, g_.maxCoeff());
     const bool feasible = info_.max_violation <= problem_.settings().nlp.accept_max_violation;
