@@ -20,6 +20,21 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr double kDependent = 1e-10;
 // Cholesky pivots below this fraction of the largest diagonal entry mean "not SPD".
 constexpr double kPivot = 1e-14;
+// Below this many variables solve() forms J = L^-T at the first add, as the product
+// form's triangular solves (serial chains of n steps) cost more than the explicit
+// updates there (measured: LIPMWALK, n = 16). solveFactorized() has L^-T and L^-1 and
+// multiplies, so it keeps the product form at any size.
+constexpr int kProductFormMinN = 24;
+
+// The kernels below work on the factors column by column with axpys (contiguous, and
+// vectorised by the compiler) or dots. At the sizes of a controller QP (tens of
+// variables) Eigen's blocked triangular routines spend most of their time in the panel
+// bookkeeping and the call of one gemv per panel of 8.
+
+// y(0:len) -= a * x(0:len)
+inline void axpyMinus(double a, const double* __restrict x, double* __restrict y, int len) {
+  for (int i = 0; i < len; ++i) y[i] -= a * x[i];
+}
 
 // Lower Cholesky factor of H (lower triangle read) into L, left-looking: column j is
 // H(j:, j) - L(j:, :j) L(j, :j)', one gemv on a contiguous copy of row j (in w) so that
@@ -50,28 +65,79 @@ int choleskyLower(const Eigen::Ref<const Eigen::MatrixXd>& H, Eigen::MatrixXd& L
 }
 
 // J = L^-T (upper triangular): L' J = I gives column i of J as
-// -(J(:i, :i) L(i, :i)') / L(i, i) above the diagonal, a triangular gemv on the columns
-// already done; 1 / L(i, i) on it; 0 below.
-void invertTransposed(const Eigen::MatrixXd& L, Eigen::MatrixXd& J, Eigen::VectorXd& w) {
+// -(J(:i, :i) L(i, :i)') / L(i, i) above the diagonal, a sum of the columns already done;
+// 1 / L(i, i) on it; 0 below.
+void invertTransposed(const Eigen::MatrixXd& L, Eigen::MatrixXd& J) {
   const int n = static_cast<int>(L.rows());
+  J.setZero();
+  double* jd = J.data();
   for (int i = 0; i < n; ++i) {
     const double inv = 1.0 / L(i, i);
-    if (i > 0) {
-      w.head(i) = L.row(i).head(i).transpose();
-      J.col(i).head(i).noalias() = J.topLeftCorner(i, i).triangularView<Eigen::Upper>() * w.head(i);
-      J.col(i).head(i) *= -inv;
+    double* ci = jd + static_cast<std::ptrdiff_t>(i) * n;
+    for (int k = 0; k < i; ++k) {
+      const double c = L(i, k) * inv;
+      if (c != 0.0) axpyMinus(c, jd + static_cast<std::ptrdiff_t>(k) * n, ci, k + 1);
     }
-    J(i, i) = inv;
-    J.col(i).tail(n - i - 1).setZero();
+    ci[i] = inv;
   }
 }
 
-// z = -H^-1 h with H = L L'.
-void unconstrainedMinimiser(const Eigen::MatrixXd& L, const Eigen::Ref<const Eigen::VectorXd>& h,
-                            Eigen::VectorXd& z) {
-  z = -h;
-  L.triangularView<Eigen::Lower>().solveInPlace(z);
-  L.triangularView<Eigen::Lower>().transpose().solveInPlace(z);
+// x = L^-1 x (L lower, dinv = 1 / diag(L)): column sweep, so that the chain from x_j to
+// x_{j+1} is one multiply-subtract rather than a dot and a division.
+void solveLower(const Eigen::MatrixXd& L, const Eigen::VectorXd& dinv, Eigen::VectorXd& x) {
+  const int n = static_cast<int>(L.rows());
+  double* xp = x.data();
+  for (int j = 0; j < n; ++j) {
+    const double xj = xp[j] * dinv[j];
+    xp[j] = xj;
+    if (xj != 0.0) {
+      axpyMinus(xj, L.data() + static_cast<std::ptrdiff_t>(j) * n + j + 1, xp + j + 1, n - j - 1);
+    }
+  }
+}
+
+// x = U^-1 x (U upper, dinv = 1 / diag(U)), column sweep from the last column.
+void solveUpper(const Eigen::MatrixXd& U, const Eigen::VectorXd& dinv, Eigen::VectorXd& x) {
+  const int n = static_cast<int>(U.rows());
+  double* xp = x.data();
+  for (int j = n - 1; j >= 0; --j) {
+    const double xj = xp[j] * dinv[j];
+    xp[j] = xj;
+    if (xj != 0.0) axpyMinus(xj, U.data() + static_cast<std::ptrdiff_t>(j) * n, xp, j);
+  }
+}
+
+// x = L^-T x (L lower, dinv = 1 / diag(L)) by dots down the columns of L: no copy of L'
+// needed, for the one solve of a cold start.
+void solveLowerTransposed(const Eigen::MatrixXd& L, const Eigen::VectorXd& dinv,
+                          Eigen::VectorXd& x) {
+  const int n = static_cast<int>(L.rows());
+  for (int j = n - 1; j >= 0; --j) {
+    const int len = n - j - 1;
+    x[j] = (x[j] - L.col(j).tail(len).dot(x.tail(len))) * dinv[j];
+  }
+}
+
+// out = U x (U upper, out and x distinct).
+void multiplyUpper(const Eigen::MatrixXd& U, const Eigen::VectorXd& x, Eigen::VectorXd& out) {
+  const int n = static_cast<int>(U.rows());
+  out.setZero();
+  for (int k = 0; k < n; ++k) {
+    const double xk = x[k];
+    if (xk != 0.0) axpyMinus(-xk, U.data() + static_cast<std::ptrdiff_t>(k) * n, out.data(), k + 1);
+  }
+}
+
+// out = M x (M lower, out and x distinct).
+void multiplyLower(const Eigen::MatrixXd& M, const Eigen::VectorXd& x, Eigen::VectorXd& out) {
+  const int n = static_cast<int>(M.rows());
+  out.setZero();
+  for (int k = 0; k < n; ++k) {
+    const double xk = x[k];
+    if (xk != 0.0) {
+      axpyMinus(-xk, M.data() + static_cast<std::ptrdiff_t>(k) * n + k, out.data() + k, n - k);
+    }
+  }
 }
 
 bool allFinite(const Eigen::Ref<const Eigen::MatrixXd>& M) {
@@ -117,7 +183,12 @@ void QpSolver::resize(int n, int m) {
   Lf_.setZero(n_, n_);
   Hf_.setZero(n_, n_);
   J0f_.setZero(n_, n_);
+  Linvf_.setZero(n_, n_);
+  Lt_.setZero(n_, n_);
+  dinv_.setZero(n_);
   J_.setZero(n_, n_);
+  V_.setZero(n_, n_);
+  beta_.setZero(n_);
   R_.setZero(n_, n_ + 1);
   d_.setZero(n_);
   zstep_.setZero(n_);
@@ -131,7 +202,7 @@ void QpSolver::resize(int n, int m) {
   act_idx_.assign(n_ + 1, 0);
   is_active_.assign(m_max_, 0);
   info_ = QpInfo();
-  j_ready_ = false;
+  j_explicit_ = false;
   factorized_ = false;
 }
 
@@ -145,7 +216,8 @@ bool QpSolver::factorize(const Eigen::Ref<const Eigen::MatrixXd>& H) {
   factorized_ = false;
   if (n_ <= 0 || H.rows() != n_ || H.cols() != n_ || !allFinite(H)) return false;
   if (choleskyLower(H, Lf_, w_) != 0) return false;
-  invertTransposed(Lf_, J0f_, w_);
+  invertTransposed(Lf_, J0f_);
+  Linvf_ = J0f_.transpose();
   Hf_ = H;
   factorized_ = true;
   return true;
@@ -166,6 +238,8 @@ QpStatus QpSolver::solve(const Eigen::Ref<const Eigen::MatrixXd>& H,
   } else {
     const int chol = choleskyLower(H, L_, w_);
     if (chol == 0) {
+      lt_ready_ = false;
+      dinv_ = L_.diagonal().cwiseInverse();
       status = run(H, L_, JSource::kFromL, h, G, g, warm_start);
     } else {
       status = chol == 1 ? QpStatus::kNotConvex : QpStatus::kNumericalError;
@@ -207,16 +281,6 @@ void QpSolver::reportEarlyExit(QpStatus status, Eigen::Index rows) {
   z_.setZero();
 }
 
-void QpSolver::ensureJ(const Eigen::MatrixXd& L, JSource jsrc) {
-  if (j_ready_) return;
-  if (jsrc == JSource::kFromL) {
-    invertTransposed(L, J_, w_);
-  } else {
-    J_ = J0f_;
-  }
-  j_ready_ = true;
-}
-
 double QpSolver::rowNorm(const Eigen::Ref<const Eigen::MatrixXd>& G, int i) {
   double r = rownorm_[i];
   if (r < 0.0) {
@@ -226,33 +290,133 @@ double QpSolver::rowNorm(const Eigen::Ref<const Eigen::MatrixXd>& G, int i) {
   return r;
 }
 
-// d_ = J' n_p and zstep_ = J2 d2 are current. One Householder reflection P on the
-// trailing columns J2 = J(:, q:) maps d2 to alpha e_0, so that J' n_p = [d1; alpha; 0] and
-// R gains the column [d1; alpha]. J2 P = J2 - beta (J2 v) v' with J2 v = J2 d2 - alpha J2 e0
-// = zstep - alpha J(:, q): the primal step already paid for most of it.
+// Product form: until the first drop, J = L^-T P_0 .. P_{q-1} is kept as the Householder
+// vectors of its reflections and applied to vectors: L^-T and L^-1 by multiplication
+// with the factors of factorize(), or by triangular solves with L in solve(). An add then
+// costs two triangular products and q short reflections instead of a gemv with J, the
+// primal step and the rank-1 update of J's trailing columns; a warm start whose rows
+// are all kept (the common controller tick) never forms J at all. Past n/3 active rows
+// the reflections cost more than the explicit updates, and J is formed.
+bool QpSolver::productFormPays(int q) const {
+  return 3 * q <= n_ && (jsrc_ == JSource::kFromFactorized || n_ >= kProductFormMinN);
+}
+
+// out = J' x (out and x distinct).
+void QpSolver::applyJt(const Eigen::VectorXd& x, Eigen::VectorXd& out, int q) const {
+  if (j_explicit_) {
+    out.noalias() = J_.transpose() * x;
+    return;
+  }
+  if (jsrc_ == JSource::kFromFactorized) {
+    multiplyLower(Linvf_, x, out);
+  } else {
+    out = x;
+    solveLower(*L_cur_, dinv_, out);
+  }
+  for (int j = 0; j < q; ++j) {
+    if (beta_[j] == 0.0) continue;
+    const int len = n_ - j;
+    auto vj = V_.col(j).tail(len);
+    auto oj = out.tail(len);
+    oj -= (beta_[j] * vj.dot(oj)) * vj;
+  }
+}
+
+// out = J y (out and y distinct); y is overwritten in the product form.
+void QpSolver::applyJ(Eigen::VectorXd& y, Eigen::VectorXd& out, int q) {
+  if (j_explicit_) {
+    out.noalias() = J_ * y;
+    return;
+  }
+  for (int j = q - 1; j >= 0; --j) {
+    if (beta_[j] == 0.0) continue;
+    const int len = n_ - j;
+    auto vj = V_.col(j).tail(len);
+    auto yj = y.tail(len);
+    yj -= (beta_[j] * vj.dot(yj)) * vj;
+  }
+  if (jsrc_ == JSource::kFromFactorized) {
+    multiplyUpper(J0f_, y, out);
+  } else {
+    if (!lt_ready_) {
+      Lt_ = L_cur_->transpose();
+      lt_ready_ = true;
+    }
+    solveUpper(Lt_, dinv_, y);
+    out = y;
+  }
+}
+
+// Form J explicitly: L^-T, then the pending reflections on its trailing columns.
+void QpSolver::materializeJ(int q) {
+  if (j_explicit_) return;
+  if (jsrc_ == JSource::kFromL) {
+    invertTransposed(*L_cur_, J_);
+  } else {
+    J_ = J0f_;
+  }
+  for (int j = 0; j < q; ++j) {
+    if (beta_[j] == 0.0) continue;
+    const int len = n_ - j;
+    w_.noalias() = J_.rightCols(len) * V_.col(j).tail(len);
+    w_ *= beta_[j];
+    const double* __restrict wp = w_.data();
+    const double* vp = V_.col(j).data();
+    for (int c = j; c < n_; ++c) {
+      const double vc = vp[c];
+      if (vc == 0.0) continue;
+      double* __restrict cj = J_.data() + static_cast<std::ptrdiff_t>(c) * n_;
+      for (int i = 0; i < n_; ++i) cj[i] -= vc * wp[i];
+    }
+  }
+  j_explicit_ = true;
+}
+
+// d_ = J' n_p is current, and with an explicit J also zstep_ = J2 d2. One Householder
+// reflection P on the trailing columns J2 = J(:, q:) maps d2 to alpha e_0, so that
+// J' n_p = [d1; alpha; 0] and R gains the column [d1; alpha]. In the product form P is
+// stored; otherwise J2 P = J2 - beta (J2 v) v' with J2 v = J2 d2 - alpha J2 e0 =
+// zstep - alpha J(:, q): the primal step already paid for most of it.
 void QpSolver::addConstraint(int q, double d2_norm) {
   const int p = n_ - q;
   const double x0 = d_[q];
   const double alpha = x0 >= 0.0 ? -d2_norm : d2_norm;
-  if (p > 1) {
-    const double v0 = x0 - alpha;
-    const double beta = 1.0 / (d2_norm * (d2_norm + std::abs(x0)));
-    w_.noalias() = zstep_ - alpha * J_.col(q);
-    w_ *= beta;
-    double* jp = J_.data() + static_cast<std::ptrdiff_t>(q) * n_;
-    const double* __restrict wp = w_.data();
-    for (int j = 0; j < p; ++j) {
-      const double vj = j == 0 ? v0 : d_[q + j];
-      if (vj == 0.0) continue;
-      double* __restrict cj = jp + static_cast<std::ptrdiff_t>(j) * n_;
-      for (int i = 0; i < n_; ++i) cj[i] -= vj * wp[i];
-    }
-    R_.col(q).head(q) = d_.head(q);
-    R_(q, q) = alpha;
-  } else {
-    R_.col(q).head(q) = d_.head(q);
+  R_.col(q).head(q) = d_.head(q);
+  if (p <= 1) {
     R_(q, q) = x0;
+    beta_[q] = 0.0;
+    return;
   }
+  R_(q, q) = alpha;
+  const double v0 = x0 - alpha;
+  const double beta = 1.0 / (d2_norm * (d2_norm + std::abs(x0)));
+  if (!j_explicit_) {
+    V_(q, q) = v0;
+    V_.col(q).tail(p - 1) = d_.tail(p - 1);
+    beta_[q] = beta;
+    return;
+  }
+  w_.noalias() = zstep_ - alpha * J_.col(q);
+  w_ *= beta;
+  double* jp = J_.data() + static_cast<std::ptrdiff_t>(q) * n_;
+  const double* __restrict wp = w_.data();
+  for (int j = 0; j < p; ++j) {
+    const double vj = j == 0 ? v0 : d_[q + j];
+    if (vj == 0.0) continue;
+    double* __restrict cj = jp + static_cast<std::ptrdiff_t>(j) * n_;
+    for (int i = 0; i < n_; ++i) cj[i] -= vj * wp[i];
+  }
+}
+
+// zstep_ = J2 d2 for the d_ = J' n_p of the candidate.
+void QpSolver::primalStep(int q) {
+  if (j_explicit_) {
+    zstep_.noalias() = J_.rightCols(n_ - q) * d_.tail(n_ - q);
+    return;
+  }
+  v_.head(q).setZero();
+  v_.tail(n_ - q) = d_.tail(n_ - q);
+  applyJ(v_, zstep_, q);
 }
 
 // Remove active entry k (0 <= k < q) and the candidate slot shifts with it: act_idx_ and
@@ -260,6 +424,7 @@ void QpSolver::addConstraint(int q, double d2_norm) {
 // from column k on; Givens rotations on rows (j, j+1) of R and columns (j, j+1) of J
 // restore the triangle.
 void QpSolver::dropConstraint(int& q, int k) {
+  materializeJ(q);
   is_active_[act_idx_[k]] = 0;
   for (int i = k; i < q; ++i) {
     act_idx_[i] = act_idx_[i + 1];
@@ -300,18 +465,52 @@ void QpSolver::dropConstraint(int& q, int k) {
   }
 }
 
+// Drop active entry k of a warm start (no candidate row pending). In the product form the
+// reflections of the entries before k do not depend on the later ones, so those are
+// added again: a few triangular solves instead of forming J for the Givens sweep.
+// Returns the number of rows removed: more than 1 only if rounding makes a re-added row
+// dependent (it was independent of a larger set), which a warm start may drop.
+int QpSolver::dropWarmRow(int& q, int k, const Eigen::Ref<const Eigen::MatrixXd>& G) {
+  if (j_explicit_) {
+    dropConstraint(q, k);
+    return 1;
+  }
+  is_active_[act_idx_[k]] = 0;
+  int removed = 1;
+  const int old_q = q;
+  q = k;
+  for (int j = k + 1; j < old_q; ++j) {
+    const int i = act_idx_[j];
+    np_.noalias() = -G.row(i).transpose();
+    applyJt(np_, d_, q);
+    const double d2n = d_.tail(n_ - q).norm();
+    if (!(d2n > kDependent * d_.norm())) {
+      is_active_[i] = 0;
+      ++removed;
+      continue;
+    }
+    addConstraint(q, d2n);
+    act_idx_[q] = i;
+    ++q;
+  }
+  return removed;
+}
+
 // Minimiser of the objective on {G_A z = g_A} and its multipliers from the factorisation:
 // with c = R^-T b (b = -g_A) and w = J' h: z = J1 c - J2 w2, u = R^-1 (c + w1).
 void QpSolver::computeKktPoint(int q, const Eigen::Ref<const Eigen::VectorXd>& h,
                                const Eigen::Ref<const Eigen::VectorXd>& g) {
-  d_.noalias() = J_.transpose() * h;  // w, kept in d_
+  w_ = h;
+  applyJt(w_, d_, q);  // w, kept in d_
   for (int k = 0; k < q; ++k) rstep_[k] = -g[act_idx_[k]];
   if (q > 0) {
     R_.topLeftCorner(q, q).triangularView<Eigen::Upper>().transpose().solveInPlace(rstep_.head(q));
   }
-  z_.noalias() = -J_.rightCols(n_ - q) * d_.tail(n_ - q);
+  // z = J [c; -w2]
+  v_.head(q) = rstep_.head(q);
+  v_.tail(n_ - q) = -d_.tail(n_ - q);
+  applyJ(v_, z_, q);
   if (q > 0) {
-    z_.noalias() += J_.leftCols(q) * rstep_.head(q);
     u_.head(q) = rstep_.head(q) + d_.head(q);
     R_.topLeftCorner(q, q).triangularView<Eigen::Upper>().solveInPlace(u_.head(q));
   }
@@ -328,23 +527,25 @@ QpStatus QpSolver::run(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::
   const int max_iter = std::max(settings_.max_iterations, 1);
   m_used_ = m;
   ran_ = true;
-  j_ready_ = false;
+  L_cur_ = &L;
+  jsrc_ = jsrc;
+  j_explicit_ = false;
   int iterations = 0;
   int q = 0;
   for (int i = 0; i < m; ++i) is_active_[i] = 0;
   rownorm_.head(m).setConstant(-1.0);
 
   if (warm_start != nullptr && !warm_start->empty() && m > 0) {
-    ensureJ(L, jsrc);
     for (const int i : *warm_start) {
       if (q >= n) break;
       if (i < 0 || i >= m || is_active_[i]) continue;
+      if (!productFormPays(q)) materializeJ(q);
       np_.noalias() = -G.row(i).transpose();
-      d_.noalias() = J_.transpose() * np_;
+      applyJt(np_, d_, q);
       const double dn = d_.norm();
       const double d2n = d_.tail(n - q).norm();
       if (!(d2n > kDependent * dn)) continue;  // dependent (or non-finite: found below)
-      zstep_.noalias() = J_.rightCols(n - q) * d_.tail(n - q);
+      if (j_explicit_) primalStep(q);
       addConstraint(q, d2n);
       act_idx_[q] = i;
       is_active_[i] = 1;
@@ -366,12 +567,20 @@ QpStatus QpSolver::run(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::
         }
       }
       if (worst < 0) break;
-      dropConstraint(q, worst);
-      ++iterations;
+      iterations += dropWarmRow(q, worst, G);
     }
     for (int k = 0; k < q; ++k) u_[k] = std::max(u_[k], 0.0);
   } else {
-    unconstrainedMinimiser(L, h, z_);
+    // z = -H^-1 h = -L^-T L^-1 h
+    if (jsrc == JSource::kFromFactorized) {
+      w_ = -h;
+      multiplyLower(Linvf_, w_, v_);
+      multiplyUpper(J0f_, v_, z_);
+    } else {
+      z_ = -h;
+      solveLower(L, dinv_, z_);
+      solveLowerTransposed(L, dinv_, z_);
+    }
   }
 
   QpStatus status = QpStatus::kOptimal;
@@ -410,17 +619,17 @@ QpStatus QpSolver::run(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::
     }
 
     // Step 2: make row p active, possibly after dropping rows (partial steps).
-    ensureJ(L, jsrc);
+    if (!productFormPays(q)) materializeJ(q);
     np_.noalias() = -G.row(p).transpose();
     act_idx_[q] = p;
     u_[q] = 0.0;
     double sp = s_[p];
     bool added = false;
     while (!added) {
-      d_.noalias() = J_.transpose() * np_;
+      applyJt(np_, d_, q);
       const double d2n = q < n ? d_.tail(n - q).norm() : 0.0;
       const bool dependent = !(d2n > kDependent * d_.norm());
-      if (!dependent) zstep_.noalias() = J_.rightCols(n - q) * d_.tail(n - q);
+      if (!dependent) primalStep(q);
       if (q > 0) {
         rstep_.head(q) = d_.head(q);
         R_.topLeftCorner(q, q).triangularView<Eigen::Upper>().solveInPlace(rstep_.head(q));

@@ -226,6 +226,56 @@ TEST(QpSolver, WarmStartFromOptimalSetTakesAtMostOneIteration) {
   }
 }
 
+// J is kept in product form (Householder vectors on L^-T) while few rows are active and
+// formed explicitly for a drop or once more than n/3 rows are active; warm rows whose
+// multiplier is negative are removed by re-adding the rows after them. Active sets from
+// 1 to n rows cross every one of these paths, cold, warm and factorised.
+TEST(QpSolver, ProductFormAndExplicitJAgree) {
+  std::mt19937 rng(2024);
+  constexpr int kN = 18;
+  constexpr int kM = 60;
+  QpSolver solver(kN, kM);
+  QpSolver factorized(kN, kM);
+  for (int k = 1; k <= kN; ++k) {
+    const Problem p = randomProblem(rng, kN, kM, k);
+    const std::string what = "k = " + std::to_string(k);
+    ASSERT_EQ(solver.solve(p.H, p.h, p.G, p.g), QpStatus::kOptimal) << what;
+    expectOptimal(solver, p, 1e-8, "cold " + what);
+    EXPECT_LT((solver.solution() - p.z_star).lpNorm<Eigen::Infinity>(), 1e-7) << what;
+    const std::vector<int> active = solver.activeSet();
+    EXPECT_EQ(static_cast<int>(active.size()), k) << what;
+
+    // Optimal set reversed: still 0 iterations.
+    const std::vector<int> reversed(active.rbegin(), active.rend());
+    ASSERT_EQ(solver.solve(p.H, p.h, p.G, p.g, &reversed), QpStatus::kOptimal) << what;
+    EXPECT_EQ(solver.info().iterations, 0) << what;
+    expectOptimal(solver, p, 1e-8, "warm " + what);
+
+    // Inactive rows interleaved with the optimal ones: some come out with a negative
+    // multiplier and are dropped from the middle of the warm set.
+    std::vector<int> mixed;
+    for (int j = 0; j < k; ++j) {
+      mixed.push_back(active[j]);
+      for (int i = 0; i < kM; ++i) {
+        if (std::find(active.begin(), active.end(), (i + 7 * j) % kM) == active.end()) {
+          mixed.push_back((i + 7 * j) % kM);
+          break;
+        }
+      }
+    }
+    ASSERT_EQ(solver.solve(p.H, p.h, p.G, p.g, &mixed), QpStatus::kOptimal) << what;
+    expectOptimal(solver, p, 1e-8, "mixed warm " + what);
+    EXPECT_LT((solver.solution() - p.z_star).lpNorm<Eigen::Infinity>(), 1e-7) << what;
+
+    ASSERT_TRUE(factorized.factorize(p.H));
+    ASSERT_EQ(factorized.solveFactorized(p.h, p.G, p.g, &mixed), QpStatus::kOptimal) << what;
+    expectOptimal(factorized, p, 1e-8, "factorized mixed warm " + what);
+    ASSERT_EQ(factorized.solveFactorized(p.h, p.G, p.g, &active), QpStatus::kOptimal) << what;
+    EXPECT_EQ(factorized.info().iterations, 0) << what;
+    EXPECT_LT((factorized.solution() - p.z_star).lpNorm<Eigen::Infinity>(), 1e-7) << what;
+  }
+}
+
 TEST(QpSolver, ReportsInfeasibleNotConvexNumericalErrorAndInvalidInput) {
   QpSolver solver(2, 4);
   const MatrixXd H = MatrixXd::Identity(2, 2);

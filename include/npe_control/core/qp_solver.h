@@ -53,10 +53,15 @@ struct QpInfo {
 /// Dense dual active-set QP solver (Goldfarb-Idnani family).
 ///
 /// H = L L' (Cholesky), J = L^-T Q with Q' L^-1 N = [R; 0] for the active normals N.
-/// Adding a row applies one Householder reflection to the trailing columns of J (cheaper
-/// than a sweep of Givens rotations and it reuses the primal step J2 d2); dropping a row
-/// re-triangularises R with Givens rotations. J = L^-T is only formed once a row has to
-/// be added, so a problem whose unconstrained minimiser is feasible costs one Cholesky.
+/// Adding a row is one Householder reflection on the trailing columns of J. While no row
+/// has been dropped and at most n/3 rows are active, J is kept in product form, L^-T times
+/// the stored reflections, and applied to vectors; this is the usual case of a warm start
+/// from the previous active set, which then never forms J. A drop (Givens rotations on R
+/// and J), or more active rows, forms J explicitly and updates it in place (solve() with
+/// fewer than 24 variables forms it at the first add: its triangular solves are serial
+/// and J is cheap there); warm rows with a negative multiplier are removed by re-adding
+/// the rows after them. A problem whose unconstrained minimiser is feasible costs one
+/// Cholesky.
 ///
 /// Real-time rules: the constructor and resize() allocate; solve(), solveFactorized()
 /// and the accessors do not allocate and do not throw once the solver is sized. Not
@@ -119,10 +124,15 @@ class QpSolver {
   bool checkSizes(const Eigen::Ref<const Eigen::VectorXd>& h,
                   const Eigen::Ref<const Eigen::MatrixXd>& G,
                   const Eigen::Ref<const Eigen::VectorXd>& g) const;
-  void ensureJ(const Eigen::MatrixXd& L, JSource jsrc);
   double rowNorm(const Eigen::Ref<const Eigen::MatrixXd>& G, int i);
+  bool productFormPays(int q) const;
+  void applyJt(const Eigen::VectorXd& x, Eigen::VectorXd& out, int q) const;
+  void applyJ(Eigen::VectorXd& y, Eigen::VectorXd& out, int q);
+  void materializeJ(int q);
   void addConstraint(int q, double d2_norm);
+  void primalStep(int q);
   void dropConstraint(int& q, int k);
+  int dropWarmRow(int& q, int k, const Eigen::Ref<const Eigen::MatrixXd>& G);
   void computeKktPoint(int q, const Eigen::Ref<const Eigen::VectorXd>& h,
                        const Eigen::Ref<const Eigen::VectorXd>& g);
   void reportEarlyExit(QpStatus status, Eigen::Index rows);
@@ -140,17 +150,25 @@ class QpSolver {
   std::vector<int> active_;  // capacity n_
   QpInfo info_;
   // Workspaces (all sized in resize()).
-  Eigen::MatrixXd L_;    // Cholesky factor of the H of solve(), lower triangle
-  Eigen::MatrixXd Lf_;   // Cholesky factor of the H of factorize()
-  Eigen::MatrixXd Hf_;   // H of factorize(), for the objective and residuals
-  Eigen::MatrixXd J0f_;  // L^-T of factorize()
-  Eigen::MatrixXd J_;    // L^-T Q of the current active set
-  Eigen::MatrixXd X_;    // scratch for L^-1
-  Eigen::MatrixXd R_;    // upper-triangular factor of the active normals, q x q used
+  Eigen::MatrixXd L_;      // Cholesky factor of the H of solve(), lower triangle
+  Eigen::MatrixXd Lt_;     // L_' (upper), for column sweeps of L^-T; copied when first needed
+  Eigen::VectorXd dinv_;   // 1 / diag(L_)
+  Eigen::MatrixXd Lf_;     // Cholesky factor of the H of factorize()
+  Eigen::MatrixXd Hf_;     // H of factorize(), for the objective and residuals
+  Eigen::MatrixXd J0f_;    // L^-T of factorize()
+  Eigen::MatrixXd Linvf_;  // L^-1 of factorize() (J0f_'), for J' x by columns
+  Eigen::MatrixXd J_;      // L^-T Q of the current active set, when j_explicit_
+  Eigen::MatrixXd V_;      // Householder vectors of the product form (column j: rows j..)
+  Eigen::VectorXd beta_;   // their scales (0: identity)
+  Eigen::MatrixXd X_;      // scratch for L^-1
+  Eigen::MatrixXd R_;      // upper-triangular factor of the active normals, q x q used
   Eigen::VectorXd d_, zstep_, rstep_, u_, np_, w_, v_, s_, rownorm_;
-  std::vector<int> act_idx_;     // active rows, then the candidate (size n_ + 1)
-  std::vector<char> is_active_;  // size m_max_
-  bool j_ready_ = false;
+  std::vector<int> act_idx_;                // active rows, then the candidate (size n_ + 1)
+  std::vector<char> is_active_;             // size m_max_
+  const Eigen::MatrixXd* L_cur_ = nullptr;  // L of the running solve
+  JSource jsrc_ = JSource::kFromL;
+  bool lt_ready_ = false;
+  bool j_explicit_ = false;  // J_ formed; otherwise J = L^-T P_0 .. P_{q-1} (product form)
   bool ran_ = false;
   bool factorized_ = false;
 };
