@@ -29,14 +29,15 @@ void condense(const Trajectory& traj, Eigen::Ref<Eigen::MatrixXd> AA,
   const int n = traj.horizon();
   AA.block<kNx, kNx>(0, 0) = traj.A[0];
   for (int k = 1; k < n; ++k)
-    AA.block<kNx, kNx>(kNx * k, 0).noalias() = traj.A[k] * AA.block<kNx, kNx>(kNx * (k - 1), 0);
+    AA.block<kNx, kNx>(kNx * k, 0).noalias() =
+        traj.A[k].lazyProduct(AA.block<kNx, kNx>(kNx * (k - 1), 0));  // small: no GEMM
   for (int j = 0; j < n; ++j) {
     // Zero the blocks above the diagonal, then propagate column block j downwards.
     for (int k = 0; k < j; ++k) BB.block<kNx, kNu>(kNx * k, kNu * j).setZero();
     BB.block<kNx, kNu>(kNx * j, kNu * j) = traj.B[j];
     for (int k = j + 1; k < n; ++k)
       BB.block<kNx, kNu>(kNx * k, kNu * j).noalias() =
-          traj.A[k] * BB.block<kNx, kNu>(kNx * (k - 1), kNu * j);
+          traj.A[k].lazyProduct(BB.block<kNx, kNu>(kNx * (k - 1), kNu * j));
   }
 }
 

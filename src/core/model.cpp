@@ -128,6 +128,8 @@ void QuadrotorModel::stepJacobians(const Vector12& x0, const Vector4& u, Vector1
                                    Matrix12& A, Matrix12x4& B) const {
   // Differentiate the RK4 stages: k_i = f(x + c_i h k_{i-1}, u), so
   // dk_i/dx = fx_i (I + c_i h dk_{i-1}/dx), dk_i/du = fx_i c_i h dk_{i-1}/du + fu_i.
+  // lazyProduct: at 12 x 12 Eigen's default product goes through its blocked GEMM (packing
+  // and dynamic-size kernels), several times slower than the unrolled coefficient loop.
   const double h = dt_ / substeps_;
   Vector12 x = x0;
   A.setIdentity();
@@ -142,19 +144,19 @@ void QuadrotorModel::stepJacobians(const Vector12& x0, const Vector4& u, Vector1
     d1u = fu;
     derivativeJacobians(x + 0.5 * h * k1, u, k2, fx, fu);
     tmp = Matrix12::Identity() + 0.5 * h * d1x;
-    d2x.noalias() = fx * tmp;
+    d2x.noalias() = fx.lazyProduct(tmp);
     d2u = fu;
-    d2u.noalias() += (0.5 * h) * fx * d1u;
+    d2u.noalias() += (0.5 * h) * fx.lazyProduct(d1u);
     derivativeJacobians(x + 0.5 * h * k2, u, k3, fx, fu);
     tmp = Matrix12::Identity() + 0.5 * h * d2x;
-    d3x.noalias() = fx * tmp;
+    d3x.noalias() = fx.lazyProduct(tmp);
     d3u = fu;
-    d3u.noalias() += (0.5 * h) * fx * d2u;
+    d3u.noalias() += (0.5 * h) * fx.lazyProduct(d2u);
     derivativeJacobians(x + h * k3, u, k4, fx, fu);
     tmp = Matrix12::Identity() + h * d3x;
-    d4x.noalias() = fx * tmp;
+    d4x.noalias() = fx.lazyProduct(tmp);
     d4u = fu;
-    d4u.noalias() += h * fx * d3u;
+    d4u.noalias() += h * fx.lazyProduct(d3u);
     x += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
     // Sub-step Jacobians S_x, S_u; chain: A <- S_x A, B <- S_x B + S_u.
     tmp = Matrix12::Identity() + (h / 6.0) * (d1x + 2.0 * d2x + 2.0 * d3x + d4x);
@@ -164,10 +166,10 @@ void QuadrotorModel::stepJacobians(const Vector12& x0, const Vector4& u, Vector1
       B = su;
     } else {
       const Matrix12 a_prev = A;
-      A.noalias() = tmp * a_prev;
+      A.noalias() = tmp.lazyProduct(a_prev);
       const Matrix12x4 b_prev = B;
       B = su;
-      B.noalias() += tmp * b_prev;
+      B.noalias() += tmp.lazyProduct(b_prev);
     }
   }
   x_next = x;
