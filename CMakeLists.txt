@@ -14,6 +14,14 @@ if(NPE_SANITIZE)
   add_compile_options(-fsanitize=${NPE_SANITIZE} -fno-omit-frame-pointer -g)
   add_link_options(-fsanitize=${NPE_SANITIZE})
 endif()
+# Optional instruction set for the deployment machine (default: the distribution's x86-64
+# baseline, SSE2). E.g. -DNPE_MARCH=native or x86-64-v3 (AVX2 + FMA): every target of this
+# package is compiled with it, so Eigen's alignment agrees across our libraries; binaries
+# then run only on CPUs that have it. README "Measured" gives the effect.
+set(NPE_MARCH "" CACHE STRING "Value of -march for this package, e.g. native or x86-64-v3")
+if(NPE_MARCH)
+  add_compile_options(-march=${NPE_MARCH})
+endif()
 
 find_package(catkin REQUIRED COMPONENTS
   roscpp std_msgs std_srvs geometry_msgs nav_msgs trajectory_msgs visualization_msgs tf2_ros
