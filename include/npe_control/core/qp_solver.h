@@ -160,7 +160,6 @@ class QpSolver {
   Eigen::MatrixXd J_;      // L^-T Q of the current active set, when j_explicit_
   Eigen::MatrixXd V_;      // Householder vectors of the product form (column j: rows j..)
   Eigen::VectorXd beta_;   // their scales (0: identity)
-  Eigen::MatrixXd X_;      // scratch for L^-1
   Eigen::MatrixXd R_;      // upper-triangular factor of the active normals, q x q used
   Eigen::VectorXd d_, zstep_, rstep_, u_, np_, w_, v_, s_, rownorm_;
   std::vector<int> act_idx_;                // active rows, then the candidate (size n_ + 1)
