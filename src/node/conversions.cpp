@@ -160,6 +160,23 @@ bool inRange(double x, double y, double z, double limit) {
   return std::abs(x) <= limit && std::abs(y) <= limit && std::abs(z) <= limit;
 }
 
+// Where time t falls among a reference's samples: value = (1 - a) sample[lo] + a sample[hi],
+// clamped to the first / last sample outside them. `seg` is where the search starts and is
+// left at the segment found (callers with increasing t walk forward once). count > 0.
+struct Blend {
+  int lo, hi;
+  double a;
+};
+
+Blend blendAt(const ReferenceSamples& ref, double t, int& seg) {
+  const int n = ref.count;
+  if (n == 1 || t <= ref.time_s[0]) return {0, 0, 0.0};
+  if (t >= ref.time_s[n - 1]) return {n - 1, n - 1, 0.0};
+  while (seg + 1 < n - 1 && ref.time_s[seg + 1] <= t) ++seg;
+  const double span = ref.time_s[seg + 1] - ref.time_s[seg];
+  return {seg, seg + 1, span > 1e-12 ? (t - ref.time_s[seg]) / span : 1.0};
+}
+
 }  // namespace
 
 ReferenceCheck referenceFromTrajectory(const trajectory_msgs::MultiDOFJointTrajectory& msg,
@@ -227,14 +244,9 @@ ReferenceCheck referenceFromPose(const geometry_msgs::PoseStamped& msg, double r
 }
 
 Eigen::Vector3d referencePositionAt(const ReferenceSamples& ref, double t_s) {
-  const int n = ref.count;
-  if (n == 1 || t_s <= ref.time_s[0]) return ref.position_m[0];
-  if (t_s >= ref.time_s[n - 1]) return ref.position_m[n - 1];
   int seg = 0;
-  while (seg + 1 < n - 1 && ref.time_s[seg + 1] <= t_s) ++seg;
-  const double span = ref.time_s[seg + 1] - ref.time_s[seg];
-  const double a = span > 1e-12 ? (t_s - ref.time_s[seg]) / span : 1.0;
-  return (1.0 - a) * ref.position_m[seg] + a * ref.position_m[seg + 1];
+  const Blend b = blendAt(ref, t_s, seg);
+  return (1.0 - b.a) * ref.position_m[b.lo] + b.a * ref.position_m[b.hi];
 }
 
 ReferenceCheck checkReferenceJumps(const ReferenceSamples& ref, double now_s,
@@ -253,29 +265,12 @@ void sampleReference(const ReferenceSamples& ref, double t_s, double dt_s, int n
   if (ref.count <= 0) return;
   int seg = 0;  // samples are sorted and so are the query times: walk forward once
   for (int k = 1; k <= n; ++k) {
-    const double t = t_s + k * dt_s;
-    Eigen::Vector3d p, v;
-    double yaw;
-    if (ref.count == 1 || t <= ref.time_s[0]) {
-      p = ref.position_m[0];
-      v = ref.count == 1 ? Eigen::Vector3d::Zero() : ref.velocity_mps[0];
-      yaw = ref.yaw_rad[0];
-    } else if (t >= ref.time_s[ref.count - 1]) {
-      p = ref.position_m[ref.count - 1];
-      v = ref.velocity_mps[ref.count - 1];
-      yaw = ref.yaw_rad[ref.count - 1];
-    } else {
-      while (seg + 1 < ref.count - 1 && ref.time_s[seg + 1] <= t) ++seg;
-      const double span = ref.time_s[seg + 1] - ref.time_s[seg];
-      const double a = span > 1e-12 ? (t - ref.time_s[seg]) / span : 1.0;
-      p = (1.0 - a) * ref.position_m[seg] + a * ref.position_m[seg + 1];
-      v = (1.0 - a) * ref.velocity_mps[seg] + a * ref.velocity_mps[seg + 1];
-      yaw = (1.0 - a) * ref.yaw_rad[seg] + a * ref.yaw_rad[seg + 1];
-    }
+    const Blend b = blendAt(ref, t_s + k * dt_s, seg);
     auto r = refs.segment<kNx>(kNx * (k - 1));
-    r.segment<3>(kPx) = p;
-    r.segment<3>(kVx) = v;
-    r(kYaw) = wrapAngle(yaw);
+    r.segment<3>(kPx) = (1.0 - b.a) * ref.position_m[b.lo] + b.a * ref.position_m[b.hi];
+    if (ref.count > 1)  // a single sample is a setpoint: velocity 0
+      r.segment<3>(kVx) = (1.0 - b.a) * ref.velocity_mps[b.lo] + b.a * ref.velocity_mps[b.hi];
+    r(kYaw) = wrapAngle((1.0 - b.a) * ref.yaw_rad[b.lo] + b.a * ref.yaw_rad[b.hi]);
   }
 }
 

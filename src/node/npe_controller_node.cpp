@@ -193,7 +193,7 @@ class NpeControllerNode {
   ReferenceSamples reference_cb_;  // the last accepted reference (callback side, markers)
   ReferenceSamples candidate_;     // callback-side scratch
   std::mutex reference_cb_mutex_;  // guards reference_cb_, candidate_; taken before odometry's
-  std::atomic<long> bad_odometry_{0}, bad_reference_{0};
+  // Refused messages by reason (the totals in npe/status are their sums).
   std::array<std::atomic<long>, static_cast<std::size_t>(OdometryCheck::kCount)>
       odometry_refused_{};
   std::array<std::atomic<long>, static_cast<std::size_t>(ReferenceCheck::kCount)>
@@ -402,7 +402,6 @@ void NpeControllerNode::onOdometry(const nav_msgs::Odometry::ConstPtr& msg) {
   const OdometryCheck check =
       checkOdometry(*msg, world_frame_, now_s, odometry_timeout_s_, &last_odometry_stamp_s_, x);
   if (check != OdometryCheck::kOk) {
-    ++bad_odometry_;
     ++odometry_refused_[static_cast<std::size_t>(check)];
     ROS_WARN_THROTTLE(1.0,
                       "npe_controller: refused odometry: %s (frame '%s', stamp %.3f s, now %.3f "
@@ -449,7 +448,6 @@ void NpeControllerNode::offerReference(ReferenceCheck check, double now_s, const
     check = checkReferenceJumps(candidate_, now_s, current, max_reference_jump_m_, &jump_m);
   }
   if (check != ReferenceCheck::kOk) {
-    ++bad_reference_;
     ++reference_refused_[static_cast<std::size_t>(check)];
     char detail[96] = "";
     if (check == ReferenceCheck::kJump)
@@ -573,8 +571,7 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   const double t_ros = ros::Time::now().toSec();
   const double t_s = secondsSince(t0_, now);
   const OdometrySample& odo = odometry_->readFromRT();
-  bool new_ref = false;
-  const ReferenceSamples& received = reference_->readFromRT(&new_ref);
+  const ReferenceSamples& received = reference_->readFromRT();
 
   // Is the state usable?
   const double age = odo.have_good ? secondsSince(odo.good_received, now) : 1e9;
@@ -665,8 +662,8 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   auto& s = status_msg_;
   s.header.stamp = stamp;
   s.active_id = id;
-  s.table_size = scheduler_ ? static_cast<std::uint32_t>(scheduler_->table().size()) : 0u;
-  s.nlp_running = scheduler_ && scheduler_->jobRunning();
+  s.table_size = static_cast<std::uint32_t>(table_size_.load(std::memory_order_relaxed));
+  s.nlp_running = was_running_;  // this tick's jobRunning() (false without a scheduler)
   s.query_ms = res.query_ms;
   s.intermediate_ms = res.intermediate_ms;
   s.nlp_ms = last_nlp_ms_;
@@ -681,14 +678,16 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   s.jobs_posted = jobs_;
   s.elements_added = elements_;
   s.nlp_failures = job_failures_;
-  s.bad_odometry = bad_odometry_.load(std::memory_order_relaxed);
-  s.bad_reference = bad_reference_.load(std::memory_order_relaxed);
   const auto odometry = [this](OdometryCheck c) {
     return static_cast<std::uint64_t>(odometry_refused_[static_cast<std::size_t>(c)].load());
   };
   const auto reference = [this](ReferenceCheck c) {
     return static_cast<std::uint64_t>(reference_refused_[static_cast<std::size_t>(c)].load());
   };
+  s.bad_odometry = 0;
+  for (const auto& n : odometry_refused_) s.bad_odometry += static_cast<std::uint64_t>(n.load());
+  s.bad_reference = 0;
+  for (const auto& n : reference_refused_) s.bad_reference += static_cast<std::uint64_t>(n.load());
   s.odometry_non_finite = odometry(OdometryCheck::kNonFinite);
   s.odometry_bad_quaternion = odometry(OdometryCheck::kBadQuaternion);
   s.odometry_wrong_frame = odometry(OdometryCheck::kWrongFrame);

@@ -133,12 +133,11 @@ void ParamReader::read(const std::string& key, std::string& value) {
 std::vector<std::string> ParamReader::problems() const {
   std::vector<std::string> all = problems_;
   if (params_.getType() != XmlRpc::XmlRpcValue::TypeStruct) return all;
-  for (auto it = params_.begin(); it != params_.end(); ++it) {
-    if (known_.count(it->first)) continue;
-    std::string known;
-    for (const auto& k : known_) known += (known.empty() ? "" : ", ") + k;
-    all.push_back("unknown parameter ~" + it->first + " (known: " + known + ")");
-  }
+  std::string known;
+  for (const auto& k : known_) known += (known.empty() ? "" : ", ") + k;
+  for (auto it = params_.begin(); it != params_.end(); ++it)
+    if (!known_.count(it->first))
+      all.push_back("unknown parameter ~" + it->first + " (known: " + known + ")");
   return all;
 }
 
