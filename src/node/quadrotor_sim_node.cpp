@@ -68,8 +68,10 @@ class QuadrotorSimNode {
 
 bool QuadrotorSimNode::init() {
   const std::string share = ros::package::getPath("npe_control");
-  scenario_path_ = share + "/config/scenarios/takeoff_land.yaml";
-  config_path_ = share + "/config/npe.yaml";
+  const std::string default_scenario = share + "/config/scenarios/takeoff_land.yaml";
+  const std::string default_config = share + "/config/npe.yaml";
+  scenario_path_ = default_scenario;
+  config_path_ = default_config;
   // Every key of config/ros/quadrotor_sim.yaml, with its unit and range; others are refused.
   ParamReader params("quadrotor_sim", privateParams(pnh_));
   params.read("scenario", scenario_path_);
@@ -85,8 +87,8 @@ bool QuadrotorSimNode::init() {
     ROS_FATAL("%s", params.error().c_str());
     return false;
   }
-  if (scenario_path_.empty()) scenario_path_ = share + "/config/scenarios/takeoff_land.yaml";
-  if (config_path_.empty()) config_path_ = share + "/config/npe.yaml";
+  if (scenario_path_.empty()) scenario_path_ = default_scenario;
+  if (config_path_.empty()) config_path_ = default_config;
   nh_.param("/use_sim_time", sim_time_, false);
   try {
     scenario_ = loadScenario(scenario_path_);

@@ -16,12 +16,11 @@ int main(int argc, char** argv) {
   ros::init(argc, argv, "reference_player");
   ros::NodeHandle nh, pnh("~");
   const std::string share = ros::package::getPath("npe_control");
-  std::string scenario_path, config_path, frame;
+  const std::string default_scenario = share + "/config/scenarios/takeoff_land.yaml";
+  const std::string default_config = share + "/config/npe.yaml";
+  std::string scenario_path = default_scenario, config_path = default_config, frame = "world";
   double rate_hz = 50.0, duration_s = 0.0, start_delay_s = 2.0;
   bool exit_at_end = true;
-  scenario_path = share + "/config/scenarios/takeoff_land.yaml";
-  config_path = share + "/config/npe.yaml";
-  frame = "world";
   // Every key of config/ros/reference_player.yaml, with its unit and range; others are refused.
   npe::ParamReader params("reference_player", npe::privateParams(pnh));
   params.read("scenario", scenario_path);
@@ -35,8 +34,8 @@ int main(int argc, char** argv) {
     ROS_FATAL("%s", params.error().c_str());
     return 1;
   }
-  if (scenario_path.empty()) scenario_path = share + "/config/scenarios/takeoff_land.yaml";
-  if (config_path.empty()) config_path = share + "/config/npe.yaml";
+  if (scenario_path.empty()) scenario_path = default_scenario;
+  if (config_path.empty()) config_path = default_config;
   npe::Scenario scenario;
   int horizon = 0;
   double dt_s = 0.0;
