@@ -1,5 +1,6 @@
 #include "npe_control/core/local_law.h"
 
+#include "npe_control/core/finite.h"
 #include "npe_control/core/timing.h"
 
 #include <Eigen/Dense>
@@ -8,16 +9,6 @@
 #include <chrono>
 
 namespace npe {
-namespace {
-
-// Eigen's allFinite() compares coefficient by coefficient, not vectorised (7 % of build()
-// in callgrind). x - x is 0 for finite x and NaN otherwise, and a NaN survives the sum.
-template <typename Derived>
-bool allFinite(const Eigen::DenseBase<Derived>& m) {
-  return m.size() == 0 || (m.derived().array() - m.derived().array()).sum() == 0.0;
-}
-
-}  // namespace
 
 const char* toString(BuildStatus s) {
   switch (s) {
@@ -221,8 +212,8 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs,
   }
   e.diag_h = q.H.diagonal();
   info.law_ms = elapsedMs(start);
-  if (!allFinite(e.K) || !allFinite(e.k) || !allFinite(e.L) || !allFinite(e.l) || !allFinite(e.S) ||
-      !allFinite(e.s0)) {
+  if (!allFiniteFast(e.K) || !allFiniteFast(e.k) || !allFiniteFast(e.L) || !allFiniteFast(e.l) ||
+      !allFiniteFast(e.S) || !allFiniteFast(e.s0)) {
     info.status = BuildStatus::kNonFinite;
     return false;
   }

@@ -4,6 +4,8 @@
 // H z + h = N u, i.e. H z + h + G_A' lambda = 0 with lambda = u.
 #include "npe_control/core/qp_solver.h"
 
+#include "npe_control/core/finite.h"
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -140,15 +142,6 @@ void multiplyLower(const Eigen::MatrixXd& M, const Eigen::VectorXd& x, Eigen::Ve
   }
 }
 
-bool allFinite(const Eigen::Ref<const Eigen::MatrixXd>& M) {
-  // Sum of x*0 is 0 for finite data and NaN as soon as one entry is NaN or infinite; one
-  // pass without branches.
-  for (Eigen::Index j = 0; j < M.cols(); ++j) {
-    if (!std::isfinite((M.col(j) * 0.0).sum())) return false;
-  }
-  return true;
-}
-
 }  // namespace
 
 const char* toString(QpStatus status) {
@@ -214,7 +207,7 @@ bool QpSolver::checkSizes(const Eigen::Ref<const Eigen::VectorXd>& h,
 
 bool QpSolver::factorize(const Eigen::Ref<const Eigen::MatrixXd>& H) {
   factorized_ = false;
-  if (n_ <= 0 || H.rows() != n_ || H.cols() != n_ || !allFinite(H)) return false;
+  if (n_ <= 0 || H.rows() != n_ || H.cols() != n_ || !allFiniteFast(H)) return false;
   if (choleskyLower(H, Lf_, w_) != 0) return false;
   invertTransposed(Lf_, J0f_);
   Linvf_ = J0f_.transpose();
@@ -233,7 +226,7 @@ QpStatus QpSolver::solve(const Eigen::Ref<const Eigen::MatrixXd>& H,
   ran_ = false;
   if (!checkSizes(h, G, g) || H.rows() != n_ || H.cols() != n_) {
     status = QpStatus::kInvalidInput;
-  } else if (!allFinite(H) || !allFinite(h)) {
+  } else if (!allFiniteFast(H) || !allFiniteFast(h)) {
     status = QpStatus::kNumericalError;
   } else {
     const int chol = choleskyLower(H, L_, w_);
@@ -260,7 +253,7 @@ QpStatus QpSolver::solveFactorized(const Eigen::Ref<const Eigen::VectorXd>& h,
   ran_ = false;
   if (!factorized_ || !checkSizes(h, G, g)) {
     status = QpStatus::kInvalidInput;
-  } else if (!allFinite(h)) {
+  } else if (!allFiniteFast(h)) {
     status = QpStatus::kNumericalError;
   } else {
     status = run(Hf_, Lf_, JSource::kFromFactorized, h, G, g, warm_start);
