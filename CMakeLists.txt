@@ -62,6 +62,7 @@ add_library(npe_control_core
   src/core/nmpc_controller.cpp
   src/core/linear_mpc.cpp
   src/core/pd_controller.cpp
+  src/core/disturbance_observer.cpp
   src/core/riccati.cpp
   src/core/qp_solver.cpp
   src/core/qp_file.cpp
@@ -81,6 +82,7 @@ target_compile_definitions(npe_control_core PUBLIC EIGEN_MPL2_ONLY
 set(NPE_SIM_SOURCES
   src/sim/quadrotor_plant.cpp
   src/sim/scenario.cpp
+  src/sim/flight_metrics.cpp
 )
 add_library(npe_control_sim ${NPE_SIM_SOURCES})
 # Debian builds Simbody without NDEBUG, and SimTK::StateImpl's layout depends on it
@@ -140,12 +142,18 @@ if(CATKIN_ENABLE_TESTING)
   npe_add_core_test(test_scheduler test/core/test_scheduler.cpp)
   npe_add_core_test(test_linear_mpc test/core/test_linear_mpc.cpp)
   npe_add_core_test(test_pd_controller test/core/test_pd_controller.cpp)
+  npe_add_core_test(test_disturbance_observer test/core/test_disturbance_observer.cpp)
   npe_add_core_test(test_table_crash test/core/test_table_crash.cpp)
 
   catkin_add_gtest(test_sim test/sim/test_sim.cpp)
   if(TARGET test_sim)
     target_link_libraries(test_sim npe_control_sim gtest_main)
     target_compile_definitions(test_sim PRIVATE ${NPE_TEST_DEFS})
+  endif()
+  catkin_add_gtest(test_flight_metrics test/sim/test_flight_metrics.cpp)
+  if(TARGET test_flight_metrics)
+    target_link_libraries(test_flight_metrics npe_control_sim gtest_main)
+    target_compile_definitions(test_flight_metrics PRIVATE ${NPE_TEST_DEFS})
   endif()
   catkin_add_gtest(test_eval test/sim/test_eval.cpp)
   if(TARGET test_eval)

@@ -10,18 +10,34 @@ void Trajectory::resize(int horizon) {
 
 void rolloutStates(const QuadrotorModel& model, const Vector12& x0,
                    const Eigen::Ref<const Eigen::VectorXd>& U,
-                   std::vector<Vector12, Eigen::aligned_allocator<Vector12>>& x) {
+                   std::vector<Vector12, Eigen::aligned_allocator<Vector12>>& x, const Vector6& d) {
   const int n = static_cast<int>(U.size()) / kNu;
   x[0] = x0;
-  for (int k = 0; k < n; ++k) x[k + 1] = model.step(x[k], U.segment<kNu>(kNu * k));
+  for (int k = 0; k < n; ++k) x[k + 1] = model.step(x[k], U.segment<kNu>(kNu * k), d);
 }
 
 void rolloutJacobians(const QuadrotorModel& model, const Vector12& x0,
-                      const Eigen::Ref<const Eigen::VectorXd>& U, Trajectory& traj) {
+                      const Eigen::Ref<const Eigen::VectorXd>& U, Trajectory& traj,
+                      const Vector6& d) {
   const int n = traj.horizon();
   traj.x[0] = x0;
   for (int k = 0; k < n; ++k)
-    model.stepJacobians(traj.x[k], U.segment<kNu>(kNu * k), traj.x[k + 1], traj.A[k], traj.B[k]);
+    model.stepJacobians(traj.x[k], U.segment<kNu>(kNu * k), traj.x[k + 1], traj.A[k], traj.B[k], d);
+}
+
+void condenseDisturbance(const QuadrotorModel& model, const Trajectory& traj,
+                         Eigen::Ref<Eigen::MatrixXd> DD) {
+  Matrix12x6 bd;
+  for (int k = 0; k < traj.horizon(); ++k) {
+    model.disturbanceJacobian(traj.B[k], bd);
+    if (k == 0) {
+      DD.block<kNx, kNd>(0, 0) = bd;
+    } else {
+      DD.block<kNx, kNd>(kNx * k, 0) = bd;
+      DD.block<kNx, kNd>(kNx * k, 0).noalias() +=
+          traj.A[k].lazyProduct(DD.block<kNx, kNd>(kNx * (k - 1), 0));
+    }
+  }
 }
 
 void condense(const Trajectory& traj, Eigen::Ref<Eigen::MatrixXd> AA,

@@ -10,16 +10,17 @@ ControllerTable::ControllerTable(const MpcProblem& problem, int max_size)
 }
 
 QueryResult ControllerTable::query(const Vector12& x0,
-                                   const Eigen::Ref<const Eigen::VectorXd>& refs, double now_s) {
+                                   const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
+                                   double now_s) {
   QueryResult res;
   const int n = size();
   for (int i = 0; i < n; ++i) {
     TableElement& e = *order_[i];
     ++res.checked;
-    checker_.theta(e, x0, refs);
+    checker_.theta(e, x0, refs, d);
     if (!checker_.linearTest(e, res.last_report)) continue;
     ++res.nonlinear_checked;
-    if (!checker_.nonlinearTest(e, x0, refs, res.last_report)) continue;
+    if (!checker_.nonlinearTest(e, x0, refs, d, res.last_report)) continue;
     res.found = true;
     res.id = e.id;
     res.position = i;

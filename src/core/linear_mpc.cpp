@@ -66,6 +66,8 @@ LinearMpc::LinearMpc(const NpeSettings& settings, int horizon)
   AA_.resize(kNx * horizon_, kNx);
   BB_.resize(kNx * horizon_, nu_);
   condense(traj, AA_, BB_);
+  DD_.resize(kNx * horizon_, kNd);
+  condenseDisturbance(model, traj, DD_);
 
   // M = BB' QQ, Huu = BB' QQ BB + RR.
   M_.resize(nu_, kNx * horizon_);
@@ -156,11 +158,11 @@ void LinearMpc::buildRotatingRows(double c, double s) {
 }
 
 bool LinearMpc::compute(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
-                        Vector4& u) {
+                        Vector4& u, const Vector6& d) {
   const auto start = std::chrono::steady_clock::now();
   info_ = LinearMpcInfo();
   const int nr = kNx * horizon_;
-  if (refs.size() < nr || !x0.allFinite() || !refs.head(nr).allFinite()) {
+  if (refs.size() < nr || !x0.allFinite() || !refs.head(nr).allFinite() || !d.allFinite()) {
     h_.head(nu_).setZero();
     fallback(u, false);
     reset();
@@ -186,6 +188,10 @@ bool LinearMpc::compute(const Vector12& x0, const Eigen::Ref<const Eigen::Vector
   xbar0_[kPitch] = x0[kPitch];
   xbar0_.segment<3>(kWx) = x0.segment<3>(kWx);
 
+  // The disturbance in the same frame: the world force rotated in, the body torque as it is
+  // (at hover the body frame is the yawed frame).
+  Vector6 dbar = d;
+  rotIn(d[0], d[1], dbar[0], dbar[1]);
   for (int k = 0; k < horizon_; ++k) {
     const auto r = refs.segment<kNx>(kNx * k);
     auto rb = rbar_.segment<kNx>(kNx * k);
@@ -193,15 +199,28 @@ bool LinearMpc::compute(const Vector12& x0, const Eigen::Ref<const Eigen::Vector
     rb[kPz] = r[kPz] - p0_[2];
     rotIn(r[kVx], r[kVy], rb[kVx], rb[kVy]);
     rb[kVz] = r[kVz];
-    rb[kRoll] = r[kRoll];
-    rb[kPitch] = r[kPitch];
+    // The offset-free tilt target (MpcProblem::reference), in the frame yawed by yaw0.
+    const Eigen::Vector2d tilt = problem_.tiltTarget(r[kYaw] - yaw0_, dbar);
+    rb[kRoll] = r[kRoll] + tilt[0];
+    rb[kPitch] = r[kPitch] + tilt[1];
     rb[kYaw] = wrapAngle(r[kYaw] - yaw0_);
     rb.segment<3>(kWx) = r.segment<3>(kWx);
   }
 
   xfree_.noalias() = AA_ * xbar0_;
+  // At hover the linear model turns a tilt into m g times it of horizontal force, the
+  // vehicle under d into T = m g - f_z times it (MpcProblem::tiltTarget): the horizontal
+  // force is scaled by m g / T so that the linear model's equilibrium tilt is the plant's.
+  Vector6 d_lin = dbar;
+  d_lin.head<2>() *=
+      problem_.model().mass() * problem_.model().gravity() / problem_.targetThrust(d);
+  xfree_.noalias() += DD_ * d_lin;
   err_ = xfree_ - rbar_;
   h_.head(nu_).noalias() = M_ * err_;
+  // Input cost about u_t(d) (MpcProblem::inputTarget): 1/2 (ubar - E d)' R (ubar - E d). The
+  // thrust row of E takes the vertical force, which the yaw rotation leaves alone.
+  const Vector4 r_target = problem_.rDiag().cwiseProduct(problem_.inputTargetJacobian() * d);
+  for (int k = 0; k < horizon_; ++k) h_.segment<kNu>(kNu * k) -= r_target;
 
   const std::vector<StateRow>& rows = problem_.stateRows();
   const int per = problem_.rowsPerStep();

@@ -27,16 +27,18 @@ const char* toString(BuildStatus s) {
 }
 
 void computeTheta(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
-                  const Vector12& x0_nominal, const Eigen::Ref<const Eigen::VectorXd>& refs_nominal,
+                  const Vector6& d, const Vector12& x0_nominal,
+                  const Eigen::Ref<const Eigen::VectorXd>& refs_nominal, const Vector6& d_nominal,
                   Eigen::Ref<Eigen::VectorXd> theta) {
   theta.head<kNx>() = MpcProblem::stateError(x0, x0_nominal);
   const int n = static_cast<int>(refs_nominal.size()) / kNx;
   for (int k = 0; k < n; ++k)
     for (int j = 0; j < kRefPerStep; ++j) {
       const int i = kNx * k + kRefIndex[j];
-      const double d = refs[i] - refs_nominal[i];
-      theta[kNx + kRefPerStep * k + j] = kRefIndex[j] == kYaw ? wrapAngle(d) : d;
+      const double dr = refs[i] - refs_nominal[i];
+      theta[kNx + kRefPerStep * k + j] = kRefIndex[j] == kYaw ? wrapAngle(dr) : dr;
     }
+  theta.segment<kNd>(thetaDisturbanceOffset(n)) = d - d_nominal;
 }
 
 ElementBuilder::ElementBuilder(const MpcProblem& problem)
@@ -52,13 +54,13 @@ void ElementBuilder::setQpMaxIterations(int iterations) {
   qp_.setSettings(qs);
 }
 
-bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs,
+bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, const Vector6& d,
                            const Eigen::VectorXd& U, TableElement& e, BuildInfo& info) {
   info = BuildInfo();
   auto start = std::chrono::steady_clock::now();
   const int N = problem_.horizon(), n = problem_.numInputs();
-  const int nt = thetaSize(N);
-  buildLocalQp(problem_, x0, refs, U, qp_data_);
+  const int nt = thetaSize(N), nd0 = thetaDisturbanceOffset(N);
+  buildLocalQp(problem_, x0, refs, d, U, qp_data_);
   if (inject_infeasible_) {
     // Ubar_0 <= -1 and -Ubar_0 <= -1: no Ubar satisfies both.
     const int ns = problem_.numStateRows();
@@ -96,9 +98,11 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs,
   }
   const auto lr = llt_.matrixL();
   const Eigen::MatrixXd& lr_dense = llt_.matrixLLT();
-  // Columns of Y: [x0 (12) | r (7 per step) | constant], as theta plus the constant part.
+  // Columns of Y: [x0 (12) | r (7 per step) | d (6) | constant], as theta plus the constant
+  // part.
   y_.resize(n, nt + 1);
   y_.leftCols<kNx>() = q.Hx.colwise().reverse();
+  y_.middleCols<kNd>(nd0) = q.Hd.colwise().reverse();
   y_.col(nt) = q.h0.reverse();
   for (int k = 0; k < N; ++k) {
     const int c = kNu * (k + 1), col = kNx + kRefPerStep * k;
@@ -109,6 +113,7 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs,
         y_.block(n - c, col, c, kRefPerStep));
   }
   lr.solveInPlace(y_.leftCols<kNx>());
+  lr.solveInPlace(y_.middleCols<kNd>(nd0));
   lr.solveInPlace(y_.col(nt));
 
   std::vector<int> active = qp_.activeSet();
@@ -154,13 +159,14 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs,
   }
   const int na = static_cast<int>(active.size());
   info.active_rows = na;
-  // gamma_a(theta) = gamma0_a + Gx0_a xbar0: no reference columns.
+  // gamma_a(theta) = gamma0_a + Gx0_a xbar0 + Gd0_a dbar: no reference columns.
   lam_.resize(na, nt + 1);
   if (na > 0) {
     for (int i = 0; i < na; ++i) {
       const int r = active[i];
       lam_.row(i).head<kNx>() = q.Gx0.row(r);
-      lam_.row(i).segment(kNx, nt - kNx).setZero();
+      lam_.row(i).segment(kNx, nd0 - kNx).setZero();
+      lam_.row(i).segment<kNd>(nd0) = q.Gd0.row(r);
       lam_(i, nt) = q.gamma0[r];
     }
     lam_.noalias() += z.transpose() * y_;
@@ -173,6 +179,7 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs,
 
   e.x0 = x0;
   e.refs = refs;
+  e.d = d;
   e.U = U;
   e.K = u_all_.leftCols(nt);
   e.k = u_all_.col(nt);
@@ -207,7 +214,8 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs,
     const StateRow& row = problem_.stateRows()[r % per];
     const auto gk = bbu_.row(kNx * (r / per) + row.index);
     e.S.row(i).head<kNx>() = q.Gx0.row(r) - row.sign * gk.head<kNx>();
-    e.S.row(i).tail(nt - kNx) = -row.sign * gk.segment(kNx, nt - kNx);
+    e.S.row(i).segment(kNx, nd0 - kNx) = -row.sign * gk.segment(kNx, nd0 - kNx);
+    e.S.row(i).segment<kNd>(nd0) = q.Gd0.row(r) - row.sign * gk.segment<kNd>(nd0);
     e.s0[i] = q.gamma0[r] - row.sign * gk(nt);
   }
   e.diag_h = q.H.diagonal();

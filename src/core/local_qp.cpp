@@ -14,15 +14,19 @@ void LocalQp::resize(const MpcProblem& p) {
   Gamma.setZero(m, n);
   gamma0.setZero(m);
   Gx0.setZero(m, kNx);
+  DD.setZero(nx, kNd);
+  Hd.setZero(n, kNd);
+  Gd0.setZero(m, kNd);
   nominal.resize(p.horizon());
 }
 
 void buildLocalQp(const MpcProblem& p, const Vector12& x0, const Eigen::VectorXd& refs,
-                  const Eigen::VectorXd& U, LocalQp& qp) {
+                  const Vector6& d, const Eigen::VectorXd& U, LocalQp& qp) {
   const int N = p.horizon(), n = p.numInputs(), ns = p.numStateRows(), per = p.rowsPerStep();
   if (qp.H.rows() != n || qp.Gamma.rows() != ns + 2 * n) qp.resize(p);
-  rolloutJacobians(p.model(), x0, U, qp.nominal);
+  rolloutJacobians(p.model(), x0, U, qp.nominal, d);
   condense(qp.nominal, qp.AA, qp.BB);
+  condenseDisturbance(p.model(), qp.nominal, qp.DD);
 
   // Block row k of BB is zero beyond its first 4 (k + 1) columns (causality), and QQ is
   // block diagonal, so every product below is restricted to those columns. Hr = -(QQ BB)'
@@ -32,6 +36,7 @@ void buildLocalQp(const MpcProblem& p, const Vector12& x0, const Eigen::VectorXd
   qp.H.setZero();
   qp.h0.setZero();
   qp.Hx.setZero();
+  qp.Hd.setZero();
   for (int k = 0; k < N; ++k) {
     const int c = kNu * (k + 1);
     const Matrix12& w = p.weight(k + 1);
@@ -47,15 +52,28 @@ void buildLocalQp(const MpcProblem& p, const Vector12& x0, const Eigen::VectorXd
     else
       hr_k.noalias() = -(bb_k.transpose() * w.transpose());
     qp.Hr.block(c, kNx * k, n - c, kNx).setZero();
-    const Vector12 e_k = MpcProblem::stateError(qp.nominal.x[k + 1], refs.segment<kNx>(kNx * k));
+    const Vector12 e_k = MpcProblem::stateError(qp.nominal.x[k + 1], p.reference(refs, k + 1, d));
     qp.h0.head(c).noalias() -= hr_k * e_k;
     qp.Hx.topRows(c).noalias() -= hr_k * qp.AA.middleRows<kNx>(kNx * k);
+    qp.Hd.topRows(c).noalias() -= hr_k * qp.DD.middleRows<kNx>(kNx * k);
+    // The tilt target moves with d (MpcProblem::reference): dh/dd gains Hr's roll and pitch
+    // columns times its Jacobian (at the nominal yaw; its change with the yaw is left to the
+    // validity tests).
+    const Eigen::Matrix<double, 2, kNd> tilt = p.tiltTargetJacobian(refs[kNx * k + kYaw], d);
+    qp.Hd.topRows(c).noalias() += hr_k.col(kRoll) * tilt.row(0) + hr_k.col(kPitch) * tilt.row(1);
     qp.H.topLeftCorner(c, c).triangularView<Eigen::Lower>() -= hr_k * bb_k;
   }
   qp.H.diagonal() += p.rDiag().replicate(N, 1);
   for (int j = 1; j < n; ++j)
     for (int i = 0; i < j; ++i) qp.H(i, j) = qp.H(j, i);
-  qp.h0.array() += (p.rDiag().replicate(N, 1).array() * (U - p.UHover()).array());
+  // Input cost about u_t(d) = u_h + E d (MpcProblem::inputTarget): RR (U* - U_t(d*)) in h0
+  // and -RR E in dh/ddbar.
+  const Vector4 u_target = p.inputTarget(d);
+  const Eigen::Matrix<double, kNu, kNd> re = p.rDiag().asDiagonal() * p.inputTargetJacobian();
+  for (int k = 0; k < N; ++k) {
+    qp.h0.segment<kNu>(kNu * k) += p.rDiag().cwiseProduct(U.segment<kNu>(kNu * k) - u_target);
+    qp.Hd.middleRows<kNu>(kNu * k) -= re;
+  }
 
   // State rows: sign * (x*[k+1] + AA_k xbar0 + BB_k Ubar)[index] <= bound.
   for (int k = 0; k < N; ++k) {
@@ -65,6 +83,7 @@ void buildLocalQp(const MpcProblem& p, const Vector12& x0, const Eigen::VectorXd
       qp.Gamma.row(r) = row.sign * qp.BB.row(sr);
       qp.gamma0[r] = row.bound - row.sign * qp.nominal.x[k + 1][row.index];
       qp.Gx0.row(r) = -row.sign * qp.AA.row(sr);
+      qp.Gd0.row(r) = -row.sign * qp.DD.row(sr);
     }
   }
   qp.Gamma.middleRows(ns, n).setIdentity();
@@ -72,6 +91,7 @@ void buildLocalQp(const MpcProblem& p, const Vector12& x0, const Eigen::VectorXd
   qp.gamma0.segment(ns, n) = p.UMax() - U;
   qp.gamma0.segment(ns + n, n) = U - p.UMin();
   qp.Gx0.bottomRows(2 * n).setZero();
+  qp.Gd0.bottomRows(2 * n).setZero();
 }
 
 }  // namespace npe

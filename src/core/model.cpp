@@ -41,7 +41,7 @@ QuadrotorModel::QuadrotorModel(const VehicleParams& v, double gravity_mps2, doub
 
 Vector4 QuadrotorModel::hoverInput() const { return Vector4(mass_ * gravity_, 0.0, 0.0, 0.0); }
 
-Vector12 QuadrotorModel::derivative(const Vector12& x, const Vector4& u) const {
+Vector12 QuadrotorModel::derivative(const Vector12& x, const Vector4& u, const Vector6& d) const {
   const double cr = std::cos(x[kRoll]), sr = std::sin(x[kRoll]);
   const double cp = std::cos(x[kPitch]), sp = std::sin(x[kPitch]);
   const double cy = std::cos(x[kYaw]), sy = std::sin(x[kYaw]);
@@ -50,18 +50,18 @@ Vector12 QuadrotorModel::derivative(const Vector12& x, const Vector4& u) const {
   Vector12 f;
   f.segment<3>(kPx) = x.segment<3>(kVx);
   const double a = u[0] / mass_;
-  f[kVx] = a * (cy * sp * cr + sy * sr);
-  f[kVy] = a * (sy * sp * cr - cy * sr);
-  f[kVz] = a * cp * cr - gravity_;
+  f[kVx] = a * (cy * sp * cr + sy * sr) + d[0] / mass_;
+  f[kVy] = a * (sy * sp * cr - cy * sr) + d[1] / mass_;
+  f[kVz] = a * cp * cr - gravity_ + d[2] / mass_;
   f[kRoll] = w[0] + sr * tp * w[1] + cr * tp * w[2];
   f[kPitch] = cr * w[1] - sr * w[2];
   f[kYaw] = (sr * w[1] + cr * w[2]) / cp;
-  f.segment<3>(kWx) = inertia_inv_ * (u.tail<3>() - w.cross(inertia_ * w));
+  f.segment<3>(kWx) = inertia_inv_ * (u.tail<3>() + d.tail<3>() - w.cross(inertia_ * w));
   return f;
 }
 
 void QuadrotorModel::derivativeJacobians(const Vector12& x, const Vector4& u, Vector12& f,
-                                         Matrix12& fx, Matrix12x4& fu) const {
+                                         Matrix12& fx, Matrix12x4& fu, const Vector6& d) const {
   const double cr = std::cos(x[kRoll]), sr = std::sin(x[kRoll]);
   const double cp = std::cos(x[kPitch]), sp = std::sin(x[kPitch]);
   const double cy = std::cos(x[kYaw]), sy = std::sin(x[kYaw]);
@@ -76,12 +76,12 @@ void QuadrotorModel::derivativeJacobians(const Vector12& x, const Vector4& u, Ve
   const Eigen::Vector3d dre3_dyaw(-sy * sp * cr + cy * sr, cy * sp * cr + sy * sr, 0.0);
 
   f.segment<3>(kPx) = x.segment<3>(kVx);
-  f.segment<3>(kVx) = a * re3;
+  f.segment<3>(kVx) = a * re3 + d.head<3>() / mass_;
   f[kVz] -= gravity_;
   f[kRoll] = w[0] + sr * tp * w[1] + cr * tp * w[2];
   f[kPitch] = cr * w[1] - sr * w[2];
   f[kYaw] = (sr * w[1] + cr * w[2]) * sec;
-  f.segment<3>(kWx) = inertia_inv_ * (u.tail<3>() - w.cross(jw));
+  f.segment<3>(kWx) = inertia_inv_ * (u.tail<3>() + d.tail<3>() - w.cross(jw));
 
   fx.setZero();
   fu.setZero();
@@ -111,21 +111,21 @@ void QuadrotorModel::derivativeJacobians(const Vector12& x, const Vector4& u, Ve
   fu.block<3, 3>(kWx, 1) = inertia_inv_;
 }
 
-Vector12 QuadrotorModel::step(const Vector12& x0, const Vector4& u) const {
+Vector12 QuadrotorModel::step(const Vector12& x0, const Vector4& u, const Vector6& d) const {
   const double h = dt_ / substeps_;
   Vector12 x = x0;
   for (int s = 0; s < substeps_; ++s) {
-    const Vector12 k1 = derivative(x, u);
-    const Vector12 k2 = derivative(x + 0.5 * h * k1, u);
-    const Vector12 k3 = derivative(x + 0.5 * h * k2, u);
-    const Vector12 k4 = derivative(x + h * k3, u);
+    const Vector12 k1 = derivative(x, u, d);
+    const Vector12 k2 = derivative(x + 0.5 * h * k1, u, d);
+    const Vector12 k3 = derivative(x + 0.5 * h * k2, u, d);
+    const Vector12 k4 = derivative(x + h * k3, u, d);
     x += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
   }
   return x;
 }
 
 void QuadrotorModel::stepJacobians(const Vector12& x0, const Vector4& u, Vector12& x_next,
-                                   Matrix12& A, Matrix12x4& B) const {
+                                   Matrix12& A, Matrix12x4& B, const Vector6& d) const {
   // Differentiate the RK4 stages: k_i = f(x + c_i h k_{i-1}, u), so
   // dk_i/dx = fx_i (I + c_i h dk_{i-1}/dx), dk_i/du = fx_i c_i h dk_{i-1}/du + fu_i.
   // lazyProduct: at 12 x 12 Eigen's default product goes through its blocked GEMM (packing
@@ -139,20 +139,20 @@ void QuadrotorModel::stepJacobians(const Vector12& x0, const Vector4& u, Vector1
   Matrix12x4 fu, d1u, d2u, d3u, d4u;
   for (int s = 0; s < substeps_; ++s) {
     // Stage Jacobians with respect to the sub-step's start state xs; chained with A, B below.
-    derivativeJacobians(x, u, k1, fx, fu);
+    derivativeJacobians(x, u, k1, fx, fu, d);
     d1x = fx;
     d1u = fu;
-    derivativeJacobians(x + 0.5 * h * k1, u, k2, fx, fu);
+    derivativeJacobians(x + 0.5 * h * k1, u, k2, fx, fu, d);
     tmp = Matrix12::Identity() + 0.5 * h * d1x;
     d2x.noalias() = fx.lazyProduct(tmp);
     d2u = fu;
     d2u.noalias() += (0.5 * h) * fx.lazyProduct(d1u);
-    derivativeJacobians(x + 0.5 * h * k2, u, k3, fx, fu);
+    derivativeJacobians(x + 0.5 * h * k2, u, k3, fx, fu, d);
     tmp = Matrix12::Identity() + 0.5 * h * d2x;
     d3x.noalias() = fx.lazyProduct(tmp);
     d3u = fu;
     d3u.noalias() += (0.5 * h) * fx.lazyProduct(d2u);
-    derivativeJacobians(x + h * k3, u, k4, fx, fu);
+    derivativeJacobians(x + h * k3, u, k4, fx, fu, d);
     tmp = Matrix12::Identity() + h * d3x;
     d4x.noalias() = fx.lazyProduct(tmp);
     d4u = fu;
@@ -175,17 +175,24 @@ void QuadrotorModel::stepJacobians(const Vector12& x0, const Vector4& u, Vector1
   x_next = x;
 }
 
+void QuadrotorModel::disturbanceJacobian(const Matrix12x4& B, Matrix12x6& Bd) const {
+  Bd.setZero();
+  Bd.block<3, 3>(kPx, 0).diagonal().setConstant(0.5 * dt_ * dt_ / mass_);
+  Bd.block<3, 3>(kVx, 0).diagonal().setConstant(dt_ / mass_);
+  Bd.rightCols<3>() = B.rightCols<3>();
+}
+
 void QuadrotorModel::stepStages(const Vector12& x0, const Vector4& u, Vector12& x_next,
-                                Matrix12* fx, Matrix12x4* fu) const {
+                                Matrix12* fx, Matrix12x4* fu, const Vector6& d) const {
   const double h = dt_ / substeps_;
   Vector12 x = x0, k1, k2, k3, k4;
   for (int s = 0; s < substeps_; ++s) {
     Matrix12* fxs = fx + 4 * s;
     Matrix12x4* fus = fu + 4 * s;
-    derivativeJacobians(x, u, k1, fxs[0], fus[0]);
-    derivativeJacobians(x + 0.5 * h * k1, u, k2, fxs[1], fus[1]);
-    derivativeJacobians(x + 0.5 * h * k2, u, k3, fxs[2], fus[2]);
-    derivativeJacobians(x + h * k3, u, k4, fxs[3], fus[3]);
+    derivativeJacobians(x, u, k1, fxs[0], fus[0], d);
+    derivativeJacobians(x + 0.5 * h * k1, u, k2, fxs[1], fus[1], d);
+    derivativeJacobians(x + 0.5 * h * k2, u, k3, fxs[2], fus[2], d);
+    derivativeJacobians(x + h * k3, u, k4, fxs[3], fus[3], d);
     x += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
   }
   x_next = x;

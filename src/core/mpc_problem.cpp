@@ -2,6 +2,7 @@
 
 #include "npe_control/core/riccati.h"
 
+#include <algorithm>
 #include <cmath>
 
 namespace npe {
@@ -41,6 +42,45 @@ MpcProblem::MpcProblem(const NpeSettings& s, int horizon)
   QN_ = Q_ + Pf_;
 }
 
+Eigen::Matrix<double, kNu, kNd> MpcProblem::inputTargetJacobian() {
+  Eigen::Matrix<double, kNu, kNd> e = Eigen::Matrix<double, kNu, kNd>::Zero();
+  e(0, 2) = -1.0;
+  e.bottomRightCorner<3, 3>().diagonal().setConstant(-1.0);
+  return e;
+}
+
+double MpcProblem::targetThrust(const Vector6& d) const {
+  const double w = model_.mass() * model_.gravity();
+  return std::max(w - d[2], 0.1 * w);
+}
+
+Eigen::Vector2d MpcProblem::tiltTarget(double yaw, const Vector6& d) const {
+  const double c = std::cos(yaw), s = std::sin(yaw), t = targetThrust(d);
+  return Eigen::Vector2d(-s * d[0] + c * d[1], -(c * d[0] + s * d[1])) / t;
+}
+
+Eigen::Matrix<double, 2, kNd> MpcProblem::tiltTargetJacobian(double yaw, const Vector6& d) const {
+  const double c = std::cos(yaw), s = std::sin(yaw), t = targetThrust(d);
+  const bool clamped = t != model_.mass() * model_.gravity() - d[2];
+  const Eigen::Vector2d tilt = tiltTarget(yaw, d);
+  Eigen::Matrix<double, 2, kNd> j = Eigen::Matrix<double, 2, kNd>::Zero();
+  j(0, 0) = -s / t;  // roll = f'_y / T, f'_y = -s f_x + c f_y
+  j(0, 1) = c / t;
+  j(1, 0) = -c / t;  // pitch = -f'_x / T, f'_x = c f_x + s f_y
+  j(1, 1) = -s / t;
+  if (!clamped) j.col(2) = tilt / t;  // dT / df_z = -1
+  return j;
+}
+
+Vector12 MpcProblem::reference(const Eigen::Ref<const Eigen::VectorXd>& refs, int k,
+                               const Vector6& d) const {
+  Vector12 r = refs.segment<kNx>(kNx * (k - 1));
+  const Eigen::Vector2d tilt = tiltTarget(r[kYaw], d);
+  r[kRoll] += tilt[0];
+  r[kPitch] += tilt[1];
+  return r;
+}
+
 Vector12 MpcProblem::stateError(const Vector12& x, const Eigen::Ref<const Vector12>& r) {
   Vector12 e = x - r;
   e[kYaw] = wrapAngle(e[kYaw]);
@@ -49,11 +89,12 @@ Vector12 MpcProblem::stateError(const Vector12& x, const Eigen::Ref<const Vector
 
 double MpcProblem::cost(const std::vector<Vector12, Eigen::aligned_allocator<Vector12>>& x,
                         const Eigen::Ref<const Eigen::VectorXd>& refs,
-                        const Eigen::Ref<const Eigen::VectorXd>& U) const {
+                        const Eigen::Ref<const Eigen::VectorXd>& U, const Vector6& d) const {
   double j = 0.0;
+  const Vector4 u_target = inputTarget(d);
   for (int k = 0; k < horizon_; ++k) {
-    const Vector12 e = stateError(x[k + 1], refs.segment<kNx>(kNx * k));
-    const Vector4 du = U.segment<kNu>(kNu * k) - u_hover_;
+    const Vector12 e = stateError(x[k + 1], reference(refs, k + 1, d));
+    const Vector4 du = U.segment<kNu>(kNu * k) - u_target;
     j += 0.5 * e.dot(weight(k + 1) * e) + 0.5 * du.dot(r_.cwiseProduct(du));
   }
   return j;

@@ -58,6 +58,7 @@ NlpSolver::NlpSolver(const MpcProblem& problem) : problem_(problem), traj_(probl
   opt_->set_maxtime(s.time_limit_s);
   refs_.setZero(kNx * N);
   U_.setZero(n);
+  U_target_ = problem.UHover();
   u_cached_.setZero(n);
   s_cached_.setZero(n);
   AA_.setZero(kNx * N, kNx);
@@ -74,14 +75,14 @@ void NlpSolver::evaluate(const double* s) {
   std::memcpy(s_cached_.data(), s, sizeof(double) * n);
   u_cached_ = problem_.UHover() + scale_.cwiseProduct(Eigen::Map<const Eigen::VectorXd>(s, n));
   const Eigen::VectorXd& U = u_cached_;
-  rolloutJacobians(problem_.model(), x0_, U, traj_);
+  rolloutJacobians(problem_.model(), x0_, U, traj_, d_);
   condense(traj_, AA_, BB_);
   const int N = problem_.horizon();
   for (int k = 0; k < N; ++k)
     qe_.segment<kNx>(kNx * k).noalias() =
         problem_.weight(k + 1) *
-        MpcProblem::stateError(traj_.x[k + 1], refs_.segment<kNx>(kNx * k));
-  cost_ = problem_.cost(traj_.x, refs_, U);
+        MpcProblem::stateError(traj_.x[k + 1], problem_.reference(refs_, k + 1, d_));
+  cost_ = problem_.cost(traj_.x, refs_, U, d_);
   problem_.stateConstraints(traj_.x, g_);
   cache_valid_ = true;
 }
@@ -100,8 +101,8 @@ double NlpSolver::objective(const double* s, double* grad) {
     const int n = problem_.numInputs();
     Eigen::Map<Eigen::VectorXd> gr(grad, n);
     gr.noalias() = BB_.transpose() * qe_;
-    gr.array() += problem_.rDiag().replicate(problem_.horizon(), 1).array() *
-                  (u_cached_ - problem_.UHover()).array();
+    gr.array() +=
+        problem_.rDiag().replicate(problem_.horizon(), 1).array() * (u_cached_ - U_target_).array();
     gr.array() *= scale_.array();  // chain rule through U = U_h + scale s
   }
   return cost_;
@@ -125,18 +126,21 @@ void NlpSolver::constraints(double* result, const double* s, double* grad) {
 }
 
 NlpStatus NlpSolver::solve(const Vector12& x0, const Eigen::VectorXd& refs,
-                           const Eigen::VectorXd& U_init) {
+                           const Eigen::VectorXd& U_init, const Vector6& d) {
   const auto start = std::chrono::steady_clock::now();
   info_ = NlpInfo();
   evaluations_ = 0;
   const int n = problem_.numInputs();
   if (refs.size() != refs_.size() || U_init.size() != n || !x0.allFinite() || !refs.allFinite() ||
-      !U_init.allFinite()) {
+      !U_init.allFinite() || !d.allFinite()) {
     info_.status = NlpStatus::kInvalidInput;
-    info_.nlopt_message = "non-finite or wrongly sized x0, references or initial inputs";
+    info_.nlopt_message =
+        "non-finite or wrongly sized x0, references, initial inputs or disturbance";
     return info_.status;
   }
   x0_ = x0;
+  d_ = d;
+  U_target_ = problem_.inputTarget(d).replicate(problem_.horizon(), 1);
   refs_ = refs;
   cache_valid_ = false;
   std::vector<double> u(n);  // scaled variables s
@@ -174,8 +178,8 @@ NlpStatus NlpSolver::solve(const Vector12& x0, const Eigen::VectorXd& refs,
     // Judge the point itself: a fresh nonlinear rollout (states only: no Jacobians, no
     // condensing; the cache no longer matches AA_, BB_ afterwards).
     cache_valid_ = false;
-    rolloutStates(problem_.model(), x0_, U_, traj_.x);
-    cost_ = problem_.cost(traj_.x, refs_, U_);
+    rolloutStates(problem_.model(), x0_, U_, traj_.x, d_);
+    cost_ = problem_.cost(traj_.x, refs_, U_, d_);
     problem_.stateConstraints(traj_.x, g_);
     info_.cost = cost_;
     info_.max_violation = std::max(0.0, g_.maxCoeff());

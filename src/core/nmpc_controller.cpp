@@ -9,9 +9,9 @@ NmpcController::NmpcController(const NpeSettings& settings)
 }
 
 NlpStatus NmpcController::compute(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
-                                  Vector4& u) {
+                                  Vector4& u, const Vector6& d) {
   refs_ = refs.head(refs_.size());
-  const NlpStatus status = nlp_.solve(x0, refs_, warm_);
+  const NlpStatus status = nlp_.solve(x0, refs_, warm_, d);
   const Eigen::VectorXd& U = nlp_.solution();
   if (U.allFinite()) {
     u = U.head<kNu>();

@@ -97,7 +97,7 @@ void NpeScheduler::runJob() {
   try {
     if (options_.before_job) options_.before_job();
     if (fault == WorkerFault::kException) throw std::runtime_error("injected worker exception");
-    const NlpStatus st = nlp_.solve(job_.x0, job_.refs, u_init_);
+    const NlpStatus st = nlp_.solve(job_.x0, job_.refs, u_init_, job_.d);
     result_.nlp_ms = nlp_.info().solve_time_ms;
     if (st != NlpStatus::kSolved) {
       std::snprintf(result_.failure, sizeof(result_.failure), "nlp %s (max violation %.3g, %s)",
@@ -107,7 +107,7 @@ void NpeScheduler::runJob() {
     result_.nlp_solved = true;
     auto element = std::make_unique<TableElement>();
     BuildInfo info;
-    const bool ok = builder_.build(job_.x0, job_.refs, nlp_.solution(), *element, info);
+    const bool ok = builder_.build(job_.x0, job_.refs, job_.d, nlp_.solution(), *element, info);
     result_.local_qp_ms = info.local_qp_ms;
     result_.law_ms = info.law_ms;
     if (!ok) {
@@ -126,8 +126,10 @@ void NpeScheduler::runJob() {
   }
 }
 
-void NpeScheduler::postJob(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs) {
+void NpeScheduler::postJob(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
+                           const Vector6& d) {
   job_.x0 = x0;
+  job_.d = d;
   job_.refs = refs.head(job_.refs.size());  // same size: no allocation
   job_.to_free = std::move(graveyard_);
   ++counters_.jobs;
@@ -146,6 +148,20 @@ void NpeScheduler::postJob(const Vector12& x0, const Eigen::Ref<const Eigen::Vec
             : std::max(1L, static_cast<long>(std::ceil(wall_s / options_.control_dt_s)));
     deliver_at_tick_ = tick_ + delay;
   }
+}
+
+bool NpeScheduler::workerIdle(double t_s) const {
+  return !job_running_.load(std::memory_order_acquire) && t_s >= retry_at_s_;
+}
+
+bool NpeScheduler::referenceHolds(const Eigen::Ref<const Eigen::VectorXd>& refs) const {
+  // Every sample equals the first and none moves: a setpoint, not a trajectory.
+  const int N = problem_.horizon();
+  const auto r0 = refs.head<kNx>();
+  if (r0.segment<3>(kVx).cwiseAbs().maxCoeff() > 1e-9) return false;
+  for (int k = 1; k < N; ++k)
+    if ((refs.segment<kNx>(kNx * k) - r0).cwiseAbs().maxCoeff() > 1e-9) return false;
+  return true;
 }
 
 void NpeScheduler::takeResult(StepResult& out, double t_s) {
@@ -186,14 +202,14 @@ void NpeScheduler::takeResult(StepResult& out, double t_s) {
 }
 
 StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
-                              double t_s) {
+                              double t_s, const Vector6& d) {
   const auto start = std::chrono::steady_clock::now();
   StepResult out;
   takeResult(out, t_s);
   ++counters_.ticks;
 
   const auto q_start = std::chrono::steady_clock::now();
-  const QueryResult q = table_.query(x0, refs, t_s);
+  const QueryResult q = table_.query(x0, refs, d, t_s);
   out.query_ms = elapsedMs(q_start);
   timings_.query.record(out.query_ms);
   out.report = q.last_report;
@@ -201,17 +217,27 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
     out.u = q.u;
     out.controller_id = q.id;
     ++counters_.table_ticks;
+    // Refinement (not in the paper): a law used near the edge of its region is valid but not
+    // optimal, and during a hold it stays valid forever, leaving a steady offset. The worker
+    // is idle then, so it solves the NLP here; the new element, exact at this point, goes to
+    // the front of the table and serves from the next tick on.
+    const double refine_eps = settings_.validity.refine_eps;
+    if (refine_eps > 0.0 && q.last_report.stationarity > refine_eps && workerIdle(t_s) &&
+        referenceHolds(refs) && x0.allFinite() && d.allFinite()) {
+      postJob(x0, refs, d);
+      out.job_posted = true;
+      ++counters_.refinements;
+    }
   } else {
     out.controller_id = 0;
     ++counters_.intermediate_ticks;
     const auto i_start = std::chrono::steady_clock::now();
-    out.fallback = !intermediate_.compute(x0, refs, out.u);
+    out.fallback = !intermediate_.compute(x0, refs, out.u, d);
     out.intermediate_ms = elapsedMs(i_start);
     timings_.intermediate.record(out.intermediate_ms);
     // Alg. 1 lines 17-19: start the worker if it is idle (and not backing off).
-    if (!job_running_.load(std::memory_order_acquire) && t_s >= retry_at_s_ && x0.allFinite() &&
-        refs.allFinite()) {
-      postJob(x0, refs);
+    if (workerIdle(t_s) && x0.allFinite() && refs.allFinite() && d.allFinite()) {
+      postJob(x0, refs, d);
       out.job_posted = true;
     }
   }

@@ -22,9 +22,11 @@ PdController::PdController(const NpeSettings& s)
 }
 
 void PdController::compute(const Vector12& x0, const Eigen::Vector3d& p_ref,
-                           const Eigen::Vector3d& v_ref, double yaw_ref, Vector4& u) {
+                           const Eigen::Vector3d& v_ref, double yaw_ref, Vector4& u,
+                           const Vector6& d) {
   info_ = PdInfo();
-  if (!x0.allFinite() || !p_ref.allFinite() || !v_ref.allFinite() || !std::isfinite(yaw_ref)) {
+  if (!x0.allFinite() || !p_ref.allFinite() || !v_ref.allFinite() || !std::isfinite(yaw_ref) ||
+      !d.allFinite()) {
     info_.fallback = true;
     u << std::min(std::max(mass_ * gravity_, u_min_[0]), u_max_[0]), 0.0, 0.0, 0.0;
     return;
@@ -32,6 +34,7 @@ void PdController::compute(const Vector12& x0, const Eigen::Vector3d& p_ref,
   Eigen::Vector3d a = gains_.kp_position.cwiseProduct(p_ref - x0.segment<3>(kPx)) +
                       gains_.kd_position.cwiseProduct(v_ref - x0.segment<3>(kVx));
   a.z() += gravity_;
+  a -= d.head<3>() / mass_;
   // The rotors can only push along +body z: keep a_z positive so the direction is defined
   // (a command to fall faster than 0.9 g becomes minimum thrust, upright).
   a.z() = std::max(a.z(), 0.1 * gravity_);
@@ -63,7 +66,7 @@ void PdController::compute(const Vector12& x0, const Eigen::Vector3d& p_ref,
   const Eigen::Vector3d w = x0.segment<3>(kWx);
   const Eigen::Vector3d tau =
       inertia_ * (gains_.kp_attitude.cwiseProduct(e_att) - gains_.kd_attitude.cwiseProduct(w)) +
-      w.cross(inertia_ * w);
+      w.cross(inertia_ * w) - d.tail<3>();
 
   Vector4 raw;
   raw << thrust, tau;

@@ -66,6 +66,7 @@ void NpeSettings::validate() const {
   checkPositive("validity.eps", validity.eps);
   checkPositive("validity.delta", validity.delta);
   checkNonNegative("validity.tol_g", validity.tol_g);
+  checkRange("validity.refine_eps", validity.refine_eps, 0.0, validity.eps);
   checkRange("table.max_size", table.max_size, 1, 10000);
   checkRange("intermediate.horizon", intermediate.horizon, 1, model.horizon);
   checkPositive("intermediate.slack_quadratic", intermediate.slack_quadratic);
@@ -78,6 +79,17 @@ void NpeSettings::validate() const {
     checkNonNegative("pd.kd_attitude" + idx, pd.kd_attitude[i]);
   }
   checkRange("pd.max_tilt_rad", pd.max_tilt_rad, 1e-3, 1.5);
+  checkPositive("observer.force_bandwidth_radps", observer.force_bandwidth_radps);
+  checkRange("observer.force_bandwidth_radps", observer.force_bandwidth_radps, 0.0, 50.0);
+  checkPositive("observer.torque_bandwidth_radps", observer.torque_bandwidth_radps);
+  checkRange("observer.torque_bandwidth_radps", observer.torque_bandwidth_radps, 0.0, 50.0);
+  for (int i = 0; i < 3; ++i) {
+    const std::string idx = "[" + std::to_string(i) + "]";
+    checkPositive("observer.force_max_n" + idx, observer.force_max_n[i]);
+    checkPositive("observer.torque_max_nm" + idx, observer.torque_max_nm[i]);
+  }
+  checkPositive("observer.max_gap_s", observer.max_gap_s);
+  checkRange("observer.max_gap_s", observer.max_gap_s, 0.0, 1.0);
   if (!(vehicle.mass_kg > 0.0)) throw ConfigError("model.urdf: vehicle not loaded");
   if (bounds.thrust_max_weight * vehicle.mass_kg * model.gravity_mps2 >
       4.0 * vehicle.rotor_max_thrust_n + 1e-9)
@@ -96,9 +108,9 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
     } catch (const YAML::Exception& e) {
       throw ConfigError(std::string("YAML syntax: ") + e.what());
     }
-    yaml::requireKnownKeys(
-        root, "",
-        {"model", "weights", "bounds", "nlp", "qp", "validity", "table", "intermediate", "pd"});
+    yaml::requireKnownKeys(root, "",
+                           {"model", "weights", "bounds", "nlp", "qp", "validity", "table",
+                            "intermediate", "pd", "observer"});
     if (const YAML::Node n = root["model"]) {
       yaml::requireKnownKeys(n, "model",
                              {"urdf", "gravity_mps2", "horizon", "dt_s", "rk4_substeps"});
@@ -143,12 +155,14 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
       yaml::readInt(n, "qp", "max_iterations", s.qp.max_iterations);
     }
     if (const YAML::Node n = root["validity"]) {
-      yaml::requireKnownKeys(n, "validity", {"tol_dual", "tol_primal", "eps", "delta", "tol_g"});
+      yaml::requireKnownKeys(n, "validity",
+                             {"tol_dual", "tol_primal", "eps", "delta", "tol_g", "refine_eps"});
       yaml::readDouble(n, "validity", "tol_dual", s.validity.tol_dual);
       yaml::readDouble(n, "validity", "tol_primal", s.validity.tol_primal);
       yaml::readDouble(n, "validity", "eps", s.validity.eps);
       yaml::readDouble(n, "validity", "delta", s.validity.delta);
       yaml::readDouble(n, "validity", "tol_g", s.validity.tol_g);
+      yaml::readDouble(n, "validity", "refine_eps", s.validity.refine_eps);
     }
     if (const YAML::Node n = root["table"]) {
       yaml::requireKnownKeys(n, "table", {"max_size"});
@@ -168,6 +182,17 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
       yaml::readVector3(n, "pd", "kp_attitude", s.pd.kp_attitude);
       yaml::readVector3(n, "pd", "kd_attitude", s.pd.kd_attitude);
       yaml::readDouble(n, "pd", "max_tilt_rad", s.pd.max_tilt_rad);
+    }
+    if (const YAML::Node n = root["observer"]) {
+      yaml::requireKnownKeys(n, "observer",
+                             {"enabled", "force_bandwidth_radps", "torque_bandwidth_radps",
+                              "force_max_n", "torque_max_nm", "max_gap_s"});
+      yaml::readBool(n, "observer", "enabled", s.observer.enabled);
+      yaml::readDouble(n, "observer", "force_bandwidth_radps", s.observer.force_bandwidth_radps);
+      yaml::readDouble(n, "observer", "torque_bandwidth_radps", s.observer.torque_bandwidth_radps);
+      yaml::readVector3(n, "observer", "force_max_n", s.observer.force_max_n);
+      yaml::readVector3(n, "observer", "torque_max_nm", s.observer.torque_max_nm);
+      yaml::readDouble(n, "observer", "max_gap_s", s.observer.max_gap_s);
     }
     try {
       s.vehicle = loadVehicleFromUrdf(resolve(base_dir, s.model.urdf));

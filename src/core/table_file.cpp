@@ -88,7 +88,7 @@ std::size_t maxTableFileBytes(const MpcProblem& p) {
   const std::size_t N = p.horizon(), n = p.numInputs(), nt = thetaSize(p.horizon());
   const std::size_t m = p.numStateRows() + 2 * n;
   const std::size_t element =
-      4 + 8 + 8 * (kNx + kNx * N + 3 * n + n * nt) + 4 + 4 + m * (4 + 8 * (nt + 1));
+      4 + 8 + 8 * (kNx + kNx * N + kNd + 3 * n + n * nt) + 4 + 4 + m * (4 + 8 * (nt + 1));
   return kHeaderBytes + kMaxElements * element + 8;
 }
 
@@ -167,6 +167,7 @@ bool saveElements(const std::string& path, const std::vector<const TableElement*
     w.put<double>(e->last_used_s);
     w.putDoubles(e->x0.data(), kNx);
     w.putDoubles(e->refs.data(), kNx * N);
+    w.putDoubles(e->d.data(), kNd);
     w.putDoubles(e->U.data(), n);
     w.putDoubles(e->k.data(), n);
     w.putDoubles(e->diag_h.data(), n);
@@ -276,8 +277,9 @@ bool loadTable(const std::string& path, const MpcProblem& p,
     e->K.resize(n, nt);
     std::uint32_t na = 0, ni = 0;
     bool ok = r.get(e->id) && r.get(e->last_used_s) && r.getDoubles(e->x0.data(), kNx) &&
-              r.getDoubles(e->refs.data(), kNx * N) && r.getDoubles(e->U.data(), n) &&
-              r.getDoubles(e->k.data(), n) && r.getDoubles(e->diag_h.data(), n) &&
+              r.getDoubles(e->refs.data(), kNx * N) && r.getDoubles(e->d.data(), kNd) &&
+              r.getDoubles(e->U.data(), n) && r.getDoubles(e->k.data(), n) &&
+              r.getDoubles(e->diag_h.data(), n) &&
               r.getDoubles(e->K.data(), static_cast<std::size_t>(n) * nt) && r.get(na);
     if (!ok || na > m) return setError(error, where + "truncated or bad active-row count");
     std::vector<char> seen(m, 0);
@@ -307,10 +309,10 @@ bool loadTable(const std::string& path, const MpcProblem& p,
     e->s0.resize(ni_state);
     ok = r.getDoubles(e->S.data(), e->S.size()) && r.getDoubles(e->s0.data(), ni_state);
     if (!ok) return setError(error, where + "truncated");
-    if (!e->x0.allFinite() || !e->refs.allFinite() || !e->U.allFinite() || !e->k.allFinite() ||
-        !e->diag_h.allFinite() || !e->K.allFinite() || !e->L.allFinite() || !e->l.allFinite() ||
-        !e->S.allFinite() || !e->s0.allFinite() || !std::isfinite(e->last_used_s) ||
-        !(e->diag_h.minCoeff() > 0.0) || e->id == 0)
+    if (!e->x0.allFinite() || !e->refs.allFinite() || !e->d.allFinite() || !e->U.allFinite() ||
+        !e->k.allFinite() || !e->diag_h.allFinite() || !e->K.allFinite() || !e->L.allFinite() ||
+        !e->l.allFinite() || !e->S.allFinite() || !e->s0.allFinite() ||
+        !std::isfinite(e->last_used_s) || !(e->diag_h.minCoeff() > 0.0) || e->id == 0)
       return setError(error, where + "non-finite or invalid values");
     // Fix (issue 6, found writing fuzz_table_file's checks): ids were not checked against each
     // other or against next_id. saveTable() never writes a duplicate id or an id >= next_id (the

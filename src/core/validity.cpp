@@ -57,8 +57,8 @@ ValidityChecker::ValidityChecker(const MpcProblem& p)
 }
 
 void ValidityChecker::theta(const TableElement& e, const Vector12& x0,
-                            const Eigen::Ref<const Eigen::VectorXd>& refs) {
-  computeTheta(x0, refs, e.x0, e.refs, theta_);
+                            const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d) {
+  computeTheta(x0, refs, d, e.x0, e.refs, e.d, theta_);
   ubar_valid_ = false;
 }
 
@@ -109,7 +109,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
 }
 
 bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
-                                    const Eigen::Ref<const Eigen::VectorXd>& refs,
+                                    const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
                                     KktReport& report) {
   const ValiditySettings& v = problem_.settings().validity;
   const int N = problem_.horizon(), n = problem_.numInputs(), ns = problem_.numStateRows();
@@ -126,7 +126,7 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
   xs_[0] = x0;
   for (int k = 0; k < N; ++k)
     model.stepStages(xs_[k], U_.segment<kNu>(kNu * k), xs_[k + 1], &fx_[stages * k],
-                     &fu_[stages * k]);
+                     &fu_[stages * k], d);
   problem_.stateConstraints(xs_, g_);
   if (!xs_[N].allFinite()) {
     report.result = CheckResult::kNonFinite;
@@ -159,13 +159,14 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
   //   p[N] = (Q+Pf) e[N] + Gx[N]' lam_x[N],  dL/du[k] = B[k]' p[k+1] + R (u[k]-u_h) + lam_u,
   //   p[k] = A[k]' p[k+1] + Q e[k] + Gx[k]' lam_x[k],
   // with A[k]' p and B[k]' p as adjoint products through step k's RK4 stages.
+  const Vector4 u_target = problem_.inputTarget(d);
   Vector12 ap = Vector12::Zero();  // A[k+1]' p[k+2] from the previous iteration
   Vector12 p;
   Vector4 bp;
   double worst = 0.0;
   int worst_i = -1;
   for (int k = N - 1; k >= 0; --k) {
-    const Vector12 e_k = MpcProblem::stateError(xs_[k + 1], refs.segment<kNx>(kNx * k));
+    const Vector12 e_k = MpcProblem::stateError(xs_[k + 1], problem_.reference(refs, k + 1, d));
     p.noalias() = problem_.weight(k + 1) * e_k;
     p += ap;
     for (int i = 0; i < per; ++i) {
@@ -174,7 +175,7 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
     }
     // p is p[k+1]: A[k]' p (for p[k]) and B[k]' p (for dL/du[k]).
     model.stepAdjoint(&fx_[stages * k], &fu_[stages * k], p, ap, bp);
-    Vector4 dl = bp + problem_.rDiag().cwiseProduct(U_.segment<kNu>(kNu * k) - problem_.uHover());
+    Vector4 dl = bp + problem_.rDiag().cwiseProduct(U_.segment<kNu>(kNu * k) - u_target);
     for (int i = 0; i < kNu; ++i) {
       const int j = kNu * k + i;
       dl[i] += lam_rows_[ns + j] - lam_rows_[ns + n + j];
@@ -206,10 +207,11 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
 }
 
 bool ValidityChecker::check(const TableElement& e, const Vector12& x0,
-                            const Eigen::Ref<const Eigen::VectorXd>& refs, KktReport& report) {
-  theta(e, x0, refs);
+                            const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
+                            KktReport& report) {
+  theta(e, x0, refs, d);
   if (!linearTest(e, report)) return false;
-  return nonlinearTest(e, x0, refs, report);
+  return nonlinearTest(e, x0, refs, d, report);
 }
 
 Vector4 ValidityChecker::control(const TableElement& e) const {

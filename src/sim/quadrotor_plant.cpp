@@ -25,8 +25,9 @@
 namespace npe {
 namespace {
 
-/// What the force element reads: rotor thrust profile over the current step, drag, wind
-/// and the ground model. Owned by the plant; the force element keeps a pointer.
+/// What the force element reads: rotor thrust profile over the current step, drag, wind,
+/// the injected external wrench and the ground model. Owned by the plant; the force element
+/// keeps a pointer.
 struct ForceModel {
   Eigen::Matrix4d allocation = Eigen::Matrix4d::Zero();
   double tau_s = 0.0;                                        // motor time constant
@@ -35,7 +36,9 @@ struct ForceModel {
   Eigen::Vector4d thrust_cmd_n = Eigen::Vector4d::Zero();    // clipped commands
   Eigen::Vector3d drag_nspm = Eigen::Vector3d::Zero();
   Eigen::Vector3d wind_mps = Eigen::Vector3d::Zero();
-  std::array<SimTK::Vec3, 4> feet_b;  // foot stations, body frame
+  Eigen::Vector3d external_force_n = Eigen::Vector3d::Zero();    // world frame
+  Eigen::Vector3d external_torque_nm = Eigen::Vector3d::Zero();  // body frame
+  std::array<SimTK::Vec3, 4> feet_b;                             // foot stations, body frame
   double foot_stiffness_npm = 0.0;
   double foot_damping_nspm = 0.0;
   double foot_tangent_damping_nspm = 0.0;
@@ -68,6 +71,12 @@ class VehicleForce : public SimTK::Force::Custom::Implementation {
     const Eigen::Vector4d wrench = m.allocation * m.thrustsAt(s.getTime());
     Vec3 force_g = r_gb * Vec3(0.0, 0.0, wrench[0]);
     Vec3 torque_g = r_gb * Vec3(wrench[1], wrench[2], wrench[3]);
+
+    // Injected external wrench: force in world axes at the CoM, torque in body axes.
+    const Eigen::Vector3d& fe = m.external_force_n;
+    const Eigen::Vector3d& te = m.external_torque_nm;
+    force_g += Vec3(fe[0], fe[1], fe[2]);
+    torque_g += r_gb * Vec3(te[0], te[1], te[2]);
 
     // Linear drag on the air-relative velocity, world axes.
     const Vec3& v = v_gb[1];
@@ -153,6 +162,8 @@ struct QuadrotorPlant::Impl {
     force_model.tau_s = s.motor_time_constant_s;
     force_model.drag_nspm = s.drag_nspm;
     force_model.wind_mps = s.wind_mps;
+    force_model.external_force_n = s.external_force_n;
+    force_model.external_torque_nm = s.external_torque_nm;
     force_model.friction = s.ground_friction;
     double arm2_x = 0.0, arm2_y = 0.0, arm2_z = 0.0;
     for (int i = 0; i < 4; ++i) {
@@ -273,8 +284,11 @@ struct QuadrotorPlant::Impl {
     const SimTK::SpatialVec& vel = body.getBodyVelocity(state);
     double lowest = std::numeric_limits<double>::infinity();
     for (const SimTK::Vec3& foot : force_model.feet_b) lowest = std::min(lowest, (x * foot)[2]);
-    // Downward travel bound: velocity, free fall, rotation of the feet, plus a margin.
-    const double travel = std::max(0.0, -vel[1][2]) * dt + 0.5 * settings.gravity_mps2 * dt * dt +
+    // Downward travel bound: velocity, free fall (plus a downward external force), rotation
+    // of the feet, plus a margin.
+    const double fall_mps2 =
+        settings.gravity_mps2 + std::max(0.0, -force_model.external_force_n[2]) / mass_kg;
+    const double travel = std::max(0.0, -vel[1][2]) * dt + 0.5 * fall_mps2 * dt * dt +
                           foot_radius_m * vel[0].norm() * dt + 0.01;
     return lowest <= travel;
   }
@@ -364,6 +378,23 @@ QuadrotorPlant::State QuadrotorPlant::odometry() const {
   State x = impl_->trueState() + impl_->noise;
   if (!(x[8] > -M_PI && x[8] <= M_PI)) x[8] = wrapAngle(x[8]);  // in range: keep bit-exact
   return x;
+}
+
+void QuadrotorPlant::setExternalWrench(const Eigen::Vector3d& force_world_n,
+                                       const Eigen::Vector3d& torque_body_nm) {
+  ForceModel& fm = impl_->force_model;
+  for (int i = 0; i < 3; ++i) {
+    fm.external_force_n[i] = std::isfinite(force_world_n[i]) ? force_world_n[i] : 0.0;
+    fm.external_torque_nm[i] = std::isfinite(torque_body_nm[i]) ? torque_body_nm[i] : 0.0;
+  }
+}
+
+Eigen::Vector3d QuadrotorPlant::externalForce() const {
+  return impl_->force_model.external_force_n;
+}
+
+Eigen::Vector3d QuadrotorPlant::externalTorque() const {
+  return impl_->force_model.external_torque_nm;
 }
 
 Eigen::Vector4d QuadrotorPlant::appliedWrench() const {

@@ -10,7 +10,9 @@ namespace npe {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
-constexpr double kMaxWindMps = 30.0;  // [m/s] per axis (SimSettings::wind_mps)
+constexpr double kMaxWindMps = 30.0;          // [m/s] per axis (SimSettings::wind_mps)
+constexpr double kMaxExternalForceN = 50.0;   // [N] per axis (SimSettings::external_force_n)
+constexpr double kMaxExternalTorqueNm = 5.0;  // [N m] per axis (external_torque_nm)
 
 double wrapYaw(double a) {
   if (a > -kPi && a <= kPi) return a;  // keep in-range values bit-exact
@@ -45,6 +47,10 @@ void SimSettings::validate() const {
       throw ConfigError("sim.drag[" + std::to_string(i) + "]: must be finite");
     // Fix (issue 6, reliability): wind was only checked for finiteness; 1e300 m/s passed.
     checkRange("sim.wind[" + std::to_string(i) + "]", wind_mps[i], -kMaxWindMps, kMaxWindMps);
+    checkRange("sim.external_force[" + std::to_string(i) + "]", external_force_n[i],
+               -kMaxExternalForceN, kMaxExternalForceN);
+    checkRange("sim.external_torque[" + std::to_string(i) + "]", external_torque_nm[i],
+               -kMaxExternalTorqueNm, kMaxExternalTorqueNm);
   }
   checkRange("sim.odometry_noise.position", odometry_noise.position_m, 0.0, 10.0);
   checkRange("sim.odometry_noise.velocity", odometry_noise.velocity_mps, 0.0, 10.0);
@@ -311,15 +317,18 @@ Reference parseReference(const YAML::Node& node, const Eigen::Vector3d& start_po
 SimSettings parseSim(const YAML::Node& node) {
   const std::string path = "sim";
   SimSettings s;
-  yaml::requireKnownKeys(node, path,
-                         {"mass_scale", "inertia_scale", "motor_time_constant", "drag", "wind",
-                          "odometry_noise", "gravity", "integrator_step", "ground_stiffness",
-                          "ground_damping_ratio", "ground_friction"});
+  yaml::requireKnownKeys(
+      node, path,
+      {"mass_scale", "inertia_scale", "motor_time_constant", "drag", "wind", "external_force",
+       "external_torque", "odometry_noise", "gravity", "integrator_step", "ground_stiffness",
+       "ground_damping_ratio", "ground_friction"});
   yaml::readDouble(node, path, "mass_scale", s.mass_scale);
   yaml::readDouble(node, path, "inertia_scale", s.inertia_scale);
   yaml::readDouble(node, path, "motor_time_constant", s.motor_time_constant_s);
   yaml::readVector3(node, path, "drag", s.drag_nspm);
   yaml::readVector3(node, path, "wind", s.wind_mps);
+  yaml::readVector3(node, path, "external_force", s.external_force_n);
+  yaml::readVector3(node, path, "external_torque", s.external_torque_nm);
   if (const YAML::Node noise = node["odometry_noise"]) {
     const std::string p = "sim.odometry_noise";
     yaml::requireKnownKeys(noise, p, {"position", "velocity", "attitude", "rate"});

@@ -1,12 +1,14 @@
 // npe_eval: one closed-loop flight of a controller on the Simbody plant, faster than real
 // time, deterministic for a seed (for npe, up to the measured worker latency unless
 // --latency-ticks is given). Contract: CONTRACTS.md "npe_eval".
+#include "npe_control/core/disturbance_observer.h"
 #include "npe_control/core/linear_mpc.h"
 #include "npe_control/core/nmpc_controller.h"
 #include "npe_control/core/npe_scheduler.h"
 #include "npe_control/core/pd_controller.h"
 #include "npe_control/core/settings.h"
 #include "npe_control/core/timing.h"
+#include "npe_control/sim/flight_metrics.h"
 #include "npe_control/sim/quadrotor_plant.h"
 #include "npe_control/sim/scenario.h"
 
@@ -182,9 +184,15 @@ int run(const Args& args) {
     }
     csv << "t,px,py,pz,vx,vy,vz,roll,pitch,yaw,wx,wy,wz,ref_px,ref_py,ref_pz,ref_vx,ref_vy,"
            "ref_vz,ref_yaw,F,tau_x,tau_y,tau_z,controller_id,query_ms,intermediate_ms,"
-           "control_step_ms\n";
+           "control_step_ms,d_fx,d_fy,d_fz,d_tx,d_ty,d_tz\n";
     csv.precision(9);
   }
+
+  // The observer sits in front of every controller: each gets the same estimate.
+  DisturbanceObserver observer(settings);
+  SteadyStateMeter steady(4.0, 2.0,
+                          0.25);         // a hold ends 0.25 s early: the horizon sees the next step
+  Vector4 u_applied = problem.uHover();  // the command held over the last period
 
   const long ticks = static_cast<long>(std::llround(duration / kControlDt));
   Eigen::VectorXd refs = Eigen::VectorXd::Zero(kNx * N);
@@ -198,6 +206,8 @@ int run(const Args& args) {
   for (long i = 0; i < ticks; ++i) {
     const double t = i * kControlDt;
     const Vector12 odom = plant.odometry();
+    observer.update(t, odom, u_applied);
+    const Vector6 d = observer.estimate();
     for (int k = 0; k < N; ++k) {
       const ReferencePoint r = scenario.reference.sample(t + (k + 1) * settings.model.dt_s);
       refs.segment<3>(kNx * k + kPx) = r.position_m;
@@ -208,7 +218,7 @@ int run(const Args& args) {
     std::uint32_t id = 0;
     double query_ms = 0.0, intermediate_ms = 0.0, step_ms = 0.0;
     if (npe) {
-      const StepResult r = npe->step(odom, refs, t);
+      const StepResult r = npe->step(odom, refs, t, d);
       u = r.u;
       id = r.controller_id;
       query_ms = r.query_ms;
@@ -218,18 +228,19 @@ int run(const Args& args) {
     } else {
       const auto start = std::chrono::steady_clock::now();
       if (lmpc) {
-        lmpc->compute(odom, refs, u);
+        lmpc->compute(odom, refs, u, d);
       } else if (pd) {
         const ReferencePoint r = scenario.reference.sample(t);
-        pd->compute(odom, r.position_m, r.velocity_mps, r.yaw_rad, u);
+        pd->compute(odom, r.position_m, r.velocity_mps, r.yaw_rad, u, d);
       } else {
-        nmpc->compute(odom, refs, u);
+        nmpc->compute(odom, refs, u, d);
         nlp_times.record(nmpc->info().solve_time_ms);
       }
       step_ms = elapsedMs(start);
       control_step.record(step_ms);
     }
     plant.step(u, kControlDt);
+    u_applied = u;
     ++done;
 
     // Metrics on the true state against the reference at the new time.
@@ -240,6 +251,7 @@ int run(const Args& args) {
       break;
     }
     const double e = (x.segment<3>(kPx) - ref.position_m).norm();
+    steady.add(t + kControlDt, ref.position_m, ref.yaw_rad, x.segment<3>(kPx));
     err2 += e * e;
     verr2 += (x.segment<3>(kVx) - ref.velocity_mps).squaredNorm();
     max_err = std::max(max_err, e);
@@ -259,7 +271,9 @@ int run(const Args& args) {
           << ',' << ref.velocity_mps.x() << ',' << ref.velocity_mps.y() << ','
           << ref.velocity_mps.z() << ',' << ref.yaw_rad;
       for (int j = 0; j < 4; ++j) csv << ',' << u[j];
-      csv << ',' << id << ',' << query_ms << ',' << intermediate_ms << ',' << step_ms << '\n';
+      csv << ',' << id << ',' << query_ms << ',' << intermediate_ms << ',' << step_ms;
+      for (int j = 0; j < kNd; ++j) csv << ',' << d[j];
+      csv << '\n';
     }
     if (e > kDivergedErrorM) {
       diverged = true;
@@ -277,6 +291,7 @@ int run(const Args& args) {
     }
   }
   const double wall_s = elapsedMs(wall_start) * 1e-3;
+  steady.finish();
   const double n = std::max<long>(done, 1);
 
   if (npe && !args.table_out.empty()) {
@@ -296,6 +311,13 @@ int run(const Args& args) {
     << " \"tracking\": {\"rms_position_m\": " << num(std::sqrt(err2 / n))
     << ", \"max_position_m\": " << num(max_err)
     << ", \"rms_velocity_mps\": " << num(std::sqrt(verr2 / n)) << "},\n"
+    << " \"steady_state\": {\"holds\": " << steady.holds().size()
+    << ", \"max_m\": " << num(steady.maxError()) << ", \"mean_m\": " << num(steady.meanError())
+    << "},\n \"observer\": {\"enabled\": " << (observer.enabled() ? "true" : "false")
+    << ", \"force_n\": [" << num(observer.force().x()) << ", " << num(observer.force().y()) << ", "
+    << num(observer.force().z()) << "], \"torque_nm\": [" << num(observer.torque().x()) << ", "
+    << num(observer.torque().y()) << ", " << num(observer.torque().z())
+    << "], \"rejections\": " << observer.rejectionsTotal() << "},\n"
     << " \"attitude\": {\"max_roll_rad\": " << num(max_roll)
     << ", \"max_pitch_rad\": " << num(max_pitch) << "},\n"
     << " \"constraints\": {\"max_violation\": {\"velocity\": " << num(std::max(0.0, viol_v))
@@ -316,7 +338,7 @@ int run(const Args& args) {
       << ", \"intermediate_ticks\": " << c.intermediate_ticks
       << ", \"intermediate_fraction\": " << num(static_cast<double>(c.intermediate_ticks) / n)
       << ", \"nlp_failures\": " << c.nlp_failures << ", \"build_failures\": " << c.build_failures
-      << "},\n \"usage_s\": {";
+      << ", \"refinements\": " << c.refinements << "},\n \"usage_s\": {";
     bool first = true;
     for (const auto& kv : usage) {
       j << (first ? "" : ", ") << "\"" << kv.first << "\": " << num(kv.second * kControlDt);

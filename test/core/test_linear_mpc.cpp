@@ -72,7 +72,7 @@ bool withinBounds(const Vector4& u, const MpcProblem& p) {
 TEST(LinearMpc, HoverWithReferenceAtCurrentPositionReturnsHoverInput) {
   std::mt19937_64 rng(1);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
-  for (int horizon : {shipped().intermediate.horizon, shipped().model.horizon}) {
+  for (int horizon : {5, shipped().model.horizon}) {
     LinearMpc mpc(shipped(), horizon);
     for (int trial = 0; trial < 20; ++trial) {
       const Eigen::Vector3d p(5 * u(rng), 5 * u(rng), 2 + u(rng));
@@ -101,7 +101,7 @@ TEST(LinearMpc, RejectsYawDependentWeightsAndBadHorizon) {
 TEST(LinearMpc, FeasibleAndWithinInputBoundsFromStatesViolatingTheBounds) {
   std::mt19937_64 rng(2);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
-  for (int horizon : {shipped().intermediate.horizon, shipped().model.horizon}) {
+  for (int horizon : {5, shipped().model.horizon}) {
     LinearMpc mpc(shipped(), horizon);
     const std::vector<StateRow>& rows = mpc.problem().stateRows();
     int violating = 0, soft_active = 0, many_soft = 0;
@@ -158,7 +158,7 @@ void expectKkt(const LinearMpc& mpc) {
 TEST(LinearMpc, SolutionSatisfiesKktConditions) {
   std::mt19937_64 rng(3);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
-  for (int horizon : {shipped().intermediate.horizon, shipped().model.horizon}) {
+  for (int horizon : {5, shipped().model.horizon}) {
     LinearMpc mpc(shipped(), horizon);
     for (int trial = 0; trial < 100; ++trial) {
       const Vector12 x = violatingState(rng);
@@ -279,7 +279,7 @@ TEST(LinearMpc, MatchesDenseFormulationLinearisedAtTheActualYaw) {
   std::mt19937_64 rng(4);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   const NpeSettings& s = shipped();
-  for (int horizon : {s.intermediate.horizon, s.model.horizon}) {
+  for (int horizon : {5, s.model.horizon}) {
     LinearMpc mpc(s, horizon);
     int active = 0;
     for (int trial = 0; trial < 90; ++trial) {
@@ -394,7 +394,7 @@ TEST(LinearMpc, WarmStartReducesIterationsTickToTick) {
 
 TEST(LinearMpc, NoAllocationInCompute) {
   const NpeSettings& s = shipped();
-  for (int horizon : {s.intermediate.horizon, s.model.horizon}) {
+  for (int horizon : {5, s.model.horizon}) {
     LinearMpc mpc(s, horizon);
     std::mt19937_64 rng(5);
     std::vector<Vector12, Eigen::aligned_allocator<Vector12>> states;

@@ -49,17 +49,20 @@ class LawTest : public ::testing::Test {
     EXPECT_EQ(nlp_.solve(x0, refs, problem_.UHover()), NlpStatus::kSolved);
     auto e = std::make_unique<TableElement>();
     BuildInfo info;
-    EXPECT_TRUE(builder_.build(x0, refs, nlp_.solution(), *e, info)) << toString(info.status);
+    EXPECT_TRUE(builder_.build(x0, refs, Vector6::Zero(), nlp_.solution(), *e, info))
+        << toString(info.status);
     return e;
   }
 
-  // The local QP of `e` re-solved at theta (full reference offsets), with our QP solver.
-  QpStatus resolveAt(const Vector12& x0, const Eigen::VectorXd& refs, QpSolver& qp) {
+  // The local QP of `e` re-solved at theta (full reference offsets, disturbance change
+  // dbar), with our QP solver.
+  QpStatus resolveAt(const Vector12& x0, const Eigen::VectorXd& refs, QpSolver& qp,
+                     const Vector6& dbar = Vector6::Zero()) {
     const LocalQp& q = builder_.localQp();
     const Vector12 xbar = MpcProblem::stateError(x0, q.nominal.x[0]);
     Eigen::VectorXd rbar = refs - nominal_refs_;
-    const Eigen::VectorXd h = q.h0 + q.Hx * xbar + q.Hr * rbar;
-    const Eigen::VectorXd g = q.gamma0 + q.Gx0 * xbar;
+    const Eigen::VectorXd h = q.h0 + q.Hx * xbar + q.Hr * rbar + q.Hd * dbar;
+    const Eigen::VectorXd g = q.gamma0 + q.Gx0 * xbar + q.Gd0 * dbar;
     return qp.solve(q.H, h, q.Gamma, g);
   }
 
@@ -81,7 +84,7 @@ TEST_F(LawTest, AtItsNominalPointTheLawIsTheNlpInputAndValid) {
     auto e = makeElement(pt.x0, pt.target);
     const Eigen::VectorXd refs = problem_.constantReference(pt.target, 0.0);
     KktReport report;
-    ASSERT_TRUE(checker_.check(*e, pt.x0, refs, report))
+    ASSERT_TRUE(checker_.check(*e, pt.x0, refs, Vector6::Zero(), report))
         << toString(report.result) << " row " << report.row << " value " << report.value;
     EXPECT_EQ(checker_.lastTheta().cwiseAbs().maxCoeff(), 0.0);
     const Vector4 u = checker_.control(*e);
@@ -116,8 +119,88 @@ TEST_F(LawTest, InsideTheLinearRegionTheLawEqualsTheResolvedQp) {
     std::sort(ea.begin(), ea.end());
     if (qa != ea) continue;  // the active set changed: outside this element's region
     KktReport report;
-    checker_.theta(*e, x, refs);
+    checker_.theta(*e, x, refs, Vector6::Zero());
     EXPECT_TRUE(checker_.linearTest(*e, report)) << toString(report.result);
+    const Eigen::VectorXd ubar = e->K * checker_.lastTheta() + e->k;
+    EXPECT_LT((ubar - qp.solution()).cwiseAbs().maxCoeff(), 1e-8);
+    ++compared;
+  }
+  EXPECT_GE(compared, 30);
+}
+
+// With the disturbance in theta: an element built under a disturbance d* (force and torque),
+// used at d* + dbar and perturbed x0, r, gives the re-solved local QP's solution; and the
+// local QP's disturbance columns are those of the NLP (Hd against central differences of the
+// NLP gradient h(d) of buildLocalQp, Gd0 against the rollout's constraint values).
+TEST_F(LawTest, TheLawIsAffineInTheDisturbanceAndEqualsTheResolvedQp) {
+  const Vector12 x0 = at(0, 1.5);
+  const Eigen::Vector3d target(0.5, 0, 1.5);
+  Vector6 d_nom;
+  d_nom << 0.3, -0.2, -1.5, 0.01, -0.01, 0.005;
+  const Eigen::VectorXd refs0 = problem_.constantReference(target, 0.0);
+  ASSERT_EQ(nlp_.solve(x0, refs0, problem_.UHover(), d_nom), NlpStatus::kSolved);
+  auto e = std::make_unique<TableElement>();
+  BuildInfo info;
+  ASSERT_TRUE(builder_.build(x0, refs0, d_nom, nlp_.solution(), *e, info)) << toString(info.status);
+  EXPECT_EQ(e->d, d_nom);
+  nominal_refs_ = e->refs;
+
+  // The Gauss-Newton gradient's disturbance columns: Hd = BB' QQ dE/dd + RR d(U* - U_t)/dd,
+  // with dE/dd (stacked errors x[k] - reference(k, d) of the nonlinear rollout under d) and
+  // the input target by central differences; Gd0 = d gamma0 / dd the same way.
+  const LocalQp q = builder_.localQp();
+  const int N = problem_.horizon(), n = problem_.numInputs();
+  auto errors = [&](const Vector6& dd) {
+    Trajectory t(N);
+    rolloutStates(problem_.model(), x0, e->U, t.x, dd);
+    Eigen::VectorXd E(12 * N);
+    for (int k = 0; k < N; ++k)
+      E.segment<12>(12 * k) =
+          problem_.weight(k + 1) *
+          MpcProblem::stateError(t.x[k + 1], problem_.reference(refs0, k + 1, dd));
+    return E;
+  };
+  LocalQp qp_plus, qp_minus;
+  const double step = 1e-6;
+  double worst_h = 0.0, worst_g = 0.0;
+  for (int j = 0; j < kNd; ++j) {
+    Vector6 dp = d_nom, dm = d_nom;
+    dp[j] += step;
+    dm[j] -= step;
+    Eigen::VectorXd fd_h = q.BB.transpose() * ((errors(dp) - errors(dm)) / (2 * step));
+    const Vector4 du = (problem_.inputTarget(dp) - problem_.inputTarget(dm)) / (2 * step);
+    for (int k = 0; k < N; ++k) fd_h.segment<4>(4 * k) -= problem_.rDiag().cwiseProduct(du);
+    buildLocalQp(problem_, x0, refs0, dp, e->U, qp_plus);
+    buildLocalQp(problem_, x0, refs0, dm, e->U, qp_minus);
+    const Eigen::VectorXd fd_g = (qp_plus.gamma0 - qp_minus.gamma0) / (2 * step);
+    worst_h = std::max(worst_h, (fd_h - q.Hd.col(j)).cwiseAbs().maxCoeff() / (1 + fd_h.norm()));
+    worst_g = std::max(worst_g, (fd_g - q.Gd0.col(j)).cwiseAbs().maxCoeff() / (1 + fd_g.norm()));
+  }
+  ASSERT_EQ(q.Hd.rows(), n);
+  EXPECT_LT(worst_h, 1e-6);
+  EXPECT_LT(worst_g, 1e-6);
+
+  QpSolver qp(problem_.numInputs(), q.numRows());
+  std::mt19937_64 rng(23);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  int compared = 0;
+  for (int trial = 0; trial < 40; ++trial) {
+    Vector12 x = x0;
+    for (int i = 0; i < 12; ++i) x[i] += 1e-3 * n01(rng);
+    Eigen::VectorXd refs = e->refs;
+    for (int k = 0; k < problem_.horizon(); ++k)
+      refs.segment<3>(12 * k) += 1e-3 * Eigen::Vector3d(n01(rng), n01(rng), n01(rng));
+    Vector6 dbar;
+    for (int i = 0; i < kNd; ++i) dbar[i] = (i < 3 ? 0.05 : 0.002) * n01(rng);
+    ASSERT_EQ(resolveAt(x, refs, qp, dbar), QpStatus::kOptimal);
+    std::vector<int> qa = qp.activeSet(), ea = e->active;
+    std::sort(qa.begin(), qa.end());
+    std::sort(ea.begin(), ea.end());
+    if (qa != ea) continue;  // the active set changed: outside this element's region
+    KktReport report;
+    checker_.theta(*e, x, refs, d_nom + dbar);
+    EXPECT_TRUE(checker_.linearTest(*e, report)) << toString(report.result);
+    EXPECT_LT((checker_.lastTheta().tail<kNd>() - dbar).cwiseAbs().maxCoeff(), 1e-15);
     const Eigen::VectorXd ubar = e->K * checker_.lastTheta() + e->k;
     EXPECT_LT((ubar - qp.solution()).cwiseAbs().maxCoeff(), 1e-8);
     ++compared;
@@ -137,7 +220,7 @@ TEST_F(LawTest, AThetaThatActivatesANewRowFailsTheLinearTest) {
     const Eigen::VectorXd refs = problem_.constantReference({0, 0, 1.5 - dz}, 0.0);
     ASSERT_EQ(resolveAt(x0, refs, qp), QpStatus::kOptimal);
     KktReport report;
-    checker_.theta(*e, x0, refs);
+    checker_.theta(*e, x0, refs, Vector6::Zero());
     const bool linear_ok = checker_.linearTest(*e, report);
     const bool same_set = qp.activeSet().size() == e->active.size();
     if (same_set) {
@@ -161,14 +244,15 @@ TEST_F(LawTest, NonlinearTestPassesNearAndFailsFar) {
   Vector12 near = x0;
   near[kRoll] += 1e-3;
   near[kVx] += 1e-3;
-  checker_.theta(*e, near, refs);
-  EXPECT_TRUE(checker_.nonlinearTest(*e, near, refs, report)) << toString(report.result);
+  checker_.theta(*e, near, refs, Vector6::Zero());
+  EXPECT_TRUE(checker_.nonlinearTest(*e, near, refs, Vector6::Zero(), report))
+      << toString(report.result);
   const double near_residual = report.stationarity;
   Vector12 far = x0;
   far[kRoll] += 0.5;
   far[kPitch] -= 0.4;
-  checker_.theta(*e, far, refs);
-  EXPECT_FALSE(checker_.nonlinearTest(*e, far, refs, report));
+  checker_.theta(*e, far, refs, Vector6::Zero());
+  EXPECT_FALSE(checker_.nonlinearTest(*e, far, refs, Vector6::Zero(), report));
   EXPECT_GT(report.stationarity, near_residual);
 
   // eps tightens or loosens the region: with a tiny eps even `near` fails; with a huge eps
@@ -177,8 +261,8 @@ TEST_F(LawTest, NonlinearTestPassesNearAndFailsFar) {
   tight.validity.eps = 1e-7;
   const MpcProblem tight_problem(tight, tight.model.horizon);
   ValidityChecker tight_checker(tight_problem);
-  tight_checker.theta(*e, near, refs);
-  EXPECT_FALSE(tight_checker.nonlinearTest(*e, near, refs, report));
+  tight_checker.theta(*e, near, refs, Vector6::Zero());
+  EXPECT_FALSE(tight_checker.nonlinearTest(*e, near, refs, Vector6::Zero(), report));
   EXPECT_EQ(report.result, CheckResult::kStationarity);
   NpeSettings loose = settings_;
   loose.validity.eps = 1e6;
@@ -186,8 +270,8 @@ TEST_F(LawTest, NonlinearTestPassesNearAndFailsFar) {
   loose.validity.tol_g = 1e6;
   const MpcProblem loose_problem(loose, loose.model.horizon);
   ValidityChecker loose_checker(loose_problem);
-  loose_checker.theta(*e, far, refs);
-  EXPECT_TRUE(loose_checker.nonlinearTest(*e, far, refs, report));
+  loose_checker.theta(*e, far, refs, Vector6::Zero());
+  EXPECT_TRUE(loose_checker.nonlinearTest(*e, far, refs, Vector6::Zero(), report));
   // delta: with a tiny delta the complementarity test rejects near the nominal point of an
   // element with active rows whose rollout moved off the bound.
   NpeSettings tight_delta = settings_;
@@ -197,8 +281,8 @@ TEST_F(LawTest, NonlinearTestPassesNearAndFailsFar) {
   ASSERT_FALSE(e->active.empty());
   Vector12 moved = x0;
   moved[kVx] += 0.01;
-  td_checker.theta(*e, moved, refs);
-  EXPECT_FALSE(td_checker.nonlinearTest(*e, moved, refs, report));
+  td_checker.theta(*e, moved, refs, Vector6::Zero());
+  EXPECT_FALSE(td_checker.nonlinearTest(*e, moved, refs, Vector6::Zero(), report));
   EXPECT_EQ(report.result, CheckResult::kComplementarity);
 }
 
@@ -218,11 +302,11 @@ TEST_F(LawTest, TableQueriesInLruOrderAndEvicts) {
   int expected = -1;
   for (int i = 0; i < table.size() && expected < 0; ++i) {
     KktReport r;
-    if (checker_.check(*table.elements()[i], at(0, 1.0), refs1, r))
+    if (checker_.check(*table.elements()[i], at(0, 1.0), refs1, Vector6::Zero(), r))
       expected = static_cast<int>(table.elements()[i]->id);
   }
   ASSERT_GE(expected, 1);
-  QueryResult q = table.query(at(0, 1.0), refs1, 3.0);
+  QueryResult q = table.query(at(0, 1.0), refs1, Vector6::Zero(), 3.0);
   ASSERT_TRUE(q.found);
   EXPECT_EQ(static_cast<int>(q.id), expected);
   EXPECT_EQ(table.elements()[0]->id, q.id);  // moved to the front
@@ -240,7 +324,7 @@ TEST_F(LawTest, TableQueriesInLruOrderAndEvicts) {
   // A state no element covers: no element found, all checked.
   Vector12 odd = at(5, 3, -0.9);
   odd[kRoll] = 0.5;
-  q = table.query(odd, problem_.constantReference({-3, 2, 0.5}, 2.0), 5.0);
+  q = table.query(odd, problem_.constantReference({-3, 2, 0.5}, 2.0), Vector6::Zero(), 5.0);
   EXPECT_FALSE(q.found);
   EXPECT_EQ(q.checked, 2);
 }
@@ -282,8 +366,8 @@ TEST_F(TableFileTest, RoundTripGivesIdenticalCommands) {
     Vector12 x = trial % 2 ? at(0, 1.5) : at(0, 0);
     for (int i = 0; i < 12; ++i) x[i] += 0.01 * n01(rng);
     const Eigen::VectorXd refs = problem_.constantReference({0, 0, trial % 2 ? 0.0 : 1.5}, 0.0);
-    const QueryResult a = table.query(x, refs, 10.0 + trial);
-    const QueryResult b = loaded.query(x, refs, 10.0 + trial);
+    const QueryResult a = table.query(x, refs, Vector6::Zero(), 10.0 + trial);
+    const QueryResult b = loaded.query(x, refs, Vector6::Zero(), 10.0 + trial);
     ASSERT_EQ(a.found, b.found);
     EXPECT_EQ(a.id, b.id);
     EXPECT_EQ(a.u, b.u);  // bit for bit

@@ -228,6 +228,46 @@ TEST(Condensing, BBIsTheJacobianOfTheRollout) {
   }
 }
 
+// DD = dX/dd (the disturbance's condensed sensitivity, built from B by the structure argument
+// of QuadrotorModel::disturbanceJacobian) against central differences of the rollout under d,
+// with substeps too (the double-integrator columns must survive the sub-step chain).
+TEST(Condensing, DDIsTheJacobianOfTheRolloutInTheDisturbance) {
+  for (int substeps : {1, 3}) {
+    const QuadrotorModel model = shippedModel(substeps);
+    const int N = 10;
+    std::mt19937_64 rng(17 + substeps);
+    std::normal_distribution<double> n01(0.0, 1.0);
+    double worst = 0.0;
+    for (int trial = 0; trial < 10; ++trial) {
+      const Vector12 x0 = randomState(rng);
+      Eigen::VectorXd U(4 * N);
+      for (int k = 0; k < N; ++k) U.segment<4>(4 * k) = randomInput(rng);
+      Vector6 d;
+      for (int i = 0; i < 6; ++i) d[i] = (i < 3 ? 1.0 : 0.05) * n01(rng);
+      Trajectory traj(N);
+      rolloutJacobians(model, x0, U, traj, d);
+      Eigen::MatrixXd DD(12 * N, 6);
+      condenseDisturbance(model, traj, DD);
+      auto stacked = [&](const Vector6& dd) {
+        Trajectory t(N);
+        rolloutStates(model, x0, U, t.x, dd);
+        Eigen::VectorXd X(12 * N);
+        for (int k = 0; k < N; ++k) X.segment<12>(12 * k) = t.x[k + 1];
+        return X;
+      };
+      const double h = 1e-5;
+      for (int j = 0; j < 6; ++j) {
+        Vector6 dp = d, dm = d;
+        dp[j] += h;
+        dm[j] -= h;
+        const Eigen::VectorXd fd = (stacked(dp) - stacked(dm)) / (2 * h);
+        worst = std::max(worst, (fd - DD.col(j)).cwiseAbs().maxCoeff() / (1 + fd.norm()));
+      }
+    }
+    EXPECT_LT(worst, 1e-7) << "substeps " << substeps;
+  }
+}
+
 TEST(Riccati, TerminalCostSolvesTheDare) {
   const NpeSettings s = loadSettings(kConfig);
   const MpcProblem problem(s, s.model.horizon);

@@ -86,7 +86,7 @@ TEST_F(NlpTest, SolutionIsFeasibleAndSatisfiesKkt) {
     EXPECT_NEAR(nlp.info().cost, fn.cost(U), 1e-9 * (1 + fn.cost(U)));
 
     // Multipliers: the local QP at theta = 0 (acceptance test: |Ubar(0)| <= 1e-3).
-    buildLocalQp(problem_, c.x0, refs, U, lqp);
+    buildLocalQp(problem_, c.x0, refs, Vector6::Zero(), U, lqp);
     ASSERT_EQ(qp.solve(lqp.H, lqp.h0, lqp.Gamma, lqp.gamma0), QpStatus::kOptimal);
     EXPECT_LE(qp.solution().cwiseAbs().maxCoeff(), settings_.nlp.accept_max_ubar);
     const Eigen::VectorXd lam = qp.multipliers();

@@ -43,7 +43,7 @@ TEST(Settings, ShippedConfigLoadsWithDocumentedValues) {
   EXPECT_DOUBLE_EQ(s.weights.q[0], 10.0);
   EXPECT_DOUBLE_EQ(s.weights.r[0], 0.1);
   EXPECT_DOUBLE_EQ(s.bounds.velocity_max_mps[2], 1.0);
-  EXPECT_EQ(s.intermediate.horizon, 5);
+  EXPECT_EQ(s.intermediate.horizon, 10);
   // Vehicle from the URDF: RotorS hummingbird values.
   EXPECT_DOUBLE_EQ(s.vehicle.mass_kg, 0.68);
   EXPECT_DOUBLE_EQ(s.vehicle.inertia_kgm2(0, 0), 0.007);
@@ -82,6 +82,63 @@ TEST(Settings, BadValuesAreRefusedByName) {
   expectConfigError("table: {max_size: 0}", "table.max_size");
   expectConfigError("model: [1, 2]", "model");
   expectConfigError("model: {horizon: 10", "YAML syntax");
+}
+
+TEST(Settings, ObserverDefaultsLoad) {
+  const ObserverSettings defaults;
+  EXPECT_TRUE(defaults.enabled);
+  EXPECT_DOUBLE_EQ(defaults.force_bandwidth_radps, 2.5);
+  EXPECT_DOUBLE_EQ(defaults.torque_bandwidth_radps, 5.0);
+  EXPECT_EQ(defaults.force_max_n, Eigen::Vector3d(3.0, 3.0, 5.0));
+  EXPECT_EQ(defaults.torque_max_nm, Eigen::Vector3d(0.1, 0.1, 0.05));
+  EXPECT_DOUBLE_EQ(defaults.max_gap_s, 0.05);
+  // The shipped file documents the defaults, and an absent section gives them too.
+  for (const NpeSettings& s :
+       {loadSettings(kConfigDir + "/npe.yaml"), parseSettings("{}", kConfigDir, "test.yaml")}) {
+    EXPECT_EQ(s.observer.enabled, defaults.enabled);
+    EXPECT_EQ(s.observer.force_bandwidth_radps, defaults.force_bandwidth_radps);
+    EXPECT_EQ(s.observer.torque_bandwidth_radps, defaults.torque_bandwidth_radps);
+    EXPECT_EQ(s.observer.force_max_n, defaults.force_max_n);
+    EXPECT_EQ(s.observer.torque_max_nm, defaults.torque_max_nm);
+    EXPECT_EQ(s.observer.max_gap_s, defaults.max_gap_s);
+  }
+  const NpeSettings s = parseSettings(
+      "observer: {enabled: false, force_bandwidth_radps: 50, torque_bandwidth_radps: 0.5, "
+      "force_max_n: [1, 2, 3], torque_max_nm: [0.2, 0.3, 0.4], max_gap_s: 1.0}",
+      kConfigDir, "test.yaml");
+  EXPECT_FALSE(s.observer.enabled);
+  EXPECT_EQ(s.observer.force_bandwidth_radps, 50.0);  // the ends of the ranges are allowed
+  EXPECT_EQ(s.observer.torque_bandwidth_radps, 0.5);
+  EXPECT_EQ(s.observer.force_max_n, Eigen::Vector3d(1, 2, 3));
+  EXPECT_EQ(s.observer.torque_max_nm, Eigen::Vector3d(0.2, 0.3, 0.4));
+  EXPECT_EQ(s.observer.max_gap_s, 1.0);
+}
+
+TEST(Settings, ObserverValuesOutOfRangeAreRefusedByName) {
+  for (const char* key : {"force_bandwidth_radps", "torque_bandwidth_radps"}) {
+    const std::string k = key;
+    expectConfigError("observer: {" + k + ": 0}", "observer." + k + ": must be > 0");
+    expectConfigError("observer: {" + k + ": -2}", "observer." + k + ": must be > 0");
+    expectConfigError("observer: {" + k + ": 50.5}", "observer." + k + ": must be in");
+    expectConfigError("observer: {" + k + ": .nan}", "observer." + k);
+    expectConfigError("observer: {" + k + ": fast}", "observer." + k);
+  }
+  for (const char* key : {"force_max_n", "torque_max_nm"}) {
+    const std::string k = key;
+    expectConfigError("observer: {" + k + ": [1, 0, 1]}", "observer." + k + "[1]: must be > 0");
+    expectConfigError("observer: {" + k + ": [1, 1, -1]}", "observer." + k + "[2]: must be > 0");
+    expectConfigError("observer: {" + k + ": [1, 1]}", "observer." + k);
+    expectConfigError("observer: {" + k + ": [1, .inf, 1]}", "observer." + k);
+  }
+  expectConfigError("observer: {max_gap_s: 0}", "observer.max_gap_s: must be > 0");
+  expectConfigError("observer: {max_gap_s: 1.5}", "observer.max_gap_s: must be in");
+  expectConfigError("observer: {enabled: maybe}", "observer.enabled");
+  expectConfigError("observer: [1, 2]", "observer");
+}
+
+TEST(Settings, ObserverUnknownKeyIsRefused) {
+  expectConfigError("observer: {bandwidth_radps: 2.5}", "observer.bandwidth_radps");
+  expectConfigError("observer: {enabled: true, force_max: [1, 1, 1]}", "observer.force_max");
 }
 
 TEST(Settings, MissingOrBadUrdfIsAClearError) {

@@ -68,7 +68,8 @@ class TableCrashTest : public ::testing::Test {
     const Eigen::VectorXd refs = problem_.constantReference({0, 0, 1.5}, 0.0);
     EXPECT_EQ(nlp.solve(x0, refs, problem_.UHover()), NlpStatus::kSolved);
     BuildInfo info;
-    EXPECT_TRUE(builder.build(x0, refs, nlp.solution(), element_, info)) << toString(info.status);
+    EXPECT_TRUE(builder.build(x0, refs, Vector6::Zero(), nlp.solution(), element_, info))
+        << toString(info.status);
   }
 
   void SetUp() override {

@@ -3,7 +3,9 @@
 // loaders promise to refuse bad input with npe::ConfigError and a one-line reason; any
 // other exception, a crash, a hang or a leak is a bug. An accepted scenario must honour
 // its documented ranges and give a finite reference at every time; accepted settings must
-// pass validate() again and build the MPC problem. Built and run by scripts/fuzz.
+// pass validate() again and build the MPC problem and the disturbance observer. Built and
+// run by scripts/fuzz.
+#include "npe_control/core/disturbance_observer.h"
 #include "npe_control/core/mpc_problem.h"
 #include "npe_control/core/settings.h"
 #include "npe_control/sim/scenario.h"
@@ -15,6 +17,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
+#include <stdexcept>
 #include <string>
 
 namespace npe {
@@ -107,6 +110,12 @@ void fuzzSettings(const std::string& text) {
   }
   const MpcProblem problem(s, s.model.horizon);
   FUZZ_CHECK(problem.UHover().allFinite(), "hover input");
+  try {
+    const DisturbanceObserver observer(s);
+    FUZZ_CHECK(observer.estimate().isZero(0.0), "observer estimate not zero at start");
+  } catch (const std::invalid_argument& e) {
+    FUZZ_CHECK(false, e.what());  // validate() must refuse what the observer refuses
+  }
 }
 
 }  // namespace

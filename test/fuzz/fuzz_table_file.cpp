@@ -161,7 +161,7 @@ void loadAndCheck(const std::string& bytes, const MpcProblem& p) {
     FUZZ_CHECK(table.elements()[i]->id == elements[i]->id,
                "loadTableInto must keep the most recently used elements, in order");
   if (!elements.empty()) {
-    const QueryResult q = table.query(elements[0]->x0, elements[0]->refs, 1.0);
+    const QueryResult q = table.query(elements[0]->x0, elements[0]->refs, Vector6::Zero(), 1.0);
     FUZZ_CHECK(!q.found || q.u.allFinite(), "non-finite command from a loaded element");
   }
 }

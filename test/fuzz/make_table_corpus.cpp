@@ -56,7 +56,7 @@ bool writeTable(const NpeSettings& settings, int horizon, int count, const std::
     }
     auto e = std::make_unique<TableElement>();
     BuildInfo info;
-    if (!builder.build(starts[i % 3], refs, nlp.solution(), *e, info)) {
+    if (!builder.build(starts[i % 3], refs, Vector6::Zero(), nlp.solution(), *e, info)) {
       std::cerr << path << ": build failed: " << toString(info.status) << "\n";
       return false;
     }

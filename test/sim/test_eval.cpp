@@ -77,7 +77,7 @@ TEST(Eval, NpeLearnsOnTakeoffLandAndReusesTheTable) {
     std::stringstream ss(line);
     std::string c;
     while (std::getline(ss, c, ',')) cols.push_back(c);
-    ASSERT_EQ(cols.size(), 28u);
+    ASSERT_EQ(cols.size(), 34u);
     const int rep = std::min(7, static_cast<int>(std::stod(cols[0]) / 13.0));
     if (std::stoi(cols[24]) == 0) ++per_rep[rep];
   }
@@ -110,6 +110,52 @@ TEST(Eval, BaselinesFlyTakeoffLandWithoutDiverging) {
     EXPECT_LT(jsonNumber(r.out, "rms_position_m"), 0.6) << r.out;
     EXPECT_NE(r.out.find("\"intermediate_fraction\": null"), std::string::npos);
   }
+}
+
+// The shipped config with its observer switched off (same URDF), for the comparison below.
+std::string configWithoutObserver() {
+  std::string text = readFile(kSource + "/config/npe.yaml");
+  const std::string on = "  enabled: true", urdf = "urdf: quadrotor.urdf";
+  const auto pos = text.find(on, text.find("observer:"));
+  text.replace(pos, on.size(), "  enabled: false");
+  text.replace(text.find(urdf), urdf.size(), "urdf: " + kSource + "/config/quadrotor.urdf");
+  const std::string path = ::testing::TempDir() + "npe_no_observer.yaml";
+  std::ofstream(path) << text;
+  return path;
+}
+
+// Offset-free tracking: +30 % mass, +20 % inertia, 2 m/s wind and drag. With the observer
+// every hold ends within 1 cm (steady_state: mean |p - r| over the last 2 s of each hold);
+// without it the same flight sits about 20 cm off.
+TEST(Eval, TheObserverMakesTheMismatchFlightOffsetFree) {
+  const std::string no_observer = configWithoutObserver();
+  for (const std::string controller : {"npe", "lmpc"}) {
+    SCOPED_TRACE(controller);
+    const std::string args = "--scenario " + scenario("heavy_mismatch") + " --controller " +
+                             controller + " --quiet --latency-ticks 2";
+    ToolRun r = run(args);
+    ASSERT_EQ(r.exit_code, 0) << r.out;
+    EXPECT_NE(r.out.find("\"diverged\": false"), std::string::npos) << r.out;
+    EXPECT_EQ(jsonNumber(r.out, "holds"), 4);
+    EXPECT_LE(jsonNumber(r.out, "max_m"), 0.01) << r.out;
+    r = run(args + " --config " + no_observer);
+    ASSERT_EQ(r.exit_code, 0) << r.out;
+    EXPECT_GE(jsonNumber(r.out, "max_m"), 0.1) << r.out;
+  }
+  std::remove(no_observer.c_str());
+}
+
+// Holds at yaw far from 0: NPE's steady-state error within 0.5 cm of the ideal NMPC's (the
+// first two holds of yaw_turns: 1.5 rad, then 3.0 rad).
+TEST(Eval, NpeHoldsYawTurnsAsTheIdealNmpcDoes) {
+  const std::string args = "--scenario " + scenario("yaw_turns") + " --quiet --duration 12.5";
+  const ToolRun npe = run(args + " --controller npe --latency-ticks 2");
+  const ToolRun nmpc = run(args + " --controller nmpc");
+  ASSERT_EQ(npe.exit_code, 0) << npe.out;
+  ASSERT_EQ(nmpc.exit_code, 0) << nmpc.out;
+  EXPECT_EQ(jsonNumber(npe.out, "holds"), 2);
+  EXPECT_LE(jsonNumber(npe.out, "max_m"), jsonNumber(nmpc.out, "max_m") + 0.005)
+      << npe.out << nmpc.out;
 }
 
 TEST(Eval, BadInputExitsNonZeroNamingTheProblem) {

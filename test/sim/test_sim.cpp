@@ -1,4 +1,5 @@
 // Tests of the Simbody plant and the scenario files.
+#include "npe_control/core/disturbance_observer.h"
 #include "npe_control/core/model.h"
 #include "npe_control/core/vehicle.h"
 #include "npe_control/core/yaml_util.h"
@@ -292,6 +293,76 @@ TEST(Plant, DragAndWind) {
   EXPECT_NEAR(plant.state()[2], 3.0, 1e-9);
 }
 
+TEST(Plant, ExternalWrenchAcceleratesAsNewtonSays) {
+  const VehicleParams v = vehicle();
+  QuadrotorPlant plant(v, ideal(0.0), 1);
+  EXPECT_EQ(plant.externalForce(), Eigen::Vector3d::Zero());
+  EXPECT_EQ(plant.externalTorque(), Eigen::Vector3d::Zero());
+  const Eigen::Vector3d force(0.4, -0.2, 0.3);
+  const Eigen::Vector3d torque(0.0, 0.0, 0.01);  // about body z = world z while level
+  plant.setExternalWrench(force, torque);
+  plant.resetState(hoverAt(3.0), Eigen::Vector4d::Constant(v.mass_kg * 9.81 / 4.0));
+  EXPECT_EQ(plant.externalForce(), force);  // resetState() keeps it
+  EXPECT_EQ(plant.externalTorque(), torque);
+  for (int i = 0; i < 200; ++i) plant.step(Eigen::Vector4d(v.mass_kg * 9.81, 0, 0, 0), 0.005);
+  const State x = plant.state();
+  const double t = 1.0;
+  EXPECT_LT((x.segment<3>(3) - force / v.mass_kg * t).norm(), 1e-9);
+  EXPECT_LT((x.head<3>() - hoverAt(3.0).head<3>() - 0.5 * force / v.mass_kg * t * t).norm(), 1e-9);
+  EXPECT_NEAR(x[11], torque.z() / v.inertia_kgm2(2, 2) * t, 1e-9);
+  EXPECT_LT(x.segment<2>(6).norm() + x.segment<2>(9).norm(), 1e-9);  // still level
+  // reset() keeps it too; non-finite entries count as 0.
+  plant.reset(Eigen::Vector3d::Zero(), 0.0);
+  EXPECT_EQ(plant.externalForce(), force);
+  plant.setExternalWrench(Eigen::Vector3d(NAN, 1.0, INFINITY), Eigen::Vector3d(0.1, NAN, 0.0));
+  EXPECT_EQ(plant.externalForce(), Eigen::Vector3d(0.0, 1.0, 0.0));
+  EXPECT_EQ(plant.externalTorque(), Eigen::Vector3d(0.1, 0.0, 0.0));
+}
+
+TEST(Plant, ExternalWrenchFromSimSettingsActsFromTheStart) {
+  const VehicleParams v = vehicle();
+  SimSettings s = ideal(0.0);
+  s.external_force_n = Eigen::Vector3d(0.0, 0.0, 0.5);
+  s.external_torque_nm = Eigen::Vector3d(0.01, 0.0, 0.0);
+  QuadrotorPlant plant(v, s, 1);
+  EXPECT_EQ(plant.externalForce(), s.external_force_n);
+  EXPECT_EQ(plant.externalTorque(), s.external_torque_nm);
+  plant.resetState(hoverAt(3.0), Eigen::Vector4d::Constant(v.mass_kg * 9.81 / 4.0));
+  plant.step(Eigen::Vector4d(v.mass_kg * 9.81, 0, 0, 0), 0.1);
+  // The roll the torque builds up (7 mrad) tilts the thrust a little: 5e-6 m/s less climb.
+  EXPECT_NEAR(plant.state()[5], 0.5 / v.mass_kg * 0.1, 1e-5);
+  EXPECT_NEAR(plant.state()[9], 0.01 / v.inertia_kgm2(0, 0) * 0.1, 1e-6);
+}
+
+TEST(Plant, ObserverFindsTheInjectedWrenchAtHover) {
+  // The plant hovers (hover thrust; the commanded moment cancels the injected torque, so it
+  // stays level) with an external force and torque; no motor lag, so the commanded wrench
+  // is the applied one. The observer, fed the true state and the command, finds both.
+  const VehicleParams v = vehicle();
+  const NpeSettings& settings = test::shipped();
+  QuadrotorPlant plant(v, ideal(0.0), 1);
+  const Eigen::Vector3d force(0.5, -0.3, 0.8), torque(0.02, -0.01, 0.005);
+  plant.setExternalWrench(force, torque);
+  const double hover = v.mass_kg * 9.81;
+  plant.resetState(hoverAt(2.0), Eigen::Vector4d::Constant(hover / 4.0));
+  Eigen::Vector4d u(hover, 0, 0, 0);
+  u.tail<3>() = -torque;
+  DisturbanceObserver observer(settings);
+  Vector6 truth;
+  truth << force, torque;
+  double settled_s = 0.0;           // last time the estimate was off by more than 5 % in any entry
+  for (int k = 0; k <= 800; ++k) {  // 4 s at 200 Hz
+    ASSERT_TRUE(observer.update(plant.time(), plant.state(), u));
+    const double off = ((observer.estimate() - truth).array() / truth.array()).abs().maxCoeff();
+    if (off > 0.05) settled_s = plant.time();
+    plant.step(u, 0.005);
+  }
+  EXPECT_LE(settled_s, 3.0);
+  EXPECT_LE(((observer.estimate() - truth).array() / truth.array()).abs().maxCoeff(), 0.01);
+  EXPECT_FALSE(plant.failed());
+  std::printf("[ measured ] plant hover: every entry within 5 %% after %.3f s\n", settled_s);
+}
+
 // ---------------------------------------------------------------------------------------
 // Scenarios
 // ---------------------------------------------------------------------------------------
@@ -389,6 +460,31 @@ TEST(Scenario, WindIsLimitedTo30MetresPerSecondPerAxis) {
   EXPECT_EQ(edge.sim.wind_mps, Eigen::Vector3d(30, -30, 0));
   SimSettings s;
   s.wind_mps.x() = -31.0;
+  EXPECT_THROW(s.validate(), ConfigError);
+}
+
+TEST(Scenario, ExternalWrenchKeysAreReadAndLimited) {
+  const std::string good = kGood;
+  EXPECT_EQ(loadScenario(writeTemp("no_wrench", good)).sim.external_force_n,
+            Eigen::Vector3d::Zero());
+  const Scenario sc = loadScenario(writeTemp(
+      "wrench", good + "sim: { external_force: [1, -2, 50], external_torque: [0.1, -5, 5] }\n"));
+  EXPECT_EQ(sc.sim.external_force_n, Eigen::Vector3d(1, -2, 50));
+  EXPECT_EQ(sc.sim.external_torque_nm, Eigen::Vector3d(0.1, -5, 5));
+  EXPECT_NE(errorOf("force_x", good + "sim: { external_force: [50.5, 0, 0] }\n")
+                .find("sim.external_force[0]: must be in [-50.000000, 50.000000] (got 50.500000)"),
+            std::string::npos);
+  EXPECT_NE(errorOf("torque_z", good + "sim: { external_torque: [0, 0, -5.1] }\n")
+                .find("sim.external_torque[2]: must be in [-5.000000, 5.000000]"),
+            std::string::npos);
+  EXPECT_NE(errorOf("force_len", good + "sim: { external_force: [1, 2] }\n")
+                .find("sim.external_force: expected 3 numbers, got 2"),
+            std::string::npos);
+  EXPECT_NE(errorOf("torque_nan", good + "sim: { external_torque: [.nan, 0, 0] }\n")
+                .find("sim.external_torque"),
+            std::string::npos);
+  SimSettings s;
+  s.external_torque_nm.y() = 6.0;
   EXPECT_THROW(s.validate(), ConfigError);
 }
 

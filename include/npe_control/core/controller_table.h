@@ -31,10 +31,10 @@ class ControllerTable {
 
   ControllerTable(const MpcProblem& problem, int max_size);
 
-  /// Alg. 1 lines 7-15 at time now_s. On success the element's importance becomes now_s
-  /// and it moves to the front. Real-time safe.
+  /// Alg. 1 lines 7-15 at time now_s under the disturbance estimate d. On success the
+  /// element's importance becomes now_s and it moves to the front. Real-time safe.
   QueryResult query(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
-                    double now_s);
+                    const Vector6& d, double now_s);
 
   /// Alg. 2 lines 5-8: adds `element` at the front with importance now_s (and a fresh id
   /// if its id is 0). If the table is full, the least recently used element is evicted and

@@ -83,13 +83,16 @@ class LinearMpc {
   /// @param x0 measured state [p v xi w] (world frame, ZYX Euler angles).
   /// @param refs references r1..rH (at least 12 * horizon entries; more are ignored, so the
   ///        full NLP-horizon reference may be passed). Yaw entries may be any angle.
+  /// @param d disturbance estimate [world force; body torque] (model.h), held over the
+  ///        horizon: the linear model is affine in it (x+ = A x + B u + Bd d).
   /// @param u [out] command [F tau_x tau_y tau_z] [N, N m]: always finite and within
   ///        [u_min, u_max]. If the input is non-finite or too short, or the QP status is not
   ///        optimal, it is the fallback: the unconstrained MPC solution clamped to the input
   ///        bounds if that is finite, else hover thrust with zero moments (info().fallback).
   /// @return true if u is the QP's optimal solution, false if the fallback was used.
   /// Real-time safe: never allocates, never throws.
-  bool compute(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs, Vector4& u);
+  bool compute(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs, Vector4& u,
+               const Vector6& d = Vector6::Zero());
 
   /// Forget the warm start and the soft set S (the next tick starts cold). Real-time safe.
   void reset();
@@ -129,6 +132,7 @@ class LinearMpc {
   // Constant prediction and cost data (rotated frame, yaw 0).
   Eigen::MatrixXd AA_;     // 12H x 12
   Eigen::MatrixXd BB_;     // 12H x 4H
+  Eigen::MatrixXd DD_;     // 12H x 6: dX/dd
   Eigen::MatrixXd M_;      // BB' QQ (4H x 12H): h_u = M (AA xbar0 - rbar)
   Eigen::MatrixXd Hinv0_;  // first 4 rows of (BB' QQ BB + RR)^-1, for the fallback
 

@@ -22,27 +22,32 @@ constexpr int kRefPerStep = 7;
 /// Which state entries of a 12-vector reference enter theta, in order.
 constexpr int kRefIndex[kRefPerStep] = {kPx, kPy, kPz, kVx, kVy, kVz, kYaw};
 
-/// Number of theta entries for horizon N: 12 + 7 N.
-inline int thetaSize(int horizon) { return kNx + kRefPerStep * horizon; }
+/// Where the disturbance entries start in theta for horizon N: after x0 (12) and the
+/// references (7 N).
+inline int thetaDisturbanceOffset(int horizon) { return kNx + kRefPerStep * horizon; }
+/// Number of theta entries for horizon N: 12 + 7 N + 6.
+inline int thetaSize(int horizon) { return thetaDisturbanceOffset(horizon) + kNd; }
 
-/// theta = [x0 - x0* ; reduced (r - r*)] with yaw differences wrapped. No allocation.
+/// theta = [x0 - x0* ; reduced (r - r*) ; d - d*] with yaw differences wrapped. No allocation.
 void computeTheta(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
-                  const Vector12& x0_nominal, const Eigen::Ref<const Eigen::VectorXd>& refs_nominal,
+                  const Vector6& d, const Vector12& x0_nominal,
+                  const Eigen::Ref<const Eigen::VectorXd>& refs_nominal, const Vector6& d_nominal,
                   Eigen::Ref<Eigen::VectorXd> theta);
 
 /// One learned local controller. Row indices refer to the local QP's rows (LocalQp).
 /// Matrices are stored row-major where the query reads them row by row.
 struct TableElement {
   using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-  std::uint32_t id = 0;      ///< 1, 2, ... (0 is the intermediate controller)
-  double last_used_s = 0.0;  ///< importance: time of last use [s] (LRU)
-  Vector12 x0;               ///< nominal initial state x0*
-  Eigen::VectorXd refs;      ///< nominal references r* (12 N)
-  Eigen::VectorXd U;         ///< NLP solution U* (4 N)
-  RowMatrix K;               ///< Ubar = K theta + k (4N x ntheta)
-  Eigen::VectorXd k;         ///< (4N), the local QP's solution at theta = 0 (about 0)
-  std::vector<int> active;   ///< active rows a (independent), in the law's order
-  RowMatrix L;               ///< lam_a = L theta + l (na x ntheta)
+  std::uint32_t id = 0;         ///< 1, 2, ... (0 is the intermediate controller)
+  double last_used_s = 0.0;     ///< importance: time of last use [s] (LRU)
+  Vector12 x0;                  ///< nominal initial state x0*
+  Eigen::VectorXd refs;         ///< nominal references r* (12 N)
+  Vector6 d = Vector6::Zero();  ///< nominal disturbance d* the NLP was solved for
+  Eigen::VectorXd U;            ///< NLP solution U* (4 N)
+  RowMatrix K;                  ///< Ubar = K theta + k (4N x ntheta)
+  Eigen::VectorXd k;            ///< (4N), the local QP's solution at theta = 0 (about 0)
+  std::vector<int> active;      ///< active rows a (independent), in the law's order
+  RowMatrix L;                  ///< lam_a = L theta + l (na x ntheta)
   Eigen::VectorXd l;
   std::vector<int> inactive;  ///< all other rows, ascending (state rows come first)
   /// Slacks of the inactive STATE rows s = S theta + s0 (the first S.rows() entries of
@@ -81,11 +86,11 @@ class ElementBuilder {
  public:
   explicit ElementBuilder(const MpcProblem& problem);
 
-  /// From an NLP solution U at (x0, refs): the local QP, its solution at theta = 0 with our
+  /// From an NLP solution U at (x0, refs, d): the local QP, its solution at theta = 0 with our
   /// QP solver, and the affine maps of its active set. Returns false (with info.status) if
   /// no element can be made. Never throws.
-  bool build(const Vector12& x0, const Eigen::VectorXd& refs, const Eigen::VectorXd& U,
-             TableElement& element, BuildInfo& info);
+  bool build(const Vector12& x0, const Eigen::VectorXd& refs, const Vector6& d,
+             const Eigen::VectorXd& U, TableElement& element, BuildInfo& info);
 
   /// Fault drills (tests only): an infeasible local QP (two contradicting input rows), or
   /// the QP's iteration limit (restored by setQpMaxIterations(settings value)).

@@ -3,8 +3,12 @@
 /// that carries the NLP's gradient):
 ///
 ///     min 1/2 Ubar' H Ubar + h(theta)' Ubar   s.t.  Gamma Ubar <= gamma(theta)
-///     theta = [xbar0 ; rbar],  h(theta) = h0 + Hx xbar0 + Hr rbar,
-///     gamma(theta) = gamma0 + Gx0 xbar0   (input rows do not depend on theta).
+///     theta = [xbar0 ; rbar ; dbar],  h(theta) = h0 + Hx xbar0 + Hr rbar + Hd dbar,
+///     gamma(theta) = gamma0 + Gx0 xbar0 + Gd0 dbar   (input rows do not depend on theta),
+///
+/// where dbar = d - d* is the change of the external disturbance (model.h, Vector6) from the
+/// one the NLP was solved for: with d in theta, every law is affine in it and the validity
+/// tests see it (offset-free tracking, not in the paper).
 #pragma once
 
 #include "npe_control/core/mpc_problem.h"
@@ -26,15 +30,18 @@ struct LocalQp {
   Eigen::MatrixXd Gamma;   ///< constraint rows (m x 4N)
   Eigen::VectorXd gamma0;  ///< right-hand side at theta = 0 (m), = -g(X*, U*)
   Eigen::MatrixXd Gx0;     ///< dgamma/dxbar0 (m x 12): -Gx AA on state rows, 0 on input rows
+  Eigen::MatrixXd DD;      ///< dX/dd along the nominal trajectory (12N x 6)
+  Eigen::MatrixXd Hd;      ///< dh/ddbar = BB' QQ DD (4N x 6)
+  Eigen::MatrixXd Gd0;     ///< dgamma/ddbar (m x 6): -Gx DD on state rows, 0 on input rows
   Trajectory nominal;      ///< x0*, X*, A[k], B[k]
 
   void resize(const MpcProblem& problem);
   int numRows() const { return static_cast<int>(Gamma.rows()); }
 };
 
-/// Builds the local QP about (x0*, r*, U*). `qp` is resized if needed (allocates on the
+/// Builds the local QP about (x0*, r*, d*, U*). `qp` is resized if needed (allocates on the
 /// first call only). Worker thread.
 void buildLocalQp(const MpcProblem& problem, const Vector12& x0, const Eigen::VectorXd& refs,
-                  const Eigen::VectorXd& U, LocalQp& qp);
+                  const Vector6& d, const Eigen::VectorXd& U, LocalQp& qp);
 
 }  // namespace npe

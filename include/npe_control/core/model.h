@@ -11,11 +11,16 @@ namespace npe {
 
 constexpr int kNx = 12;  ///< state size [p v xi w]
 constexpr int kNu = 4;   ///< input size [F tau_x tau_y tau_z]
+constexpr int kNd = 6;   ///< disturbance size [f_world (3) tau_body (3)]
 
 using Vector12 = Eigen::Matrix<double, kNx, 1>;
 using Vector4 = Eigen::Matrix<double, kNu, 1>;
+/// External disturbance d = [force in the world frame [N] ; torque in the body frame [N m]],
+/// constant over a prediction horizon (estimated by DisturbanceObserver).
+using Vector6 = Eigen::Matrix<double, kNd, 1>;
 using Matrix12 = Eigen::Matrix<double, kNx, kNx>;
 using Matrix12x4 = Eigen::Matrix<double, kNx, kNu>;
+using Matrix12x6 = Eigen::Matrix<double, kNx, kNd>;
 
 /// Indices into the state vector.
 enum StateIndex : int {
@@ -49,23 +54,31 @@ class QuadrotorModel {
                  int substeps = 1);
   QuadrotorModel(const VehicleParams& vehicle, double gravity_mps2, double dt_s, int substeps = 1);
 
-  /// x' = f(x, u) (paper eq. 14).
-  Vector12 derivative(const Vector12& x, const Vector4& u) const;
-  /// f and its exact Jacobians df/dx, df/du.
+  /// x' = f(x, u, d) (paper eq. 14, plus the external disturbance d, which the paper's
+  /// model does not have): v' gains d_force / m, w' gains J^-1 d_torque.
+  Vector12 derivative(const Vector12& x, const Vector4& u,
+                      const Vector6& d = Vector6::Zero()) const;
+  /// f and its exact Jacobians df/dx, df/du (neither depends on d: it enters additively).
   void derivativeJacobians(const Vector12& x, const Vector4& u, Vector12& f, Matrix12& fx,
-                           Matrix12x4& fu) const;
+                           Matrix12x4& fu, const Vector6& d = Vector6::Zero()) const;
 
-  /// One discrete step x+ = Phi(x, u): RK4 with zero-order hold, `substeps` stages of dt/substeps.
-  Vector12 step(const Vector12& x, const Vector4& u) const;
-  /// Phi(x, u) with A = dPhi/dx and B = dPhi/du obtained by differentiating the RK4 stages.
+  /// One discrete step x+ = Phi(x, u, d): RK4 with zero-order hold on u and d, `substeps`
+  /// stages of dt/substeps.
+  Vector12 step(const Vector12& x, const Vector4& u, const Vector6& d = Vector6::Zero()) const;
+  /// Phi(x, u, d) with A = dPhi/dx and B = dPhi/du obtained by differentiating the RK4 stages.
   void stepJacobians(const Vector12& x, const Vector4& u, Vector12& x_next, Matrix12& A,
-                     Matrix12x4& B) const;
+                     Matrix12x4& B, const Vector6& d = Vector6::Zero()) const;
+  /// dPhi/dd of a step from its B = dPhi/du, exactly: the torque enters w' like tau does
+  /// (same continuous Jacobian J^-1), so its columns are B's torque columns; the force
+  /// enters v' through a constant Jacobian that nothing downstream of p and v feeds back
+  /// into, so its columns are those of a double integrator, [dt^2 / 2m I ; dt / m I ; 0 ; 0].
+  void disturbanceJacobian(const Matrix12x4& B, Matrix12x6& Bd) const;
 
-  /// Phi(x, u) keeping the continuous Jacobians of every RK4 stage (4 per sub-step:
+  /// Phi(x, u, d) keeping the continuous Jacobians of every RK4 stage (4 per sub-step:
   /// `fx`, `fu` must point to 4 * substeps() matrices), for adjoint products with
   /// stepAdjoint() at a fraction of the cost of forming A and B. No allocation.
   void stepStages(const Vector12& x, const Vector4& u, Vector12& x_next, Matrix12* fx,
-                  Matrix12x4* fu) const;
+                  Matrix12x4* fu, const Vector6& d = Vector6::Zero()) const;
   /// Vector-Jacobian products of one step from its stages: x_bar = A' a, u_bar = B' a
   /// (reverse-mode through the RK4 stages; equal to stepJacobians' A, B to rounding).
   void stepAdjoint(const Matrix12* fx, const Matrix12x4* fu, const Vector12& a, Vector12& x_bar,

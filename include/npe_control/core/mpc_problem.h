@@ -49,16 +49,38 @@ class MpcProblem {
   /// Stacked bounds over the horizon (4N).
   const Eigen::VectorXd& UMin() const { return U_min_; }
   const Eigen::VectorXd& UMax() const { return U_max_; }
+  /// The input the cost is taken about under the disturbance d (offset-free tracking, not in
+  /// the paper): hover thrust less the vertical disturbance force, and torques cancelling
+  /// the disturbance torque, u_t(d) = u_h + E d with E = inputTargetJacobian(). At zero
+  /// tilt this is the input that holds the vehicle still; with u_h alone the cost would
+  /// trade a steady position offset for less input effort against the disturbance.
+  Vector4 inputTarget(const Vector6& d) const { return u_hover_ + inputTargetJacobian() * d; }
+  /// E = d u_t / d d (4 x 6): -1 from the world z force to thrust, -I from torque to torque.
+  static Eigen::Matrix<double, kNu, kNd> inputTargetJacobian();
+  /// Reference of step k (1-based, refs holds 12N) with tiltTarget() added to its roll and
+  /// pitch (the given references' roll and pitch are 0).
+  Vector12 reference(const Eigen::Ref<const Eigen::VectorXd>& refs, int k, const Vector6& d) const;
+  /// The tilt that holds the vehicle against the horizontal disturbance force, the other half
+  /// of the offset-free target: (roll, pitch) = (f'_y, -f'_x) / T with f' = Rz(yaw)' f and T the
+  /// target thrust m g - f_z (not m g: a heavier vehicle needs a smaller tilt for the same
+  /// force). First order in the tilt.
+  Eigen::Vector2d tiltTarget(double yaw_rad, const Vector6& d) const;
+  /// T = m g - f_z [N], kept >= 0.1 m g (a disturbance that lifts the vehicle saturates the
+  /// tilt target instead of blowing it up).
+  double targetThrust(const Vector6& d) const;
+  /// d tiltTarget / d d (2 x 6) at (yaw_rad, d).
+  Eigen::Matrix<double, 2, kNd> tiltTargetJacobian(double yaw_rad, const Vector6& d) const;
   /// Hover input repeated over the horizon (4N).
   const Eigen::VectorXd& UHover() const { return U_hover_; }
 
   /// e = x - r with the yaw difference wrapped to (-pi, pi].
   static Vector12 stateError(const Vector12& x, const Eigen::Ref<const Vector12>& r);
 
-  /// Cost J of paper eq. 1 (MATH.md form) for states x[0..N], references (12N), inputs (4N).
+  /// Cost J of paper eq. 1 (MATH.md form) for states x[0..N], references (12N), inputs (4N),
+  /// with the input cost about inputTarget(d).
   double cost(const std::vector<Vector12, Eigen::aligned_allocator<Vector12>>& x,
               const Eigen::Ref<const Eigen::VectorXd>& refs,
-              const Eigen::Ref<const Eigen::VectorXd>& U) const;
+              const Eigen::Ref<const Eigen::VectorXd>& U, const Vector6& d = Vector6::Zero()) const;
 
   /// Values of all state rows g (numStateRows, row = k * rowsPerStep + i, for x[k+1]);
   /// feasible iff g <= 0. No allocation.

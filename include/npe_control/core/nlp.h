@@ -49,9 +49,11 @@ class NlpSolver {
   NlpSolver& operator=(const NlpSolver&) = delete;
 
   /// Solves from state x0 with references refs (12N), starting from U_init (4N; clamped to
-  /// the input bounds). The solution is solution(); it is written even when the status is
-  /// not kSolved (the caller decides). Never throws.
-  NlpStatus solve(const Vector12& x0, const Eigen::VectorXd& refs, const Eigen::VectorXd& U_init);
+  /// the input bounds), with the disturbance d held over the horizon. The solution is
+  /// solution(); it is written even when the status is not kSolved (the caller decides).
+  /// Never throws.
+  NlpStatus solve(const Vector12& x0, const Eigen::VectorXd& refs, const Eigen::VectorXd& U_init,
+                  const Vector6& d = Vector6::Zero());
 
   const Eigen::VectorXd& solution() const { return U_; }
   const NlpInfo& info() const { return info_; }
@@ -76,6 +78,8 @@ class NlpSolver {
   const MpcProblem& problem_;
   std::unique_ptr<nlopt::opt> opt_;
   Vector12 x0_;
+  Vector6 d_ = Vector6::Zero();
+  Eigen::VectorXd U_target_;  // inputTarget(d_) over the horizon (4N)
   Eigen::VectorXd refs_, U_, u_cached_, s_cached_, scale_;
   bool cache_valid_ = false;
   Trajectory traj_;

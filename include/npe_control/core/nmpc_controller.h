@@ -13,10 +13,12 @@ class NmpcController {
  public:
   explicit NmpcController(const NpeSettings& settings);
 
-  /// Solves the NLP at (x0, refs) and returns its first input in u (within the input
-  /// bounds). If the NLP is not solved (e.g. infeasible from x0), its best point is still
-  /// applied, and the status says so. Allocates inside NLopt: not real-time safe.
-  NlpStatus compute(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs, Vector4& u);
+  /// Solves the NLP at (x0, refs) under the disturbance estimate d (model.h) and returns its
+  /// first input in u (within the input bounds). If the NLP is not solved (e.g. infeasible
+  /// from x0), its best point is still applied, and the status says so. Allocates inside
+  /// NLopt: not real-time safe.
+  NlpStatus compute(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs, Vector4& u,
+                    const Vector6& d = Vector6::Zero());
 
   const NlpInfo& info() const { return nlp_.info(); }
   const MpcProblem& problem() const { return problem_; }

@@ -81,6 +81,7 @@ struct SchedulerCounters {
   long ticks = 0, table_ticks = 0, intermediate_ticks = 0;
   long jobs = 0, nlp_solves = 0, nlp_failures = 0, build_failures = 0;
   long elements_added = 0, evictions = 0, worker_exceptions = 0;
+  long refinements = 0;          ///< jobs posted to refine a hold served by an inexact law
   char last_failure[160] = {0};  ///< why the last job made no element (one line)
 };
 
@@ -101,8 +102,10 @@ class NpeScheduler {
   NpeScheduler& operator=(const NpeScheduler&) = delete;
 
   /// One control tick at time t_s (Alg. 1 lines 5-21): x0 state, refs (12 N) references
-  /// r1..rN at t + k dt. Real-time safe.
-  StepResult step(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs, double t_s);
+  /// r1..rN at t + k dt, d the disturbance estimate (model.h; zero without an observer),
+  /// part of theta. Real-time safe.
+  StepResult step(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs, double t_s,
+                  const Vector6& d = Vector6::Zero());
 
   /// Stops the worker (a job in progress finishes first). Idempotent.
   void stop();
@@ -124,6 +127,7 @@ class NpeScheduler {
  private:
   struct Job {
     Vector12 x0;
+    Vector6 d;
     Eigen::VectorXd refs;
     ControllerTable::ElementPtr to_free;  // an evicted element, freed by the worker
   };
@@ -137,7 +141,9 @@ class NpeScheduler {
   void workerLoop();
   void runJob();  // worker side: NLP + element from job_, into result_
   void takeResult(StepResult& out, double t_s);
-  void postJob(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs);
+  bool workerIdle(double t_s) const;  // no job running and not backing off
+  bool referenceHolds(const Eigen::Ref<const Eigen::VectorXd>& refs) const;
+  void postJob(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d);
 
   NpeSettings settings_;
   SchedulerOptions options_;

@@ -50,8 +50,10 @@ class PdController {
   /// @param p_ref reference position [m], @param v_ref reference velocity [m/s] (world)
   /// @param yaw_ref reference yaw [rad] (any angle)
   /// @param u [out] [F tau_x tau_y tau_z] [N, N m], finite and within the input bounds.
+  /// @param d disturbance estimate [world force [N]; body torque [N m]] (model.h), cancelled
+  ///        by feed-forward: -d_force / m on the commanded acceleration, -d_torque on tau.
   void compute(const Vector12& x0, const Eigen::Vector3d& p_ref, const Eigen::Vector3d& v_ref,
-               double yaw_ref, Vector4& u);
+               double yaw_ref, Vector4& u, const Vector6& d = Vector6::Zero());
 
   const PdInfo& info() const { return info_; }
   const Vector4& uMin() const { return u_min_; }

@@ -65,6 +65,11 @@ struct ValiditySettings {
   double eps = 0.1;          ///< scaled Lagrangian gradient bound (paper eq. 11), > 0
   double delta = 1e-2;       ///< |lam_j g_j| <= delta [cost units], > 0
   double tol_g = 1e-3;       ///< nonlinear rollout feasibility max g <= tol_g, >= 0
+  /// While the reference holds still, a serving element whose scaled stationarity residual
+  /// (the eps test's ratio) exceeds this sends the idle worker to solve the NLP at the
+  /// current point, so a hold is flown by an exact law, not one used at the edge of its
+  /// region (which leaves a steady offset). [0, eps]; 0 disables.
+  double refine_eps = 0.01;
 };
 
 /// The learned table (Alg. 1, 2).
@@ -74,7 +79,7 @@ struct TableSettings {
 
 /// Intermediate controller (paper eqs. 12-13) and the linear MPC baseline.
 struct IntermediateSettings {
-  int horizon = 5;               ///< Nt, < model.horizon, >= 1
+  int horizon = 10;              ///< Nt, [1, model.horizon]
   double slack_quadratic = 1e4;  ///< P of 1/2 c'Pc, > 0
   double slack_linear = 100.0;   ///< rho of rho 1'c (exact penalty), >= 0
 };
@@ -89,6 +94,20 @@ struct PdSettings {
   double max_tilt_rad = 0.6;  ///< limit on the commanded roll/pitch [rad], (0, 1.5]
 };
 
+/// Disturbance observer (DisturbanceObserver): a steady-state observer of the external
+/// force (world frame) and torque (body frame) from the measured velocity and body rates.
+/// Not part of the table signature: the gains do not change the learned laws.
+struct ObserverSettings {
+  bool enabled = true;  ///< false: the estimate stays zero (the controllers see no disturbance)
+  /// [rad/s] bandwidth of the force channel, (0, 50]; critically damped, so the estimate
+  /// of a step settles to 2 % in about 5.8 / bandwidth.
+  double force_bandwidth_radps = 2.5;
+  double torque_bandwidth_radps = 5.0;            ///< [rad/s] of the torque channel, (0, 50]
+  Eigen::Vector3d force_max_n{3.0, 3.0, 5.0};     ///< |f_i| <= this [N] (world axes), > 0
+  Eigen::Vector3d torque_max_nm{0.1, 0.1, 0.05};  ///< |tau_i| <= this [N m] (body axes), > 0
+  double max_gap_s = 0.05;  ///< [s] (0, 1]: a longer gap between updates re-initialises
+};
+
 /// All controller settings, as in config/npe.yaml.
 struct NpeSettings {
   ModelSettings model;
@@ -100,6 +119,7 @@ struct NpeSettings {
   TableSettings table;
   IntermediateSettings intermediate;
   PdSettings pd;
+  ObserverSettings observer;
   VehicleParams vehicle;    ///< loaded from model.urdf
   std::string source_file;  ///< the YAML file these came from ("" for defaults)
 

@@ -41,17 +41,19 @@ class ValidityChecker {
  public:
   explicit ValidityChecker(const MpcProblem& problem);
 
-  /// Computes theta for `e` at (x0, refs) (refs: 12 N).
+  /// Computes theta for `e` at (x0, refs, d) (refs: 12 N; d: the disturbance estimate).
   void theta(const TableElement& e, const Vector12& x0,
-             const Eigen::Ref<const Eigen::VectorXd>& refs);
+             const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d);
   /// Test 1 on the theta of the last theta() call. True if it passes.
   bool linearTest(const TableElement& e, KktReport& report);
-  /// Test 2 on the theta of the last theta() call, from the actual x0. True if it passes.
+  /// Test 2 on the theta of the last theta() call, from the actual x0 under the actual d.
+  /// True if it passes.
   bool nonlinearTest(const TableElement& e, const Vector12& x0,
-                     const Eigen::Ref<const Eigen::VectorXd>& refs, KktReport& report);
+                     const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
+                     KktReport& report);
   /// theta, test 1, then test 2 if 1 passed. On success the command is control().
   bool check(const TableElement& e, const Vector12& x0,
-             const Eigen::Ref<const Eigen::VectorXd>& refs, KktReport& report);
+             const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d, KktReport& report);
 
   /// u0 = u0* + K[0:4] theta + k[0:4] for the last theta() (paper eq. 10).
   Vector4 control(const TableElement& e) const;

@@ -23,6 +23,9 @@ namespace npe {
 ///   lag, solved exactly over a step (f(t) = f_c + (f_0 - f_c) exp(-t / T)); the body gets
 ///   the wrench M f(t) of the actual thrusts;
 /// - drag: F = -drag .* (v - wind), world axes, at the CoM;
+/// - external wrench: a force (world axes, at the CoM) and a torque (body axes), constant
+///   until changed (SimSettings::external_force_n / external_torque_nm from t = 0, then
+///   setExternalWrench()): the disturbance a disturbance observer should find;
 /// - ground z = 0: four feet at the rotors' (x, y) in the body plane z_B = 0, each a
 ///   one-sided spring-damper (normal force >= 0: no sticking) with a viscous friction
 ///   bounded by the Coulomb cone. At rest the body sinks m g / ground_stiffness
@@ -55,6 +58,15 @@ class QuadrotorPlant {
   /// Like reset() but from a full state x (MATH.md convention) and the rotors' current
   /// thrusts [N] (e.g. hover thrust each, to start in flight with motor lag).
   void resetState(const State& x, const Eigen::Vector4d& rotor_thrusts_n = Eigen::Vector4d::Zero());
+
+  /// Sets the external wrench applied, in addition to rotors, drag, gravity and ground, from
+  /// the next step() on: force [N] in world axes at the CoM, torque [N m] in body axes.
+  /// Non-finite entries are treated as 0. reset() and resetState() keep it. Never throws.
+  void setExternalWrench(const Eigen::Vector3d& force_world_n,
+                         const Eigen::Vector3d& torque_body_nm);
+  /// The external wrench set now: force [N] (world), torque [N m] (body).
+  Eigen::Vector3d externalForce() const;
+  Eigen::Vector3d externalTorque() const;
 
   /// Advances `dt_s` seconds [s] with the commanded body wrench held constant
   /// [N, N m, N m, N m]. Non-finite command entries are treated as 0; dt_s <= 0 or

@@ -20,7 +20,7 @@ struct OdometryNoise {
 };
 
 /// Options of the simulated plant (the `sim:` block of a scenario). Defaults give the
-/// nominal vehicle with a 20 ms motor lag, no drag, no wind, no noise.
+/// nominal vehicle with a 20 ms motor lag, no drag, no wind, no external wrench, no noise.
 struct SimSettings {
   /// Plant mass = URDF mass * mass_scale (model mismatch). Range [0.001, 10], default 1.
   double mass_scale = 1.0;
@@ -35,6 +35,12 @@ struct SimSettings {
   /// [m/s] constant wind velocity, world axes (acts only through the drag). Each in
   /// [-30, 30], default 0.
   Eigen::Vector3d wind_mps = Eigen::Vector3d::Zero();
+  /// [N] constant external force on the CoM, world axes, from t = 0 (a known disturbance
+  /// for the observer; QuadrotorPlant::setExternalWrench() changes it). Each in [-50, 50],
+  /// default 0.
+  Eigen::Vector3d external_force_n = Eigen::Vector3d::Zero();
+  /// [N m] constant external torque, body axes, from t = 0. Each in [-5, 5], default 0.
+  Eigen::Vector3d external_torque_nm = Eigen::Vector3d::Zero();
   /// Odometry noise standard deviations (default: none).
   OdometryNoise odometry_noise;
   /// [m/s^2] gravity, acting along world -z. Range [0, 20], default 9.81 (MATH.md).
@@ -163,8 +169,9 @@ struct Scenario {
 /// - lissajous: center [3], amplitude [3], frequency [3] (Hz, >= 0), phase [3] (rad,
 ///   default 0), yaw (default 0), lead_in (s, default 3.0)
 /// sim keys: mass_scale, inertia_scale, motor_time_constant, drag [3], wind [3] (m/s, each
-/// in [-30, 30]), odometry_noise {position, velocity, attitude, rate}, gravity,
-/// integrator_step, ground_stiffness, ground_damping_ratio, ground_friction (see
+/// in [-30, 30]), external_force [3] (N, world, each in [-50, 50]), external_torque [3]
+/// (N m, body, each in [-5, 5]), odometry_noise {position, velocity, attitude, rate},
+/// gravity, integrator_step, ground_stiffness, ground_damping_ratio, ground_friction (see
 /// SimSettings).
 /// Every position and amplitude (start, points, a, b, center, amplitude) must lie within
 /// +-1e6 m, so that derived lengths and samples stay finite.

@@ -69,7 +69,7 @@ void BM_BuildLocalQp(benchmark::State& state) {
   nlp.solve(Vector12::Zero(), refs, p.UHover());
   LocalQp qp;
   for (auto _ : state) {
-    buildLocalQp(p, Vector12::Zero(), refs, nlp.solution(), qp);
+    buildLocalQp(p, Vector12::Zero(), refs, Vector6::Zero(), nlp.solution(), qp);
     benchmark::DoNotOptimize(qp.H.data());
   }
 }

@@ -41,7 +41,7 @@ struct Fixture {
       if (nlp.solve(x, r, problem.UHover()) != NlpStatus::kSolved) continue;
       auto e = std::make_unique<TableElement>();
       BuildInfo info;
-      if (!builder.build(x, r, nlp.solution(), *e, info)) continue;
+      if (!builder.build(x, r, Vector6::Zero(), nlp.solution(), *e, info)) continue;
       e->id = static_cast<std::uint32_t>(elements.size() + 1);
       x0s.push_back(x);
       refs.push_back(r);
@@ -70,7 +70,7 @@ void BM_ElementCheckLinear(benchmark::State& state) {
   x[kVz] += 1e-4;  // near the nominal point: the full linear test runs (no early exit)
   KktReport report;
   for (auto _ : state) {
-    checker.theta(e, x, f.refs[0]);
+    checker.theta(e, x, f.refs[0], Vector6::Zero());
     benchmark::DoNotOptimize(checker.linearTest(e, report));
   }
   if (report.result != CheckResult::kValid) state.SkipWithError("linear test did not pass");
@@ -84,8 +84,9 @@ void BM_ElementCheckNonlinear(benchmark::State& state) {
   Vector12 x = f.x0s[0];
   x[kVz] += 1e-4;
   KktReport report;
-  checker.theta(e, x, f.refs[0]);
-  for (auto _ : state) benchmark::DoNotOptimize(checker.nonlinearTest(e, x, f.refs[0], report));
+  checker.theta(e, x, f.refs[0], Vector6::Zero());
+  for (auto _ : state)
+    benchmark::DoNotOptimize(checker.nonlinearTest(e, x, f.refs[0], Vector6::Zero(), report));
   if (report.result != CheckResult::kValid) state.SkipWithError("nonlinear test did not pass");
 }
 BENCHMARK(BM_ElementCheckNonlinear);
@@ -95,7 +96,7 @@ void BM_QueryHitFront(benchmark::State& state) {
   const Fixture& f = fixture();
   auto table = f.table(static_cast<int>(state.range(0)));
   QueryResult q;
-  for (auto _ : state) q = table->query(f.x0s[0], f.refs[0], 1.0);
+  for (auto _ : state) q = table->query(f.x0s[0], f.refs[0], Vector6::Zero(), 1.0);
   if (!q.found || q.position != 0) state.SkipWithError("no hit at the front");
 }
 BENCHMARK(BM_QueryHitFront)->Arg(1)->Arg(10)->Arg(36)->Arg(100);
@@ -113,7 +114,8 @@ void BM_QueryHitBack(benchmark::State& state) {
     KktReport r;
     for (int i = 0;
          i < static_cast<int>(f.elements.size()) && static_cast<int>(others.size()) < n - 1; ++i)
-      if (i != t && !checker.check(*f.elements[i], f.x0s[t], f.refs[t], r)) others.push_back(i);
+      if (i != t && !checker.check(*f.elements[i], f.x0s[t], f.refs[t], Vector6::Zero(), r))
+        others.push_back(i);
     if (static_cast<int>(others.size()) == n - 1) target = t;
   }
   if (target < 0) {
@@ -125,7 +127,7 @@ void BM_QueryHitBack(benchmark::State& state) {
   for (int i : others) table.insert(std::make_unique<TableElement>(*f.elements[i]), 0.0);
   QueryResult q;
   for (auto _ : state) {
-    q = table.query(f.x0s[target], f.refs[target], 1.0);
+    q = table.query(f.x0s[target], f.refs[target], Vector6::Zero(), 1.0);
     state.PauseTiming();
     table.moveToBack(0);
     state.ResumeTiming();
@@ -145,7 +147,7 @@ void BM_QueryMiss(benchmark::State& state) {
   x[kRoll] = 0.4;
   const Eigen::VectorXd r = f.problem.constantReference({3.0, -2.0, 1.0}, 1.0);
   QueryResult q;
-  for (auto _ : state) q = table->query(x, r, 1.0);
+  for (auto _ : state) q = table->query(x, r, Vector6::Zero(), 1.0);
   if (q.found) state.SkipWithError("unexpected hit");
   state.counters["nonlinear_checked"] = q.nonlinear_checked;
 }
@@ -160,7 +162,8 @@ void BM_AddElement(benchmark::State& state) {
   TableElement e;
   BuildInfo info;
   for (auto _ : state)
-    benchmark::DoNotOptimize(builder.build(f.x0s[0], f.refs[0], nlp.solution(), e, info));
+    benchmark::DoNotOptimize(
+        builder.build(f.x0s[0], f.refs[0], Vector6::Zero(), nlp.solution(), e, info));
   state.counters["active_rows"] = info.active_rows;
 }
 BENCHMARK(BM_AddElement)->Unit(benchmark::kMicrosecond);

@@ -46,6 +46,9 @@ validity:                  # when a table element may be used (MATH.md "Validity
                            # 0.05 -> 0.1 cut line_laps rms 0.112 -> 0.086 m (fewer intermediate ticks)
   delta: 1.0e-2            # nonlinear test: |lam_j g_j| <= delta [cost units]
   tol_g: 1.0e-3            # nonlinear test: rollout max g <= tol_g [constraint units]
+  refine_eps: 0.02         # [0, eps]; while the reference holds still, an element serving with a
+                           # stationarity ratio above this makes the idle worker solve the NLP
+                           # here (a law at the edge of its region leaves a steady offset); 0: off
 
 table:
   max_size: 100            # elements kept, least recently used evicted [1, 10000]
@@ -61,3 +64,16 @@ pd:                        # cascaded PD baseline (not used by NPE)
   kp_attitude: [150.0, 150.0, 40.0]   # [1/s^2] > 0: angular acceleration per rad (roll, pitch, yaw)
   kd_attitude: [25.0, 25.0, 12.0]     # [1/s] >= 0: per rad/s of body rate
   max_tilt_rad: 0.6                   # (0, 1.5] limit on the commanded roll/pitch
+
+observer:                  # disturbance observer of the external force and torque (not in the
+                           # table signature: its gains do not change the learned laws)
+  enabled: true            # false: the estimate stays 0, the controllers predict without it
+  force_bandwidth_radps: 2.5       # [rad/s] (0, 50]; critically damped, a step settles (2 %)
+                                   # in ~5.8 / this s; faster follows gusts, passes more noise
+  torque_bandwidth_radps: 5.0      # [rad/s] (0, 50]; body rates are cleaner than velocity
+  force_max_n: [3.0, 3.0, 5.0]     # |f_i| [N] > 0, world axes: clamp with anti-windup, so a
+                                   # fault cannot make the MPC fight a large phantom force
+  torque_max_nm: [0.1, 0.1, 0.05]  # |tau_i| [N m] > 0, body axes: clamp, well inside the
+                                   # torque bounds so that control authority remains
+  max_gap_s: 0.05          # [s] (0, 1]: a longer gap between updates re-initialises the
+                           # observer (a prediction across it is meaningless); estimate kept
