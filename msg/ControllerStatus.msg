@@ -68,3 +68,10 @@ float64 last_tick_ms
 float64 worst_tick_ms
 float64 wakeup_late_ms
 float64 worst_wakeup_late_ms
+# disturbance estimate of this tick, as passed to the controller (DisturbanceObserver; 0
+# while the observer is disabled or just reset; also on npe/disturbance): external force
+# [N] in the WORLD frame, external torque [N m] in the BODY frame
+float64[3] disturbance_force
+float64[3] disturbance_torque
+uint64 observer_rejections   # observer updates refused since start (non-finite, time, gap)
+uint64 refinements           # worker jobs posted to refine a hold served by an inexact law

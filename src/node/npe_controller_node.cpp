@@ -3,12 +3,15 @@
 // Threads:
 //  - query thread (this file's QueryLoop): 200 Hz on absolute steady-clock deadlines
 //    (sleep_until), reads the newest odometry and reference from RealtimeBuffers without
-//    waiting, runs one controller step, publishes command/wrench and npe/status, carries out
-//    save/clear requests between ticks. Owns the scheduler (hence the table).
+//    waiting, updates the disturbance observer, runs one controller step with its estimate,
+//    publishes command/wrench, npe/status and npe/disturbance, carries out save/clear/
+//    reset-observer requests between ticks. Owns the scheduler (hence the table) and the
+//    observer.
 //  - the scheduler's worker thread (NpeScheduler, threaded mode): NLP + local QP.
 //  - ROS spinner threads: callbacks copy messages into the buffers; the marker and log
 //    timers read what the query thread hands them through lock-free or try-lock buffers.
 #include "npe_control/ControllerStatus.h"
+#include "npe_control/core/disturbance_observer.h"
 #include "npe_control/core/linear_mpc.h"
 #include "npe_control/core/nmpc_controller.h"
 #include "npe_control/core/npe_scheduler.h"
@@ -131,7 +134,7 @@ std_msgs::ColorRGBA colourOf(int id) {
 }
 
 // Requests from the service callbacks to the query thread.
-enum Request : int { kNone = 0, kSave = 1, kClear = 2 };
+enum Request : int { kNone = 0, kSave = 1, kClear = 2, kResetObserver = 3 };
 
 class NpeControllerNode {
  public:
@@ -154,6 +157,7 @@ class NpeControllerNode {
                       const std::string& frame_id);
   bool onSave(std_srvs::Trigger::Request& req, std_srvs::Trigger::Response& res);
   bool onClear(std_srvs::Trigger::Request& req, std_srvs::Trigger::Response& res);
+  bool onResetObserver(std_srvs::Trigger::Request& req, std_srvs::Trigger::Response& res);
   bool callQueryThread(Request request, std_srvs::Trigger::Response& res);
   void onMarkerTimer(const ros::WallTimerEvent&);
   void onLogTimer(const ros::WallTimerEvent&);
@@ -183,6 +187,9 @@ class NpeControllerNode {
   int horizon_ = 10;
   double dt_s_ = 0.02;
   Vector4 u_hover_ = Vector4::Zero();
+  // Disturbance estimate in front of every controller (query thread only after start()).
+  std::unique_ptr<DisturbanceObserver> observer_;
+  Vector4 u_published_ = Vector4::Zero();  // the command published in the previous tick
 
   // Callback -> query thread.
   std::unique_ptr<RealtimeBuffer<OdometrySample>> odometry_;
@@ -208,7 +215,7 @@ class NpeControllerNode {
   bool have_hold_ = false;
   ReferenceSamples hold_reference_;
   long ticks_ = 0, safe_ticks_ = 0, table_ticks_ = 0, intermediate_ticks_ = 0, jobs_ = 0;
-  long elements_ = 0, job_failures_ = 0;
+  long elements_ = 0, job_failures_ = 0, refinements_ = 0;
   double last_nlp_ms_ = 0, last_qp_ms_ = 0, last_add_ms_ = 0;  // of the last finished job
   bool was_running_ = false;
   SteadyClock::time_point job_posted_at_{};
@@ -216,8 +223,9 @@ class NpeControllerNode {
   int last_table_size_ = -1;
   bool table_dirty_ = true;
   geometry_msgs::WrenchStamped wrench_msg_;
+  geometry_msgs::WrenchStamped disturbance_msg_;  // force world frame, torque body frame
   ControllerStatus status_msg_;
-  ros::Publisher wrench_pub_, status_pub_, marker_pub_;
+  ros::Publisher wrench_pub_, status_pub_, marker_pub_, disturbance_pub_;
 
   // Query thread -> non-real-time side.
   SpscRing<PathSample, 4096> path_ring_;
@@ -288,6 +296,7 @@ bool NpeControllerNode::init() {
     horizon_ = problem_->horizon();
     dt_s_ = problem_->model().dt();
     u_hover_ = problem_->uHover();
+    observer_ = std::make_unique<DisturbanceObserver>(settings_);
     switch (kind_) {
       case ControllerKind::kNpe: {
         SchedulerOptions options;
@@ -344,24 +353,30 @@ bool NpeControllerNode::init() {
   wrench_msg_.header.frame_id = body_frame_;
   status_msg_.header.frame_id = world_frame_;
   status_msg_.controller = controller_name_;
+  // The estimate's force is in the world frame, its torque in the body frame (model.h): the
+  // message carries the world frame's name; its torque is NOT a world-frame torque.
+  disturbance_msg_.header.frame_id = world_frame_;
 
   wrench_pub_ = nh_.advertise<geometry_msgs::WrenchStamped>("command/wrench", 10);
   status_pub_ = nh_.advertise<ControllerStatus>("npe/status", 50);
   marker_pub_ = nh_.advertise<visualization_msgs::MarkerArray>("npe/markers", 2);
+  disturbance_pub_ = nh_.advertise<geometry_msgs::WrenchStamped>("npe/disturbance", 50);
   const auto hints = ros::TransportHints().tcpNoDelay();
   subs_.push_back(nh_.subscribe("odometry", 5, &NpeControllerNode::onOdometry, this, hints));
   subs_.push_back(nh_.subscribe("reference", 5, &NpeControllerNode::onReference, this, hints));
   subs_.push_back(nh_.subscribe("setpoint", 5, &NpeControllerNode::onSetpoint, this, hints));
   services_.push_back(nh_.advertiseService("npe/save_table", &NpeControllerNode::onSave, this));
   services_.push_back(nh_.advertiseService("npe/clear_table", &NpeControllerNode::onClear, this));
+  services_.push_back(
+      nh_.advertiseService("npe/reset_observer", &NpeControllerNode::onResetObserver, this));
   marker_timer_ = nh_.createWallTimer(ros::WallDuration(1.0 / marker_rate_hz_),
                                       &NpeControllerNode::onMarkerTimer, this);
   log_timer_ = nh_.createWallTimer(ros::WallDuration(0.5), &NpeControllerNode::onLogTimer, this);
   ROS_INFO(
       "npe_controller: controller %s, config %s, N = %d, dt = %.3f s, %.0f Hz, odometry_timeout "
-      "%.3f s, table_out '%s'",
+      "%.3f s, table_out '%s', disturbance observer %s",
       controller_name_.c_str(), config_path_.c_str(), horizon_, dt_s_, rate_hz_,
-      odometry_timeout_s_, table_out_.c_str());
+      odometry_timeout_s_, table_out_.c_str(), observer_->enabled() ? "on" : "off");
   return true;
 }
 
@@ -464,7 +479,7 @@ void NpeControllerNode::offerReference(ReferenceCheck check, double now_s, const
 
 bool NpeControllerNode::callQueryThread(Request request, std_srvs::Trigger::Response& res) {
   std::lock_guard<std::mutex> lock(service_mutex_);
-  if (!scheduler_) {
+  if (!scheduler_ && request != kResetObserver) {  // every controller has the observer
     res.success = false;
     res.message = "controller " + controller_name_ + " has no table";
     return true;
@@ -499,6 +514,11 @@ bool NpeControllerNode::onSave(std_srvs::Trigger::Request&, std_srvs::Trigger::R
 
 bool NpeControllerNode::onClear(std_srvs::Trigger::Request&, std_srvs::Trigger::Response& res) {
   return callQueryThread(kClear, res);
+}
+
+bool NpeControllerNode::onResetObserver(std_srvs::Trigger::Request&,
+                                        std_srvs::Trigger::Response& res) {
+  return callQueryThread(kResetObserver, res);
 }
 
 // ---------------------------------------------------------------------------------------
@@ -546,6 +566,10 @@ void NpeControllerNode::serveRequest() {
     scheduler_->clearTable();
     why = "cleared " + std::to_string(n) + " elements";
     table_dirty_ = true;
+  } else if (request == kResetObserver) {
+    observer_->reset();  // zero estimate; the next tick's update initialises it again
+    why = observer_->enabled() ? "disturbance estimate reset to zero"
+                               : "disturbance estimate reset (the observer is disabled)";
   }
   std::snprintf(reply_text_, sizeof(reply_text_), "%s", why.c_str());
   reply_ok_.store(ok, std::memory_order_release);
@@ -596,6 +620,13 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   const ReferenceSamples& ref = received.count > 0 ? received : hold_reference_;
   sampleReference(ref, t_ros, dt_s_, horizon_, refs_);
 
+  // The disturbance estimate: updated with this tick's state and the command published in
+  // the previous tick (held since). Not on stale or refused odometry (the safe modes): the
+  // state is old; a gap longer than observer.max_gap_s re-initialises the observer (kept
+  // estimate). RT-safe: no allocation, lock or throw.
+  if (mode == ControllerStatus::MODE_CONTROL) observer_->update(t_s, odo.x, u_published_);
+  const Vector6 d = observer_->estimate();
+
   Vector4 u = Vector4::Zero();
   int id = -1;
   StepResult res;
@@ -605,7 +636,7 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   } else {
     switch (kind_) {
       case ControllerKind::kNpe:
-        res = scheduler_->step(odo.x, refs_, t_s);
+        res = scheduler_->step(odo.x, refs_, t_s, d);
         u = res.u;
         id = static_cast<int>(res.controller_id);
         if (id == 0)
@@ -614,14 +645,14 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
           ++table_ticks_;
         break;
       case ControllerKind::kLmpc:
-        lmpc_->compute(odo.x, refs_, u);
+        lmpc_->compute(odo.x, refs_, u, d);
         res.fallback = lmpc_->info().fallback;
         break;
       case ControllerKind::kPd:
-        pd_->compute(odo.x, refs_.segment<3>(kPx), refs_.segment<3>(kVx), refs_(kYaw), u);
+        pd_->compute(odo.x, refs_.segment<3>(kPx), refs_.segment<3>(kVx), refs_(kYaw), u, d);
         break;
       case ControllerKind::kNmpc:
-        nmpc_->compute(odo.x, refs_, u);
+        nmpc_->compute(odo.x, refs_, u, d);
         break;
     }
     if (!u.allFinite()) u = u_hover_;  // the libraries promise finite output; belt and braces
@@ -643,6 +674,7 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
     }
     const auto& c = scheduler_->counters();
     elements_ = c.elements_added;
+    refinements_ = c.refinements;
     job_failures_ = c.nlp_failures + c.build_failures;
     const int size = scheduler_->table().size();
     if (size != last_table_size_ || res.element_added) table_dirty_ = true;
@@ -658,6 +690,7 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   wrench_msg_.header.stamp = stamp;
   wrenchFromInput(u, wrench_msg_.wrench);
   wrench_pub_.publish(wrench_msg_);
+  u_published_ = u;
 
   auto& s = status_msg_;
   s.header.stamp = stamp;
@@ -709,6 +742,12 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   s.fallback = res.fallback;
   s.job_ms = job_ms_;
   for (int i = 0; i < 3; ++i) {
+    s.disturbance_force[i] = d(i);
+    s.disturbance_torque[i] = d(3 + i);
+  }
+  s.observer_rejections = observer_->rejectionsTotal();
+  s.refinements = static_cast<std::uint64_t>(refinements_);
+  for (int i = 0; i < 3; ++i) {
     s.position[i] = odo.x(kPx + i);
     s.velocity[i] = odo.x(kVx + i);
     s.attitude[i] = odo.x(kRoll + i);
@@ -723,6 +762,17 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
           ? res.control_step_ms
           : std::chrono::duration<double, std::milli>(SteadyClock::now() - start).count();
   status_pub_.publish(s);
+
+  // The estimate this tick's controller used, at the status rate: force world frame [N],
+  // torque BODY frame [N m] (frame_id is the world frame's name; see the README).
+  disturbance_msg_.header.stamp = stamp;
+  disturbance_msg_.wrench.force.x = d(0);
+  disturbance_msg_.wrench.force.y = d(1);
+  disturbance_msg_.wrench.force.z = d(2);
+  disturbance_msg_.wrench.torque.x = d(3);
+  disturbance_msg_.wrench.torque.y = d(4);
+  disturbance_msg_.wrench.torque.z = d(5);
+  disturbance_pub_.publish(disturbance_msg_);
 
   if (odo.have_good && ticks_ % path_decimation_ == 0)
     path_ring_.push(

@@ -8,6 +8,10 @@ Private parameter ~check selects the test case:
   learn          setpoint 1.5 m then 0: the table grows, the vehicle reaches 1.5 m and lands;
                  npe/save_table writes ~table (for takeoff_land_reuse.test)
   reuse          the same flight with table_in = ~table: no intermediate-controller ticks
+  observer       mismatched plant (heavier, wind): setpoint ~target_z from the ground; from
+                 ~settle s on, for ~window s, the mean position error < ~max_mean_error and
+                 npe/disturbance's force.z in [~force_z_min, ~force_z_max]; then
+                 npe/reset_observer succeeds and the estimate restarts from zero
   bad_input      no simulator: this node publishes odometry and references itself, every
                  bad-input class (non-finite, bad quaternion, wrong frame, stale, future and
                  backwards stamps; reference jumps, wrong frames, non-finite, out of range,
@@ -279,6 +283,95 @@ class FlightChecks(unittest.TestCase):
         max_fraction = rospy.get_param("~max_intermediate_fraction", 0.0)
         self.assertLessEqual(s.intermediate_ticks, max_fraction * s.ticks,
                              "%d intermediate ticks with the prior table" % s.intermediate_ticks)
+
+    def check_observer(self):
+        """Disturbance observer against a plant heavier than the model, in a wind."""
+        z = rospy.get_param("~target_z", 1.5)
+        settle = rospy.get_param("~settle", 8.0)
+        window = rospy.get_param("~window", 4.0)
+        max_err = rospy.get_param("~max_mean_error", 0.02)
+        fz_lo = rospy.get_param("~force_z_min", -2.6)
+        fz_hi = rospy.get_param("~force_z_max", -1.4)
+        lock = threading.Lock()
+        dist = []  # (header stamp [s], force (x, y, z), torque (x, y, z), frame_id)
+
+        def on_disturbance(m):
+            f, t = m.wrench.force, m.wrench.torque
+            with lock:
+                dist.append((m.header.stamp.to_sec(), (f.x, f.y, f.z), (t.x, t.y, t.z),
+                             m.header.frame_id))
+        sub = rospy.Subscriber("npe/disturbance", WrenchStamped, on_disturbance,
+                               queue_size=1000, tcp_nodelay=True)
+
+        def between(a, b):
+            with lock:
+                return [d for d in dist if a <= d[0] < b]
+
+        # Take off to the setpoint and hold it; measure after the transient.
+        t0 = rospy.Time.now().to_sec()
+        while rospy.Time.now().to_sec() < t0 + settle and not rospy.is_shutdown():
+            setpoint(self.sp, z)
+            time.sleep(0.1)
+        with self.rec.lock:
+            self.rec.statuses = []
+            self.rec.keep_status = True
+        while rospy.Time.now().to_sec() < t0 + settle + window and not rospy.is_shutdown():
+            setpoint(self.sp, z)
+            time.sleep(0.1)
+        with self.rec.lock:
+            st = list(self.rec.statuses)
+            self.rec.keep_status = False
+        self.assertGreater(len(st), 0.5 * 200 * window, "too few npe/status messages")
+        self.assertTrue(all(s.mode == ControllerStatus.MODE_CONTROL for s in st))
+        errs = [math.sqrt(s.position[0] ** 2 + s.position[1] ** 2 + (s.position[2] - z) ** 2)
+                for s in st]
+        mean_err = sum(errs) / len(errs)
+        win = between(t0 + settle, t0 + settle + window)
+        self.assertGreater(len(win), 0.5 * 200 * window, "too few npe/disturbance messages")
+        self.assertTrue(all(d[3] == "world" for d in win), "npe/disturbance frame_id")
+        self.assertTrue(all(math.isfinite(v) for d in win for v in d[1] + d[2]))
+        f_mean = [sum(d[1][i] for d in win) / len(win) for i in range(3)]
+        tau_mean = [sum(d[2][i] for d in win) / len(win) for i in range(3)]
+        last = st[-1]
+        print("OBSERVER: mean position error %.4f m (max %.4f m) over %.0f s from %.0f s; "
+              "estimate force (%.3f, %.3f, %.3f) N world, torque (%.4f, %.4f, %.4f) N m body; "
+              "status force (%.3f, %.3f, %.3f) N, observer_rejections %d, refinements %d, "
+              "table %d, jobs %d"
+              % (mean_err, max(errs), window, settle, f_mean[0], f_mean[1], f_mean[2],
+                 tau_mean[0], tau_mean[1], tau_mean[2], last.disturbance_force[0],
+                 last.disturbance_force[1], last.disturbance_force[2],
+                 last.observer_rejections, last.refinements, last.table_size,
+                 last.jobs_posted))
+        self.assertLess(mean_err, max_err, "mean position error %.4f m >= %.3f m"
+                        % (mean_err, max_err))
+        self.assertTrue(fz_lo <= f_mean[2] <= fz_hi, "force.z %.3f N not in [%.2f, %.2f] N"
+                        % (f_mean[2], fz_lo, fz_hi))
+        # npe/status carries the same estimate.
+        self.assertAlmostEqual(last.disturbance_force[2], f_mean[2], delta=0.3)
+
+        # Reset: success, and the messages published after the reply start from zero.
+        before = math.sqrt(sum(v * v for v in win[-1][1]))
+        rospy.wait_for_service("npe/reset_observer", 5.0)
+        res = rospy.ServiceProxy("npe/reset_observer", Trigger)()
+        t_reply = rospy.Time.now().to_sec()
+        self.assertTrue(res.success, res.message)
+        end = time.time() + 1.2
+        while time.time() < end and not rospy.is_shutdown():
+            setpoint(self.sp, z)
+            time.sleep(0.1)
+        after = between(t_reply, t_reply + 0.1)
+        self.assertGreater(len(after), 5, "too few npe/disturbance messages after the reset")
+        norms = [math.sqrt(sum(v * v for v in d[1])) for d in after]
+        later = between(t_reply + 1.0, t_reply + 1.2)
+        self.assertGreater(len(later), 5)
+        later_fz = sum(d[1][2] for d in later) / len(later)
+        sub.unregister()
+        print("OBSERVER RESET: '%s'; |force| %.3f N before, %.4f N at the first message after "
+              "the reply, at most %.4f N over the next 0.1 s; force.z %.3f N 1 s later"
+              % (res.message, before, norms[0], max(norms), later_fz))
+        self.assertLess(norms[0], 0.1 * before, "the estimate did not restart from zero")
+        self.assertLess(max(norms), 0.25 * before, "the estimate did not restart from zero")
+        self.assertLess(later_fz, 0.0, "the observer does not learn the extra weight again")
 
     def check_bad_input(self):
         """Every bad-input class of issue 6 against the running controller (no simulator).
