@@ -83,12 +83,13 @@ class LinearMpc {
   /// @param x0 measured state [p v xi w] (world frame, ZYX Euler angles).
   /// @param refs references r1..rH (at least 12 * horizon entries; more are ignored, so the
   ///        full NLP-horizon reference may be passed). Yaw entries may be any angle.
-  /// @param d disturbance estimate [world force; body torque] (model.h), held over the
-  ///        horizon: the linear model is affine in it (x+ = A x + B u + Bd d).
   /// @param u [out] command [F tau_x tau_y tau_z] [N, N m]: always finite and within
   ///        [u_min, u_max]. If the input is non-finite or too short, or the QP status is not
   ///        optimal, it is the fallback: the unconstrained MPC solution clamped to the input
   ///        bounds if that is finite, else hover thrust with zero moments (info().fallback).
+  /// @param d disturbance estimate [world force; body torque] (model.h), held over the
+  ///        horizon: the linear model is affine in it (x+ = A x + B u + Bd d), and the cost is
+  ///        about the offset-free target (MpcProblem::inputTarget, tiltTarget).
   /// @return true if u is the QP's optimal solution, false if the fallback was used.
   /// Real-time safe: never allocates, never throws.
   bool compute(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs, Vector4& u,
