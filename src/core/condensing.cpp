@@ -30,13 +30,10 @@ void condenseDisturbance(const QuadrotorModel& model, const Trajectory& traj,
   Matrix12x6 bd;
   for (int k = 0; k < traj.horizon(); ++k) {
     model.disturbanceJacobian(traj.B[k], bd);
-    if (k == 0) {
-      DD.block<kNx, kNd>(0, 0) = bd;
-    } else {
-      DD.block<kNx, kNd>(kNx * k, 0) = bd;
+    DD.block<kNx, kNd>(kNx * k, 0) = bd;
+    if (k > 0)
       DD.block<kNx, kNd>(kNx * k, 0).noalias() +=
           traj.A[k].lazyProduct(DD.block<kNx, kNd>(kNx * (k - 1), 0));
-    }
   }
 }
 

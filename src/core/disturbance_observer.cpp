@@ -51,21 +51,15 @@ DisturbanceObserver::DisturbanceObserver(const NpeSettings& settings)
 
 bool DisturbanceObserver::reject(ObserverRejection reason) noexcept {
   last_rejection_ = reason;
-  switch (reason) {
-    case ObserverRejection::kNonFinite:
-      ++rejected_non_finite_;
-      break;
-    case ObserverRejection::kTimeNotIncreasing:
-      ++rejected_time_;
-      break;
-    case ObserverRejection::kGap:
-      ++rejected_gap_;
-      break;
-    case ObserverRejection::kNone:
-    case ObserverRejection::kDisabled:
-      break;
-  }
+  ++rejected_[static_cast<std::size_t>(reason)];  // called for the counted reasons only
   return false;
+}
+
+void DisturbanceObserver::restartFrom(double t_s, const Vector12& x) noexcept {
+  v_hat_ = x.segment<3>(kVx);
+  w_hat_ = x.segment<3>(kWx);
+  x_prev_ = x;
+  t_prev_ = t_s;
 }
 
 bool DisturbanceObserver::update(double t_s, const Vector12& x, const Vector4& u) noexcept {
@@ -77,10 +71,7 @@ bool DisturbanceObserver::update(double t_s, const Vector12& x, const Vector4& u
     return reject(ObserverRejection::kNonFinite);
   const Eigen::Vector3d v = x.segment<3>(kVx), w = x.segment<3>(kWx);
   if (!initialized_) {
-    v_hat_ = v;
-    w_hat_ = w;
-    x_prev_ = x;
-    t_prev_ = t_s;
+    restartFrom(t_s, x);
     initialized_ = true;
     last_rejection_ = ObserverRejection::kNone;
     return true;
@@ -90,10 +81,7 @@ bool DisturbanceObserver::update(double t_s, const Vector12& x, const Vector4& u
   if (dt > settings_.max_gap_s) {
     // The command and state between the two measurements are unknown: start the
     // prediction again from here, keeping what was learnt about the disturbance.
-    v_hat_ = v;
-    w_hat_ = w;
-    x_prev_ = x;
-    t_prev_ = t_s;
+    restartFrom(t_s, x);
     return reject(ObserverRejection::kGap);
   }
 
@@ -158,22 +146,14 @@ Vector6 DisturbanceObserver::estimate() const noexcept {
 }
 
 std::uint64_t DisturbanceObserver::rejections(ObserverRejection reason) const noexcept {
-  switch (reason) {
-    case ObserverRejection::kNonFinite:
-      return rejected_non_finite_;
-    case ObserverRejection::kTimeNotIncreasing:
-      return rejected_time_;
-    case ObserverRejection::kGap:
-      return rejected_gap_;
-    case ObserverRejection::kNone:
-    case ObserverRejection::kDisabled:
-      break;
-  }
-  return 0;
+  const auto i = static_cast<std::size_t>(reason);
+  return i < rejected_.size() ? rejected_[i] : 0;
 }
 
 std::uint64_t DisturbanceObserver::rejectionsTotal() const noexcept {
-  return rejected_non_finite_ + rejected_time_ + rejected_gap_;
+  std::uint64_t total = 0;
+  for (std::uint64_t n : rejected_) total += n;
+  return total;
 }
 
 }  // namespace npe

@@ -61,14 +61,14 @@ Eigen::Vector2d MpcProblem::tiltTarget(double yaw, const Vector6& d) const {
 
 Eigen::Matrix<double, 2, kNd> MpcProblem::tiltTargetJacobian(double yaw, const Vector6& d) const {
   const double c = std::cos(yaw), s = std::sin(yaw), t = targetThrust(d);
-  const bool clamped = t != model_.mass() * model_.gravity() - d[2];
-  const Eigen::Vector2d tilt = tiltTarget(yaw, d);
+  const bool clamped = t > model_.mass() * model_.gravity() - d[2];  // held at 0.1 m g
   Eigen::Matrix<double, 2, kNd> j = Eigen::Matrix<double, 2, kNd>::Zero();
   j(0, 0) = -s / t;  // roll = f'_y / T, f'_y = -s f_x + c f_y
   j(0, 1) = c / t;
   j(1, 0) = -c / t;  // pitch = -f'_x / T, f'_x = c f_x + s f_y
   j(1, 1) = -s / t;
-  if (!clamped) j.col(2) = tilt / t;  // dT / df_z = -1
+  // The tilt is j's horizontal block times f_xy (tiltTarget); dT / df_z = -1.
+  if (!clamped) j.col(2) = j.leftCols<2>() * d.head<2>() / t;
   return j;
 }
 

@@ -66,6 +66,50 @@ class LawTest : public ::testing::Test {
     return qp.solve(q.H, h, q.Gamma, g);
   }
 
+  // 40 random points about the element's nominal one (x0 and positions 1e-3, the reference
+  // yaws by yaw_sigma, the disturbance by force_sigma / torque_sigma about e.d; a zero sigma
+  // draws nothing): wherever the re-solved local QP keeps the element's active set, the
+  // linear test passes, theta carries the disturbance change and the law gives the QP's
+  // solution. Returns how many points were compared. Needs nominal_refs_ = e.refs and the
+  // builder's local QP of e.
+  int lawAgreesWithResolvedQp(const TableElement& e, const Vector12& x0, unsigned seed,
+                              double yaw_sigma, double force_sigma = 0.0,
+                              double torque_sigma = 0.0) {
+    QpSolver qp(problem_.numInputs(), builder_.localQp().numRows());
+    std::mt19937_64 rng(seed);
+    std::normal_distribution<double> n01(0.0, 1.0);
+    int compared = 0;
+    for (int trial = 0; trial < 40; ++trial) {
+      Vector12 x = x0;
+      for (int i = 0; i < 12; ++i) x[i] += 1e-3 * n01(rng);
+      Eigen::VectorXd refs = e.refs;
+      for (int k = 0; k < problem_.horizon(); ++k) {
+        refs.segment<3>(12 * k) += 1e-3 * Eigen::Vector3d(n01(rng), n01(rng), n01(rng));
+        if (yaw_sigma > 0.0) refs[12 * k + kYaw] += yaw_sigma * n01(rng);
+      }
+      Vector6 dbar = Vector6::Zero();
+      if (force_sigma > 0.0 || torque_sigma > 0.0)
+        for (int i = 0; i < kNd; ++i) dbar[i] = (i < 3 ? force_sigma : torque_sigma) * n01(rng);
+      const QpStatus status = resolveAt(x, refs, qp, dbar);
+      if (status != QpStatus::kOptimal) {
+        ADD_FAILURE() << "re-solved local QP: " << toString(status);
+        return compared;
+      }
+      std::vector<int> qa = qp.activeSet(), ea = e.active;
+      std::sort(qa.begin(), qa.end());
+      std::sort(ea.begin(), ea.end());
+      if (qa != ea) continue;  // the active set changed: outside this element's region
+      KktReport report;
+      checker_.theta(e, x, refs, e.d + dbar);
+      EXPECT_TRUE(checker_.linearTest(e, report)) << toString(report.result);
+      EXPECT_LT((checker_.lastTheta().tail<kNd>() - dbar).cwiseAbs().maxCoeff(), 1e-15);
+      const Eigen::VectorXd ubar = e.K * checker_.lastTheta() + e.k;
+      EXPECT_LT((ubar - qp.solution()).cwiseAbs().maxCoeff(), 1e-8);
+      ++compared;
+    }
+    return compared;
+  }
+
   NpeSettings settings_;
   MpcProblem problem_;
   NlpSolver nlp_;
@@ -101,31 +145,7 @@ TEST_F(LawTest, InsideTheLinearRegionTheLawEqualsTheResolvedQp) {
   const Eigen::Vector3d target(0, 0, 1.5);
   auto e = makeElement(x0, target);
   nominal_refs_ = e->refs;
-  QpSolver qp(problem_.numInputs(), builder_.localQp().numRows());
-  std::mt19937_64 rng(11);
-  std::normal_distribution<double> n01(0.0, 1.0);
-  int compared = 0;
-  for (int trial = 0; trial < 40; ++trial) {
-    Vector12 x = x0;
-    for (int i = 0; i < 12; ++i) x[i] += 1e-3 * n01(rng);
-    Eigen::VectorXd refs = e->refs;
-    for (int k = 0; k < problem_.horizon(); ++k) {
-      refs.segment<3>(12 * k) += 1e-3 * Eigen::Vector3d(n01(rng), n01(rng), n01(rng));
-      refs[12 * k + kYaw] += 1e-3 * n01(rng);
-    }
-    ASSERT_EQ(resolveAt(x, refs, qp), QpStatus::kOptimal);
-    std::vector<int> qa = qp.activeSet(), ea = e->active;
-    std::sort(qa.begin(), qa.end());
-    std::sort(ea.begin(), ea.end());
-    if (qa != ea) continue;  // the active set changed: outside this element's region
-    KktReport report;
-    checker_.theta(*e, x, refs, Vector6::Zero());
-    EXPECT_TRUE(checker_.linearTest(*e, report)) << toString(report.result);
-    const Eigen::VectorXd ubar = e->K * checker_.lastTheta() + e->k;
-    EXPECT_LT((ubar - qp.solution()).cwiseAbs().maxCoeff(), 1e-8);
-    ++compared;
-  }
-  EXPECT_GE(compared, 30);
+  EXPECT_GE(lawAgreesWithResolvedQp(*e, x0, 11, /*yaw_sigma=*/1e-3), 30);
 }
 
 // With the disturbance in theta: an element built under a disturbance d* (force and torque),
@@ -180,32 +200,9 @@ TEST_F(LawTest, TheLawIsAffineInTheDisturbanceAndEqualsTheResolvedQp) {
   EXPECT_LT(worst_h, 1e-6);
   EXPECT_LT(worst_g, 1e-6);
 
-  QpSolver qp(problem_.numInputs(), q.numRows());
-  std::mt19937_64 rng(23);
-  std::normal_distribution<double> n01(0.0, 1.0);
-  int compared = 0;
-  for (int trial = 0; trial < 40; ++trial) {
-    Vector12 x = x0;
-    for (int i = 0; i < 12; ++i) x[i] += 1e-3 * n01(rng);
-    Eigen::VectorXd refs = e->refs;
-    for (int k = 0; k < problem_.horizon(); ++k)
-      refs.segment<3>(12 * k) += 1e-3 * Eigen::Vector3d(n01(rng), n01(rng), n01(rng));
-    Vector6 dbar;
-    for (int i = 0; i < kNd; ++i) dbar[i] = (i < 3 ? 0.05 : 0.002) * n01(rng);
-    ASSERT_EQ(resolveAt(x, refs, qp, dbar), QpStatus::kOptimal);
-    std::vector<int> qa = qp.activeSet(), ea = e->active;
-    std::sort(qa.begin(), qa.end());
-    std::sort(ea.begin(), ea.end());
-    if (qa != ea) continue;  // the active set changed: outside this element's region
-    KktReport report;
-    checker_.theta(*e, x, refs, d_nom + dbar);
-    EXPECT_TRUE(checker_.linearTest(*e, report)) << toString(report.result);
-    EXPECT_LT((checker_.lastTheta().tail<kNd>() - dbar).cwiseAbs().maxCoeff(), 1e-15);
-    const Eigen::VectorXd ubar = e->K * checker_.lastTheta() + e->k;
-    EXPECT_LT((ubar - qp.solution()).cwiseAbs().maxCoeff(), 1e-8);
-    ++compared;
-  }
-  EXPECT_GE(compared, 30);
+  EXPECT_GE(lawAgreesWithResolvedQp(*e, x0, 23, /*yaw_sigma=*/0.0, /*force_sigma=*/0.05,
+                                    /*torque_sigma=*/0.002),
+            30);
 }
 
 TEST_F(LawTest, AThetaThatActivatesANewRowFailsTheLinearTest) {

@@ -10,6 +10,7 @@
 
 #include <Eigen/Core>
 
+#include <array>
 #include <cstdint>
 
 namespace npe {
@@ -102,6 +103,7 @@ class DisturbanceObserver {
 
  private:
   bool reject(ObserverRejection reason) noexcept;
+  void restartFrom(double t_s, const Vector12& x) noexcept;  // prediction starts at x
 
   ObserverSettings settings_;
   QuadrotorModel model_;
@@ -114,7 +116,8 @@ class DisturbanceObserver {
   double t_prev_ = 0.0;
   bool initialized_ = false;
   ObserverRejection last_rejection_ = ObserverRejection::kNone;
-  std::uint64_t rejected_non_finite_ = 0, rejected_time_ = 0, rejected_gap_ = 0;
+  // Refusals per ObserverRejection value (kNone and kDisabled stay 0).
+  std::array<std::uint64_t, 5> rejected_{};
 };
 
 }  // namespace npe
