@@ -15,7 +15,8 @@ weights:
   q: [10, 10, 10, 1, 1, 1, 1, 1, 1, 0.1, 0.1, 0.1]
   # diag(R) on [F tau_x tau_y tau_z] about hover (> 0; 1/N^2, 1/(N m)^2)
   r: [0.1, 10, 10, 10]
-  terminal_cost: true      # Pf = DARE(A_hover, B_hover, Q, R) on the last state (MATH.md)
+  terminal_cost: true      # Pf = DARE(A_hover, B_hover, Q, R) on the last state
+                           # (doc/formulation.md "NLP")
 
 bounds:
   velocity_max_mps: [3.5, 3.5, 1.0]  # |v| per world axis [m/s] > 0
@@ -39,7 +40,7 @@ qp:                        # our active-set solver (local QP, intermediate MPC)
   tolerance: 1.0e-9        # feasibility / dual-sign tolerance (0, 1e-3]
   max_iterations: 500      # active-set changes per solve (>= 1)
 
-validity:                  # when a table element may be used (MATH.md "Validity")
+validity:                  # when a table element may be used (doc/formulation.md "Validity")
   tol_dual: 1.0e-6         # linear test: active multipliers >= -tol_dual
   tol_primal: 1.0e-6       # linear test: inactive slacks >= -tol_primal
   eps: 0.1                 # nonlinear test: |dL/du_i| <= eps * H_ii * (u_max_i - u_min_i); (0, 1]

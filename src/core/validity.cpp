@@ -155,7 +155,7 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
   }
   report.complementarity = comp;
 
-  // One backward pass for the Lagrangian gradient (MATH.md):
+  // One backward pass for the Lagrangian gradient (doc/formulation.md "Validity"):
   //   p[N] = (Q+Pf) e[N] + Gx[N]' lam_x[N],  dL/du[k] = B[k]' p[k+1] + R (u[k]-u_h) + lam_u,
   //   p[k] = A[k]' p[k+1] + Q e[k] + Gx[k]' lam_x[k],
   // with A[k]' p and B[k]' p as adjoint products through step k's RK4 stages.

@@ -1,6 +1,6 @@
 // npe_eval: one closed-loop flight of a controller on the Simbody plant, faster than real
 // time, deterministic for a seed (for npe, up to the measured worker latency unless
-// --latency-ticks is given). Contract: CONTRACTS.md "npe_eval".
+// --latency-ticks is given). Contract: doc/interfaces.md "npe_eval".
 #include "npe_control/core/disturbance_observer.h"
 #include "npe_control/core/linear_mpc.h"
 #include "npe_control/core/nmpc_controller.h"
@@ -349,7 +349,8 @@ int run(const Args& args) {
     j << " \"table\": {\"size_final\": null, \"nlp_solves\": "
       << (nmpc ? std::to_string(nlp_times.count()) : std::string("null"))
       << ", \"elements_added\": null, \"evictions\": null, \"table_ticks\": null, "
-         "\"intermediate_ticks\": null, \"intermediate_fraction\": null},\n"
+         "\"intermediate_ticks\": null, \"intermediate_fraction\": null, \"nlp_failures\": null, "
+         "\"build_failures\": null, \"refinements\": null},\n"
       << " \"usage_s\": null}\n";
   }
   if (!args.json.empty()) {

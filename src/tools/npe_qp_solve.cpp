@@ -1,6 +1,7 @@
 // npe_qp_solve FILE.qp [--repeat N]: solve one problem of the outside QP test set with our
-// solver (cold start) and print one JSON object (CONTRACTS.md). The KKT residuals are
-// computed here from the problem data and the returned z, lambda, not taken from QpInfo.
+// solver (cold start) and print one JSON object (doc/interfaces.md "npe_qp_solve"). The KKT
+// residuals are computed here from the problem data and the returned z, lambda, not taken
+// from QpInfo.
 #include "npe_control/core/qp_file.h"
 #include "npe_control/core/qp_solver.h"
 

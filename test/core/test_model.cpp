@@ -285,8 +285,8 @@ TEST(Riccati, TerminalCostSolvesTheDare) {
   EXPECT_LT(closed.eigenvalues().cwiseAbs().maxCoeff(), 1.0);
 }
 
-// MATH.md: the unconstrained linearised MPC at hover must be stable with the shipped
-// config (spectral radius < 1), which needs the terminal cost.
+// doc/formulation.md "NLP": the unconstrained linearised MPC at hover must be stable with the
+// shipped config (spectral radius < 1), which needs the terminal cost.
 double hoverMpcSpectralRadius(const NpeSettings& s) {
   const MpcProblem problem(s, s.model.horizon);
   const int N = problem.horizon(), n = problem.numInputs();

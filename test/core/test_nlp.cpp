@@ -1,6 +1,6 @@
 // NLP (paper eq. 1) solved with NLopt: feasibility and first-order KKT conditions checked
 // against finite differences of the cost and constraints (ground truth), with the
-// multipliers taken from the local QP at theta = 0 (MATH.md).
+// multipliers taken from the local QP at theta = 0 (doc/formulation.md "NLP").
 #include "npe_control/core/local_qp.h"
 #include "npe_control/core/nlp.h"
 #include "npe_control/core/qp_solver.h"

@@ -1,5 +1,5 @@
-// npe_eval end to end: the tool as users and scripts call it (CONTRACTS.md), on the
-// shipped scenarios and the Simbody plant.
+// npe_eval end to end: the tool as users and scripts call it (doc/interfaces.md "npe_eval"),
+// on the shipped scenarios and the Simbody plant.
 #include <gtest/gtest.h>
 
 #include <sys/wait.h>

@@ -1,8 +1,8 @@
 /// @file linear_mpc.h
-/// Soft-constrained linear MPC about hover (paper eqs. 12-13, MATH.md "Intermediate
-/// controller"). With horizon Nt = settings.intermediate.horizon it is NPE's intermediate
-/// controller (Alg. 1 line 20); with horizon N = settings.model.horizon it is the linear
-/// MPC baseline of the paper's Sect. IV.
+/// Soft-constrained linear MPC about hover (paper eqs. 12-13, doc/formulation.md
+/// "Intermediate controller"). With horizon Nt = settings.intermediate.horizon it is NPE's
+/// intermediate controller (Alg. 1 line 20); with horizon N = settings.model.horizon it is
+/// the linear MPC baseline of the paper's Sect. IV.
 #pragma once
 
 #include "npe_control/core/model.h"
@@ -31,7 +31,7 @@ struct LinearMpcInfo {
 
 /// Linear MPC about hover at the current yaw and position, with soft state bounds
 /// (paper eq. 12, condensed to eq. 13 with the terminal cost Pf and the linear slack
-/// penalty of MATH.md):
+/// penalty of doc/formulation.md "Intermediate controller"):
 ///
 ///     min  sum_k 1/2 e[k+1]' W[k+1] e[k+1] + 1/2 ubar[k]' R ubar[k]  + 1/2 c'Pc + rho 1'c
 ///     s.t. xbar[k+1] = A_h xbar[k] + B_h ubar[k],  Gs xbar[k+1] - c[k] <= gs,  c >= 0,

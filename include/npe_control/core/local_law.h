@@ -17,7 +17,8 @@
 namespace npe {
 
 /// Reference entries per step that enter theta: position (3), velocity (3), yaw. Roll,
-/// pitch and rates of a reference are always 0 (MATH.md), so they are dropped from theta.
+/// pitch and rates of a reference are always 0 (doc/formulation.md "Local QP"), so they are
+/// dropped from theta.
 constexpr int kRefPerStep = 7;
 /// Which state entries of a 12-vector reference enter theta, in order.
 constexpr int kRefIndex[kRefPerStep] = {kPx, kPy, kPz, kVx, kVy, kVz, kYaw};

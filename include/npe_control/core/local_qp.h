@@ -1,6 +1,6 @@
 /// @file local_qp.h
-/// The condensed local QP about an NLP solution (paper eqs. 6-7, in the MATH.md form
-/// that carries the NLP's gradient):
+/// The condensed local QP about an NLP solution (paper eqs. 6-7, in the form of
+/// doc/formulation.md "Local QP" that carries the NLP's gradient):
 ///
 ///     min 1/2 Ubar' H Ubar + h(theta)' Ubar   s.t.  Gamma Ubar <= gamma(theta)
 ///     theta = [xbar0 ; rbar ; dbar],  h(theta) = h0 + Hx xbar0 + Hr rbar + Hd dbar,

@@ -1,6 +1,6 @@
 /// @file model.h
 /// The quadrotor prediction model (paper eq. 14) and its RK4 discretisation with exact
-/// Jacobians (MATH.md "Model").
+/// Jacobians (doc/formulation.md "Model").
 #pragma once
 
 #include "npe_control/core/vehicle.h"

@@ -76,8 +76,8 @@ class MpcProblem {
   /// e = x - r with the yaw difference wrapped to (-pi, pi].
   static Vector12 stateError(const Vector12& x, const Eigen::Ref<const Vector12>& r);
 
-  /// Cost J of paper eq. 1 (MATH.md form) for states x[0..N], references (12N), inputs (4N),
-  /// with the input cost about inputTarget(d).
+  /// Cost J of paper eq. 1 (doc/formulation.md "NLP") for states x[0..N], references (12N),
+  /// inputs (4N), with the input cost about inputTarget(d).
   double cost(const std::vector<Vector12, Eigen::aligned_allocator<Vector12>>& x,
               const Eigen::Ref<const Eigen::VectorXd>& refs,
               const Eigen::Ref<const Eigen::VectorXd>& U, const Vector6& d = Vector6::Zero()) const;

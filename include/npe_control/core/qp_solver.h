@@ -5,7 +5,8 @@
 ///
 /// Used for the local QP (paper eq. 7), the intermediate controller (paper eq. 13) and
 /// the linear MPC baseline. No QP library: our own implementation of the dual method of
-/// Goldfarb and Idnani (1983), the algorithm of quadprog / eiquadprog (MATH.md "Local QP").
+/// Goldfarb and Idnani (1983), the algorithm of quadprog / eiquadprog (doc/formulation.md
+/// "Local QP").
 #pragma once
 
 #include <Eigen/Cholesky>

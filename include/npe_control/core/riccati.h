@@ -1,5 +1,5 @@
 /// @file riccati.h
-/// Discrete algebraic Riccati equation, for the terminal cost Pf of MATH.md.
+/// Discrete algebraic Riccati equation, for the terminal cost Pf of doc/formulation.md "NLP".
 #pragma once
 
 #include <Eigen/Core>

@@ -21,7 +21,7 @@ struct ModelSettings {
   int rk4_substeps = 1;                 ///< RK4 stages per prediction step, [1, 20]
 };
 
-/// Cost weights (paper J, with the terminal cost of MATH.md).
+/// Cost weights (paper J, with the terminal cost of doc/formulation.md "NLP").
 struct WeightSettings {
   /// State weights diag(Q) on [p v xi w], each >= 0 (12 entries).
   Eigen::Matrix<double, 12, 1> q =
@@ -41,7 +41,7 @@ struct BoundSettings {
   Eigen::Vector3d torque_max_nm{0.5, 0.5, 0.1};     ///< |tau_i| <= this [N m], > 0
 };
 
-/// NLopt LD_SLSQP settings and the acceptance test of MATH.md.
+/// NLopt LD_SLSQP settings and the acceptance test of doc/formulation.md "NLP".
 struct NlpSettings {
   double ftol_rel = 1e-12;             ///< relative cost tolerance, > 0
   double xtol_rel = 1e-8;              ///< relative input tolerance, > 0
@@ -58,7 +58,7 @@ struct QpSolverSettings {
   int max_iterations = 500;  ///< active-set changes per solve, >= 1
 };
 
-/// Validity of a table element (MATH.md "Validity").
+/// Validity of a table element (doc/formulation.md "Validity").
 struct ValiditySettings {
   double tol_dual = 1e-6;    ///< lam_a(theta) >= -tol_dual, >= 0
   double tol_primal = 1e-6;  ///< inactive slack >= -tol_primal, >= 0

@@ -1,7 +1,7 @@
 /// @file validity.h
-/// Whether a table element may be used at (x0, r) (Alg. 1 line 9; MATH.md "Validity"):
-/// the linear region test (paper eqs. 4, 5 on eq. 7), then the nonlinear KKT test (eq. 11)
-/// on a rollout of the nonlinear model.
+/// Whether a table element may be used at (x0, r) (Alg. 1 line 9; doc/formulation.md
+/// "Validity"): the linear region test (paper eqs. 4, 5 on eq. 7), then the nonlinear KKT
+/// test (eq. 11) on a rollout of the nonlinear model.
 #pragma once
 
 #include "npe_control/core/condensing.h"

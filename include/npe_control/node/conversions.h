@@ -2,7 +2,7 @@
 /// Message <-> state conversions of the ROS layer. Nothing algorithmic: the nodes convert
 /// with these and call the core and sim libraries.
 ///
-/// Conventions (state x = [p v xi w], MATH.md "Model"):
+/// Conventions (state x = [p v xi w], doc/formulation.md "Model"):
 /// - nav_msgs/Odometry: pose.pose = body pose in the world frame (header.frame_id, "world");
 ///   twist.twist.linear = velocity of the body origin in the WORLD frame (not the child
 ///   frame as REP 105 would have it; this is what quadrotor_sim publishes);

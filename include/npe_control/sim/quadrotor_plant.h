@@ -40,7 +40,7 @@ namespace npe {
 /// Thread safety: not thread-safe; one thread owns the plant. step() never throws.
 class QuadrotorPlant {
  public:
-  using State = Eigen::Matrix<double, 12, 1>;  ///< [p v xi w] (MATH.md "Model")
+  using State = Eigen::Matrix<double, 12, 1>;  ///< [p v xi w] (doc/formulation.md "Model")
 
   /// Builds the Simbody system. Throws std::invalid_argument on invalid vehicle parameters
   /// (non-positive mass, singular allocation) and ConfigError on invalid settings.
@@ -55,7 +55,7 @@ class QuadrotorPlant {
   /// At rest at `position_m` [m] (z >= 0 expected) with yaw `yaw_rad`, level, rotors
   /// stopped, time 0, the noise generator re-seeded (so runs after reset() repeat).
   void reset(const Eigen::Vector3d& position_m, double yaw_rad);
-  /// Like reset() but from a full state x (MATH.md convention) and the rotors' current
+  /// Like reset() but from a full state x (doc/formulation.md "Model") and the rotors' current
   /// thrusts [N] (e.g. hover thrust each, to start in flight with motor lag).
   void resetState(const State& x, const Eigen::Vector4d& rotor_thrusts_n = Eigen::Vector4d::Zero());
 

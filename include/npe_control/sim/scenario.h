@@ -1,5 +1,5 @@
 /// @file scenario.h
-/// Scenario files (CONTRACTS.md "Scenario files"): the flight's reference, its length,
+/// Scenario files (doc/interfaces.md "Scenario files"): the flight's reference, its length,
 /// the start pose, and the simulator options (`sim:` block) with which the plant may
 /// differ from the controller's model. ROS-free.
 #pragma once
@@ -43,7 +43,8 @@ struct SimSettings {
   Eigen::Vector3d external_torque_nm = Eigen::Vector3d::Zero();
   /// Odometry noise standard deviations (default: none).
   OdometryNoise odometry_noise;
-  /// [m/s^2] gravity, acting along world -z. Range [0, 20], default 9.81 (MATH.md).
+  /// [m/s^2] gravity, acting along world -z. Range [0, 20], default 9.81 (doc/formulation.md
+  /// "Model").
   double gravity_mps2 = 9.81;
   /// [s] upper bound on the internal fixed RK4 step. Near the ground (a foot may touch
   /// within the step) the plant uses a smaller step if the stiff contact needs it for

@@ -15,7 +15,8 @@ weights:
   q: [10, 10, 10, 1, 1, 1, 1, 1, 1, 0.1, 0.1, 0.1]
   # diag(R) on [F tau_x tau_y tau_z] about hover (> 0; 1/N^2, 1/(N m)^2)
   r: [0.1, 10, 10, 10]
-  terminal_cost: true      # Pf = DARE(A_hover, B_hover, Q, R) on the last state (MATH.md)
+  terminal_cost: true      # Pf = DARE(A_hover, B_hover, Q, R) on the last state
+                           # (doc/formulation.md "NLP")
 
 bounds:
   velocity_max_mps: [3.5, 3.5, 1.0]  # |v| per world axis [m/s] > 0
@@ -39,14 +40,14 @@ qp:                        # our active-set solver (local QP, intermediate MPC)
   tolerance: 1.0e-9        # feasibility / dual-sign tolerance (0, 1e-3]
   max_iterations: 500      # active-set changes per solve (>= 1)
 
-validity:                  # when a table element may be used (MATH.md "Validity")
+validity:                  # when a table element may be used (doc/formulation.md "Validity")
   tol_dual: 1.0e-6         # linear test: active multipliers >= -tol_dual
   tol_primal: 1.0e-6       # linear test: inactive slacks >= -tol_primal
   eps: 0.1                 # nonlinear test: |dL/du_i| <= eps * H_ii * (u_max_i - u_min_i); (0, 1]
                            # 0.05 -> 0.1 cut line_laps rms 0.112 -> 0.086 m (fewer intermediate ticks)
   delta: 1.0e-2            # nonlinear test: |lam_j g_j| <= delta [cost units]
   tol_g: 1.0e-3            # nonlinear test: rollout max g <= tol_g [constraint units]
-  refine_eps: 0.02         # [0, eps]; while the reference holds still, an element serving with a
+  refine_eps: 0.01         # [0, eps]; while the reference holds still, an element serving with a
                            # stationarity ratio above this makes the idle worker solve the NLP
                            # here (a law at the edge of its region leaves a steady offset); 0: off
 
@@ -54,7 +55,8 @@ table:
   max_size: 100            # elements kept, least recently used evicted [1, 10000]
 
 intermediate:              # soft-constrained linear MPC about hover (paper eqs. 12-13)
-  horizon: 5               # Nt [1, model.horizon]
+  horizon: 10              # Nt [1, model.horizon]. 10 = N: with our QP the intermediate costs what
+                           # the LMPC baseline does; Nt = 5 flew worse (lateral_steps 0.634 vs 0.588 m)
   slack_quadratic: 1.0e4   # P in 1/2 c'Pc (> 0)
   slack_linear: 100.0      # rho in rho 1'c, makes the penalty exact (>= 0)
 
