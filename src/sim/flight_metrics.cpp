@@ -1,5 +1,7 @@
 #include "npe_control/sim/flight_metrics.h"
 
+#include "npe_control/core/model.h"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -12,21 +14,20 @@ namespace {
 constexpr double kConstantPositionM = 1e-9;  // reference moves less than this: constant
 constexpr double kConstantYawRad = 1e-9;
 constexpr double kTimeToleranceS = 1e-9;  // slack on durations and the window's start
-constexpr double kTwoPi = 6.28318530717958647692;
+
+void requireNonNegative(const char* name, double value) {
+  if (!(std::isfinite(value) && value >= 0.0))
+    throw std::invalid_argument(std::string("SteadyStateMeter: ") + name +
+                                " must be finite and >= 0, got " + std::to_string(value));
+}
 
 }  // namespace
 
 SteadyStateMeter::SteadyStateMeter(double min_hold_s, double window_s, double end_margin_s)
     : min_hold_s_(min_hold_s), window_s_(window_s), end_margin_s_(end_margin_s) {
-  if (!(std::isfinite(min_hold_s) && min_hold_s >= 0.0))
-    throw std::invalid_argument("SteadyStateMeter: min_hold_s must be finite and >= 0, got " +
-                                std::to_string(min_hold_s));
-  if (!(std::isfinite(window_s) && window_s >= 0.0))
-    throw std::invalid_argument("SteadyStateMeter: window_s must be finite and >= 0, got " +
-                                std::to_string(window_s));
-  if (!(std::isfinite(end_margin_s) && end_margin_s >= 0.0))
-    throw std::invalid_argument("SteadyStateMeter: end_margin_s must be finite and >= 0, got " +
-                                std::to_string(end_margin_s));
+  requireNonNegative("min_hold_s", min_hold_s);
+  requireNonNegative("window_s", window_s);
+  requireNonNegative("end_margin_s", end_margin_s);
 }
 
 void SteadyStateMeter::add(double t_s, const Eigen::Vector3d& ref_position_m, double ref_yaw_rad,
@@ -44,9 +45,8 @@ void SteadyStateMeter::add(double t_s, const Eigen::Vector3d& ref_position_m, do
   last_t_s_ = t_s;
 
   if (open_) {
-    const bool constant =
-        (ref_position_m - ref_position_m_).norm() < kConstantPositionM &&
-        std::fabs(std::remainder(ref_yaw_rad - ref_yaw_rad_, kTwoPi)) < kConstantYawRad;
+    const bool constant = (ref_position_m - ref_position_m_).norm() < kConstantPositionM &&
+                          std::fabs(wrapAngle(ref_yaw_rad - ref_yaw_rad_)) < kConstantYawRad;
     if (!constant) closeStretch();
   }
   if (!open_) {
