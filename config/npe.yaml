@@ -17,6 +17,13 @@ weights:
   r: [0.1, 10, 10, 10]
   terminal_cost: true      # Pf = DARE(A_hover, B_hover, Q, R) on the last state
                            # (doc/formulation.md "NLP")
+  # Cost targets (doc/formulation.md "Cost targets"): the roll/pitch references and the input
+  # target are the attitude and input that produce m a_ref - f_disturbance, with a_ref the
+  # reference's acceleration (backward difference of its velocities). false: from the
+  # disturbance only (figure8_fast rms 0.18-0.20 m for every MPC instead of 0.054-0.064 m).
+  reference_feedforward: true
+  feedforward_accel_max_mps2: [5.0, 3.0]  # clamp of a_ref: |a_xy|, |a_z| [m/s^2] > 0; keep
+                                          # |a_xy| inside g tan(tilt bound) (6.7 at 0.6 rad)
 
 bounds:
   velocity_max_mps: [3.5, 3.5, 1.0]  # |v| per world axis [m/s] > 0
@@ -59,6 +66,9 @@ intermediate:              # soft-constrained linear MPC about hover (paper eqs.
                            # the LMPC baseline does; Nt = 5 flew worse (lateral_steps 0.634 vs 0.588 m)
   slack_quadratic: 1.0e4   # P in 1/2 c'Pc (> 0)
   slack_linear: 100.0      # rho in rho 1'c, makes the penalty exact (>= 0)
+  thrust_tilt_compensation: true  # command thrust / (cos roll cos pitch) of the measured
+                           # attitude: the model about hover has no tilt in its thrust.
+                           # Also the LMPC baseline's (lateral_steps lmpc 0.593 -> 0.579 m)
 
 pd:                        # cascaded PD baseline (not used by NPE)
   kp_position: [4.0, 4.0, 6.0]        # [1/s^2] > 0: commanded acceleration per m of error

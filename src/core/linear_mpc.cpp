@@ -114,6 +114,7 @@ LinearMpc::LinearMpc(const NpeSettings& settings, int horizon)
 
   xbar0_ = Vector12::Zero();
   rbar_ = Eigen::VectorXd::Zero(kNx * horizon_);
+  u_target_ = Eigen::VectorXd::Zero(kNu * horizon_);
   xfree_ = Eigen::VectorXd::Zero(kNx * horizon_);
   err_ = Eigen::VectorXd::Zero(kNx * horizon_);
   Gsub_ = Eigen::MatrixXd::Zero(m_, nz_);
@@ -199,28 +200,30 @@ bool LinearMpc::compute(const Vector12& x0, const Eigen::Ref<const Eigen::Vector
     rb[kPz] = r[kPz] - p0_[2];
     rotIn(r[kVx], r[kVy], rb[kVx], rb[kVy]);
     rb[kVz] = r[kVz];
-    // The offset-free tilt target (MpcProblem::reference), in the frame yawed by yaw0.
-    const Eigen::Vector2d tilt = problem_.tiltTarget(r[kYaw] - yaw0_, dbar);
-    rb[kRoll] = r[kRoll] + tilt[0];
-    rb[kPitch] = r[kPitch] + tilt[1];
+    // The step target's tilt (MpcProblem::stepTarget): roll and pitch are taken about the
+    // reference's yaw, so they are the same in the frame yawed by yaw0. Its lift (the
+    // vertical force) is the thrust target, the linear model's vertical force: with
+    // thrust_tilt_compensation the plant's vertical force is then the predicted one.
+    const StepTarget t = problem_.stepTarget(refs, k + 1, d);
+    rb[kRoll] = r[kRoll] + t.roll;
+    rb[kPitch] = r[kPitch] + t.pitch;
+    u_target_.segment<kNu>(kNu * k) << t.lift - u_hover_[0], -d.tail<3>();
     rb[kYaw] = wrapAngle(r[kYaw] - yaw0_);
     rb.segment<3>(kWx) = r.segment<3>(kWx);
   }
 
   xfree_.noalias() = AA_ * xbar0_;
   // At hover the linear model turns a tilt into m g times it of horizontal force, the
-  // vehicle under d into T = m g - f_z times it (MpcProblem::tiltTarget): the horizontal
+  // vehicle under d into T = m g - f_z times it (MpcProblem::stepTarget): the horizontal
   // force is scaled by m g / T so that the linear model's equilibrium tilt is the plant's.
+  const double weight = problem_.model().mass() * problem_.model().gravity();
   Vector6 d_lin = dbar;
-  d_lin.head<2>() *=
-      problem_.model().mass() * problem_.model().gravity() / problem_.targetThrust(d);
+  d_lin.head<2>() *= weight / std::max(weight - d[2], 0.1 * weight);
   xfree_.noalias() += DD_ * d_lin;
   err_ = xfree_ - rbar_;
   h_.head(nu_).noalias() = M_ * err_;
-  // Input cost about u_t(d) (MpcProblem::inputTarget): 1/2 (ubar - E d)' R (ubar - E d). The
-  // thrust row of E takes the vertical force, which the yaw rotation leaves alone.
-  const Vector4 r_target = problem_.rDiag().cwiseProduct(problem_.inputTargetJacobian() * d);
-  for (int k = 0; k < horizon_; ++k) h_.segment<kNu>(kNu * k) -= r_target;
+  // Input cost about the step targets: 1/2 (ubar - ubar_t)' R (ubar - ubar_t).
+  h_.head(nu_) -= problem_.rDiag().replicate(horizon_, 1).cwiseProduct(u_target_);
 
   const std::vector<StateRow>& rows = problem_.stateRows();
   const int per = problem_.rowsPerStep();
@@ -283,7 +286,13 @@ bool LinearMpc::compute(const Vector12& x0, const Eigen::Ref<const Eigen::Vector
   }
   reconstruct();
   // The solver's primal tolerance (~1e-9) may leave u a hair outside its box.
-  u = (u_hover_ + z_.head<kNu>()).cwiseMax(u_min_).cwiseMin(u_max_);
+  u = u_hover_ + z_.head<kNu>();
+  // The QP's thrust is the vertical force of its model about hover; the plant's vertical
+  // force is the thrust times cos(roll) cos(pitch) (held >= 0.5: past 60 degrees of tilt the
+  // compensation would ask for more than it can mean).
+  if (problem_.settings().intermediate.thrust_tilt_compensation)
+    u[0] /= std::max(0.5, std::cos(x0[kRoll]) * std::cos(x0[kPitch]));
+  u = u.cwiseMax(u_min_).cwiseMin(u_max_);
   // Next tick's soft set: the rows whose bound is binding or violated now.
   for (int i = 0; i < nc_; ++i) in_soft_[i] = 0;
   for (int r : warm_full_)

@@ -83,10 +83,13 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   start = std::chrono::steady_clock::now();
 
   // The law is computed in the reversed variable order P (P U = [u(N-1) .. u0]): with the
-  // Cholesky factor Lr of P H P, a right-hand side that is zero below row 4 (k + 1) in the
-  // natural order (the columns of h_theta for the reference of step k, by causality) is
-  // zero above row 4 (N - k - 1) after P, and so is Lr^-1 of it: the forward solve runs
-  // over the trailing 4 (k + 1) rows only. With Y = Lr^-1 P h_theta, Z = Lr^-1 P Ga':
+  // Cholesky factor Lr of P H P, a right-hand side that is zero below row c_k in the natural
+  // order is zero above row 4 N - c_k after P, and so is Lr^-1 of it: the forward solve runs
+  // over the trailing c_k rows only. The columns of h_theta for the reference of step k + 1
+  // (0-based block k) have c_k = 4 (k + 2): by causality its position and velocity enter the
+  // cost of the states from step k + 1 on, which inputs 0..k move, and its velocity also
+  // enters the acceleration of step k + 2 (MpcProblem::accelSteps), moved by input k + 1. With Y =
+  // Lr^-1 P h_theta, Z = Lr^-1 P Ga':
   //   lam = -(Z' Z)^-1 (gamma_a + Z' Y),  U = -P Lr^-T (Y + Z lam),
   // the KKT of the active rows (H U + Ga' lam = -h(theta), Ga U = gamma_a(theta)) with
   // Z' Z = Ga H^-1 Ga' and Z' Y = Ga H^-1 h_theta.
@@ -105,7 +108,7 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   y_.middleCols<kNd>(nd0) = q.Hd.colwise().reverse();
   y_.col(nt) = q.h0.reverse();
   for (int k = 0; k < N; ++k) {
-    const int c = kNu * (k + 1), col = kNx + kRefPerStep * k;
+    const int c = std::min(kNu * (k + 2), n), col = kNx + kRefPerStep * k;
     y_.block(0, col, n - c, kRefPerStep).setZero();
     for (int j = 0; j < kRefPerStep; ++j)
       y_.col(col + j).tail(c) = q.Hr.col(kNx * k + kRefIndex[j]).head(c).reverse();

@@ -56,23 +56,38 @@ void buildLocalQp(const MpcProblem& p, const Vector12& x0, const Eigen::VectorXd
     qp.h0.head(c).noalias() -= hr_k * e_k;
     qp.Hx.topRows(c).noalias() -= hr_k * qp.AA.middleRows<kNx>(kNx * k);
     qp.Hd.topRows(c).noalias() -= hr_k * qp.DD.middleRows<kNx>(kNx * k);
-    // The tilt target moves with d (MpcProblem::reference): dh/dd gains Hr's roll and pitch
-    // columns times its Jacobian (at the nominal yaw; its change with the yaw is left to the
-    // validity tests).
-    const Eigen::Matrix<double, 2, kNd> tilt = p.tiltTargetJacobian(refs[kNx * k + kYaw], d);
-    qp.Hd.topRows(c).noalias() += hr_k.col(kRoll) * tilt.row(0) + hr_k.col(kPitch) * tilt.row(1);
     qp.H.topLeftCorner(c, c).triangularView<Eigen::Lower>() -= hr_k * bb_k;
   }
   qp.H.diagonal() += p.rDiag().replicate(N, 1);
   for (int j = 1; j < n; ++j)
     for (int i = 0; i < j; ++i) qp.H(i, j) = qp.H(j, i);
-  // Input cost about u_t(d) = u_h + E d (MpcProblem::inputTarget): RR (U* - U_t(d*)) in h0
-  // and -RR E in dh/ddbar.
-  const Vector4 u_target = p.inputTarget(d);
-  const Eigen::Matrix<double, kNu, kNd> re = p.rDiag().asDiagonal() * p.inputTargetJacobian();
+  // The step targets (MpcProblem::stepTarget) move with the references' velocities and yaw
+  // and with d: the roll and pitch targets of state k + 1 through Hr's roll and pitch
+  // columns of block k (dh/dR = Hr), the thrust target of input k through RR. Added after
+  // every block of Hr is written, since a_1 reads the velocity of step 2.
   for (int k = 0; k < N; ++k) {
+    const int c = kNu * (k + 1);
+    StepTargetJacobian jac;
+    const StepTarget t = p.stepTarget(refs, k + 1, d, &jac);
+    const auto hr_k = qp.Hr.block(0, kNx * k, c, kNx);
+    const double r_thrust = p.rDiag()[0];
+    // j3 (3 x cols): derivative of (roll, pitch, thrust) by the entries of `cols`.
+    auto add = [&](auto cols, const auto& j3) {
+      cols.topRows(c).noalias() += hr_k.col(kRoll) * j3.row(0) + hr_k.col(kPitch) * j3.row(1);
+      cols.row(kNu * k) -= r_thrust * j3.row(2);
+    };
+    if (jac.hi > jac.lo) {
+      add(qp.Hr.middleCols<3>(kNx * (jac.hi - 1) + kVx), jac.dv);
+      add(qp.Hr.middleCols<3>(kNx * (jac.lo - 1) + kVx), (-jac.dv).eval());
+    }
+    add(qp.Hr.col(kNx * k + kYaw), jac.dyaw);
+    add(qp.Hd.leftCols<kNd>(), jac.dd);
+    // Input cost about u_t = (thrust target, -tau_d): RR (U* - U_t) in h0, +R on the torque
+    // columns of Hd (d u_t / d tau_d = -I).
+    Vector4 u_target;
+    u_target << t.thrust, -d.tail<3>();
     qp.h0.segment<kNu>(kNu * k) += p.rDiag().cwiseProduct(U.segment<kNu>(kNu * k) - u_target);
-    qp.Hd.middleRows<kNu>(kNu * k) -= re;
+    for (int i = 0; i < 3; ++i) qp.Hd(kNu * k + 1 + i, 3 + i) += p.rDiag()[1 + i];
   }
 
   // State rows: sign * (x*[k+1] + AA_k xbar0 + BB_k Ubar)[index] <= bound.

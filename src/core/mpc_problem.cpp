@@ -42,43 +42,98 @@ MpcProblem::MpcProblem(const NpeSettings& s, int horizon)
   QN_ = Q_ + Pf_;
 }
 
-Eigen::Matrix<double, kNu, kNd> MpcProblem::inputTargetJacobian() {
-  Eigen::Matrix<double, kNu, kNd> e = Eigen::Matrix<double, kNu, kNd>::Zero();
-  e(0, 2) = -1.0;
-  e.bottomRightCorner<3, 3>().diagonal().setConstant(-1.0);
-  return e;
+void MpcProblem::accelSteps(int k, int& lo, int& hi) const {
+  if (!settings_.weights.reference_feedforward || horizon_ < 2) {
+    lo = hi = k;
+    return;
+  }
+  // Backward: u[k-1] acts over [t_{k-1}, t_k], where the reference moves from v_{k-1} to v_k.
+  // Step 1 would need the reference at t, which is not among r1..rN: it takes a_2. So the
+  // velocity of step j enters the targets of steps j and j + 1 (and step 2's that of step 1)
+  // only, which bounds the rows of the law's right-hand sides (local_law.cpp).
+  hi = std::max(k, 2);
+  lo = hi - 1;
 }
 
-double MpcProblem::targetThrust(const Vector6& d) const {
-  const double w = model_.mass() * model_.gravity();
-  return std::max(w - d[2], 0.1 * w);
-}
-
-Eigen::Vector2d MpcProblem::tiltTarget(double yaw, const Vector6& d) const {
-  const double c = std::cos(yaw), s = std::sin(yaw), t = targetThrust(d);
-  return Eigen::Vector2d(-s * d[0] + c * d[1], -(c * d[0] + s * d[1])) / t;
-}
-
-Eigen::Matrix<double, 2, kNd> MpcProblem::tiltTargetJacobian(double yaw, const Vector6& d) const {
-  const double c = std::cos(yaw), s = std::sin(yaw), t = targetThrust(d);
-  const bool clamped = t > model_.mass() * model_.gravity() - d[2];  // held at 0.1 m g
-  Eigen::Matrix<double, 2, kNd> j = Eigen::Matrix<double, 2, kNd>::Zero();
-  j(0, 0) = -s / t;  // roll = f'_y / T, f'_y = -s f_x + c f_y
-  j(0, 1) = c / t;
-  j(1, 0) = -c / t;  // pitch = -f'_x / T, f'_x = c f_x + s f_y
-  j(1, 1) = -s / t;
-  // The tilt is j's horizontal block times f_xy (tiltTarget); dT / df_z = -1.
-  if (!clamped) j.col(2) = j.leftCols<2>() * d.head<2>() / t;
-  return j;
+StepTarget MpcProblem::stepTarget(const Eigen::Ref<const Eigen::VectorXd>& refs, int k,
+                                  const Vector6& d, StepTargetJacobian* jac) const {
+  StepTarget t;
+  int lo, hi;
+  accelSteps(k, lo, hi);
+  // a_k, clamped to what the vehicle can follow: a reference whose velocity jumps (a step in
+  // speed, a corner) would otherwise ask for a tilt far past the bounds for one step.
+  Eigen::Matrix3d da = Eigen::Matrix3d::Zero();  // d a_k / d v_hi
+  if (hi > lo) {
+    const double inv_dt = 1.0 / settings_.model.dt_s;
+    t.accel =
+        (refs.segment<3>(kNx * (hi - 1) + kVx) - refs.segment<3>(kNx * (lo - 1) + kVx)) * inv_dt;
+    const Eigen::Vector2d& amax = settings_.weights.feedforward_accel_max_mps2;
+    const double ah = t.accel.head<2>().norm();
+    if (ah > amax[0]) {
+      const Eigen::Vector2d dir = t.accel.head<2>() / ah;
+      t.accel.head<2>() = amax[0] * dir;
+      da.topLeftCorner<2, 2>() =
+          (amax[0] / ah) * (Eigen::Matrix2d::Identity() - dir * dir.transpose()) * inv_dt;
+    } else {
+      da.topLeftCorner<2, 2>() = Eigen::Matrix2d::Identity() * inv_dt;
+    }
+    if (std::fabs(t.accel[2]) > amax[1])
+      t.accel[2] = std::copysign(amax[1], t.accel[2]);
+    else
+      da(2, 2) = inv_dt;
+  }
+  // Force to produce (world), then expressed in the frame yawed by the reference yaw:
+  // F' = Rz(yaw)' (f + m g e3) = (X, Y, Z). The thrust axis of ZYX angles (roll, pitch) in that
+  // frame is (cos r sin p, -sin r, cos r cos p), so pitch = atan2(X, Z),
+  // roll = atan2(-Y, sqrt(X^2 + Z^2)), thrust = |F'|.
+  const double m = model_.mass(), w = m * model_.gravity();
+  const Eigen::Vector3d f = m * t.accel - d.head<3>();
+  const double yaw = refs[kNx * (k - 1) + kYaw];
+  const double c = std::cos(yaw), s = std::sin(yaw);
+  const double X = c * f[0] + s * f[1], Y = -s * f[0] + c * f[1];
+  // A force that would lift the vehicle past free fall saturates the target instead of
+  // flipping it: the vertical part is kept >= 0.1 m g.
+  const bool lift_clamped = w + f[2] < 0.1 * w;
+  const double Z = lift_clamped ? 0.1 * w : w + f[2];
+  const double rho2 = X * X + Z * Z, rho = std::sqrt(rho2), f2 = rho2 + Y * Y;
+  t.pitch = std::atan2(X, Z);
+  t.roll = std::atan2(-Y, rho);
+  t.thrust = std::sqrt(f2);
+  t.lift = Z;
+  if (jac) {
+    jac->lo = lo;
+    jac->hi = hi;
+    // Rows (roll, pitch, thrust), columns (X, Y, Z).
+    Eigen::Matrix3d jo;
+    jo << Y * X / (rho * f2), -rho / f2, Y * Z / (rho * f2),  //
+        Z / rho2, 0.0, -X / rho2,                             //
+        X / t.thrust, Y / t.thrust, Z / t.thrust;
+    Eigen::Matrix3d jf;  // d (X, Y, Z) / d f
+    jf << c, s, 0.0, -s, c, 0.0, 0.0, 0.0, lift_clamped ? 0.0 : 1.0;
+    const Eigen::Matrix3d jof = jo * jf;
+    jac->dv = m * jof * da;
+    jac->dyaw = jo * Eigen::Vector3d(Y, -X, 0.0);
+    jac->dd.setZero();
+    jac->dd.leftCols<3>() = -jof;
+  }
+  return t;
 }
 
 Vector12 MpcProblem::reference(const Eigen::Ref<const Eigen::VectorXd>& refs, int k,
                                const Vector6& d) const {
   Vector12 r = refs.segment<kNx>(kNx * (k - 1));
-  const Eigen::Vector2d tilt = tiltTarget(r[kYaw], d);
-  r[kRoll] += tilt[0];
-  r[kPitch] += tilt[1];
+  const StepTarget t = stepTarget(refs, k, d);
+  r[kRoll] += t.roll;
+  r[kPitch] += t.pitch;
   return r;
+}
+
+Vector4 MpcProblem::inputTarget(const Eigen::Ref<const Eigen::VectorXd>& refs, int k,
+                                const Vector6& d) const {
+  Vector4 u;
+  u[0] = stepTarget(refs, k, d).thrust;
+  u.tail<3>() = -d.tail<3>();
+  return u;
 }
 
 Vector12 MpcProblem::stateError(const Vector12& x, const Eigen::Ref<const Vector12>& r) {
@@ -91,10 +146,9 @@ double MpcProblem::cost(const std::vector<Vector12, Eigen::aligned_allocator<Vec
                         const Eigen::Ref<const Eigen::VectorXd>& refs,
                         const Eigen::Ref<const Eigen::VectorXd>& U, const Vector6& d) const {
   double j = 0.0;
-  const Vector4 u_target = inputTarget(d);
   for (int k = 0; k < horizon_; ++k) {
     const Vector12 e = stateError(x[k + 1], reference(refs, k + 1, d));
-    const Vector4 du = U.segment<kNu>(kNu * k) - u_target;
+    const Vector4 du = U.segment<kNu>(kNu * k) - inputTarget(refs, k + 1, d);
     j += 0.5 * e.dot(weight(k + 1) * e) + 0.5 * du.dot(r_.cwiseProduct(du));
   }
   return j;

@@ -59,6 +59,7 @@ NlpSolver::NlpSolver(const MpcProblem& problem) : problem_(problem), traj_(probl
   refs_.setZero(kNx * N);
   U_.setZero(n);
   U_target_ = problem.UHover();
+  X_target_.setZero(kNx * N);
   u_cached_.setZero(n);
   s_cached_.setZero(n);
   AA_.setZero(kNx * N, kNx);
@@ -78,11 +79,14 @@ void NlpSolver::evaluate(const double* s) {
   rolloutJacobians(problem_.model(), x0_, U, traj_, d_);
   condense(traj_, AA_, BB_);
   const int N = problem_.horizon();
-  for (int k = 0; k < N; ++k)
-    qe_.segment<kNx>(kNx * k).noalias() =
-        problem_.weight(k + 1) *
-        MpcProblem::stateError(traj_.x[k + 1], problem_.reference(refs_, k + 1, d_));
-  cost_ = problem_.cost(traj_.x, refs_, U, d_);
+  cost_ = 0.0;
+  for (int k = 0; k < N; ++k) {
+    const Vector12 e = MpcProblem::stateError(traj_.x[k + 1], X_target_.segment<kNx>(kNx * k));
+    auto qe = qe_.segment<kNx>(kNx * k);
+    qe.noalias() = problem_.weight(k + 1) * e;
+    const Vector4 du = U.segment<kNu>(kNu * k) - U_target_.segment<kNu>(kNu * k);
+    cost_ += 0.5 * e.dot(qe) + 0.5 * du.dot(problem_.rDiag().cwiseProduct(du));
+  }
   problem_.stateConstraints(traj_.x, g_);
   cache_valid_ = true;
 }
@@ -140,7 +144,11 @@ NlpStatus NlpSolver::solve(const Vector12& x0, const Eigen::VectorXd& refs,
   }
   x0_ = x0;
   d_ = d;
-  U_target_ = problem_.inputTarget(d).replicate(problem_.horizon(), 1);
+  // The step targets depend on the references and d only: once per solve, not per evaluation.
+  for (int k = 0; k < problem_.horizon(); ++k) {
+    U_target_.segment<kNu>(kNu * k) = problem_.inputTarget(refs, k + 1, d);
+    X_target_.segment<kNx>(kNx * k) = problem_.reference(refs, k + 1, d);
+  }
   refs_ = refs;
   cache_valid_ = false;
   std::vector<double> u(n);  // scaled variables s

@@ -39,6 +39,9 @@ void NpeSettings::validate() const {
   for (int i = 0; i < 12; ++i)
     checkNonNegative("weights.q[" + std::to_string(i) + "]", weights.q[i]);
   for (int i = 0; i < 4; ++i) checkPositive("weights.r[" + std::to_string(i) + "]", weights.r[i]);
+  for (int i = 0; i < 2; ++i)
+    checkPositive("weights.feedforward_accel_max_mps2[" + std::to_string(i) + "]",
+                  weights.feedforward_accel_max_mps2[i]);
   for (int i = 0; i < 3; ++i) {
     checkPositive("bounds.velocity_max_mps[" + std::to_string(i) + "]", bounds.velocity_max_mps[i]);
     checkPositive("bounds.torque_max_nm[" + std::to_string(i) + "]", bounds.torque_max_nm[i]);
@@ -121,10 +124,15 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
       yaml::readInt(n, "model", "rk4_substeps", s.model.rk4_substeps);
     }
     if (const YAML::Node n = root["weights"]) {
-      yaml::requireKnownKeys(n, "weights", {"q", "r", "terminal_cost"});
+      yaml::requireKnownKeys(
+          n, "weights",
+          {"q", "r", "terminal_cost", "reference_feedforward", "feedforward_accel_max_mps2"});
       readFixed<12>(n, "weights", "q", s.weights.q);
       readFixed<4>(n, "weights", "r", s.weights.r);
       yaml::readBool(n, "weights", "terminal_cost", s.weights.terminal_cost);
+      yaml::readBool(n, "weights", "reference_feedforward", s.weights.reference_feedforward);
+      readFixed<2>(n, "weights", "feedforward_accel_max_mps2",
+                   s.weights.feedforward_accel_max_mps2);
     }
     if (const YAML::Node n = root["bounds"]) {
       yaml::requireKnownKeys(n, "bounds",
@@ -169,10 +177,14 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
       yaml::readInt(n, "table", "max_size", s.table.max_size);
     }
     if (const YAML::Node n = root["intermediate"]) {
-      yaml::requireKnownKeys(n, "intermediate", {"horizon", "slack_quadratic", "slack_linear"});
+      yaml::requireKnownKeys(
+          n, "intermediate",
+          {"horizon", "slack_quadratic", "slack_linear", "thrust_tilt_compensation"});
       yaml::readInt(n, "intermediate", "horizon", s.intermediate.horizon);
       yaml::readDouble(n, "intermediate", "slack_quadratic", s.intermediate.slack_quadratic);
       yaml::readDouble(n, "intermediate", "slack_linear", s.intermediate.slack_linear);
+      yaml::readBool(n, "intermediate", "thrust_tilt_compensation",
+                     s.intermediate.thrust_tilt_compensation);
     }
     if (const YAML::Node n = root["pd"]) {
       yaml::requireKnownKeys(

@@ -137,6 +137,8 @@ std::uint64_t tableSignature(const MpcProblem& p) {
   for (int i = 0; i < 12; ++i) mix(s.weights.q[i]);
   for (int i = 0; i < 4; ++i) mix(s.weights.r[i]);
   mix(s.weights.terminal_cost ? 1.0 : 0.0);
+  mix(s.weights.reference_feedforward ? 1.0 : 0.0);
+  for (int i = 0; i < 2; ++i) mix(s.weights.feedforward_accel_max_mps2[i]);
   for (int i = 0; i < 3; ++i) mix(s.bounds.velocity_max_mps[i]);
   mix(s.bounds.roll_max_rad);
   mix(s.bounds.pitch_max_rad);

@@ -1,6 +1,7 @@
 #include "npe_control/core/validity.h"
 
 #include <cmath>
+#include <cstring>
 
 namespace npe {
 
@@ -54,6 +55,26 @@ ValidityChecker::ValidityChecker(const MpcProblem& p)
   U_.setZero(n);
   lam_rows_.setZero(m);
   g_.setZero(p.numStateRows());
+  refs_cached_.setZero(kNx * p.horizon());
+  x_target_.setZero(kNx * p.horizon());
+  u_target_.setZero(p.numInputs());
+}
+
+void ValidityChecker::updateTargets(const Eigen::Ref<const Eigen::VectorXd>& refs,
+                                    const Vector6& d) {
+  // The targets depend on (refs, d) only, which one query shares among all the elements it
+  // checks: recomputed only when they change (a compare is far cheaper than the trig).
+  const int nr = static_cast<int>(refs_cached_.size());
+  if (targets_valid_ && d == d_cached_ &&
+      std::memcmp(refs.data(), refs_cached_.data(), sizeof(double) * nr) == 0)
+    return;
+  refs_cached_ = refs.head(nr);
+  d_cached_ = d;
+  for (int k = 0; k < problem_.horizon(); ++k) {
+    x_target_.segment<kNx>(kNx * k) = problem_.reference(refs, k + 1, d);
+    u_target_.segment<kNu>(kNu * k) = problem_.inputTarget(refs, k + 1, d);
+  }
+  targets_valid_ = true;
 }
 
 void ValidityChecker::theta(const TableElement& e, const Vector12& x0,
@@ -159,14 +180,14 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
   //   p[N] = (Q+Pf) e[N] + Gx[N]' lam_x[N],  dL/du[k] = B[k]' p[k+1] + R (u[k]-u_h) + lam_u,
   //   p[k] = A[k]' p[k+1] + Q e[k] + Gx[k]' lam_x[k],
   // with A[k]' p and B[k]' p as adjoint products through step k's RK4 stages.
-  const Vector4 u_target = problem_.inputTarget(d);
+  updateTargets(refs, d);
   Vector12 ap = Vector12::Zero();  // A[k+1]' p[k+2] from the previous iteration
   Vector12 p;
   Vector4 bp;
   double worst = 0.0;
   int worst_i = -1;
   for (int k = N - 1; k >= 0; --k) {
-    const Vector12 e_k = MpcProblem::stateError(xs_[k + 1], problem_.reference(refs, k + 1, d));
+    const Vector12 e_k = MpcProblem::stateError(xs_[k + 1], x_target_.segment<kNx>(kNx * k));
     p.noalias() = problem_.weight(k + 1) * e_k;
     p += ap;
     for (int i = 0; i < per; ++i) {
@@ -175,7 +196,8 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
     }
     // p is p[k+1]: A[k]' p (for p[k]) and B[k]' p (for dL/du[k]).
     model.stepAdjoint(&fx_[stages * k], &fu_[stages * k], p, ap, bp);
-    Vector4 dl = bp + problem_.rDiag().cwiseProduct(U_.segment<kNu>(kNu * k) - u_target);
+    Vector4 dl = bp + problem_.rDiag().cwiseProduct(U_.segment<kNu>(kNu * k) -
+                                                    u_target_.segment<kNu>(kNu * k));
     for (int i = 0; i < kNu; ++i) {
       const int j = kNu * k + i;
       dl[i] += lam_rows_[ns + j] - lam_rows_[ns + n + j];

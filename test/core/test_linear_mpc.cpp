@@ -172,7 +172,9 @@ TEST(LinearMpc, SolutionSatisfiesKktConditions) {
 
 // The same QP built by brute force in the world frame: linearised with stepJacobians at
 // hover at the actual position and yaw, explicit stacking, Pf from the DARE at that yaw,
-// world-axis velocity rows. Returns the first input.
+// world-axis velocity rows, the cost about the step targets (MpcProblem::stepTarget: tilt,
+// and the lift as the thrust target). Returns the first input, its thrust divided by
+// cos(roll) cos(pitch) of x0 if the settings say so (thrust_tilt_compensation), clamped.
 Vector4 denseFirstInput(const NpeSettings& s, int N, const Vector12& x0, const VectorXd& refs,
                         int* active_state_rows) {
   const MpcProblem prob(s, N);
@@ -211,15 +213,22 @@ Vector4 denseFirstInput(const NpeSettings& s, int N, const Vector12& x0, const V
   for (int k = 0; k < N; ++k) {
     Vector12 r = refs.segment<kNx>(nx * k) - xh;
     r[kYaw] = wrapAngle(r[kYaw]);
+    const StepTarget t = prob.stepTarget(refs, k + 1, Vector6::Zero());
+    r[kRoll] += t.roll;
+    r[kPitch] += t.pitch;
     rbar.segment<kNx>(nx * k) = r;
   }
+  VectorXd ubar_target = VectorXd::Zero(nu);
+  for (int k = 0; k < N; ++k)
+    ubar_target[kNu * k] = prob.stepTarget(refs, k + 1, Vector6::Zero()).lift - uh[0];
   const VectorXd xfree = Phi * xbar0;
 
   MatrixXd H = MatrixXd::Zero(nz, nz);
   H.topLeftCorner(nu, nu) = Gam.transpose() * QQ * Gam + RR;
   H.bottomRightCorner(nc, nc) = s.intermediate.slack_quadratic * MatrixXd::Identity(nc, nc);
   VectorXd h(nz);
-  h << Gam.transpose() * QQ * (xfree - rbar), VectorXd::Constant(nc, s.intermediate.slack_linear);
+  h << Gam.transpose() * QQ * (xfree - rbar) - RR * ubar_target,
+      VectorXd::Constant(nc, s.intermediate.slack_linear);
 
   // Rows: v and roll/pitch boxes on world quantities, c >= 0, input box.
   struct Row {
@@ -272,7 +281,10 @@ Vector4 denseFirstInput(const NpeSettings& s, int N, const Vector12& x0, const V
     const VectorXd lam = solver.multipliers();
     for (int i = 0; i < nc; ++i) *active_state_rows += lam[i] > 1e-9;
   }
-  return uh + z.head<kNu>();
+  Vector4 u = uh + z.head<kNu>();
+  if (s.intermediate.thrust_tilt_compensation)
+    u[0] /= std::max(0.5, std::cos(x0[kRoll]) * std::cos(x0[kPitch]));
+  return u.cwiseMax(prob.uMin()).cwiseMin(prob.uMax());
 }
 
 TEST(LinearMpc, MatchesDenseFormulationLinearisedAtTheActualYaw) {

@@ -67,14 +67,14 @@ class LawTest : public ::testing::Test {
   }
 
   // 40 random points about the element's nominal one (x0 and positions 1e-3, the reference
-  // yaws by yaw_sigma, the disturbance by force_sigma / torque_sigma about e.d; a zero sigma
-  // draws nothing): wherever the re-solved local QP keeps the element's active set, the
-  // linear test passes, theta carries the disturbance change and the law gives the QP's
-  // solution. Returns how many points were compared. Needs nominal_refs_ = e.refs and the
-  // builder's local QP of e.
+  // yaws by yaw_sigma, its velocities by velocity_sigma, the disturbance by force_sigma /
+  // torque_sigma about e.d; a zero sigma draws nothing): wherever the re-solved local QP keeps the
+  // element's active set, the linear test passes, theta carries the disturbance change and the law
+  // gives the QP's solution. Returns how many points were compared. Needs nominal_refs_ = e.refs
+  // and the builder's local QP of e.
   int lawAgreesWithResolvedQp(const TableElement& e, const Vector12& x0, unsigned seed,
-                              double yaw_sigma, double force_sigma = 0.0,
-                              double torque_sigma = 0.0) {
+                              double yaw_sigma, double force_sigma = 0.0, double torque_sigma = 0.0,
+                              double velocity_sigma = 0.0) {
     QpSolver qp(problem_.numInputs(), builder_.localQp().numRows());
     std::mt19937_64 rng(seed);
     std::normal_distribution<double> n01(0.0, 1.0);
@@ -86,6 +86,9 @@ class LawTest : public ::testing::Test {
       for (int k = 0; k < problem_.horizon(); ++k) {
         refs.segment<3>(12 * k) += 1e-3 * Eigen::Vector3d(n01(rng), n01(rng), n01(rng));
         if (yaw_sigma > 0.0) refs[12 * k + kYaw] += yaw_sigma * n01(rng);
+        if (velocity_sigma > 0.0)
+          refs.segment<3>(12 * k + kVx) +=
+              velocity_sigma * Eigen::Vector3d(n01(rng), n01(rng), n01(rng));
       }
       Vector6 dbar = Vector6::Zero();
       if (force_sigma > 0.0 || torque_sigma > 0.0)
@@ -188,8 +191,10 @@ TEST_F(LawTest, TheLawIsAffineInTheDisturbanceAndEqualsTheResolvedQp) {
     dp[j] += step;
     dm[j] -= step;
     Eigen::VectorXd fd_h = q.BB.transpose() * ((errors(dp) - errors(dm)) / (2 * step));
-    const Vector4 du = (problem_.inputTarget(dp) - problem_.inputTarget(dm)) / (2 * step);
-    for (int k = 0; k < N; ++k) fd_h.segment<4>(4 * k) -= problem_.rDiag().cwiseProduct(du);
+    for (int k = 0; k < N; ++k)
+      fd_h.segment<4>(4 * k) -= problem_.rDiag().cwiseProduct(
+          (problem_.inputTarget(refs0, k + 1, dp) - problem_.inputTarget(refs0, k + 1, dm)) /
+          (2 * step));
     buildLocalQp(problem_, x0, refs0, dp, e->U, qp_plus);
     buildLocalQp(problem_, x0, refs0, dm, e->U, qp_minus);
     const Eigen::VectorXd fd_g = (qp_plus.gamma0 - qp_minus.gamma0) / (2 * step);
@@ -202,6 +207,67 @@ TEST_F(LawTest, TheLawIsAffineInTheDisturbanceAndEqualsTheResolvedQp) {
 
   EXPECT_GE(lawAgreesWithResolvedQp(*e, x0, 23, /*yaw_sigma=*/0.0, /*force_sigma=*/0.05,
                                     /*torque_sigma=*/0.002),
+            30);
+}
+
+// On a moving reference the step targets (tilt and thrust from the reference's acceleration
+// and d) move with the reference's velocities and yaw: Hr against central differences of the
+// gradient's definition (BB' QQ dE/dr - RR dU_t/dr, with MpcProblem::reference and
+// inputTarget), and the law against the re-solved QP at perturbed velocities and yaws.
+TEST_F(LawTest, OnAnAcceleratingReferenceTheLawFollowsTheStepTargets) {
+  ASSERT_TRUE(settings_.weights.reference_feedforward);
+  const int N = problem_.horizon(), n = problem_.numInputs();
+  const double dt = settings_.model.dt_s;
+  // A curving, climbing and turning reference: a = (1.5, -2, 0.5) m/s^2 and a yaw rate, so
+  // that no entry of the targets' Jacobians is zero.
+  Eigen::VectorXd refs0 = Eigen::VectorXd::Zero(12 * N);
+  const Eigen::Vector3d v0(1.0, 0.5, 0.2), a(1.5, -2.0, 0.5);
+  for (int k = 0; k < N; ++k) {
+    const double t = (k + 1) * dt;
+    refs0.segment<3>(12 * k + kPx) = Eigen::Vector3d(0, 0, 1.5) + v0 * t + 0.5 * a * t * t;
+    refs0.segment<3>(12 * k + kVx) = v0 + a * t;
+    refs0[12 * k + kYaw] = 0.4 + 0.5 * t;
+  }
+  Vector12 x0 = at(0, 1.5);
+  x0.segment<3>(kVx) = v0;
+  x0[kYaw] = 0.4;
+  Vector6 d_nom;
+  d_nom << 0.3, -0.2, -1.0, 0.01, -0.01, 0.005;
+  ASSERT_EQ(nlp_.solve(x0, refs0, problem_.UHover(), d_nom), NlpStatus::kSolved);
+  auto e = std::make_unique<TableElement>();
+  BuildInfo info;
+  ASSERT_TRUE(builder_.build(x0, refs0, d_nom, nlp_.solution(), *e, info)) << toString(info.status);
+  nominal_refs_ = e->refs;
+
+  const LocalQp q = builder_.localQp();
+  Trajectory traj(N);
+  rolloutStates(problem_.model(), x0, e->U, traj.x, d_nom);
+  auto gradient = [&](const Eigen::VectorXd& refs) {  // BB' QQ E(r) - RR U_t(r), up to constants
+    Eigen::VectorXd qe(12 * N), ru(n);
+    for (int k = 0; k < N; ++k) {
+      qe.segment<12>(12 * k) =
+          problem_.weight(k + 1) *
+          MpcProblem::stateError(traj.x[k + 1], problem_.reference(refs, k + 1, d_nom));
+      ru.segment<4>(4 * k) =
+          problem_.rDiag().cwiseProduct(problem_.inputTarget(refs, k + 1, d_nom));
+    }
+    return Eigen::VectorXd(q.BB.transpose() * qe - ru);
+  };
+  const double step = 1e-6;
+  double worst = 0.0, largest = 0.0;
+  for (int j = 0; j < 12 * N; ++j) {
+    Eigen::VectorXd rp = refs0, rm = refs0;
+    rp[j] += step;
+    rm[j] -= step;
+    const Eigen::VectorXd fd = (gradient(rp) - gradient(rm)) / (2 * step);
+    worst = std::max(worst, (fd - q.Hr.col(j)).cwiseAbs().maxCoeff() / (1 + fd.norm()));
+    if (j % 12 == kVx || j % 12 == kYaw) largest = std::max(largest, fd.cwiseAbs().maxCoeff());
+  }
+  EXPECT_LT(worst, 1e-6);
+  EXPECT_GT(largest, 1e-2);  // the velocity and yaw columns do carry the targets
+
+  EXPECT_GE(lawAgreesWithResolvedQp(*e, x0, 31, /*yaw_sigma=*/1e-3, /*force_sigma=*/0.02,
+                                    /*torque_sigma=*/0.0, /*velocity_sigma=*/1e-3),
             30);
 }
 

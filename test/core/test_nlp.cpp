@@ -21,7 +21,24 @@ struct Case {
   Vector12 x0;
   Eigen::Vector3d target;
   double yaw;
+  /// Non-zero: the reference accelerates from x0's position and velocity at this rate [m/s^2]
+  /// (target unused), so that the step targets take the acceleration.
+  Eigen::Vector3d accel = Eigen::Vector3d::Zero();
 };
+
+Eigen::VectorXd referenceOf(const MpcProblem& p, const Case& c) {
+  if (c.accel.isZero()) return p.constantReference(c.target, c.yaw);
+  Eigen::VectorXd refs = Eigen::VectorXd::Zero(12 * p.horizon());
+  const double dt = p.settings().model.dt_s;
+  for (int k = 0; k < p.horizon(); ++k) {
+    const double t = (k + 1) * dt;
+    refs.segment<3>(12 * k + kPx) =
+        c.x0.segment<3>(kPx) + c.x0.segment<3>(kVx) * t + 0.5 * c.accel * t * t;
+    refs.segment<3>(12 * k + kVx) = c.x0.segment<3>(kVx) + c.accel * t;
+    refs[12 * k + kYaw] = c.yaw;
+  }
+  return refs;
+}
 
 std::vector<Case> cases() {
   std::vector<Case> c;
@@ -37,6 +54,7 @@ std::vector<Case> cases() {
   moving[kPitch] = 0.2;
   moving[kYaw] = 0.4;
   c.push_back({"moving_yawed", moving, {0.0, 1.0, 1.0}, 1.0});
+  c.push_back({"accelerating", moving, {0, 0, 0}, 0.4, {-3.0, 2.0, 0.5}});
   return c;
 }
 
@@ -73,7 +91,7 @@ TEST_F(NlpTest, SolutionIsFeasibleAndSatisfiesKkt) {
   QpSolver qp(n, ns + 2 * n);
   for (const Case& c : cases()) {
     SCOPED_TRACE(c.name);
-    const Eigen::VectorXd refs = problem_.constantReference(c.target, c.yaw);
+    const Eigen::VectorXd refs = referenceOf(problem_, c);
     ASSERT_EQ(nlp.solve(c.x0, refs, problem_.UHover()), NlpStatus::kSolved)
         << nlp.info().nlopt_message;
     const Eigen::VectorXd U = nlp.solution();
@@ -144,7 +162,7 @@ TEST_F(NlpTest, PerturbedStartConvergesToTheSamePoint) {
   std::normal_distribution<double> noise(0.0, 1.0);
   for (const Case& c : cases()) {
     SCOPED_TRACE(c.name);
-    const Eigen::VectorXd refs = problem_.constantReference(c.target, c.yaw);
+    const Eigen::VectorXd refs = referenceOf(problem_, c);
     ASSERT_EQ(nlp.solve(c.x0, refs, problem_.UHover()), NlpStatus::kSolved);
     const Eigen::VectorXd U_ref = nlp.solution();
     for (int trial = 0; trial < 3; ++trial) {
@@ -179,6 +197,129 @@ TEST_F(NlpTest, NonFiniteInputIsRefused) {
             NlpStatus::kInvalidInput);
   EXPECT_EQ(nlp.solve(Vector12::Zero(), Eigen::VectorXd::Zero(3), problem_.UHover()),
             NlpStatus::kInvalidInput);
+}
+
+// The step target is what the vehicle must do to follow the reference: at the target's attitude
+// (reference yaw, zero rates) with the target input, the model accelerates at the
+// reference's acceleration (backward difference of its velocities, a_1 = a_2), clamped, under
+// the disturbance d. Ground truth: QuadrotorModel::derivative.
+TEST_F(NlpTest, StepTargetAcceleratesTheModelAsTheReference) {
+  ASSERT_TRUE(settings_.weights.reference_feedforward);
+  const int N = problem_.horizon();
+  const double dt = settings_.model.dt_s;
+  const Eigen::Vector2d amax = settings_.weights.feedforward_accel_max_mps2;
+  std::mt19937_64 rng(5);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  int clamped = 0;
+  for (int trial = 0; trial < 20; ++trial) {
+    // Even trials: independent velocities per step (accelerations far past the clamp); odd
+    // trials: velocities changing by ~0.02 m/s a step (about 1 m/s^2, inside it).
+    Eigen::VectorXd refs = Eigen::VectorXd::Zero(12 * N);
+    Eigen::Vector3d v(n01(rng), n01(rng), 0.3 * n01(rng));
+    for (int k = 0; k < N; ++k) {
+      const Eigen::Vector3d dv(n01(rng), n01(rng), 0.3 * n01(rng));
+      v = trial % 2 ? Eigen::Vector3d(v + 0.02 * dv) : dv;
+      refs.segment<3>(12 * k + kVx) = v;
+      refs[12 * k + kYaw] = 3.0 * n01(rng);
+    }
+    Vector6 d;
+    for (int i = 0; i < kNd; ++i) d[i] = (i < 3 ? 1.0 : 0.02) * n01(rng);
+    for (int k = 1; k <= N; ++k) {
+      const StepTarget t = problem_.stepTarget(refs, k, d);
+      const int hi = std::max(k, 2), lo = hi - 1;
+      Eigen::Vector3d a =
+          (refs.segment<3>(12 * (hi - 1) + kVx) - refs.segment<3>(12 * (lo - 1) + kVx)) / dt;
+      if (a.head<2>().norm() > amax[0]) {
+        a.head<2>() *= amax[0] / a.head<2>().norm();
+        ++clamped;
+      }
+      a[2] = std::max(-amax[1], std::min(amax[1], a[2]));
+      EXPECT_LT((t.accel - a).norm(), 1e-12);
+      Vector12 x = Vector12::Zero();
+      x[kRoll] = t.roll;
+      x[kPitch] = t.pitch;
+      x[kYaw] = refs[12 * (k - 1) + kYaw];
+      const Vector4 u = problem_.inputTarget(refs, k, d);
+      EXPECT_EQ(u[0], t.thrust);
+      const Vector12 f = problem_.model().derivative(x, u, d);
+      EXPECT_LT((f.segment<3>(kVx) - a).norm(), 1e-9) << "step " << k;
+      EXPECT_LT(f.segment<3>(kWx).norm(), 1e-12);  // -tau_d cancels the disturbance torque
+      const Vector12 r = problem_.reference(refs, k, d);
+      EXPECT_EQ(r[kRoll], t.roll);
+      EXPECT_EQ(r[kPitch], t.pitch);
+      EXPECT_NEAR(t.lift, t.thrust * std::cos(t.roll) * std::cos(t.pitch), 1e-9);
+    }
+  }
+  EXPECT_GT(clamped, 0);
+}
+
+TEST_F(NlpTest, StepTargetJacobianMatchesCentralDifferences) {
+  const int N = problem_.horizon();
+  std::mt19937_64 rng(9);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  Eigen::VectorXd refs = Eigen::VectorXd::Zero(12 * N);
+  for (int k = 0; k < N; ++k) {  // accelerations of ~1-3 m/s^2: inside the clamp
+    refs.segment<3>(12 * k + kVx) = 0.04 * k * Eigen::Vector3d(1.5, -1.0, 0.5);
+    refs.segment<3>(12 * k + kVx) += 0.01 * Eigen::Vector3d(n01(rng), n01(rng), n01(rng));
+    refs[12 * k + kYaw] = 0.7 + 0.1 * k;
+  }
+  Vector6 d;
+  d << 0.4, -0.3, -1.2, 0.01, 0.02, -0.01;
+  auto out = [&](const Eigen::VectorXd& r, const Vector6& dd, int k) {
+    const StepTarget t = problem_.stepTarget(r, k, dd);
+    return Eigen::Vector3d(t.roll, t.pitch, t.thrust);
+  };
+  const double h = 1e-6;
+  double worst = 0.0;
+  for (int k = 1; k <= N; ++k) {
+    StepTargetJacobian jac;
+    problem_.stepTarget(refs, k, d, &jac);
+    ASSERT_EQ(jac.hi, std::max(k, 2));
+    ASSERT_EQ(jac.lo, jac.hi - 1);
+    for (int i = 0; i < 3; ++i) {
+      for (int side = 0; side < 2; ++side) {
+        const int col = 12 * ((side ? jac.hi : jac.lo) - 1) + kVx + i;
+        Eigen::VectorXd rp = refs, rm = refs;
+        rp[col] += h;
+        rm[col] -= h;
+        const Eigen::Vector3d fd = (out(rp, d, k) - out(rm, d, k)) / (2 * h);
+        const Eigen::Vector3d an = side ? jac.dv.col(i) : Eigen::Vector3d(-jac.dv.col(i));
+        worst = std::max(worst, (fd - an).cwiseAbs().maxCoeff() / (1 + fd.norm()));
+      }
+    }
+    Eigen::VectorXd rp = refs, rm = refs;
+    rp[12 * (k - 1) + kYaw] += h;
+    rm[12 * (k - 1) + kYaw] -= h;
+    const Eigen::Vector3d fy = (out(rp, d, k) - out(rm, d, k)) / (2 * h);
+    worst = std::max(worst, (fy - jac.dyaw).cwiseAbs().maxCoeff() / (1 + fy.norm()));
+    for (int j = 0; j < kNd; ++j) {
+      Vector6 dp = d, dm = d;
+      dp[j] += h;
+      dm[j] -= h;
+      const Eigen::Vector3d fd = (out(refs, dp, k) - out(refs, dm, k)) / (2 * h);
+      worst = std::max(worst, (fd - jac.dd.col(j)).cwiseAbs().maxCoeff() / (1 + fd.norm()));
+    }
+  }
+  EXPECT_LT(worst, 1e-6);
+}
+
+TEST_F(NlpTest, WithoutFeedforwardTheStepTargetHoldsAgainstTheDisturbanceOnly) {
+  NpeSettings s = settings_;
+  s.weights.reference_feedforward = false;
+  const MpcProblem p(s, s.model.horizon);
+  Eigen::VectorXd refs = Eigen::VectorXd::Zero(12 * p.horizon());
+  for (int k = 0; k < p.horizon(); ++k) refs[12 * k + kVx] = 0.3 * k;  // accelerating
+  Vector6 d;
+  d << 0.5, 0.2, -1.0, 0, 0, 0;
+  for (int k = 1; k <= p.horizon(); ++k) {
+    const StepTarget t = p.stepTarget(refs, k, d);
+    EXPECT_EQ(t.accel, Eigen::Vector3d::Zero());
+    Vector12 x = Vector12::Zero();
+    x[kRoll] = t.roll;
+    x[kPitch] = t.pitch;
+    const Vector12 f = p.model().derivative(x, p.inputTarget(refs, k, d), d);
+    EXPECT_LT(f.segment<3>(kVx).norm(), 1e-9);  // holds still
+  }
 }
 
 TEST_F(NlpTest, ShiftedWarmStartRepeatsTheLastInput) {

@@ -136,6 +136,26 @@ TEST(Settings, ObserverValuesOutOfRangeAreRefusedByName) {
   expectConfigError("observer: [1, 2]", "observer");
 }
 
+TEST(Settings, CostTargetKeysAreReadAndCheckedByName) {
+  const NpeSettings s = parseSettings(
+      "weights: {reference_feedforward: false, feedforward_accel_max_mps2: [2.5, 1.5]}\n"
+      "intermediate: {thrust_tilt_compensation: false}",
+      kConfigDir, "test.yaml");
+  EXPECT_FALSE(s.weights.reference_feedforward);
+  EXPECT_EQ(s.weights.feedforward_accel_max_mps2, Eigen::Vector2d(2.5, 1.5));
+  EXPECT_FALSE(s.intermediate.thrust_tilt_compensation);
+  const NpeSettings defaults;
+  EXPECT_TRUE(defaults.weights.reference_feedforward);
+  EXPECT_TRUE(defaults.intermediate.thrust_tilt_compensation);
+  const std::string k = "weights.feedforward_accel_max_mps2";
+  expectConfigError("weights: {feedforward_accel_max_mps2: [0, 1]}", k + "[0]: must be > 0");
+  expectConfigError("weights: {feedforward_accel_max_mps2: [1, -1]}", k + "[1]: must be > 0");
+  expectConfigError("weights: {feedforward_accel_max_mps2: [1]}", k);
+  expectConfigError("weights: {reference_feedforward: sometimes}", "weights.reference_feedforward");
+  expectConfigError("intermediate: {thrust_tilt_compensation: 2}",
+                    "intermediate.thrust_tilt_compensation");
+}
+
 TEST(Settings, ObserverUnknownKeyIsRefused) {
   expectConfigError("observer: {bandwidth_radps: 2.5}", "observer.bandwidth_radps");
   expectConfigError("observer: {enabled: true, force_max: [1, 1, 1]}", "observer.force_max");

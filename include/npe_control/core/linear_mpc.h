@@ -89,7 +89,8 @@ class LinearMpc {
   ///        bounds if that is finite, else hover thrust with zero moments (info().fallback).
   /// @param d disturbance estimate [world force; body torque] (model.h), held over the
   ///        horizon: the linear model is affine in it (x+ = A x + B u + Bd d), and the cost is
-  ///        about the offset-free target (MpcProblem::inputTarget, tiltTarget).
+  ///        about the step targets (MpcProblem::stepTarget: the tilt and the vertical force
+  ///        that follow the reference's acceleration against d).
   /// @return true if u is the QP's optimal solution, false if the fallback was used.
   /// Real-time safe: never allocates, never throws.
   bool compute(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs, Vector4& u,
@@ -155,6 +156,7 @@ class LinearMpc {
 
   // Per-tick workspaces.
   Eigen::VectorXd xbar0_, rbar_, xfree_, err_;
+  Eigen::VectorXd u_target_;  // step input targets less hover (4H)
   Eigen::Vector3d p0_ = Eigen::Vector3d::Zero();
   double yaw0_ = 0.0, cos0_ = 1.0, sin0_ = 0.0;
   std::vector<int> warm_full_, warm_sub_;  // active set, full and subproblem numbering

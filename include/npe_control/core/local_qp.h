@@ -24,8 +24,9 @@ struct LocalQp {
   Eigen::MatrixXd H;       ///< Gauss-Newton Hessian BB' QQ BB + RR (4N x 4N)
   Eigen::VectorXd h0;      ///< gradient of the NLP cost at U*: BB' QQ E* + RR (U* - U_h)
   Eigen::MatrixXd Hx;      ///< dh/dxbar0 = BB' QQ AA (4N x 12)
-  /// dh/drbar = -BB' QQ (4N x 12N); by causality block column k (the reference of step
-  /// k + 1) is zero below row 4 (k + 1), which the law's solves rely on.
+  /// dh/drbar (4N x 12N): -BB' QQ and the step targets' derivatives. Block column k (the
+  /// reference of step k + 1) is zero below row 4 (k + 2) (causality, with the acceleration
+  /// of step k + 2 reading this step's velocity), which the law's solves rely on.
   Eigen::MatrixXd Hr;
   Eigen::MatrixXd Gamma;   ///< constraint rows (m x 4N)
   Eigen::VectorXd gamma0;  ///< right-hand side at theta = 0 (m), = -g(X*, U*)

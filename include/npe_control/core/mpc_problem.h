@@ -20,6 +20,23 @@ struct StateRow {
   double bound;  ///< [state units]
 };
 
+/// What the vehicle must do at one step to follow the reference (MpcProblem::stepTarget).
+struct StepTarget {
+  double roll = 0.0, pitch = 0.0;  ///< [rad] attitude that points the thrust along f
+  double thrust = 0.0;             ///< |f + m g e3| [N], the input target's thrust
+  double lift = 0.0;               ///< its vertical part m g + f_z [N], kept >= 0.1 m g
+  Eigen::Vector3d accel = Eigen::Vector3d::Zero();  ///< a_k after the clamp [m/s^2], world
+};
+
+/// Derivatives of (roll, pitch, thrust) of a StepTarget. a_k depends on the velocities of
+/// reference steps lo and hi (MpcProblem::accelSteps): d/dv_lo = -dv.
+struct StepTargetJacobian {
+  int lo = 1, hi = 1;
+  Eigen::Matrix3d dv = Eigen::Matrix3d::Zero();    ///< d / d v_hi [rad s/m, N s/m]
+  Eigen::Vector3d dyaw = Eigen::Vector3d::Zero();  ///< d / d yaw_k [1, N/rad]
+  Eigen::Matrix<double, 3, kNd> dd = Eigen::Matrix<double, 3, kNd>::Zero();  ///< d / d d
+};
+
 /// Immutable problem data; safe to share between threads after construction.
 class MpcProblem {
  public:
@@ -49,27 +66,25 @@ class MpcProblem {
   /// Stacked bounds over the horizon (4N).
   const Eigen::VectorXd& UMin() const { return U_min_; }
   const Eigen::VectorXd& UMax() const { return U_max_; }
-  /// The input the cost is taken about under the disturbance d (offset-free tracking, not in
-  /// the paper): hover thrust less the vertical disturbance force, and torques cancelling
-  /// the disturbance torque, u_t(d) = u_h + E d with E = inputTargetJacobian(). At zero
-  /// tilt this is the input that holds the vehicle still; with u_h alone the cost would
-  /// trade a steady position offset for less input effort against the disturbance.
-  Vector4 inputTarget(const Vector6& d) const { return u_hover_ + inputTargetJacobian() * d; }
-  /// E = d u_t / d d (4 x 6): -1 from the world z force to thrust, -I from torque to torque.
-  static Eigen::Matrix<double, kNu, kNd> inputTargetJacobian();
-  /// Reference of step k (1-based, refs holds 12N) with tiltTarget() added to its roll and
-  /// pitch (the given references' roll and pitch are 0).
+  /// The cost target of step k (1..N; doc/formulation.md "Cost targets", not in the paper):
+  /// the force the vehicle must produce there, f = m a_k - f_d, with a_k the reference's
+  /// acceleration (StepTarget::accel) and f_d the disturbance force, and the attitude and
+  /// thrust that produce it at the reference's yaw. Its roll and pitch are the reference of
+  /// the state's roll and pitch (reference()), its thrust and -tau_d the input target
+  /// (inputTarget()). Without them the cost trades tracking for input effort whenever the
+  /// vehicle must tilt or push: a steady offset under a disturbance, a lag on a turn.
+  /// jac (optional) receives the derivatives. No allocation.
+  StepTarget stepTarget(const Eigen::Ref<const Eigen::VectorXd>& refs, int k, const Vector6& d,
+                        StepTargetJacobian* jac = nullptr) const;
+  /// Reference of step k (1-based, refs holds 12N) with the step target's roll and pitch
+  /// added (the given references' roll and pitch are 0).
   Vector12 reference(const Eigen::Ref<const Eigen::VectorXd>& refs, int k, const Vector6& d) const;
-  /// The tilt that holds the vehicle against the horizontal disturbance force, the other half
-  /// of the offset-free target: (roll, pitch) = (f'_y, -f'_x) / T with f' = Rz(yaw)' f and T the
-  /// target thrust m g - f_z (not m g: a heavier vehicle needs a smaller tilt for the same
-  /// force). First order in the tilt.
-  Eigen::Vector2d tiltTarget(double yaw_rad, const Vector6& d) const;
-  /// T = m g - f_z [N], kept >= 0.1 m g (a disturbance that lifts the vehicle saturates the
-  /// tilt target instead of blowing it up).
-  double targetThrust(const Vector6& d) const;
-  /// d tiltTarget / d d (2 x 6) at (yaw_rad, d).
-  Eigen::Matrix<double, 2, kNd> tiltTargetJacobian(double yaw_rad, const Vector6& d) const;
+  /// The input the cost of step k's input (u[k-1]) is taken about: the step target's thrust
+  /// and the torque -tau_d that cancels the disturbance torque.
+  Vector4 inputTarget(const Eigen::Ref<const Eigen::VectorXd>& refs, int k, const Vector6& d) const;
+  /// The reference steps (1-based) whose velocities give a_k = (v_hi - v_lo) / dt (a
+  /// backward difference, a_1 = a_2; lo == hi: no acceleration, N = 1 or feed-forward off).
+  void accelSteps(int k, int& lo, int& hi) const;
   /// Hover input repeated over the horizon (4N).
   const Eigen::VectorXd& UHover() const { return U_hover_; }
 
@@ -77,7 +92,7 @@ class MpcProblem {
   static Vector12 stateError(const Vector12& x, const Eigen::Ref<const Vector12>& r);
 
   /// Cost J of paper eq. 1 (doc/formulation.md "NLP") for states x[0..N], references (12N),
-  /// inputs (4N), with the input cost about inputTarget(d).
+  /// inputs (4N), about the step targets (reference(), inputTarget()).
   double cost(const std::vector<Vector12, Eigen::aligned_allocator<Vector12>>& x,
               const Eigen::Ref<const Eigen::VectorXd>& refs,
               const Eigen::Ref<const Eigen::VectorXd>& U, const Vector6& d = Vector6::Zero()) const;

@@ -79,7 +79,8 @@ class NlpSolver {
   std::unique_ptr<nlopt::opt> opt_;
   Vector12 x0_;
   Vector6 d_ = Vector6::Zero();
-  Eigen::VectorXd U_target_;  // inputTarget(d_) over the horizon (4N)
+  Eigen::VectorXd U_target_;  // inputTarget(refs_, k, d_) of every step (4N)
+  Eigen::VectorXd X_target_;  // reference(refs_, k, d_) of every step (12N)
   Eigen::VectorXd refs_, U_, u_cached_, s_cached_, scale_;
   bool cache_valid_ = false;
   Trajectory traj_;

@@ -29,6 +29,12 @@ struct WeightSettings {
   /// Input weights diag(R) on [F tau_x tau_y tau_z] about hover, each > 0.
   Eigen::Vector4d r = (Eigen::Vector4d() << 0.1, 10, 10, 10).finished();
   bool terminal_cost = true;  ///< add Pf = DARE(A_h, B_h, Q, R) on the last state
+  /// Take the cost's tilt and thrust targets from the reference's acceleration too, not only
+  /// from the disturbance (MpcProblem::stepTarget; doc/formulation.md "Cost targets").
+  bool reference_feedforward = true;
+  /// Clamp of that acceleration [m/s^2]: |a_xy| <= [0], |a_z| <= [1], each > 0. A reference
+  /// whose velocity jumps asks for no more than this.
+  Eigen::Vector2d feedforward_accel_max_mps2{5.0, 3.0};
 };
 
 /// Box constraints g(x, u) <= 0 (paper Sect. III).
@@ -82,6 +88,9 @@ struct IntermediateSettings {
   int horizon = 10;              ///< Nt, [1, model.horizon]
   double slack_quadratic = 1e4;  ///< P of 1/2 c'Pc, > 0
   double slack_linear = 100.0;   ///< rho of rho 1'c (exact penalty), >= 0
+  /// The model about hover has no tilt in its thrust: command F / (cos roll cos pitch) of
+  /// the measured attitude, so that the QP's thrust is the vertical force it predicts.
+  bool thrust_tilt_compensation = true;
 };
 
 /// Cascaded PD baseline: position PD -> desired acceleration -> thrust and attitude,

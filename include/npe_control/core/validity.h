@@ -60,7 +60,13 @@ class ValidityChecker {
   const Eigen::VectorXd& lastTheta() const { return theta_; }
 
  private:
+  void updateTargets(const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d);
+
   const MpcProblem& problem_;
+  // Step targets (MpcProblem::reference, inputTarget) of the (refs, d) they were made for.
+  Eigen::VectorXd refs_cached_, x_target_, u_target_;
+  Vector6 d_cached_ = Vector6::Zero();
+  bool targets_valid_ = false;
   Eigen::VectorXd theta_, lam_, ubar_, U_, lam_rows_;
   bool ubar_valid_ = false;  // ubar_ = K theta + k for the current theta_ and element
   std::vector<Vector12, Eigen::aligned_allocator<Vector12>> xs_;  // rollout x[0..N]
