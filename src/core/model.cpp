@@ -41,14 +41,28 @@ QuadrotorModel::QuadrotorModel(const VehicleParams& v, double gravity_mps2, doub
 
 Vector4 QuadrotorModel::hoverInput() const { return Vector4(mass_ * gravity_, 0.0, 0.0, 0.0); }
 
+void QuadrotorModel::stage(const Vector12& z, RkStage& st) const {
+  st.z = z;
+  st.cr = std::cos(z[kRoll]);
+  st.sr = std::sin(z[kRoll]);
+  st.cp = std::cos(z[kPitch]);
+  st.sp = std::sin(z[kPitch]);
+  st.cy = std::cos(z[kYaw]);
+  st.sy = std::sin(z[kYaw]);
+}
+
 Vector12 QuadrotorModel::derivative(const Vector12& x, const Vector4& u, const Vector6& d) const {
-  const double cr = std::cos(x[kRoll]), sr = std::sin(x[kRoll]);
-  const double cp = std::cos(x[kPitch]), sp = std::sin(x[kPitch]);
-  const double cy = std::cos(x[kYaw]), sy = std::sin(x[kYaw]);
+  RkStage st;
+  stage(x, st);
+  return derivative(st, u, d);
+}
+
+Vector12 QuadrotorModel::derivative(const RkStage& st, const Vector4& u, const Vector6& d) const {
+  const double cr = st.cr, sr = st.sr, cp = st.cp, sp = st.sp, cy = st.cy, sy = st.sy;
   const double tp = sp / cp;
-  const Eigen::Vector3d w = x.segment<3>(kWx);
+  const Eigen::Vector3d w = st.z.segment<3>(kWx);
   Vector12 f;
-  f.segment<3>(kPx) = x.segment<3>(kVx);
+  f.segment<3>(kPx) = st.z.segment<3>(kVx);
   const double a = u[0] / mass_;
   f[kVx] = a * (cy * sp * cr + sy * sr) + d[0] / mass_;
   f[kVy] = a * (sy * sp * cr - cy * sr) + d[1] / mass_;
@@ -58,6 +72,38 @@ Vector12 QuadrotorModel::derivative(const Vector12& x, const Vector4& u, const V
   f[kYaw] = (sr * w[1] + cr * w[2]) / cp;
   f.segment<3>(kWx) = inertia_inv_ * (u.tail<3>() + d.tail<3>() - w.cross(inertia_ * w));
   return f;
+}
+
+void QuadrotorModel::derivativeAdjoint(const RkStage& st, const Vector4& u, const Vector12& lam,
+                                       Vector12& xb, Vector4& ub) const {
+  // The rows of derivativeJacobians' fx, fu, applied transposed to lam entry by entry.
+  const double cr = st.cr, sr = st.sr, cp = st.cp, sp = st.sp, cy = st.cy, sy = st.sy;
+  const double tp = sp / cp, sec = 1.0 / cp, sec2 = sec * sec;
+  const Eigen::Vector3d w = st.z.segment<3>(kWx);
+  const double a = u[0] / mass_;
+  const Eigen::Vector3d lv = lam.segment<3>(kVx);
+  const double lr = lam[kRoll], lp = lam[kPitch], ly = lam[kYaw];
+  // v' = a R e3: its attitude columns and the thrust column.
+  const Eigen::Vector3d re3(cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr);
+  const Eigen::Vector3d dre3_droll(-cy * sp * sr + sy * cr, -sy * sp * sr - cy * cr, -cp * sr);
+  const Eigen::Vector3d dre3_dpitch(cy * cp * cr, sy * cp * cr, -sp * cr);
+  const Eigen::Vector3d dre3_dyaw(-sy * sp * cr + cy * sr, cy * sp * cr + sy * sr, 0.0);
+  const double s1 = sr * w[1] + cr * w[2], c1 = cr * w[1] - sr * w[2];
+  xb.segment<3>(kPx).setZero();
+  xb.segment<3>(kVx) = lam.segment<3>(kPx);  // p' = v
+  // xi' = S(xi) w: fx(roll, roll) = c1 tp, fx(roll, pitch) = s1 sec^2, fx(pitch, roll) = -s1,
+  // fx(yaw, roll) = c1 sec, fx(yaw, pitch) = s1 sec tp.
+  xb[kRoll] = a * dre3_droll.dot(lv) + c1 * tp * lr - s1 * lp + c1 * sec * ly;
+  xb[kPitch] = a * dre3_dpitch.dot(lv) + s1 * sec2 * lr + s1 * sec * tp * ly;
+  xb[kYaw] = a * dre3_dyaw.dot(lv);
+  // w' = J^-1 (tau - w x Jw): with mu = J^-T lam_w, (d w'/dw)' lam_w = J (w x mu) - (J w) x mu.
+  const Eigen::Vector3d mu = inertia_inv_.transpose() * lam.segment<3>(kWx);
+  xb.segment<3>(kWx) = inertia_ * w.cross(mu) - (inertia_ * w).cross(mu);
+  xb[kWx] += lr;
+  xb[kWy] += sr * tp * lr + cr * lp + sr * sec * ly;
+  xb[kWz] += cr * tp * lr - sr * lp + cr * sec * ly;
+  ub[0] = re3.dot(lv) / mass_;
+  ub.tail<3>() = mu;
 }
 
 void QuadrotorModel::derivativeJacobians(const Vector12& x, const Vector4& u, Vector12& f,
@@ -183,50 +229,53 @@ void QuadrotorModel::disturbanceJacobian(const Matrix12x4& B, Matrix12x6& Bd) co
 }
 
 void QuadrotorModel::stepStages(const Vector12& x0, const Vector4& u, Vector12& x_next,
-                                Matrix12* fx, Matrix12x4* fu, const Vector6& d) const {
+                                RkStage* stages, const Vector6& d) const {
   const double h = dt_ / substeps_;
   Vector12 x = x0, k1, k2, k3, k4;
   for (int s = 0; s < substeps_; ++s) {
-    Matrix12* fxs = fx + 4 * s;
-    Matrix12x4* fus = fu + 4 * s;
-    derivativeJacobians(x, u, k1, fxs[0], fus[0], d);
-    derivativeJacobians(x + 0.5 * h * k1, u, k2, fxs[1], fus[1], d);
-    derivativeJacobians(x + 0.5 * h * k2, u, k3, fxs[2], fus[2], d);
-    derivativeJacobians(x + h * k3, u, k4, fxs[3], fus[3], d);
+    RkStage* st = stages + 4 * s;
+    stage(x, st[0]);
+    k1 = derivative(st[0], u, d);
+    stage(x + 0.5 * h * k1, st[1]);
+    k2 = derivative(st[1], u, d);
+    stage(x + 0.5 * h * k2, st[2]);
+    k3 = derivative(st[2], u, d);
+    stage(x + h * k3, st[3]);
+    k4 = derivative(st[3], u, d);
     x += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
   }
   x_next = x;
 }
 
-void QuadrotorModel::stepAdjoint(const Matrix12* fx, const Matrix12x4* fu, const Vector12& a,
+void QuadrotorModel::stepAdjoint(const RkStage* stages, const Vector4& u, const Vector12& a,
                                  Vector12& x_bar, Vector4& u_bar) const {
   // Reverse mode through x+ = x + h/6 (k1 + 2 k2 + 2 k3 + k4), k_i = f(z_i, u) with
   // z1 = x, z2 = x + h/2 k1, z3 = x + h/2 k2, z4 = x + h k3; sub-steps in reverse order.
   const double h = dt_ / substeps_;
   Vector12 adj = a, g1, g2, g3, g4, z;
+  Vector4 ub;
   u_bar.setZero();
   for (int s = substeps_ - 1; s >= 0; --s) {
-    const Matrix12* fxs = fx + 4 * s;
-    const Matrix12x4* fus = fu + 4 * s;
+    const RkStage* st = stages + 4 * s;
     g4 = (h / 6.0) * adj;
     g3 = (h / 3.0) * adj;
     g2 = (h / 3.0) * adj;
     g1 = (h / 6.0) * adj;
     Vector12 xb = adj;
-    z.noalias() = fxs[3].transpose() * g4;
-    u_bar.noalias() += fus[3].transpose() * g4;
+    derivativeAdjoint(st[3], u, g4, z, ub);
+    u_bar += ub;
     xb += z;
     g3 += h * z;
-    z.noalias() = fxs[2].transpose() * g3;
-    u_bar.noalias() += fus[2].transpose() * g3;
+    derivativeAdjoint(st[2], u, g3, z, ub);
+    u_bar += ub;
     xb += z;
     g2 += (0.5 * h) * z;
-    z.noalias() = fxs[1].transpose() * g2;
-    u_bar.noalias() += fus[1].transpose() * g2;
+    derivativeAdjoint(st[1], u, g2, z, ub);
+    u_bar += ub;
     xb += z;
     g1 += (0.5 * h) * z;
-    z.noalias() = fxs[0].transpose() * g1;
-    u_bar.noalias() += fus[0].transpose() * g1;
+    derivativeAdjoint(st[0], u, g1, z, ub);
+    u_bar += ub;
     xb += z;
     adj = xb;
   }

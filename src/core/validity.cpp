@@ -44,10 +44,7 @@ int firstBelow(const TableElement::RowMatrix& M, const Eigen::VectorXd& c,
 }  // namespace
 
 ValidityChecker::ValidityChecker(const MpcProblem& p)
-    : problem_(p),
-      xs_(p.horizon() + 1),
-      fx_(4 * p.model().substeps() * p.horizon()),
-      fu_(4 * p.model().substeps() * p.horizon()) {
+    : problem_(p), xs_(p.horizon() + 1), stages_(4 * p.model().substeps() * p.horizon()) {
   const int n = p.numInputs(), m = p.numStateRows() + 2 * n;
   theta_.setZero(thetaSize(p.horizon()));
   lam_.setZero(m);
@@ -141,13 +138,12 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
     ubar_ += e.k;
   }
   U_ = e.U + ubar_;
-  // Stage Jacobians only (adjoint products below): far cheaper than forming A[k], B[k].
+  // The RK4 stages only (adjoint products below): far cheaper than forming A[k], B[k].
   const QuadrotorModel& model = problem_.model();
   const int stages = 4 * model.substeps();
   xs_[0] = x0;
   for (int k = 0; k < N; ++k)
-    model.stepStages(xs_[k], U_.segment<kNu>(kNu * k), xs_[k + 1], &fx_[stages * k],
-                     &fu_[stages * k], d);
+    model.stepStages(xs_[k], U_.segment<kNu>(kNu * k), xs_[k + 1], &stages_[stages * k], d);
   problem_.stateConstraints(xs_, g_);
   if (!xs_[N].allFinite()) {
     report.result = CheckResult::kNonFinite;
@@ -195,7 +191,7 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
       p[row.index] += row.sign * lam_rows_[k * per + i];
     }
     // p is p[k+1]: A[k]' p (for p[k]) and B[k]' p (for dL/du[k]).
-    model.stepAdjoint(&fx_[stages * k], &fu_[stages * k], p, ap, bp);
+    model.stepAdjoint(&stages_[stages * k], U_.segment<kNu>(kNu * k), p, ap, bp);
     Vector4 dl = bp + problem_.rDiag().cwiseProduct(U_.segment<kNu>(kNu * k) -
                                                     u_target_.segment<kNu>(kNu * k));
     for (int i = 0; i < kNu; ++i) {

@@ -129,8 +129,7 @@ TEST(Model, StepAdjointEqualsTransposedJacobians) {
   for (int substeps : {1, 3}) {
     const QuadrotorModel model = shippedModel(substeps);
     std::mt19937_64 rng(9 + substeps);
-    std::vector<Matrix12, Eigen::aligned_allocator<Matrix12>> fx(4 * substeps);
-    std::vector<Matrix12x4, Eigen::aligned_allocator<Matrix12x4>> fu(4 * substeps);
+    std::vector<RkStage, Eigen::aligned_allocator<RkStage>> stages(4 * substeps);
     for (int trial = 0; trial < 100; ++trial) {
       const Vector12 x = randomState(rng);
       const Vector4 u = randomInput(rng);
@@ -139,10 +138,10 @@ TEST(Model, StepAdjointEqualsTransposedJacobians) {
       Matrix12x4 B;
       Vector4 ub;
       model.stepJacobians(x, u, xn, A, B);
-      model.stepStages(x, u, xs, fx.data(), fu.data());
+      model.stepStages(x, u, xs, stages.data());
       EXPECT_LT((xs - xn).cwiseAbs().maxCoeff(), 1e-14);
       for (int i = 0; i < 12; ++i) a[i] = std::uniform_real_distribution<double>(-1, 1)(rng);
-      model.stepAdjoint(fx.data(), fu.data(), a, xb, ub);
+      model.stepAdjoint(stages.data(), u, a, xb, ub);
       EXPECT_LT((xb - A.transpose() * a).cwiseAbs().maxCoeff(), 1e-12);
       EXPECT_LT((ub - B.transpose() * a).cwiseAbs().maxCoeff(), 1e-12);
     }

@@ -44,6 +44,13 @@ double wrapAngle(double angle_rad);
 /// Rotation body -> world from ZYX Euler angles: R = Rz(yaw) Ry(pitch) Rx(roll).
 Eigen::Matrix3d rotationFromEuler(double roll, double pitch, double yaw);
 
+/// One RK4 stage as QuadrotorModel::stepStages() records it for stepAdjoint(): the stage's
+/// state and the sines and cosines of its attitude, all that reverse mode needs.
+struct RkStage {
+  Vector12 z;
+  double cr, sr, cp, sp, cy, sy;  ///< cos / sin of roll, pitch, yaw of z
+};
+
 /// Continuous and discrete quadrotor dynamics. Immutable after construction, so one
 /// instance may be shared by threads. No allocation in any method.
 class QuadrotorModel {
@@ -74,14 +81,15 @@ class QuadrotorModel {
   /// into, so its columns are those of a double integrator, [dt^2 / 2m I ; dt / m I ; 0 ; 0].
   void disturbanceJacobian(const Matrix12x4& B, Matrix12x6& Bd) const;
 
-  /// Phi(x, u, d) keeping the continuous Jacobians of every RK4 stage (4 per sub-step:
-  /// `fx`, `fu` must point to 4 * substeps() matrices), for adjoint products with
-  /// stepAdjoint() at a fraction of the cost of forming A and B. No allocation.
-  void stepStages(const Vector12& x, const Vector4& u, Vector12& x_next, Matrix12* fx,
-                  Matrix12x4* fu, const Vector6& d = Vector6::Zero()) const;
+  /// Phi(x, u, d) recording every RK4 stage (4 per sub-step: `stages` must point to
+  /// 4 * substeps() entries), for adjoint products with stepAdjoint() at a fraction of the
+  /// cost of forming A and B. No allocation.
+  void stepStages(const Vector12& x, const Vector4& u, Vector12& x_next, RkStage* stages,
+                  const Vector6& d = Vector6::Zero()) const;
   /// Vector-Jacobian products of one step from its stages: x_bar = A' a, u_bar = B' a
-  /// (reverse-mode through the RK4 stages; equal to stepJacobians' A, B to rounding).
-  void stepAdjoint(const Matrix12* fx, const Matrix12x4* fu, const Vector12& a, Vector12& x_bar,
+  /// (reverse mode through the RK4 stages, each stage's f_x' and f_u' applied without
+  /// forming them; equal to stepJacobians' A, B to rounding).
+  void stepAdjoint(const RkStage* stages, const Vector4& u, const Vector12& a, Vector12& x_bar,
                    Vector4& u_bar) const;
 
   /// Hover input u_h = [m g 0 0 0].
@@ -94,6 +102,12 @@ class QuadrotorModel {
   const Eigen::Matrix3d& inertia() const { return inertia_; }
 
  private:
+  void stage(const Vector12& z, RkStage& st) const;  // z and its attitude's sines and cosines
+  Vector12 derivative(const RkStage& st, const Vector4& u, const Vector6& d) const;
+  // lam' df/dx and lam' df/du at the stage (the transposed Jacobians of derivativeJacobians).
+  void derivativeAdjoint(const RkStage& st, const Vector4& u, const Vector12& lam, Vector12& x_bar,
+                         Vector4& u_bar) const;
+
   double mass_, gravity_, dt_;
   int substeps_;
   Eigen::Matrix3d inertia_, inertia_inv_;

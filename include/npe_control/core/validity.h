@@ -69,9 +69,8 @@ class ValidityChecker {
   bool targets_valid_ = false;
   Eigen::VectorXd theta_, lam_, ubar_, U_, lam_rows_;
   bool ubar_valid_ = false;  // ubar_ = K theta + k for the current theta_ and element
-  std::vector<Vector12, Eigen::aligned_allocator<Vector12>> xs_;  // rollout x[0..N]
-  std::vector<Matrix12, Eigen::aligned_allocator<Matrix12>> fx_;  // RK4 stage Jacobians
-  std::vector<Matrix12x4, Eigen::aligned_allocator<Matrix12x4>> fu_;
+  std::vector<Vector12, Eigen::aligned_allocator<Vector12>> xs_;    // rollout x[0..N]
+  std::vector<RkStage, Eigen::aligned_allocator<RkStage>> stages_;  // RK4 stages of the rollout
   Eigen::VectorXd g_;
 };
 
