@@ -228,7 +228,18 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
     info.status = BuildStatus::kNonFinite;
     return false;
   }
+  e.prepareScreening();
   return true;
+}
+
+void TableElement::prepareScreening() {
+  screen.lnorm = L.rowwise().norm();
+  screen.snorm = S.rowwise().norm();
+  screen.theta.setZero(K.cols());
+  screen.lam.setZero(L.rows());
+  screen.slack.setZero(S.rows());
+  screen.theta_norm = 0.0;
+  screen.anchored = false;
 }
 
 }  // namespace npe

@@ -323,6 +323,7 @@ bool loadTable(const std::string& path, const MpcProblem& p,
     if (e->id >= next_id) return setError(error, where + "id not below the file's next id");
     for (const auto& other : elements)
       if (other->id == e->id) return setError(error, where + "duplicate element id");
+    e->prepareScreening();
     elements.push_back(std::move(e));
   }
   if (r.remaining() != 0) return setError(error, path + ": trailing bytes after the elements");

@@ -27,22 +27,6 @@ const char* toString(CheckResult r) {
   return "unknown";
 }
 
-namespace {
-
-// First row i with M.row(i) theta + c[i] < bound (its value in `value`), or -1. Stops at the
-// first such row: the affine maps are scanned row by row for an early rejection.
-int firstBelow(const TableElement::RowMatrix& M, const Eigen::VectorXd& c,
-               const Eigen::VectorXd& theta, double bound, double& value) {
-  const int rows = static_cast<int>(M.rows());
-  for (int i = 0; i < rows; ++i) {
-    value = M.row(i).dot(theta) + c[i];
-    if (value < bound) return i;
-  }
-  return -1;
-}
-
-}  // namespace
-
 ValidityChecker::ValidityChecker(const MpcProblem& p)
     : problem_(p), xs_(p.horizon() + 1), stages_(4 * p.model().substeps() * p.horizon()) {
   const int n = p.numInputs(), m = p.numStateRows() + 2 * n;
@@ -91,9 +75,40 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     report.result = CheckResult::kNonFinite;
     return false;
   }
+  // Bound screening (TableElement::Screening): with the anchor's values a_i and row norms
+  // n_i, a_i - n_i |theta - theta_a| bounds row i's value from below; a row whose bound clears
+  // its tolerance (with a margin for the rounding of a_i, n_i and the distance) passes
+  // unevaluated, any other row is evaluated exactly. So every decision, and the row a
+  // rejection reports, is the full evaluation's.
+  TableElement::Screening& sc = e.screen;
+  const bool screened = e.screeningPrepared() && sc.anchored;
+  double dist = 0.0, round = 0.0;
+  if (screened) {
+    dist = (theta_ - sc.theta).norm();
+    round = 1e-12 * (1.0 + theta_.norm() + sc.theta_norm);
+  }
+  int evaluated = 0;
+  rows_evaluated_ = 0;
+  // First row i of M theta + c below `bound` (its value in `value`), or -1; rows that the
+  // bound clears are skipped.
+  auto firstBelowScreened = [&](const TableElement::RowMatrix& M, const Eigen::VectorXd& c,
+                                const Eigen::VectorXd& anchor, const Eigen::VectorXd& norms,
+                                double bound, double& value) {
+    const int rows = static_cast<int>(M.rows());
+    for (int i = 0; i < rows; ++i) {
+      if (screened &&
+          anchor[i] - norms[i] * (dist + round) - 1e-12 * (1.0 + std::fabs(anchor[i])) >= bound)
+        continue;
+      ++evaluated;
+      ++rows_evaluated_;
+      value = M.row(i).dot(theta_) + c[i];
+      if (value < bound) return i;
+    }
+    return -1;
+  };
   // Multipliers first: few rows, and a negative one rejects most elements early.
   double value = 0.0;
-  const int neg_lam = firstBelow(e.L, e.l, theta_, -v.tol_dual, value);
+  const int neg_lam = firstBelowScreened(e.L, e.l, sc.lam, sc.lnorm, -v.tol_dual, value);
   if (neg_lam >= 0) {
     report.result = CheckResult::kNegativeMultiplier;
     report.row = e.active[neg_lam];
@@ -116,12 +131,24 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     }
   }
   // Inactive state rows.
-  const int neg_slack = firstBelow(e.S, e.s0, theta_, -v.tol_primal, value);
+  const int neg_slack = firstBelowScreened(e.S, e.s0, sc.slack, sc.snorm, -v.tol_primal, value);
   if (neg_slack >= 0) {
     report.result = CheckResult::kNegativeSlack;
     report.row = e.inactive[neg_slack];
     report.value = value;
     return false;
+  }
+  // A passing element is likely checked again next tick near here: anchor it at this theta
+  // when it has none or when the old anchor no longer screened most rows (a full evaluation,
+  // the cost every check had without screening).
+  if (e.screeningPrepared() && (!sc.anchored || 4 * evaluated > e.L.rows() + e.S.rows())) {
+    sc.theta = theta_;
+    sc.theta_norm = theta_.norm();
+    sc.lam.noalias() = e.L * theta_;
+    sc.lam += e.l;
+    sc.slack.noalias() = e.S * theta_;
+    sc.slack += e.s0;
+    sc.anchored = true;
   }
   return true;
 }

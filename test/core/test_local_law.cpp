@@ -271,6 +271,100 @@ TEST_F(LawTest, OnAnAcceleratingReferenceTheLawFollowsTheStepTargets) {
             30);
 }
 
+// The linear test as defined (paper eqs. 4, 5 on eq. 7), every row evaluated in order: the
+// reference the screened ValidityChecker::linearTest must agree with.
+bool referenceLinearTest(const MpcProblem& p, const TableElement& e, const Eigen::VectorXd& theta,
+                         KktReport& report) {
+  const ValiditySettings& v = p.settings().validity;
+  report = KktReport();
+  for (int i = 0; i < e.L.rows(); ++i) {
+    const double lam = e.L.row(i).dot(theta) + e.l[i];
+    if (lam < -v.tol_dual) {
+      report.result = CheckResult::kNegativeMultiplier;
+      report.row = e.active[i];
+      report.value = lam;
+      return false;
+    }
+  }
+  const Eigen::VectorXd u = e.U + e.K * theta + e.k;
+  const int n = p.numInputs(), ns = p.numStateRows();
+  for (int j = 0; j < n; ++j) {
+    const double s_up = p.UMax()[j] - u[j], s_lo = u[j] - p.UMin()[j];
+    if (s_up < -v.tol_primal || s_lo < -v.tol_primal) {
+      report.result = CheckResult::kNegativeSlack;
+      report.row = s_up < s_lo ? ns + j : ns + n + j;
+      report.value = std::min(s_up, s_lo);
+      return false;
+    }
+  }
+  for (int i = 0; i < e.S.rows(); ++i) {
+    const double slack = e.S.row(i).dot(theta) + e.s0[i];
+    if (slack < -v.tol_primal) {
+      report.result = CheckResult::kNegativeSlack;
+      report.row = e.inactive[i];
+      report.value = slack;
+      return false;
+    }
+  }
+  report.result = CheckResult::kValid;
+  return true;
+}
+
+// Screening skips rows by a bound from the last anchor; the decision, the reported row and
+// value must be those of the full evaluation at every theta of a random walk that moves in
+// small steps (as from tick to tick) and jumps now and then (a new reference, another
+// element's region), across the region's boundary many times.
+TEST_F(LawTest, ScreenedLinearTestDecidesAsTheFullEvaluation) {
+  const std::vector<Nominal> points = {{"takeoff", at(0, 0), {0, 0, 1.5}},
+                                       {"lateral", at(0, 1.5), {2, 0, 1.5}}};
+  int steps = 0, accepts = 0, rejects = 0, skipped_runs = 0;  // skipped_runs: checks with an anchor
+  long rows_total = 0, rows_evaluated = 0;
+  for (const Nominal& pt : points) {
+    SCOPED_TRACE(pt.name);
+    auto e = makeElement(pt.x0, pt.target);
+    ASSERT_TRUE(e->screeningPrepared());
+    const Eigen::VectorXd refs0 = problem_.constantReference(pt.target, 0.0);
+    std::mt19937_64 rng(17);
+    std::normal_distribution<double> n01(0.0, 1.0);
+    std::uniform_real_distribution<double> u01(0.0, 1.0);
+    Vector12 x = pt.x0;
+    Eigen::VectorXd refs = refs0;
+    for (int step = 0; step < 4000; ++step) {
+      const bool jump = u01(rng) < 0.02;
+      const double sigma = jump ? 0.05 : 2e-3;
+      for (int i = 0; i < 12; ++i) x[i] += sigma * n01(rng);
+      for (int k = 0; k < problem_.horizon(); ++k)
+        refs.segment<3>(12 * k) += sigma * Eigen::Vector3d(n01(rng), n01(rng), n01(rng));
+      if (u01(rng) < 0.01) {  // back to the nominal point: the walk crosses the region again
+        x = pt.x0;
+        refs = refs0;
+      }
+      checker_.theta(*e, x, refs, Vector6::Zero());
+      KktReport fast, full;
+      const int anchored_before = e->screen.anchored;
+      const bool ok = checker_.linearTest(*e, fast);
+      const bool ref = referenceLinearTest(problem_, *e, checker_.lastTheta(), full);
+      ASSERT_EQ(ok, ref) << "step " << step;
+      ASSERT_EQ(fast.result, full.result) << "step " << step;
+      ASSERT_EQ(fast.row, full.row) << "step " << step;
+      ASSERT_NEAR(fast.value, full.value, 1e-12 * (1.0 + std::fabs(full.value))) << "step " << step;
+      ++steps;
+      ok ? ++accepts : ++rejects;
+      skipped_runs += anchored_before;
+      if (ok) {
+        rows_total += static_cast<long>(e->L.rows() + e->S.rows());
+        rows_evaluated += checker_.rowsEvaluated();
+      }
+    }
+  }
+  // Of the accepted checks' rows, screening evaluated few (else it would test nothing).
+  EXPECT_LT(rows_evaluated, rows_total / 2);
+  // The walk must exercise both outcomes and the screened path.
+  EXPECT_GT(accepts, steps / 10);
+  EXPECT_GT(rejects, steps / 10);
+  EXPECT_GT(skipped_runs, steps / 2);
+}
+
 TEST_F(LawTest, AThetaThatActivatesANewRowFailsTheLinearTest) {
   // Hover element at 1.5 m: nothing active. Pushing the reference down pulls vz towards
   // its bound; the re-solved QP gains active rows exactly where the linear test fails.

@@ -57,6 +57,25 @@ struct TableElement {
   Eigen::VectorXd s0;
   Eigen::VectorXd diag_h;  ///< diag of the local QP's Hessian (4N), scales the KKT test
 
+  /// Bound screening of the linear test (ValidityChecker::linearTest): a row of L or S whose
+  /// value at an anchor theta_a, less its norm times |theta - theta_a|, clears its tolerance
+  /// passes without being evaluated (Cauchy-Schwarz). A cache, not part of the law: sized by
+  /// prepareScreening() (worker, or when a table file is loaded), updated by the query thread.
+  struct Screening {
+    Eigen::VectorXd lnorm, snorm;  ///< |L_i|_2, |S_i|_2
+    Eigen::VectorXd theta;         ///< the anchor theta_a
+    Eigen::VectorXd lam, slack;    ///< L theta_a + l, S theta_a + s0
+    double theta_norm = 0.0;       ///< |theta_a|_2
+    bool anchored = false;         ///< lam, slack hold the values at theta
+  };
+  mutable Screening screen;
+  /// Computes the row norms and sizes the anchor (allocates; not on the query thread).
+  void prepareScreening();
+  bool screeningPrepared() const {
+    return screen.lnorm.size() == L.rows() && screen.snorm.size() == S.rows() &&
+           screen.theta.size() == K.cols();
+  }
+
   int horizon() const { return static_cast<int>(U.size()) / kNu; }
   int thetaSize() const { return static_cast<int>(K.cols()); }
 };

@@ -58,6 +58,8 @@ class ValidityChecker {
   /// u0 = u0* + K[0:4] theta + k[0:4] for the last theta() (paper eq. 10).
   Vector4 control(const TableElement& e) const;
   const Eigen::VectorXd& lastTheta() const { return theta_; }
+  /// Rows of L and S the last linearTest() evaluated (the others its screening cleared).
+  int rowsEvaluated() const { return rows_evaluated_; }
 
  private:
   void updateTargets(const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d);
@@ -68,7 +70,8 @@ class ValidityChecker {
   Vector6 d_cached_ = Vector6::Zero();
   bool targets_valid_ = false;
   Eigen::VectorXd theta_, lam_, ubar_, U_, lam_rows_;
-  bool ubar_valid_ = false;  // ubar_ = K theta + k for the current theta_ and element
+  bool ubar_valid_ = false;
+  int rows_evaluated_ = 0;  // ubar_ = K theta + k for the current theta_ and element
   std::vector<Vector12, Eigen::aligned_allocator<Vector12>> xs_;    // rollout x[0..N]
   std::vector<RkStage, Eigen::aligned_allocator<RkStage>> stages_;  // RK4 stages of the rollout
   Eigen::VectorXd g_;

@@ -8,6 +8,8 @@
 
 #include <benchmark/benchmark.h>
 
+#include <cmath>
+
 #include <memory>
 #include <random>
 #include <vector>
@@ -62,20 +64,47 @@ const Fixture& fixture() {
   return f;
 }
 
+// Near the nominal point, so that the whole linear test runs (no early exit), with the state
+// moving 2 mm and 2 mm/s per tick on a circle, as it does from tick to tick in flight: the
+// bound screening (TableElement::Screening) works from the anchor of an earlier tick.
 void BM_ElementCheckLinear(benchmark::State& state) {
   const Fixture& f = fixture();
   ValidityChecker checker(f.problem);
   const TableElement& e = *f.elements[0];
+  KktReport report;
+  bool all_valid = true;
+  long tick = 0;
+  for (auto _ : state) {
+    Vector12 x = f.x0s[0];
+    const double phase = 2.0 * M_PI * static_cast<double>(tick++ % 64) / 64.0;
+    x[kPx] += 0.02 * std::cos(phase);
+    x[kVx] += 0.02 * std::sin(phase);
+    checker.theta(e, x, f.refs[0], Vector6::Zero());
+    const bool ok = checker.linearTest(e, report);
+    all_valid = all_valid && ok;
+    benchmark::DoNotOptimize(ok);
+  }
+  if (!all_valid) state.SkipWithError("linear test did not pass");
+}
+BENCHMARK(BM_ElementCheckLinear);
+
+// The same check without screening (the anchor dropped before every check): every row of L
+// and S evaluated, the linear test as defined.
+void BM_ElementCheckLinearUnscreened(benchmark::State& state) {
+  const Fixture& f = fixture();
+  ValidityChecker checker(f.problem);
+  const TableElement& e = *f.elements[0];
   Vector12 x = f.x0s[0];
-  x[kVz] += 1e-4;  // near the nominal point: the full linear test runs (no early exit)
+  x[kVz] += 1e-4;
   KktReport report;
   for (auto _ : state) {
+    e.screen.anchored = false;
     checker.theta(e, x, f.refs[0], Vector6::Zero());
     benchmark::DoNotOptimize(checker.linearTest(e, report));
   }
   if (report.result != CheckResult::kValid) state.SkipWithError("linear test did not pass");
 }
-BENCHMARK(BM_ElementCheckLinear);
+BENCHMARK(BM_ElementCheckLinearUnscreened);
 
 void BM_ElementCheckNonlinear(benchmark::State& state) {
   const Fixture& f = fixture();
