@@ -213,5 +213,6 @@ if(CATKIN_ENABLE_TESTING)
   add_rostest(test/ros/bad_input.test DEPENDENCIES ${NPE_ROSTEST_DEPS})
   add_rostest(test/ros/deadline_stress.test DEPENDENCIES ${NPE_ROSTEST_DEPS})
   add_rostest(test/ros/observer_mismatch.test DEPENDENCIES ${NPE_ROSTEST_DEPS})
+  add_rostest(test/ros/yaw_odometry.test DEPENDENCIES ${NPE_ROSTEST_DEPS})
 endif()
 # ==== ROS layer END ====

@@ -37,6 +37,7 @@ uint64 bad_reference         # reference/setpoint messages refused (the sum of r
 uint64 odometry_non_finite
 uint64 odometry_bad_quaternion   # | |q| - 1 | > 0.01
 uint64 odometry_wrong_frame      # header.frame_id neither empty nor world_frame
+uint64 odometry_wrong_child_frame  # child_frame_id neither empty nor body_frame
 uint64 odometry_stale            # stamped more than odometry_timeout ago
 uint64 odometry_future_stamp     # stamped more than odometry_timeout ahead of now
 uint64 odometry_time_backwards   # stamped before the last accepted odometry

@@ -2,12 +2,21 @@
 """Analyse a bag of an npe_control flight (topics of launch/sim_common.launch).
 
     analyze_bag.py BAG [--out DIR] [--config npe.yaml] [--period S]
+                       [--odometry-twist-frame child|world]
 
 Writes DIR/table1.md (the paper's Table I from the npe/status timings) and the figures
 DIR/fig2_tracking.png, DIR/fig3_usage.png, DIR/fig4_constraints.png,
 DIR/fig6_switching.png; prints the table and the paths. Everything is read from
 /npe/status (one message per 200 Hz tick: state, reference r1, command, controller id,
 timings), so the bag needs only that topic.
+
+When the bag has /odometry, its twist is checked against its positions. The twist is read
+as nav_msgs/Odometry defines it, in child_frame_id (the body frame, rotated into the world
+frame by the message's orientation), or, with --odometry-twist-frame world, as a world-frame
+twist (a bag from an estimator that publishes one, or from quadrotor_sim when it still did).
+Its mean over windows of about 0.1 s is compared with the finite difference of the positions
+over the same window; the other reading's error is printed beside it, with a warning when
+that one fits clearly better (the reading is never switched without the flag).
 
 Table I rows: query, intermediate and control_step are per tick (ticks in which the
 component ran); nlp is one sample per finished worker job (the tick where nlp_running
@@ -30,6 +39,7 @@ import yaml  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 DEFAULT_CONFIG = os.path.join(HERE, "..", "config", "npe.yaml")
+ODOMETRY_WINDOW_S = 0.1  # finite-difference window of the /odometry twist check
 COMPONENTS = ["query", "intermediate", "nlp", "local_qp", "add_element", "control_step"]
 
 
@@ -94,6 +104,69 @@ def read_status(bag_path):
     d["t"] = d["t"] - d["t"][0]
     d["controller"] = controller
     return d
+
+
+def rotate(q, v):
+    """Vectors v (n x 3) rotated by unit quaternions q (n x 4, w x y z): body -> world."""
+    w, u = q[:, :1], q[:, 1:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def read_odometry(bag_path):
+    """/odometry as arrays t, p, q (w x y z, normalised), linear twist; None if absent.
+    Messages with a non-finite entry or a degenerate quaternion are left out."""
+    rows = []
+    with rosbag.Bag(bag_path) as bag:
+        for _, m, _ in bag.read_messages(topics=["/odometry"]):
+            p, o, v = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist.linear
+            rows.append((m.header.stamp.to_sec(), p.x, p.y, p.z, o.w, o.x, o.y, o.z,
+                         v.x, v.y, v.z))
+    a = np.asarray(sorted(rows)).reshape(-1, 11)
+    a = a[np.isfinite(a).all(axis=1)]
+    a = a[np.linalg.norm(a[:, 4:8], axis=1) > 0.5]
+    if len(a) < 3:
+        return None
+    q = a[:, 4:8] / np.linalg.norm(a[:, 4:8], axis=1, keepdims=True)
+    return {"t": a[:, 0], "p": a[:, 1:4], "q": q, "linear": a[:, 8:11]}
+
+
+def velocity_error(o, v_world, window_s=ODOMETRY_WINDOW_S):
+    """|mean velocity - finite difference| [m/s] over windows of about window_s: the mean of
+    v_world by the trapezoid rule on the stamps against the displacement over the time.
+    Windows spanning a gap (a dropped message, > 3 x the median period) are skipped."""
+    t, p = o["t"], o["p"]
+    dt = np.diff(t)
+    period = np.median(dt)
+    if not period > 0:
+        return np.zeros(0)
+    m = max(1, int(round(window_s / period)))
+    integral = np.concatenate([[np.zeros(3)], np.cumsum(0.5 * (v_world[1:] + v_world[:-1])
+                                                        * dt[:, None], axis=0)])
+    span = t[m:] - t[:-m]
+    good = (span > 0) & (span <= 3.0 * m * period)
+    fd = (p[m:] - p[:-m])[good] / span[good, None]
+    mean = (integral[m:] - integral[:-m])[good] / span[good, None]
+    return np.linalg.norm(mean - fd, axis=1)
+
+
+def odometry_check(o, twist_frame):
+    """Both readings of the twist against the positions; the line analyze_bag prints."""
+    child = rotate(o["q"], o["linear"])
+    world = o["linear"]
+    used, other = (child, world) if twist_frame == "child" else (world, child)
+    e, e_other = velocity_error(o, used), velocity_error(o, other)
+    if len(e) == 0:
+        return "odometry: too few messages with distinct stamps to check the twist", False
+    other_name = "world" if twist_frame == "child" else "child"
+    line = ("odometry: %d messages, twist read in the %s frame: |velocity - finite difference| "
+            "max %.4f m/s, rms %.4f m/s over %d windows of %.2f s (read in the %s frame: max "
+            "%.4f m/s, rms %.4f m/s); speed up to %.2f m/s"
+            % (len(o["t"]), twist_frame, e.max(), np.sqrt(np.mean(e ** 2)), len(e),
+               ODOMETRY_WINDOW_S, other_name, e_other.max(), np.sqrt(np.mean(e_other ** 2)),
+               np.linalg.norm(used, axis=1).max()))
+    rms, rms_other = np.sqrt(np.mean(e ** 2)), np.sqrt(np.mean(e_other ** 2))
+    return line, bool(rms_other < 0.5 * rms and rms - rms_other > 0.02)
 
 
 def timing_samples(d):
@@ -248,6 +321,9 @@ def main():
     ap.add_argument("--config", default=DEFAULT_CONFIG, help="npe.yaml for the bounds")
     ap.add_argument("--period", type=float, default=10.0,
                     help="[s] repetition length when the reference has no take-off steps")
+    ap.add_argument("--odometry-twist-frame", choices=["child", "world"], default="child",
+                    help="frame of the recorded /odometry twist: child (child_frame_id, as "
+                    "nav_msgs/Odometry defines it) or world (bags with a world-frame twist)")
     a = ap.parse_args()
     if not os.path.isfile(a.bag):
         raise SystemExit("analyze_bag: no such bag: %s" % a.bag)
@@ -268,6 +344,16 @@ def main():
     paths["fig6"] = os.path.join(out, "fig6_switching.png")
     fig_switching(d, starts, paths["fig6"])
     print(text)
+    odometry = read_odometry(a.bag)
+    if odometry is None:
+        print("odometry: no /odometry in the bag (twist not checked)")
+    else:
+        line, other_fits = odometry_check(odometry, a.odometry_twist_frame)
+        print(line)
+        if other_fits:
+            other = "world" if a.odometry_twist_frame == "child" else "child"
+            print("analyze_bag: WARNING: the /odometry twist fits the %s-frame reading clearly "
+                  "better: try --odometry-twist-frame %s" % (other, other), file=sys.stderr)
     for p in paths.values():
         print(p)
 

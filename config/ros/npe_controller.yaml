@@ -21,6 +21,11 @@ marker_rate: 5.0         # [Hz] npe/markers publishing rate, (0, 100]
 path_length: 5000        # flown-path samples kept for the markers (50 per second), [2, 1e6]
 world_frame: world       # frame of odometry, references, markers and status: messages stamped
                          # with another frame_id are refused ("" and "/world" are accepted)
-body_frame: base_link    # frame of command/wrench
+body_frame: base_link    # frame of command/wrench, and the odometry's child_frame_id: odometry
+                         # of another child frame is refused ("" and "/base_link" are accepted)
+odometry_twist_frame: child  # child | world: frame of the odometry's twist (linear and angular).
+                         # child = child_frame_id (body_frame), as nav_msgs/Odometry defines it
+                         # and mavros, robot_localization, RotorS and quadrotor_sim publish it;
+                         # world = world_frame, for an estimator that publishes a world-frame twist
 realtime_priority: 0     # SCHED_FIFO priority of the query thread, [0, 99]; 0 = normal
                          # scheduling (needs root or CAP_SYS_NICE; refused: a warning)

@@ -7,7 +7,7 @@ rate: 200.0              # [Hz] simulation step and odometry rate (real time), [
 command_timeout: 0.1     # [s] no command/wrench for this long: rotors off (zero wrench), > 0
 marker_rate: 10.0        # [Hz] vehicle/markers (body and rotors for rviz), (0, 100]
 seed: 0                  # odometry noise seed, >= 0
-world_frame: world
-body_frame: base_link
+world_frame: world       # odometry header.frame_id, tf parent
+body_frame: base_link    # odometry child_frame_id (its twist is in this frame), tf child
 # Global /use_sim_time: true makes the node publish /clock (sim time = 1 s + plant time).
 realtime_priority: 0     # SCHED_FIFO priority of the stepping loop, [0, 99]; 0 = normal scheduling

@@ -11,6 +11,14 @@ bool finite3(double a, double b, double c) {
   return std::isfinite(a) && std::isfinite(b) && std::isfinite(c);
 }
 
+// "" is `frame`; a leading '/' (tf1 style) is ignored on both.
+bool sameFrame(const std::string& frame_id, const std::string& frame) {
+  if (frame_id.empty()) return true;
+  const std::size_t a = frame_id[0] == '/' ? 1 : 0;
+  const std::size_t b = !frame.empty() && frame[0] == '/' ? 1 : 0;
+  return frame_id.compare(a, std::string::npos, frame, b, std::string::npos) == 0;
+}
+
 }  // namespace
 
 Eigen::Vector3d eulerZyxFromQuaternion(const Eigen::Quaterniond& q) {
@@ -31,6 +39,19 @@ Eigen::Quaterniond quaternionFromEulerZyx(double roll, double pitch, double yaw)
 
 double yawFromQuaternion(const Eigen::Quaterniond& q) { return eulerZyxFromQuaternion(q)(2); }
 
+const char* toString(TwistFrame frame) { return frame == TwistFrame::kWorld ? "world" : "child"; }
+
+bool parseTwistFrame(const std::string& name, TwistFrame& frame) {
+  if (name == "child") {
+    frame = TwistFrame::kChild;
+  } else if (name == "world") {
+    frame = TwistFrame::kWorld;
+  } else {
+    return false;
+  }
+  return true;
+}
+
 const char* toString(OdometryCheck check) {
   switch (check) {
     case OdometryCheck::kOk:
@@ -41,6 +62,8 @@ const char* toString(OdometryCheck check) {
       return "orientation is not a unit quaternion";
     case OdometryCheck::kWrongFrame:
       return "header.frame_id is not the world frame";
+    case OdometryCheck::kWrongChildFrame:
+      return "child_frame_id is not the body frame";
     case OdometryCheck::kStale:
       return "stale: stamped longer than odometry_timeout ago";
     case OdometryCheck::kFutureStamp:
@@ -53,7 +76,8 @@ const char* toString(OdometryCheck check) {
   return "unknown";
 }
 
-OdometryCheck stateFromOdometry(const nav_msgs::Odometry& msg, Vector12& x) {
+OdometryCheck stateFromOdometry(const nav_msgs::Odometry& msg, TwistFrame twist_frame,
+                                Vector12& x) {
   const auto& p = msg.pose.pose.position;
   const auto& o = msg.pose.pose.orientation;
   const auto& v = msg.twist.twist.linear;
@@ -65,24 +89,34 @@ OdometryCheck stateFromOdometry(const nav_msgs::Odometry& msg, Vector12& x) {
   if (!(std::abs(q.norm() - 1.0) <= kQuaternionNormTolerance)) return OdometryCheck::kBadQuaternion;
   const Eigen::Quaterniond qn = q.normalized();
   const Eigen::Vector3d xi = eulerZyxFromQuaternion(qn);
-  const Eigen::Vector3d w_body = qn.toRotationMatrix().transpose() * Eigen::Vector3d(w.x, w.y, w.z);
-  x << p.x, p.y, p.z, v.x, v.y, v.z, xi(0), xi(1), xi(2), w_body(0), w_body(1), w_body(2);
+  const Eigen::Matrix3d R = qn.toRotationMatrix();  // body -> world
+  const Eigen::Vector3d linear(v.x, v.y, v.z), angular(w.x, w.y, w.z);
+  const bool child = twist_frame == TwistFrame::kChild;
+  const Eigen::Vector3d v_world = child ? Eigen::Vector3d(R * linear) : linear;
+  const Eigen::Vector3d w_body = child ? angular : Eigen::Vector3d(R.transpose() * angular);
+  x << p.x, p.y, p.z, v_world(0), v_world(1), v_world(2), xi(0), xi(1), xi(2), w_body(0), w_body(1),
+      w_body(2);
   return OdometryCheck::kOk;
 }
 
 bool isWorldFrame(const std::string& frame_id, const std::string& world_frame) {
-  if (frame_id.empty()) return true;
-  const std::size_t a = frame_id[0] == '/' ? 1 : 0;
-  const std::size_t b = !world_frame.empty() && world_frame[0] == '/' ? 1 : 0;
-  return frame_id.compare(a, std::string::npos, world_frame, b, std::string::npos) == 0;
+  return sameFrame(frame_id, world_frame);
 }
 
-OdometryCheck checkOdometry(const nav_msgs::Odometry& msg, const std::string& world_frame,
+bool isBodyFrame(const std::string& child_frame_id, const std::string& body_frame) {
+  return sameFrame(child_frame_id, body_frame);
+}
+
+OdometryCheck checkOdometry(const nav_msgs::Odometry& msg, const OdometryConvention& convention,
                             double now_s, double timeout_s, double* last_stamp_s, Vector12& x) {
   Vector12 candidate;
-  const OdometryCheck content = stateFromOdometry(msg, candidate);
+  const OdometryCheck content = stateFromOdometry(msg, convention.twist_frame, candidate);
   if (content != OdometryCheck::kOk) return content;
-  if (!isWorldFrame(msg.header.frame_id, world_frame)) return OdometryCheck::kWrongFrame;
+  if (!isWorldFrame(msg.header.frame_id, convention.world_frame)) return OdometryCheck::kWrongFrame;
+  // The pose (and, by default, the twist) is that of child_frame_id: another body's (a
+  // camera, an IMU mounted off the centre) would be flown as if it were the vehicle's.
+  if (!isBodyFrame(msg.child_frame_id, convention.body_frame))
+    return OdometryCheck::kWrongChildFrame;
   const double stamp = msg.header.stamp.isZero() ? now_s : msg.header.stamp.toSec();
   const double age = now_s - stamp;
   if (age > timeout_s) return OdometryCheck::kStale;
@@ -96,9 +130,14 @@ OdometryCheck checkOdometry(const nav_msgs::Odometry& msg, const std::string& wo
   return OdometryCheck::kOk;
 }
 
-void odometryFromState(const Vector12& x, nav_msgs::Odometry& msg) {
+void odometryFromState(const Vector12& x, TwistFrame twist_frame, nav_msgs::Odometry& msg) {
   const Eigen::Quaterniond q = quaternionFromEulerZyx(x(kRoll), x(kPitch), x(kYaw));
-  const Eigen::Vector3d w_world = q.toRotationMatrix() * x.segment<3>(kWx);
+  const Eigen::Matrix3d R = q.toRotationMatrix();  // body -> world
+  const bool child = twist_frame == TwistFrame::kChild;
+  const Eigen::Vector3d linear =
+      child ? Eigen::Vector3d(R.transpose() * x.segment<3>(kVx)) : x.segment<3>(kVx);
+  const Eigen::Vector3d angular =
+      child ? x.segment<3>(kWx) : Eigen::Vector3d(R * x.segment<3>(kWx));
   auto& pose = msg.pose.pose;
   pose.position.x = x(kPx);
   pose.position.y = x(kPy);
@@ -108,12 +147,12 @@ void odometryFromState(const Vector12& x, nav_msgs::Odometry& msg) {
   pose.orientation.y = q.y();
   pose.orientation.z = q.z();
   auto& twist = msg.twist.twist;
-  twist.linear.x = x(kVx);
-  twist.linear.y = x(kVy);
-  twist.linear.z = x(kVz);
-  twist.angular.x = w_world(0);
-  twist.angular.y = w_world(1);
-  twist.angular.z = w_world(2);
+  twist.linear.x = linear(0);
+  twist.linear.y = linear(1);
+  twist.linear.z = linear(2);
+  twist.angular.x = angular(0);
+  twist.angular.y = angular(1);
+  twist.angular.z = angular(2);
 }
 
 void wrenchFromInput(const Vector4& u, geometry_msgs::Wrench& msg) {

@@ -171,7 +171,8 @@ class NpeControllerNode {
   ros::NodeHandle nh_, pnh_;
   // Parameters.
   std::string controller_name_ = "npe", config_path_, table_in_, table_out_;
-  std::string world_frame_ = "world", body_frame_ = "base_link";
+  std::string world_frame_ = "world", body_frame_ = "base_link", twist_frame_name_ = "child";
+  OdometryConvention odometry_convention_;  // frames and twist frame of accepted odometry
   double odometry_timeout_s_ = 0.1, hover_hold_time_s_ = 2.0, rate_hz_ = 200.0;
   double marker_rate_hz_ = 5.0, max_reference_jump_m_ = 5.0;
   int path_length_ = 5000, path_decimation_ = 4, realtime_priority_ = 0;
@@ -275,6 +276,7 @@ bool NpeControllerNode::init() {
   params.read("path_length", path_length_, Range::closed(2, 1000000));
   params.read("world_frame", world_frame_);
   params.read("body_frame", body_frame_);
+  params.read("odometry_twist_frame", twist_frame_name_, {"child", "world"});
   params.read("realtime_priority", realtime_priority_, Range::closed(0, 99));
   if (!params.ok()) {
     ROS_FATAL("%s", params.error().c_str());
@@ -290,6 +292,9 @@ bool NpeControllerNode::init() {
     ROS_FATAL("npe_controller: parameters ~world_frame and ~body_frame must not be empty");
     return false;
   }
+  odometry_convention_.world_frame = world_frame_;
+  odometry_convention_.body_frame = body_frame_;
+  parseTwistFrame(twist_frame_name_, odometry_convention_.twist_frame);  // checked by read()
   try {
     settings_ = loadSettings(config_path_);
     problem_ = std::make_unique<MpcProblem>(settings_, settings_.model.horizon);
@@ -374,9 +379,12 @@ bool NpeControllerNode::init() {
   log_timer_ = nh_.createWallTimer(ros::WallDuration(0.5), &NpeControllerNode::onLogTimer, this);
   ROS_INFO(
       "npe_controller: controller %s, config %s, N = %d, dt = %.3f s, %.0f Hz, odometry_timeout "
-      "%.3f s, table_out '%s', disturbance observer %s",
+      "%.3f s, odometry twist in the %s frame (%s), table_out '%s', disturbance observer %s",
       controller_name_.c_str(), config_path_.c_str(), horizon_, dt_s_, rate_hz_,
-      odometry_timeout_s_, table_out_.c_str(), observer_->enabled() ? "on" : "off");
+      odometry_timeout_s_, toString(odometry_convention_.twist_frame),
+      odometry_convention_.twist_frame == TwistFrame::kChild ? body_frame_.c_str()
+                                                             : world_frame_.c_str(),
+      table_out_.c_str(), observer_->enabled() ? "on" : "off");
   return true;
 }
 
@@ -414,15 +422,15 @@ void NpeControllerNode::onOdometry(const nav_msgs::Odometry::ConstPtr& msg) {
   const double now_s = ros::Time::now().toSec();
   std::lock_guard<std::mutex> lock(odometry_cb_mutex_);
   Vector12 x;
-  const OdometryCheck check =
-      checkOdometry(*msg, world_frame_, now_s, odometry_timeout_s_, &last_odometry_stamp_s_, x);
+  const OdometryCheck check = checkOdometry(*msg, odometry_convention_, now_s, odometry_timeout_s_,
+                                            &last_odometry_stamp_s_, x);
   if (check != OdometryCheck::kOk) {
     ++odometry_refused_[static_cast<std::size_t>(check)];
     ROS_WARN_THROTTLE(1.0,
-                      "npe_controller: refused odometry: %s (frame '%s', stamp %.3f s, now %.3f "
-                      "s, odometry_timeout %.3f s)",
-                      toString(check), msg->header.frame_id.c_str(), msg->header.stamp.toSec(),
-                      now_s, odometry_timeout_s_);
+                      "npe_controller: refused odometry: %s (frame '%s', child_frame_id '%s', "
+                      "stamp %.3f s, now %.3f s, odometry_timeout %.3f s)",
+                      toString(check), msg->header.frame_id.c_str(), msg->child_frame_id.c_str(),
+                      msg->header.stamp.toSec(), now_s, odometry_timeout_s_);
     odometry_cb_.last_was_bad = true;
   } else {
     odometry_cb_.x = x;
@@ -724,6 +732,7 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   s.odometry_non_finite = odometry(OdometryCheck::kNonFinite);
   s.odometry_bad_quaternion = odometry(OdometryCheck::kBadQuaternion);
   s.odometry_wrong_frame = odometry(OdometryCheck::kWrongFrame);
+  s.odometry_wrong_child_frame = odometry(OdometryCheck::kWrongChildFrame);
   s.odometry_stale = odometry(OdometryCheck::kStale);
   s.odometry_future_stamp = odometry(OdometryCheck::kFutureStamp);
   s.odometry_time_backwards = odometry(OdometryCheck::kTimeBackwards);

@@ -130,6 +130,24 @@ void ParamReader::read(const std::string& key, std::string& value) {
   value = static_cast<const std::string&>(*v);
 }
 
+void ParamReader::read(const std::string& key, std::string& value,
+                       const std::vector<std::string>& choices) {
+  if (!find(key)) return;  // absent: the caller's default
+  std::string candidate;
+  const std::size_t before = problems_.size();
+  read(key, candidate);
+  if (problems_.size() != before) return;  // not a string: read() said so
+  for (const auto& c : choices) {
+    if (candidate == c) {
+      value = candidate;
+      return;
+    }
+  }
+  std::string list;
+  for (const auto& c : choices) list += (list.empty() ? "" : ", ") + c;
+  problems_.push_back("parameter ~" + key + ": '" + candidate + "' is not one of " + list);
+}
+
 std::vector<std::string> ParamReader::problems() const {
   std::vector<std::string> all = problems_;
   if (params_.getType() != XmlRpc::XmlRpcValue::TypeStruct) return all;

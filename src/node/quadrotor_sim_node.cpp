@@ -1,7 +1,8 @@
 // quadrotor_sim: QuadrotorPlant (Simbody) stepped in real time at a fixed rate on absolute
 // steady-clock deadlines. The command/wrench callback copies the wrench into a
 // RealtimeBuffer that the stepping loop reads without waiting; each step publishes the
-// plant's (noisy) odometry, tf world -> base_link, and /clock when use_sim_time is set.
+// plant's (noisy) odometry (twist in child_frame_id, the body frame), tf world -> base_link,
+// and /clock when use_sim_time is set.
 #include "npe_control/core/settings.h"
 #include "npe_control/node/conversions.h"
 #include "npe_control/node/params.h"
@@ -199,7 +200,7 @@ void QuadrotorSimNode::run() {
     }
     const QuadrotorPlant::State x = plant_->odometry();
     odom_msg_.header.stamp = stamp;
-    odometryFromState(x, odom_msg_);
+    odometryFromState(x, TwistFrame::kChild, odom_msg_);  // as nav_msgs/Odometry defines
     odom_pub_.publish(odom_msg_);
     tf_msg_.header.stamp = stamp;
     tf_msg_.transform.translation.x = odom_msg_.pose.pose.position.x;

@@ -13,17 +13,26 @@ Private parameter ~check selects the test case:
                  npe/disturbance's force.z in [~force_z_min, ~force_z_max]; then
                  npe/reset_observer succeeds and the estimate restarts from zero
   bad_input      no simulator: this node publishes odometry and references itself, every
-                 bad-input class (non-finite, bad quaternion, wrong frame, stale, future and
-                 backwards stamps; reference jumps, wrong frames, non-finite, out of range,
+                 bad-input class (non-finite, bad quaternion, wrong frame, wrong child frame,
+                 stale, future and backwards stamps; reference jumps, wrong frames, non-finite, out of range,
                  empty; then no odometry): every command is finite and in bounds, the safe
                  actions are taken, each refusal is counted by reason and logged
   stress         takeoff and landing while one busy process per core loads the machine:
                  reports missed deadlines, worst tick and wake-up latency, command rate
-  bad_params     npe_controller started with a misspelt key, a wrong type or a value out of
-                 range exits with status 1 and one FATAL line naming the key
+  bad_params     npe_controller started with a misspelt key, a wrong type, a value out of
+                 range or an unknown odometry_twist_frame exits with status 1 and one FATAL
+                 line naming the key
+  yaw_odometry   a flight with large yaw changes (and translations during them) recorded to
+                 ~bag: the recorded twist, rotated by the recorded attitude (the twist is in
+                 child_frame_id), matches the central-difference velocity of the recorded
+                 positions within ~max_velocity_error; read as a world-frame twist it does
+                 not (> ~min_world_reading_error); the holds track within ~max_hold_error /
+                 ~max_hold_yaw_error; analyze_bag.py reads the bag the same way (and reads
+                 it wrongly when told --odometry-twist-frame world)
 """
 import math
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -388,10 +397,11 @@ class FlightChecks(unittest.TestCase):
         max_thrust = rospy.get_param("~max_thrust")
         sent = {}  # reason -> bad messages published
 
-        def odom(value=None, age=0.0, frame="world", qw=1.0):
+        def odom(value=None, age=0.0, frame="world", qw=1.0, child="base_link"):
             m = Odometry()
             m.header.stamp = rospy.Time.now() - rospy.Duration(age)
             m.header.frame_id = frame
+            m.child_frame_id = child
             m.pose.pose.position.z = 1.0 if value is None else value
             m.pose.pose.orientation.w = qw
             pub.publish(m)
@@ -409,7 +419,7 @@ class FlightChecks(unittest.TestCase):
                         odom(**every[1])
                     else:
                         odom(kw.get("value"), kw.get("age", 0.0), kw.get("frame", "world"),
-                             kw.get("qw", 1.0))
+                             kw.get("qw", 1.0), kw.get("child", "base_link"))
                         if reason:
                             sent[reason] = sent.get(reason, 0) + 1
                 i += 1
@@ -448,6 +458,10 @@ class FlightChecks(unittest.TestCase):
         w = phase(0.5, "odometry_wrong_frame", frame="map")
         expect_refused(w, "odometry_wrong_frame")
         self.assertTrue(hovering(w[len(w) // 2:]), "wrong frame: not the hover command")
+        phase(0.5)
+        w = phase(0.5, "odometry_wrong_child_frame", child="camera_link")
+        expect_refused(w, "odometry_wrong_child_frame")
+        self.assertTrue(hovering(w[len(w) // 2:]), "wrong child frame: not the hover command")
         phase(0.5)
         w = phase(0.5, "odometry_bad_quaternion", qw=1.2)
         expect_refused(w, "odometry_bad_quaternion")
@@ -536,7 +550,7 @@ class FlightChecks(unittest.TestCase):
         text = "\n".join(logs)
         print("CONTROLLER LOG:\n" + text)
         for phrase in ["non-finite", "stale", "zero thrust", "not the world frame",
-                       "not a unit quaternion", "future", "backwards", "max_reference_jump",
+                       "child_frame_id is not the body frame", "not a unit quaternion", "future", "backwards", "max_reference_jump",
                        "holding the last valid reference"]:
             self.assertIn(phrase, text)
         counted = {r: getattr(s, r) for r in sent}
@@ -550,11 +564,159 @@ class FlightChecks(unittest.TestCase):
             self.assertGreaterEqual(counted[r], sent[r] // 2, r)
         self.assertEqual(s.bad_odometry, sum(getattr(s, r) for r in sent if r.startswith("odom")))
 
+    def check_yaw_odometry(self):
+        """The recorded twist against the recorded positions on a flight with yaw turns.
+
+        Ground truth is the positions: between two consecutive messages the displacement over
+        the stamp difference (sim time: the plant's own time) is the mean velocity, which the
+        trapezoid of the two twists, rotated into the world frame by their own orientations,
+        matches up to the integrator's error. The rotation is written out here, not taken
+        from the package's code."""
+        import rosbag
+        bag = rospy.get_param("~bag")
+        max_error = rospy.get_param("~max_velocity_error")
+        min_world_error = rospy.get_param("~min_world_reading_error")
+        max_hold_error = rospy.get_param("~max_hold_error")
+        max_hold_yaw_error = rospy.get_param("~max_hold_yaw_error")
+
+        def written():  # by this run's recorder (rosbag record --duration closes it itself)
+            return os.path.isfile(bag) and os.path.getmtime(bag) > self.started
+        end = time.time() + 90.0
+        while time.time() < end and not written():
+            time.sleep(0.5)
+        self.assertTrue(written(), "the bag %s was not written" % bag)
+
+        def rotate(q, v):  # q = (w, x, y, z) unit: body -> world
+            w, u = q[0], q[1:]
+            t = [2.0 * c for c in cross(u, v)]
+            ut = cross(u, t)
+            return [v[i] + w * t[i] + ut[i] for i in range(3)]
+
+        def cross(a, b):
+            return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                    a[0] * b[1] - a[1] * b[0]]
+
+        def yaw_of(q):
+            w, x, y, z = q
+            return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+        def wrap(a):
+            return math.atan2(math.sin(a), math.cos(a))
+
+        odo, st, frames = [], [], set()
+        with rosbag.Bag(bag) as b:
+            for topic, m, _ in b.read_messages(topics=["/odometry", "/npe/status"]):
+                if topic == "/odometry":
+                    o, v = m.pose.pose.orientation, m.twist.twist.linear
+                    n = math.sqrt(o.w ** 2 + o.x ** 2 + o.y ** 2 + o.z ** 2)
+                    pos = m.pose.pose.position
+                    odo.append((m.header.stamp.to_sec(), [pos.x, pos.y, pos.z],
+                                [o.w / n, o.x / n, o.y / n, o.z / n], [v.x, v.y, v.z]))
+                    frames.add((m.header.frame_id, m.child_frame_id))
+                else:
+                    st.append(m)
+        odo.sort(key=lambda r: r[0])
+        self.assertEqual(frames, {("world", "base_link")})
+        self.assertGreater(len(odo), 0.8 * 200 * 24, "too few odometry messages in the bag")
+
+        errors, world_errors, speeds, yaws, skipped = [], [], [], [], 0
+        for (t0, p0, q0, l0), (t1, p1, q1, l1) in zip(odo, odo[1:]):
+            dt = t1 - t0
+            if not 0.0 < dt <= 0.0075:  # a message the recorder dropped: skip the pair
+                skipped += 1
+                continue
+            fd = [(p1[i] - p0[i]) / dt for i in range(3)]
+            v0, v1 = rotate(q0, l0), rotate(q1, l1)
+            mid = [0.5 * (v0[i] + v1[i]) for i in range(3)]
+            mid_world = [0.5 * (l0[i] + l1[i]) for i in range(3)]
+            errors.append(math.sqrt(sum((mid[i] - fd[i]) ** 2 for i in range(3))))
+            world_errors.append(math.sqrt(sum((mid_world[i] - fd[i]) ** 2 for i in range(3))))
+            speeds.append(math.sqrt(sum(c * c for c in mid)))
+            yaws.append(yaw_of(q0))
+        rms = math.sqrt(sum(e * e for e in errors) / len(errors))
+        worst = max(range(len(errors)), key=lambda k: errors[k])
+        print("YAW ODOMETRY: %d message pairs (%d skipped), speed up to %.2f m/s, yaw %.2f .. "
+              "%.2f rad; twist rotated by the attitude vs finite difference: max %.5f m/s "
+              "(at %.2f m/s), rms %.5f m/s; twist read as world-frame: max %.3f m/s, rms %.3f m/s"
+              % (len(errors), skipped, max(speeds), min(yaws), max(yaws), errors[worst],
+                 speeds[worst], rms, max(world_errors),
+                 math.sqrt(sum(e * e for e in world_errors) / len(world_errors))))
+        self.assertLess(skipped, 0.01 * len(odo))
+        self.assertGreater(max(speeds), 0.5, "the flight did not translate")
+        self.assertGreater(max(yaws) - min(yaws), 5.0, "the flight did not turn")
+        self.assertLess(max(errors), max_error)
+        self.assertGreater(max(world_errors), min_world_error,
+                           "this flight does not tell the two twist frames apart")
+
+        # Tracking: every hold of 4 s or more (3.5 s of constant r1 at least), from 1.5 s to
+        # 0.5 s before its end (the horizon sees the next setpoint 0.2 s ahead).
+        control = [m for m in st if m.mode == ControllerStatus.MODE_CONTROL]
+        self.assertTrue(control, "no controlled tick in the bag")
+        first = st.index(control[0])
+        self.assertTrue(all(m.mode == ControllerStatus.MODE_CONTROL for m in st[first:]),
+                        "safe-mode ticks in flight")
+        # Under sim time a message can arrive before the controller's first /clock (stamped
+        # in its future, refused as such); none may be refused for its frames.
+        last = st[-1]
+        print("YAW ODOMETRY refused: %d (wrong frame %d, wrong child frame %d, future stamp %d)"
+              % (last.bad_odometry, last.odometry_wrong_frame, last.odometry_wrong_child_frame,
+                 last.odometry_future_stamp))
+        self.assertEqual(last.odometry_wrong_frame + last.odometry_wrong_child_frame, 0)
+        holds, start = [], 0
+        for k in range(1, len(control) + 1):
+            if k == len(control) or \
+                    list(control[k].reference_position) != list(control[start].reference_position) \
+                    or control[k].reference_yaw != control[start].reference_yaw:
+                holds.append(control[start:k])
+                start = k
+        report = []
+        for h in holds:
+            t_end = h[-1].header.stamp.to_sec()
+            if t_end - h[0].header.stamp.to_sec() < 3.5:
+                continue
+            win = [m for m in h if t_end - 1.5 <= m.header.stamp.to_sec() <= t_end - 0.5]
+            pos = sum(math.sqrt(sum((m.position[i] - m.reference_position[i]) ** 2
+                                    for i in range(3))) for m in win) / len(win)
+            yaw = sum(abs(wrap(m.attitude[2] - m.reference_yaw)) for m in win) / len(win)
+            report.append((list(h[0].reference_position), h[0].reference_yaw, pos, yaw))
+        print("YAW ODOMETRY holds (reference, yaw, mean position error [m], mean |yaw error| "
+              "[rad]): " + "; ".join("(%.1f, %.1f, %.1f) %.2f: %.4f, %.4f" % (
+                  r[0][0], r[0][1], r[0][2], r[1], r[2], r[3]) for r in report))
+        self.assertEqual(len(report), 5, "expected the take-off and four turning holds")
+        for r in report:
+            self.assertLess(r[2], max_hold_error, "hold %s" % (r,))
+            self.assertLess(r[3], max_hold_yaw_error, "hold %s" % (r,))
+
+        # analyze_bag.py reads the twist as the message defines it, and as a world-frame
+        # twist only when told to (then it is wrong, and says the other reading fits).
+        script = os.path.join(rospy.get_param("~package_dir"), "scripts", "analyze_bag.py")
+        pattern = re.compile(r"twist read in the (\w+) frame: \|velocity - finite difference\| "
+                             r"max ([0-9.]+) m/s")
+        for frame in ["child", "world"]:
+            out = os.path.splitext(bag)[0] + "_analysis_" + frame
+            r = subprocess.run(["/usr/bin/python3", script, bag, "--out", out,
+                                "--odometry-twist-frame", frame],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, timeout=120)
+            text = r.stdout.decode()
+            self.assertEqual(r.returncode, 0, text)
+            found = pattern.search(text)
+            self.assertIsNotNone(found, text)
+            print("ANALYZE_BAG --odometry-twist-frame %s: %s" % (frame, found.group(0)))
+            self.assertEqual(found.group(1), frame)
+            if frame == "child":
+                self.assertLess(float(found.group(2)), max_error)
+                self.assertNotIn("WARNING", text)
+            else:
+                self.assertGreater(float(found.group(2)), min_world_error)
+                self.assertIn("try --odometry-twist-frame child", text)
+
     def check_bad_params(self):
         """npe_controller refuses to start on a misspelt key, a wrong type, a bad range."""
         cases = [("_odometry_timout:=0.2", "unknown parameter ~odometry_timout"),
                  ("_rate:=fast", "parameter ~rate: expected a number [Hz], got a string"),
-                 ("_hover_hold_time:=-1.0", "parameter ~hover_hold_time: -1 s is outside >= 0")]
+                 ("_hover_hold_time:=-1.0", "parameter ~hover_hold_time: -1 s is outside >= 0"),
+                 ("_odometry_twist_frame:=body",
+                  "parameter ~odometry_twist_frame: 'body' is not one of child, world")]
         for i, (arg, expected) in enumerate(cases):
             r = subprocess.run(["rosrun", PKG, "npe_controller", "__name:=bad_params_%d" % i, arg],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, timeout=60)

@@ -23,18 +23,117 @@ TEST(Conversions, EulerRoundTrip) {
       }
 }
 
-TEST(Conversions, OdometryRoundTripConvertsBodyRates) {
-  Vector12 x;
-  x << 1, 2, 3, 0.1, -0.2, 0.3, 0.2, -0.3, 1.4, 0.5, -0.6, 0.7;
+// Ground truth written out here, independently of conversions.cpp and the model: R =
+// Rz(yaw) Ry(pitch) Rx(roll) term by term, and its quaternion from the half angles.
+Eigen::Matrix3d handRotation(double r, double p, double y) {
+  const double cr = std::cos(r), sr = std::sin(r), cp = std::cos(p), sp = std::sin(p);
+  const double cy = std::cos(y), sy = std::sin(y);
+  Eigen::Matrix3d R;
+  R << cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,  //
+      sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,   //
+      -sp, cp * sr, cp * cr;
+  return R;
+}
+
+geometry_msgs::Quaternion handQuaternion(double r, double p, double y) {
+  const double cr = std::cos(r / 2), sr = std::sin(r / 2), cp = std::cos(p / 2);
+  const double sp = std::sin(p / 2), cy = std::cos(y / 2), sy = std::sin(y / 2);
+  geometry_msgs::Quaternion q;
+  q.w = cr * cp * cy + sr * sp * sy;
+  q.x = sr * cp * cy - cr * sp * sy;
+  q.y = cr * sp * cy + sr * cp * sy;
+  q.z = cr * cp * sy - sr * sp * cy;
+  return q;
+}
+
+Eigen::Vector3d linearOf(const nav_msgs::Odometry& m) {
+  return Eigen::Vector3d(m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.linear.z);
+}
+Eigen::Vector3d angularOf(const nav_msgs::Odometry& m) {
+  return Eigen::Vector3d(m.twist.twist.angular.x, m.twist.twist.angular.y, m.twist.twist.angular.z);
+}
+
+// A vehicle yawed by +90 deg flying along world +x moves along its own -y (right-handed,
+// z up), and a pure yaw rate is the same about body and world z: the convention by hand.
+TEST(Conversions, ChildFrameTwistAtYaw90) {
+  Vector12 x = Vector12::Zero();
+  x(kVx) = 1.0;
+  x(kYaw) = M_PI / 2;
+  x(kWz) = 0.4;
   nav_msgs::Odometry msg;
-  odometryFromState(x, msg);
-  // The twist is in the world frame: angular = R w_body.
-  const Eigen::Vector3d w_world = rotationFromEuler(0.2, -0.3, 1.4) * x.segment<3>(kWx);
-  EXPECT_NEAR(msg.twist.twist.angular.x, w_world(0), 1e-12);
-  EXPECT_NEAR(msg.twist.twist.angular.z, w_world(2), 1e-12);
-  Vector12 y;
-  ASSERT_EQ(stateFromOdometry(msg, y), OdometryCheck::kOk);
-  EXPECT_LT((x - y).norm(), 1e-12);
+  odometryFromState(x, TwistFrame::kChild, msg);
+  EXPECT_NEAR(msg.twist.twist.linear.x, 0.0, 1e-15);
+  EXPECT_NEAR(msg.twist.twist.linear.y, -1.0, 1e-15);
+  EXPECT_NEAR(msg.twist.twist.linear.z, 0.0, 1e-15);
+  EXPECT_NEAR(msg.twist.twist.angular.z, 0.4, 1e-15);
+  odometryFromState(x, TwistFrame::kWorld, msg);
+  EXPECT_NEAR(msg.twist.twist.linear.x, 1.0, 1e-15);
+  EXPECT_NEAR(msg.twist.twist.linear.y, 0.0, 1e-15);
+}
+
+// Issue 14: a known attitude (roll, pitch and yaw all non-zero), world velocity and body
+// rate; for each setting of odometry_twist_frame the simulator's writer produces the twist
+// computed by hand, the controller's reader recovers the state from a message built by hand
+// (to 1e-12), and writer -> reader round-trips. Reading with the other setting is wrong by
+// far more than the tolerance (the two conventions are told apart).
+TEST(Conversions, OdometryTwistFrameRoundTrip) {
+  const double roll = 0.35, pitch = -0.5, yaw = 2.4;
+  const Eigen::Vector3d v_world(1.2, -0.7, 0.4), w_body(0.5, -0.6, 0.9);
+  Vector12 x;
+  x << 1, 2, 3, v_world, roll, pitch, yaw, w_body;
+  const Eigen::Matrix3d R = handRotation(roll, pitch, yaw);
+  for (TwistFrame frame : {TwistFrame::kChild, TwistFrame::kWorld}) {
+    SCOPED_TRACE(toString(frame));
+    const bool child = frame == TwistFrame::kChild;
+    const Eigen::Vector3d linear = child ? Eigen::Vector3d(R.transpose() * v_world) : v_world;
+    const Eigen::Vector3d angular = child ? w_body : Eigen::Vector3d(R * w_body);
+
+    nav_msgs::Odometry written;
+    odometryFromState(x, frame, written);
+    EXPECT_LT((linearOf(written) - linear).norm(), 1e-12);
+    EXPECT_LT((angularOf(written) - angular).norm(), 1e-12);
+    const auto& q = written.pose.pose.orientation;
+    const geometry_msgs::Quaternion h = handQuaternion(roll, pitch, yaw);
+    EXPECT_LT(std::abs(q.w - h.w) + std::abs(q.x - h.x) + std::abs(q.y - h.y) + std::abs(q.z - h.z),
+              1e-12);
+
+    nav_msgs::Odometry by_hand;
+    by_hand.pose.pose.position.x = 1;
+    by_hand.pose.pose.position.y = 2;
+    by_hand.pose.pose.position.z = 3;
+    by_hand.pose.pose.orientation = h;
+    by_hand.twist.twist.linear.x = linear(0);
+    by_hand.twist.twist.linear.y = linear(1);
+    by_hand.twist.twist.linear.z = linear(2);
+    by_hand.twist.twist.angular.x = angular(0);
+    by_hand.twist.twist.angular.y = angular(1);
+    by_hand.twist.twist.angular.z = angular(2);
+    Vector12 y = Vector12::Zero();
+    ASSERT_EQ(stateFromOdometry(by_hand, frame, y), OdometryCheck::kOk);
+    EXPECT_LT((y - x).norm(), 1e-12) << y.transpose();
+
+    y.setZero();
+    ASSERT_EQ(stateFromOdometry(written, frame, y), OdometryCheck::kOk);
+    EXPECT_LT((y - x).norm(), 1e-12) << y.transpose();
+
+    const TwistFrame other = child ? TwistFrame::kWorld : TwistFrame::kChild;
+    ASSERT_EQ(stateFromOdometry(written, other, y), OdometryCheck::kOk);
+    EXPECT_GT((y.segment<3>(kVx) - v_world).norm(), 0.5);
+    EXPECT_GT((y.segment<3>(kWx) - w_body).norm(), 0.5);
+  }
+}
+
+TEST(Conversions, TwistFrameNames) {
+  TwistFrame f = TwistFrame::kWorld;
+  ASSERT_TRUE(parseTwistFrame("child", f));
+  EXPECT_EQ(f, TwistFrame::kChild);
+  EXPECT_STREQ(toString(f), "child");
+  ASSERT_TRUE(parseTwistFrame("world", f));
+  EXPECT_EQ(f, TwistFrame::kWorld);
+  EXPECT_STREQ(toString(f), "world");
+  for (const char* bad : {"", "body", "Child", "base_link", "world "})
+    EXPECT_FALSE(parseTwistFrame(bad, f)) << bad;
+  EXPECT_EQ(f, TwistFrame::kWorld);  // untouched
 }
 
 TEST(Conversions, OdometryRefusesGarbage) {
@@ -42,18 +141,18 @@ TEST(Conversions, OdometryRefusesGarbage) {
   nav_msgs::Odometry msg;
   msg.pose.pose.orientation.w = 1.0;
   msg.pose.pose.position.z = std::numeric_limits<double>::quiet_NaN();
-  EXPECT_EQ(stateFromOdometry(msg, y), OdometryCheck::kNonFinite);
+  EXPECT_EQ(stateFromOdometry(msg, TwistFrame::kChild, y), OdometryCheck::kNonFinite);
   msg.pose.pose.position.z = 0.0;
   msg.twist.twist.angular.y = std::numeric_limits<double>::infinity();
-  EXPECT_EQ(stateFromOdometry(msg, y), OdometryCheck::kNonFinite);
+  EXPECT_EQ(stateFromOdometry(msg, TwistFrame::kChild, y), OdometryCheck::kNonFinite);
   msg.twist.twist.angular.y = 0.0;
   msg.pose.pose.orientation.w = 0.0;  // zero quaternion
-  EXPECT_EQ(stateFromOdometry(msg, y), OdometryCheck::kBadQuaternion);
+  EXPECT_EQ(stateFromOdometry(msg, TwistFrame::kChild, y), OdometryCheck::kBadQuaternion);
   msg.pose.pose.orientation.w = 1.02;  // 2 % off: a bug upstream, not rounding
-  EXPECT_EQ(stateFromOdometry(msg, y), OdometryCheck::kBadQuaternion);
+  EXPECT_EQ(stateFromOdometry(msg, TwistFrame::kChild, y), OdometryCheck::kBadQuaternion);
   EXPECT_EQ(x, y);                      // untouched
   msg.pose.pose.orientation.w = 1.005;  // within kQuaternionNormTolerance: normalised
-  EXPECT_EQ(stateFromOdometry(msg, y), OdometryCheck::kOk);
+  EXPECT_EQ(stateFromOdometry(msg, TwistFrame::kChild, y), OdometryCheck::kOk);
   EXPECT_EQ(y(kRoll), 0.0);
 }
 
@@ -65,49 +164,80 @@ TEST(InputChecks, OdometryFrameAndStampClasses) {
   msg.pose.pose.orientation.w = 1.0;
   msg.pose.pose.position.z = 2.0;
   const double timeout = 0.1;
+  const OdometryConvention world;  // "world", "base_link", twist in the child frame
   double last = -std::numeric_limits<double>::infinity();
   Vector12 x = Vector12::Constant(7.0);
   msg.header.stamp = ros::Time(100.0);
-  ASSERT_EQ(checkOdometry(msg, "world", 100.05, timeout, &last, x), OdometryCheck::kOk);
+  ASSERT_EQ(checkOdometry(msg, world, 100.05, timeout, &last, x), OdometryCheck::kOk);
   EXPECT_EQ(last, 100.0);
   EXPECT_EQ(x(kPz), 2.0);
 
   const Vector12 good = x;
   msg.pose.pose.position.z = 3.0;       // a refused message must not move the state
   msg.header.stamp = ros::Time(99.99);  // within the timeout but before the last one
-  EXPECT_EQ(checkOdometry(msg, "world", 100.06, timeout, &last, x), OdometryCheck::kTimeBackwards);
+  EXPECT_EQ(checkOdometry(msg, world, 100.06, timeout, &last, x), OdometryCheck::kTimeBackwards);
   msg.header.stamp = ros::Time(99.9);  // 0.2 s old
-  EXPECT_EQ(checkOdometry(msg, "world", 100.1, timeout, &last, x), OdometryCheck::kStale);
+  EXPECT_EQ(checkOdometry(msg, world, 100.1, timeout, &last, x), OdometryCheck::kStale);
   msg.header.stamp = ros::Time(100.5);  // 0.4 s ahead
-  EXPECT_EQ(checkOdometry(msg, "world", 100.1, timeout, &last, x), OdometryCheck::kFutureStamp);
+  EXPECT_EQ(checkOdometry(msg, world, 100.1, timeout, &last, x), OdometryCheck::kFutureStamp);
   msg.header.stamp = ros::Time(100.1);
   msg.header.frame_id = "odom";
-  EXPECT_EQ(checkOdometry(msg, "world", 100.1, timeout, &last, x), OdometryCheck::kWrongFrame);
+  EXPECT_EQ(checkOdometry(msg, world, 100.1, timeout, &last, x), OdometryCheck::kWrongFrame);
   msg.header.frame_id = "world";
+  msg.child_frame_id = "camera_link";  // another body's pose
+  EXPECT_EQ(checkOdometry(msg, world, 100.1, timeout, &last, x), OdometryCheck::kWrongChildFrame);
+  msg.child_frame_id = "base_link2";
+  EXPECT_EQ(checkOdometry(msg, world, 100.1, timeout, &last, x), OdometryCheck::kWrongChildFrame);
+  msg.child_frame_id = "base_link";
   msg.pose.pose.orientation.x = 0.5;  // |q| = 1.118
-  EXPECT_EQ(checkOdometry(msg, "world", 100.1, timeout, &last, x), OdometryCheck::kBadQuaternion);
+  EXPECT_EQ(checkOdometry(msg, world, 100.1, timeout, &last, x), OdometryCheck::kBadQuaternion);
   msg.pose.pose.orientation.x = 0.0;
   msg.twist.twist.linear.x = std::numeric_limits<double>::quiet_NaN();
-  EXPECT_EQ(checkOdometry(msg, "world", 100.1, timeout, &last, x), OdometryCheck::kNonFinite);
+  EXPECT_EQ(checkOdometry(msg, world, 100.1, timeout, &last, x), OdometryCheck::kNonFinite);
   EXPECT_EQ(x, good);
   EXPECT_EQ(last, 100.0);
 
   msg.twist.twist.linear.x = 0.0;
   msg.header.frame_id = "/world";  // tf1 style: the same frame
-  ASSERT_EQ(checkOdometry(msg, "world", 100.1, timeout, &last, x), OdometryCheck::kOk);
+  msg.child_frame_id = "/base_link";
+  ASSERT_EQ(checkOdometry(msg, world, 100.1, timeout, &last, x), OdometryCheck::kOk);
   EXPECT_EQ(x(kPz), 3.0);
   EXPECT_EQ(last, 100.1);
   msg.header.stamp = ros::Time(0);  // unstamped: taken as "now", and now >= last
   msg.header.frame_id = "";
-  EXPECT_EQ(checkOdometry(msg, "world", 100.2, timeout, &last, x), OdometryCheck::kOk);
+  msg.child_frame_id = "";
+  EXPECT_EQ(checkOdometry(msg, world, 100.2, timeout, &last, x), OdometryCheck::kOk);
   EXPECT_EQ(last, 100.2);
   // The clock restarts (simulator relaunched, use_sim_time): stamps near the new "now" are
   // accepted again instead of being "backwards" forever.
   msg.header.stamp = ros::Time(3.0);
-  EXPECT_EQ(checkOdometry(msg, "world", 3.01, timeout, &last, x), OdometryCheck::kOk);
+  EXPECT_EQ(checkOdometry(msg, world, 3.01, timeout, &last, x), OdometryCheck::kOk);
   EXPECT_EQ(last, 3.0);
   for (int c = 0; c < static_cast<int>(OdometryCheck::kCount); ++c)
     EXPECT_STRNE(toString(static_cast<OdometryCheck>(c)), "unknown");
+}
+
+// checkOdometry applies the configured body frame and twist frame: a vehicle yawed by +90
+// deg with a twist of (0, -1, 0) moves along world +x when the twist is in the child frame,
+// along world -y when it is in the world frame.
+TEST(InputChecks, OdometryConventionIsApplied) {
+  nav_msgs::Odometry msg;
+  msg.child_frame_id = "fcu";
+  msg.pose.pose.orientation.w = std::sqrt(0.5);
+  msg.pose.pose.orientation.z = std::sqrt(0.5);
+  msg.twist.twist.linear.y = -1.0;
+  OdometryConvention c;
+  double last = -std::numeric_limits<double>::infinity();
+  Vector12 x = Vector12::Zero();
+  EXPECT_EQ(checkOdometry(msg, c, 1.0, 0.1, &last, x), OdometryCheck::kWrongChildFrame);
+  c.body_frame = "fcu";
+  ASSERT_EQ(checkOdometry(msg, c, 1.0, 0.1, &last, x), OdometryCheck::kOk);
+  EXPECT_NEAR(x(kVx), 1.0, 1e-12);
+  EXPECT_NEAR(x(kVy), 0.0, 1e-12);
+  c.twist_frame = TwistFrame::kWorld;
+  ASSERT_EQ(checkOdometry(msg, c, 1.1, 0.1, &last, x), OdometryCheck::kOk);
+  EXPECT_NEAR(x(kVx), 0.0, 1e-12);
+  EXPECT_NEAR(x(kVy), -1.0, 1e-12);
 }
 
 TEST(InputChecks, FrameNames) {
@@ -119,6 +249,10 @@ TEST(InputChecks, FrameNames) {
   EXPECT_FALSE(isWorldFrame("world2", "world"));
   EXPECT_FALSE(isWorldFrame("map", "world"));
   EXPECT_FALSE(isWorldFrame("/", "world"));
+  EXPECT_TRUE(isBodyFrame("", "base_link"));
+  EXPECT_TRUE(isBodyFrame("/base_link", "base_link"));
+  EXPECT_FALSE(isBodyFrame("base_link_frd", "base_link"));
+  EXPECT_FALSE(isBodyFrame("world", "base_link"));
 }
 
 trajectory_msgs::MultiDOFJointTrajectory ramp(double stamp_s, int n, double speed_mps) {

@@ -5,6 +5,8 @@
 #include <gtest/gtest.h>
 
 #include <limits>
+#include <string>
+#include <vector>
 
 namespace npe {
 namespace {
@@ -100,6 +102,28 @@ TEST(Params, WrongTypeAndRangeAreRefusedAndLeaveTheDefault) {
   EXPECT_EQ(table, "keep");
   EXPECT_TRUE(exit_at_end);
   EXPECT_EQ(marker, 5.0);
+}
+
+TEST(Params, OneOfChoices) {
+  const std::vector<std::string> frames = {"child", "world"};
+  XmlRpc::XmlRpcValue v;
+  v["a"] = "world";
+  v["b"] = "body";
+  v["c"] = 1;
+  ParamReader p("npe_controller", v);
+  std::string a = "child", b = "child", c = "child", absent = "not checked when absent";
+  p.read("a", a, frames);
+  p.read("b", b, frames);
+  p.read("c", c, frames);
+  p.read("absent", absent, frames);
+  const auto all = p.problems();
+  ASSERT_EQ(all.size(), 2u) << p.error();
+  EXPECT_EQ(all[0], "parameter ~b: 'body' is not one of child, world");
+  EXPECT_EQ(all[1].find("parameter ~c: expected a string, got an int"), 0u) << all[1];
+  EXPECT_EQ(a, "world");
+  EXPECT_EQ(b, "child");
+  EXPECT_EQ(c, "child");
+  EXPECT_EQ(absent, "not checked when absent");
 }
 
 TEST(Params, NestedNamespaceIsAnUnknownKey) {

@@ -58,6 +58,8 @@ class ParamReader {
   void read(const std::string& key, int& value, const Range& range);
   void read(const std::string& key, bool& value);
   void read(const std::string& key, std::string& value);
+  /// A string that must be one of `choices`: "parameter ~key: 'x' is not one of a, b".
+  void read(const std::string& key, std::string& value, const std::vector<std::string>& choices);
 
   /// After all reads: true when every key present was read and valid.
   bool ok() const { return problems().empty(); }
