@@ -381,6 +381,15 @@ void LinearMpc::fallback(Vector4& u, bool input_finite) {
   u.tail<3>().setZero();
 }
 
+void LinearMpc::plannedInputs(Eigen::Ref<Eigen::VectorXd> U) const {
+  const int n = static_cast<int>(U.size()) / kNu;
+  for (int k = 0; k < n; ++k) {
+    const int j = std::min(k, horizon_ - 1);
+    U.segment<kNu>(kNu * k) =
+        info_.fallback || !have_solution_ ? u_hover_ : Vector4(u_hover_ + z_.segment<kNu>(kNu * j));
+  }
+}
+
 void LinearMpc::predictedStates(Eigen::Ref<Eigen::VectorXd> X) const {
   const int nr = kNx * horizon_;
   if (X.size() != nr) return;

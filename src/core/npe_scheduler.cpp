@@ -45,10 +45,11 @@ NpeScheduler::NpeScheduler(const NpeSettings& settings, const SchedulerOptions& 
       intermediate_(settings_, settings_.intermediate.horizon),
       nlp_(problem_),
       builder_(problem_) {
+  warm_ = problem_.UHover();
   if (!(options_.control_dt_s > 0.0))
     throw std::invalid_argument("NpeScheduler: control_dt_s must be > 0");
-  u_init_ = problem_.UHover();
   job_.refs.setZero(kNx * problem_.horizon());
+  job_.u_init = problem_.UHover();
   if (options_.mode == WorkerMode::kThreaded) worker_ = std::thread([this] { workerLoop(); });
 }
 
@@ -97,7 +98,11 @@ void NpeScheduler::runJob() {
   try {
     if (options_.before_job) options_.before_job();
     if (fault == WorkerFault::kException) throw std::runtime_error("injected worker exception");
-    const NlpStatus st = nlp_.solve(job_.x0, job_.refs, u_init_, job_.d);
+    // The timeout drill starts from hover, where a 1 us limit always stops SLSQP short (from
+    // a good start the point it returns may already pass the acceptance tests).
+    const NlpStatus st =
+        nlp_.solve(job_.x0, job_.refs,
+                   fault == WorkerFault::kNlpTimeout ? problem_.UHover() : job_.u_init, job_.d);
     result_.nlp_ms = nlp_.info().solve_time_ms;
     if (st != NlpStatus::kSolved) {
       std::snprintf(result_.failure, sizeof(result_.failure), "nlp %s (max violation %.3g, %s)",
@@ -127,8 +132,9 @@ void NpeScheduler::runJob() {
 }
 
 void NpeScheduler::postJob(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
-                           const Vector6& d) {
+                           const Vector6& d, const Eigen::Ref<const Eigen::VectorXd>& u_init) {
   job_.x0 = x0;
+  job_.u_init = u_init;  // same size: no allocation
   job_.d = d;
   job_.refs = refs.head(job_.refs.size());  // same size: no allocation
   job_.to_free = std::move(graveyard_);
@@ -224,7 +230,9 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
     const double refine_eps = settings_.validity.refine_eps;
     if (refine_eps > 0.0 && q.last_report.stationarity > refine_eps && workerIdle(t_s) &&
         referenceHolds(refs) && x0.allFinite() && d.allFinite()) {
-      postJob(x0, refs, d);
+      // The serving element (now at the front) solved a neighbouring NLP: its U* is a start
+      // close to this one's solution.
+      postJob(x0, refs, d, table_.elements().front()->U);
       out.job_posted = true;
       ++counters_.refinements;
     }
@@ -237,7 +245,10 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
     timings_.intermediate.record(out.intermediate_ms);
     // Alg. 1 lines 17-19: start the worker if it is idle (and not backing off).
     if (workerIdle(t_s) && x0.allFinite() && refs.allFinite() && d.allFinite()) {
-      postJob(x0, refs, d);
+      // The NLP starts from the intermediate's plan (the same cost on the linear model),
+      // extended by its last input if Nt < N; after a fallback, from hover.
+      intermediate_.plannedInputs(warm_);
+      postJob(x0, refs, d, warm_);
       out.job_posted = true;
     }
   }

@@ -101,6 +101,10 @@ class LinearMpc {
   /// Enable or disable warm starts (enabled by default; for tests and benchmarks).
   void setWarmStart(bool enabled) { warm_start_enabled_ = enabled; }
 
+  /// The inputs of the last compute()'s plan over n >= 1 steps (U has 4n entries): u_h + Ubar
+  /// for the first H steps (the QP's thrust, without the tilt compensation), the last one
+  /// repeated beyond H; hover if the last compute() fell back. Real-time safe.
+  void plannedInputs(Eigen::Ref<Eigen::VectorXd> U) const;
   /// Predicted states x1..xH of the last compute() in world frame (12H), from the QP
   /// solution on the linear model. No allocation; any thread that owns the instance.
   void predictedStates(Eigen::Ref<Eigen::VectorXd> X) const;

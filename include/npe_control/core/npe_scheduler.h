@@ -129,6 +129,7 @@ class NpeScheduler {
     Vector12 x0;
     Vector6 d;
     Eigen::VectorXd refs;
+    Eigen::VectorXd u_init;               // the NLP's start (4N)
     ControllerTable::ElementPtr to_free;  // an evicted element, freed by the worker
   };
   struct Result {
@@ -143,7 +144,8 @@ class NpeScheduler {
   void takeResult(StepResult& out, double t_s);
   bool workerIdle(double t_s) const;  // no job running and not backing off
   bool referenceHolds(const Eigen::Ref<const Eigen::VectorXd>& refs) const;
-  void postJob(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d);
+  void postJob(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
+               const Eigen::Ref<const Eigen::VectorXd>& u_init);
 
   NpeSettings settings_;
   SchedulerOptions options_;
@@ -153,7 +155,7 @@ class NpeScheduler {
   // Worker-owned solvers.
   NlpSolver nlp_;
   ElementBuilder builder_;
-  Eigen::VectorXd u_init_;
+  Eigen::VectorXd warm_;  // query thread: the intermediate's planned inputs (4N)
 
   // Hand-over: the query thread writes job_ then sets job_ready_; the worker writes
   // result_ then sets result_ready_. Each flag has one writer per transition, so neither
