@@ -41,11 +41,11 @@ struct Fd {
 
 }  // namespace
 
-// Fix (issue 6, reliability): the loaders opened paths with std::ifstream, so /dev/zero or
-// /dev/urandom filled memory, a FIFO blocked forever and a directory gave a confusing
-// parse error. stat() first (opening a device may have side effects), then open with
-// O_NONBLOCK (a FIFO swapped in after the stat cannot block the open) and check type and
-// size of the open file with fstat(); the read stops past max_bytes if the file grows.
+// Not std::ifstream, with which /dev/zero or /dev/urandom would fill memory, a FIFO would
+// block forever and a directory would give a confusing parse error. stat() first (opening a
+// device may have side effects), then open with O_NONBLOCK (a FIFO swapped in after the stat
+// cannot block the open) and check type and size of the open file with fstat(); the read
+// stops past max_bytes if the file grows.
 bool readRegularFile(const std::string& path, std::size_t max_bytes, std::string* contents,
                      std::string* why, const char* kind) {
   contents->clear();

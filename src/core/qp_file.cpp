@@ -140,7 +140,7 @@ QpProblem parseQpText(const std::string& text, const std::string& origin) {
 }
 
 QpProblem readQpFile(const std::string& path) {
-  // Fix (issue 6, reliability): std::ifstream read devices and FIFOs (see file_util.h).
+  // Not std::ifstream, which would read devices and FIFOs (see file_util.h).
   // The largest test-set file is 62 kB; 64 MiB leaves room for much bigger problems.
   constexpr std::size_t kMaxQpFileBytes = 64u << 20;
   std::string text, why;

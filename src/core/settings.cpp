@@ -215,16 +215,16 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
   } catch (const ConfigError& e) {
     throw ConfigError(yaml::oneLine(origin + ": " + e.what()));
   } catch (const YAML::Exception& e) {
-    // Fix (issue 6, review for fuzz_scenario): yaml-cpp errors outside YAML::Load (a
-    // conversion or subscript on an odd node) escaped as YAML::Exception, not ConfigError.
+    // yaml-cpp also throws outside YAML::Load (a conversion or subscript on an odd node);
+    // callers expect a ConfigError.
     throw ConfigError(yaml::oneLine(origin + ": " + e.what()));
   }
   return s;
 }
 
 NpeSettings loadSettings(const std::string& yaml_file) {
-  // Fix (issue 6, reliability): read through readRegularFile(), so a device, FIFO,
-  // directory or huge file is refused with a reason instead of hanging or filling memory.
+  // readRegularFile(): a device, FIFO, directory or huge file is refused with a reason
+  // instead of hanging or filling memory (see file_util.h).
   std::string text, why;
   if (!readRegularFile(yaml_file, kMaxTextFileBytes, &text, &why))
     throw ConfigError(yaml::oneLine(yaml_file + ": " + why));

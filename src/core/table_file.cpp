@@ -58,8 +58,8 @@ class Reader {
   }
   bool getDoubles(double* d, std::size_t n) {
     if (n > (end_ - pos_) / sizeof(double)) return false;
-    // Fix (issue 6, UBSan in fuzz_table_file): an element with no active (or no inactive)
-    // rows has an empty L (S) whose data() is null, and memcpy(nullptr, ..., 0) is UB.
+    // An element with no active (or no inactive) rows has an empty L (S) whose data() is
+    // null, and memcpy(nullptr, ..., 0) is UB (UBSan).
     if (n == 0) return true;
     std::memcpy(d, data_.data() + pos_, n * sizeof(double));
     pos_ += n * sizeof(double);
@@ -98,10 +98,10 @@ std::string dirOf(const std::string& path) {
   return slash == std::string::npos ? "./" : path.substr(0, slash + 1);
 }
 
-// Fix (issue 6, reliability): a process killed between creating "<path>.tmp.<pid>" and the
-// rename left that file forever. Removes the siblings "<base>.tmp.<pid>" whose process is
-// gone (kill(pid, 0) fails with ESRCH); a live process's temporary file (also our own,
-// which the save truncates) and any other name are kept. Best effort: errors are ignored.
+// A process killed between creating "<path>.tmp.<pid>" and the rename leaves that file
+// behind. Removes the siblings "<base>.tmp.<pid>" whose process is gone (kill(pid, 0) fails
+// with ESRCH); a live process's temporary file (also our own, which the save truncates) and
+// any other name are kept. Best effort: errors are ignored.
 void removeStaleTemporaries(const std::string& path) {
   const auto slash = path.find_last_of('/');
   const std::string prefix = (slash == std::string::npos ? path : path.substr(slash + 1)) + ".tmp.";
@@ -231,8 +231,8 @@ bool loadTable(const std::string& path, const MpcProblem& p,
                std::vector<ControllerTable::ElementPtr>& out, std::uint32_t* next_id_out,
                std::string* error) {
   out.clear();
-  // Fix (issue 6, reliability): std::ifstream read /dev/zero until memory ran out and
-  // blocked on a FIFO; readRegularFile() refuses both, and files no valid table can fill.
+  // Not std::ifstream, which would read /dev/zero until memory runs out and block on a FIFO;
+  // readRegularFile() refuses both, and files larger than any valid table.
   std::string data, why;
   if (!readRegularFile(path, maxTableFileBytes(p), &data, &why, "table file"))
     return setError(error, path + ": " + why);
@@ -316,10 +316,9 @@ bool loadTable(const std::string& path, const MpcProblem& p,
         !e->l.allFinite() || !e->S.allFinite() || !e->s0.allFinite() ||
         !std::isfinite(e->last_used_s) || !(e->diag_h.minCoeff() > 0.0) || e->id == 0)
       return setError(error, where + "non-finite or invalid values");
-    // Fix (issue 6, found writing fuzz_table_file's checks): ids were not checked against each
-    // other or against next_id. saveTable() never writes a duplicate id or an id >= next_id (the
-    // table assigns ids from next_id), so such a file is corrupt; accepted, the next learned
-    // element would reuse a loaded element's id in the status and the markers.
+    // saveTable() never writes a duplicate id or an id >= next_id (the table assigns ids from
+    // next_id), so such a file is corrupt; accepted, the next learned element would reuse a
+    // loaded element's id in the status and the markers.
     if (e->id >= next_id) return setError(error, where + "id not below the file's next id");
     for (const auto& other : elements)
       if (other->id == e->id) return setError(error, where + "duplicate element id");
@@ -338,10 +337,9 @@ bool loadTableInto(const std::string& path, const MpcProblem& p, ControllerTable
   std::uint32_t next_id = 1;
   if (!loadTable(path, p, elements, &next_id, error)) return false;
   // Insert back to front so the file's LRU order is kept; keep importances.
-  // Fix (issue 6, found writing fuzz_table_file's checks): when the file holds more elements than
-  // the table has room for (table.max_size lowered since the save), the loop used to start at the
-  // file's least recently used element and stop when full, keeping the OLDEST elements and dropping
-  // the most recently used ones. Start at the last element that fits instead.
+  // When the file holds more elements than the table has room for (table.max_size lowered
+  // since the save), start at the last element that fits, so that the most recently used
+  // elements are kept and the least recently used ones dropped.
   const std::size_t room = static_cast<std::size_t>(std::max(0, table.maxSize() - table.size()));
   const std::size_t keep = std::min(elements.size(), room);
   for (std::size_t i = keep; i-- > 0;) {

@@ -76,7 +76,6 @@ VehicleParams parseVehicleUrdf(const std::string& urdf_xml, const std::string& o
 }
 
 VehicleParams loadVehicleFromUrdf(const std::string& urdf_path) {
-  // Fix (issue 6, reliability): model.urdf: /dev/zero filled memory (see file_util.h).
   std::string text, why;
   if (!readRegularFile(urdf_path, kMaxTextFileBytes, &text, &why, "URDF file"))
     fail(urdf_path, why);

@@ -28,10 +28,9 @@ double toFiniteDouble(const YAML::Node& node, const std::string& path) {
 
 }  // namespace
 
-// Fix (issue 6, found by fuzz_scenario): ConfigError promises one line, but yaml-cpp's
-// messages quote the offending character (a raw newline, NUL, ...) and our messages quote
-// keys and scalars from the file, which may hold any control character. Every loader's
-// outermost catch passes its message through this.
+// ConfigError promises one line, but yaml-cpp's messages quote the offending character (a
+// raw newline, NUL, ...) and our messages quote keys and scalars from the file, which may
+// hold any control character. Every loader's outermost catch passes its message through this.
 std::string oneLine(const std::string& text) {
   std::string out;
   out.reserve(text.size());
@@ -59,8 +58,8 @@ void requireKnownKeys(const YAML::Node& node, const std::string& path,
                       std::initializer_list<const char*> allowed) {
   requireMap(node, path);
   for (const auto& kv : node) {
-    // Fix (issue 6, review for fuzz_scenario): a list or map used as a key ("? [a]: 1")
-    // made as<>() throw YAML::BadConversion, which parseSettings() let escape.
+    // A list or map used as a key ("? [a]: 1") would make as<>() throw YAML::BadConversion
+    // instead of a ConfigError.
     if (!kv.first.IsScalar())
       throw ConfigError((path.empty() ? "document" : path) + ": keys must be plain names");
     const std::string key = kv.first.as<std::string>();
@@ -165,8 +164,8 @@ void checkRange(const std::string& path, double value, double lo, double hi) {
 }
 
 YAML::Node loadFile(const std::string& file) {
-  // Fix (issue 6, reliability): YAML::LoadFile() opened any path with std::ifstream; a
-  // scenario path naming /dev/zero filled memory and a FIFO blocked (see file_util.h).
+  // Not YAML::LoadFile(), which opens any path with std::ifstream: /dev/zero would fill
+  // memory and a FIFO would block (see file_util.h).
   std::string text, why;
   if (!readRegularFile(file, kMaxTextFileBytes, &text, &why))
     throw ConfigError(oneLine(file + ": " + why));

@@ -45,7 +45,7 @@ void SimSettings::validate() const {
     checkNonNegative("sim.drag[" + std::to_string(i) + "]", drag_nspm[i]);
     if (!std::isfinite(drag_nspm[i]))
       throw ConfigError("sim.drag[" + std::to_string(i) + "]: must be finite");
-    // Fix (issue 6, reliability): wind was only checked for finiteness; 1e300 m/s passed.
+    // Bounded, not only finite: a wind of 1e300 m/s is finite too.
     checkRange("sim.wind[" + std::to_string(i) + "]", wind_mps[i], -kMaxWindMps, kMaxWindMps);
     checkRange("sim.external_force[" + std::to_string(i) + "]", external_force_n[i],
                -kMaxExternalForceN, kMaxExternalForceN);
@@ -226,9 +226,8 @@ ReferencePoint Reference::sample(double t) const {
 
 namespace {
 
-// Fix (issue 6, found with fuzz_scenario's finite-reference check): positions were only
-// required to be finite, so a: [-1e308, 0, 1], b: [1e308, 0, 1] was accepted and the line's
-// length overflowed to inf, making every reference sample NaN (likewise center + amplitude
+// Positions are bounded, not only finite: with a: [-1e308, 0, 1], b: [1e308, 0, 1] the line's
+// length would overflow to inf and make every reference sample NaN (likewise center + amplitude
 // of a Lissajous figure). 1e6 m is far beyond any flight and keeps every sum finite.
 constexpr double kMaxPosition_m = 1e6;
 
@@ -372,7 +371,7 @@ Scenario loadScenario(const std::string& file) {
     const YAML::Node sim = root["sim"];
     if (sim && !sim.IsNull()) sc.sim = parseSim(sim);
   } catch (const ConfigError& e) {
-    // yaml::oneLine: fix (issue 6, fuzz_scenario) for messages that quoted a raw newline.
+    // A message may quote a raw newline from the file; oneLine() keeps it one line.
     throw ConfigError(yaml::oneLine(file + ": " + e.what()));
   } catch (const YAML::Exception& e) {
     throw ConfigError(yaml::oneLine(file + ": " + e.what()));

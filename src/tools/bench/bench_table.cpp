@@ -1,4 +1,4 @@
-// Table benchmarks (issue 3): element checks, queries against table size, adding an element.
+// Table benchmarks: element checks, queries against table size, adding an element.
 // Elements are real: NLP solutions and their laws around takeoff, landing and lateral moves.
 #include "npe_control/core/controller_table.h"
 #include "npe_control/core/local_law.h"
