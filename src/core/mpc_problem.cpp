@@ -119,20 +119,28 @@ StepTarget MpcProblem::stepTarget(const Eigen::Ref<const Eigen::VectorXd>& refs,
   return t;
 }
 
-Vector12 MpcProblem::reference(const Eigen::Ref<const Eigen::VectorXd>& refs, int k,
-                               const Vector6& d) const {
-  Vector12 r = refs.segment<kNx>(kNx * (k - 1));
+void MpcProblem::targets(const Eigen::Ref<const Eigen::VectorXd>& refs, int k, const Vector6& d,
+                         Vector12& r, Vector4& u) const {
   const StepTarget t = stepTarget(refs, k, d);
+  r = refs.segment<kNx>(kNx * (k - 1));
   r[kRoll] += t.roll;
   r[kPitch] += t.pitch;
+  u << t.thrust, -d.tail<3>();
+}
+
+Vector12 MpcProblem::reference(const Eigen::Ref<const Eigen::VectorXd>& refs, int k,
+                               const Vector6& d) const {
+  Vector12 r;
+  Vector4 u;
+  targets(refs, k, d, r, u);
   return r;
 }
 
 Vector4 MpcProblem::inputTarget(const Eigen::Ref<const Eigen::VectorXd>& refs, int k,
                                 const Vector6& d) const {
+  Vector12 r;
   Vector4 u;
-  u[0] = stepTarget(refs, k, d).thrust;
-  u.tail<3>() = -d.tail<3>();
+  targets(refs, k, d, r, u);
   return u;
 }
 
@@ -146,9 +154,12 @@ double MpcProblem::cost(const std::vector<Vector12, Eigen::aligned_allocator<Vec
                         const Eigen::Ref<const Eigen::VectorXd>& refs,
                         const Eigen::Ref<const Eigen::VectorXd>& U, const Vector6& d) const {
   double j = 0.0;
+  Vector12 r;
+  Vector4 u_target;
   for (int k = 0; k < horizon_; ++k) {
-    const Vector12 e = stateError(x[k + 1], reference(refs, k + 1, d));
-    const Vector4 du = U.segment<kNu>(kNu * k) - inputTarget(refs, k + 1, d);
+    targets(refs, k + 1, d, r, u_target);
+    const Vector12 e = stateError(x[k + 1], r);
+    const Vector4 du = U.segment<kNu>(kNu * k) - u_target;
     j += 0.5 * e.dot(weight(k + 1) * e) + 0.5 * du.dot(r_.cwiseProduct(du));
   }
   return j;

@@ -51,9 +51,12 @@ void ValidityChecker::updateTargets(const Eigen::Ref<const Eigen::VectorXd>& ref
     return;
   refs_cached_ = refs.head(nr);
   d_cached_ = d;
+  Vector12 r;
+  Vector4 u;
   for (int k = 0; k < problem_.horizon(); ++k) {
-    x_target_.segment<kNx>(kNx * k) = problem_.reference(refs, k + 1, d);
-    u_target_.segment<kNu>(kNu * k) = problem_.inputTarget(refs, k + 1, d);
+    problem_.targets(refs, k + 1, d, r, u);
+    x_target_.segment<kNx>(kNx * k) = r;
+    u_target_.segment<kNu>(kNu * k) = u;
   }
   targets_valid_ = true;
 }
@@ -87,7 +90,6 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     dist = (theta_ - sc.theta).norm();
     round = 1e-12 * (1.0 + theta_.norm() + sc.theta_norm);
   }
-  int evaluated = 0;
   rows_evaluated_ = 0;
   // First row i of M theta + c below `bound` (its value in `value`), or -1; rows that the
   // bound clears are skipped.
@@ -99,7 +101,6 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
       if (screened &&
           anchor[i] - norms[i] * (dist + round) - 1e-12 * (1.0 + std::fabs(anchor[i])) >= bound)
         continue;
-      ++evaluated;
       ++rows_evaluated_;
       value = M.row(i).dot(theta_) + c[i];
       if (value < bound) return i;
@@ -141,7 +142,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   // A passing element is likely checked again next tick near here: anchor it at this theta
   // when it has none or when the old anchor no longer screened most rows (a full evaluation,
   // the cost every check had without screening).
-  if (e.screeningPrepared() && (!sc.anchored || 4 * evaluated > e.L.rows() + e.S.rows())) {
+  if (e.screeningPrepared() && (!sc.anchored || 4 * rows_evaluated_ > e.L.rows() + e.S.rows())) {
     sc.theta = theta_;
     sc.theta_norm = theta_.norm();
     sc.lam.noalias() = e.L * theta_;

@@ -82,6 +82,9 @@ class MpcProblem {
   /// The input the cost of step k's input (u[k-1]) is taken about: the step target's thrust
   /// and the torque -tau_d that cancels the disturbance torque.
   Vector4 inputTarget(const Eigen::Ref<const Eigen::VectorXd>& refs, int k, const Vector6& d) const;
+  /// reference() and inputTarget() of step k at once (one stepTarget()).
+  void targets(const Eigen::Ref<const Eigen::VectorXd>& refs, int k, const Vector6& d, Vector12& r,
+               Vector4& u) const;
   /// The reference steps (1-based) whose velocities give a_k = (v_hi - v_lo) / dt (a
   /// backward difference, a_1 = a_2; lo == hi: no acceleration, N = 1 or feed-forward off).
   void accelSteps(int k, int& lo, int& hi) const;
