@@ -8,6 +8,7 @@
 
 #include <gtest/gtest.h>
 
+#include "../common/reference_checks.h"
 #include "../common/test_util.h"
 
 #include <cstdio>
@@ -271,45 +272,6 @@ TEST_F(LawTest, OnAnAcceleratingReferenceTheLawFollowsTheStepTargets) {
             30);
 }
 
-// The linear test as defined (paper eqs. 4, 5 on eq. 7), every row evaluated in order: the
-// reference the screened ValidityChecker::linearTest must agree with.
-bool referenceLinearTest(const MpcProblem& p, const TableElement& e, const Eigen::VectorXd& theta,
-                         KktReport& report) {
-  const ValiditySettings& v = p.settings().validity;
-  report = KktReport();
-  for (int i = 0; i < e.L.rows(); ++i) {
-    const double lam = e.L.row(i).dot(theta) + e.l[i];
-    if (lam < -v.tol_dual) {
-      report.result = CheckResult::kNegativeMultiplier;
-      report.row = e.active[i];
-      report.value = lam;
-      return false;
-    }
-  }
-  const Eigen::VectorXd u = e.U + e.K * theta + e.k;
-  const int n = p.numInputs(), ns = p.numStateRows();
-  for (int j = 0; j < n; ++j) {
-    const double s_up = p.UMax()[j] - u[j], s_lo = u[j] - p.UMin()[j];
-    if (s_up < -v.tol_primal || s_lo < -v.tol_primal) {
-      report.result = CheckResult::kNegativeSlack;
-      report.row = s_up < s_lo ? ns + j : ns + n + j;
-      report.value = std::min(s_up, s_lo);
-      return false;
-    }
-  }
-  for (int i = 0; i < e.S.rows(); ++i) {
-    const double slack = e.S.row(i).dot(theta) + e.s0[i];
-    if (slack < -v.tol_primal) {
-      report.result = CheckResult::kNegativeSlack;
-      report.row = e.inactive[i];
-      report.value = slack;
-      return false;
-    }
-  }
-  report.result = CheckResult::kValid;
-  return true;
-}
-
 // Screening skips rows by a bound from the last anchor; the decision, the reported row and
 // value must be those of the full evaluation at every theta of a random walk that moves in
 // small steps (as from tick to tick) and jumps now and then (a new reference, another
@@ -343,7 +305,7 @@ TEST_F(LawTest, ScreenedLinearTestDecidesAsTheFullEvaluation) {
       KktReport fast, full;
       const int anchored_before = e->screen.anchored;
       const bool ok = checker_.linearTest(*e, fast);
-      const bool ref = referenceLinearTest(problem_, *e, checker_.lastTheta(), full);
+      const bool ref = test::referenceLinearTest(problem_, *e, checker_.lastTheta(), full);
       ASSERT_EQ(ok, ref) << "step " << step;
       ASSERT_EQ(fast.result, full.result) << "step " << step;
       ASSERT_EQ(fast.row, full.row) << "step " << step;
