@@ -336,6 +336,18 @@ void QuadrotorPlant::resetState(const State& x, const Eigen::Vector4d& rotor_thr
   impl_->setState(x, rotor_thrusts_n);
 }
 
+void QuadrotorPlant::resetToStart(const Scenario& scenario) {
+  constexpr double kAirborneStartM = 0.01;
+  if (!(scenario.start_position_m.z() > kAirborneStartM)) {
+    reset(scenario.start_position_m, scenario.start_yaw_rad);
+    return;
+  }
+  State x = State::Zero();
+  x.head<3>() = scenario.start_position_m;
+  x[8] = scenario.start_yaw_rad;
+  resetState(x, Eigen::Vector4d::Constant(mass() * impl_->settings.gravity_mps2 / 4));
+}
+
 void QuadrotorPlant::step(const Eigen::Vector4d& commanded_wrench, double dt_s) {
   Impl& m = *impl_;
   if (m.failed || !std::isfinite(dt_s) || dt_s <= 0.0) return;

@@ -28,7 +28,6 @@ namespace {
 
 constexpr double kControlDt = 0.005;      // 200 Hz
 constexpr double kDivergedErrorM = 10.0;  // position error that ends a run as diverged
-constexpr double kAirborneStartM = 0.01;  // start.position z above this: start hovering
 
 struct Args {
   std::string scenario, controller, config, table_in, table_out, csv, json;
@@ -165,15 +164,7 @@ int run(const Args& args) {
   }
 
   QuadrotorPlant plant(settings.vehicle, scenario.sim, static_cast<std::uint64_t>(args.seed));
-  if (scenario.start_position_m.z() > kAirborneStartM) {
-    // A start above the ground is a hover there: level, at rest, rotors at hover thrust.
-    QuadrotorPlant::State x0 = QuadrotorPlant::State::Zero();
-    x0.segment<3>(kPx) = scenario.start_position_m;
-    x0[kYaw] = scenario.start_yaw_rad;
-    plant.resetState(x0, Eigen::Vector4d::Constant(plant.mass() * scenario.sim.gravity_mps2 / 4));
-  } else {
-    plant.reset(scenario.start_position_m, scenario.start_yaw_rad);
-  }
+  plant.resetToStart(scenario);
 
   std::ofstream csv;
   if (!args.csv.empty()) {

@@ -59,14 +59,7 @@ TEST(ScreeningFlights, ScreenedLinearTestDecidesAsTheFullEvaluationInEveryScenar
     ValidityChecker checker(problem);
     DisturbanceObserver observer(settings);
     QuadrotorPlant plant(settings.vehicle, scenario.sim, 0);
-    if (scenario.start_position_m.z() > 0.01) {
-      QuadrotorPlant::State x0 = QuadrotorPlant::State::Zero();
-      x0.segment<3>(kPx) = scenario.start_position_m;
-      x0[kYaw] = scenario.start_yaw_rad;
-      plant.resetState(x0, Eigen::Vector4d::Constant(plant.mass() * scenario.sim.gravity_mps2 / 4));
-    } else {
-      plant.reset(scenario.start_position_m, scenario.start_yaw_rad);
-    }
+    plant.resetToStart(scenario);
     const int N = problem.horizon();
     Eigen::VectorXd refs = Eigen::VectorXd::Zero(kNx * N);
     Vector4 u_applied = problem.uHover();

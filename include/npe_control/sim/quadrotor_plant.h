@@ -58,6 +58,9 @@ class QuadrotorPlant {
   /// Like reset() but from a full state x (doc/formulation.md "Model") and the rotors' current
   /// thrusts [N] (e.g. hover thrust each, to start in flight with motor lag).
   void resetState(const State& x, const Eigen::Vector4d& rotor_thrusts_n = Eigen::Vector4d::Zero());
+  /// A scenario's start: above 1 cm a hover there (level, at rest, each rotor at a quarter of
+  /// the weight, so that the flight does not begin with a fall), else reset() on the ground.
+  void resetToStart(const Scenario& scenario);
 
   /// Sets the external wrench applied, in addition to rotors, drag, gravity and ground, from
   /// the next step() on: force [N] in world axes at the CoM, torque [N m] in body axes.
