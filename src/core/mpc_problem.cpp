@@ -128,6 +128,18 @@ void MpcProblem::targets(const Eigen::Ref<const Eigen::VectorXd>& refs, int k, c
   u << t.thrust, -d.tail<3>();
 }
 
+void MpcProblem::horizonTargets(const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
+                                Eigen::Ref<Eigen::VectorXd> X,
+                                Eigen::Ref<Eigen::VectorXd> U) const {
+  Vector12 r;
+  Vector4 u;
+  for (int k = 0; k < horizon_; ++k) {
+    targets(refs, k + 1, d, r, u);
+    X.segment<kNx>(kNx * k) = r;
+    U.segment<kNu>(kNu * k) = u;
+  }
+}
+
 Vector12 MpcProblem::reference(const Eigen::Ref<const Eigen::VectorXd>& refs, int k,
                                const Vector6& d) const {
   Vector12 r;

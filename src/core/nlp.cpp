@@ -145,13 +145,7 @@ NlpStatus NlpSolver::solve(const Vector12& x0, const Eigen::VectorXd& refs,
   x0_ = x0;
   d_ = d;
   // The step targets depend on the references and d only: once per solve, not per evaluation.
-  Vector12 r_k;
-  Vector4 u_k;
-  for (int k = 0; k < problem_.horizon(); ++k) {
-    problem_.targets(refs, k + 1, d, r_k, u_k);
-    X_target_.segment<kNx>(kNx * k) = r_k;
-    U_target_.segment<kNu>(kNu * k) = u_k;
-  }
+  problem_.horizonTargets(refs, d, X_target_, U_target_);
   refs_ = refs;
   cache_valid_ = false;
   std::vector<double> u(n);  // scaled variables s

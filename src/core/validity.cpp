@@ -51,13 +51,7 @@ void ValidityChecker::updateTargets(const Eigen::Ref<const Eigen::VectorXd>& ref
     return;
   refs_cached_ = refs.head(nr);
   d_cached_ = d;
-  Vector12 r;
-  Vector4 u;
-  for (int k = 0; k < problem_.horizon(); ++k) {
-    problem_.targets(refs, k + 1, d, r, u);
-    x_target_.segment<kNx>(kNx * k) = r;
-    u_target_.segment<kNu>(kNu * k) = u;
-  }
+  problem_.horizonTargets(refs, d, x_target_, u_target_);
   targets_valid_ = true;
 }
 
@@ -85,10 +79,10 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   // rejection reports, is the full evaluation's.
   TableElement::Screening& sc = e.screen;
   const bool screened = e.screeningPrepared() && sc.anchored;
-  double dist = 0.0, round = 0.0;
+  double dist = 0.0, rounding = 0.0;
   if (screened) {
     dist = (theta_ - sc.theta).norm();
-    round = 1e-12 * (1.0 + theta_.norm() + sc.theta_norm);
+    rounding = 1e-12 * (1.0 + theta_.norm() + sc.theta_norm);
   }
   rows_evaluated_ = 0;
   // First row i of M theta + c below `bound` (its value in `value`), or -1; rows that the
@@ -99,7 +93,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     const int rows = static_cast<int>(M.rows());
     for (int i = 0; i < rows; ++i) {
       if (screened &&
-          anchor[i] - norms[i] * (dist + round) - 1e-12 * (1.0 + std::fabs(anchor[i])) >= bound)
+          anchor[i] - norms[i] * (dist + rounding) - 1e-12 * (1.0 + std::fabs(anchor[i])) >= bound)
         continue;
       ++rows_evaluated_;
       value = M.row(i).dot(theta_) + c[i];

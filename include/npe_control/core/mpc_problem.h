@@ -85,6 +85,10 @@ class MpcProblem {
   /// reference() and inputTarget() of step k at once (one stepTarget()).
   void targets(const Eigen::Ref<const Eigen::VectorXd>& refs, int k, const Vector6& d, Vector12& r,
                Vector4& u) const;
+  /// targets() of every step, stacked: X (12N) the references, U (4N) the input targets. No
+  /// allocation.
+  void horizonTargets(const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
+                      Eigen::Ref<Eigen::VectorXd> X, Eigen::Ref<Eigen::VectorXd> U) const;
   /// The reference steps (1-based) whose velocities give a_k = (v_hi - v_lo) / dt (a
   /// backward difference, a_1 = a_2; lo == hi: no acceleration, N = 1 or feed-forward off).
   void accelSteps(int k, int& lo, int& hi) const;
