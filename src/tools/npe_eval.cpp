@@ -199,12 +199,7 @@ int run(const Args& args) {
     const Vector12 odom = plant.odometry();
     observer.update(t, odom, u_applied);
     const Vector6 d = observer.estimate();
-    for (int k = 0; k < N; ++k) {
-      const ReferencePoint r = scenario.reference.sample(t + (k + 1) * settings.model.dt_s);
-      refs.segment<3>(kNx * k + kPx) = r.position_m;
-      refs.segment<3>(kNx * k + kVx) = r.velocity_mps;
-      refs[kNx * k + kYaw] = r.yaw_rad;
-    }
+    scenario.reference.sampleHorizon(t, settings.model.dt_s, refs);
     Vector4 u = problem.uHover();
     std::uint32_t id = 0;
     double query_ms = 0.0, intermediate_ms = 0.0, step_ms = 0.0;

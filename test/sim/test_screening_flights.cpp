@@ -69,12 +69,7 @@ TEST(ScreeningFlights, ScreenedLinearTestDecidesAsTheFullEvaluationInEveryScenar
       const Vector12 odom = plant.odometry();
       observer.update(t, odom, u_applied);
       const Vector6 d = observer.estimate();
-      for (int k = 0; k < N; ++k) {
-        const ReferencePoint r = scenario.reference.sample(t + (k + 1) * settings.model.dt_s);
-        refs.segment<3>(kNx * k + kPx) = r.position_m;
-        refs.segment<3>(kNx * k + kVx) = r.velocity_mps;
-        refs[kNx * k + kYaw] = r.yaw_rad;
-      }
+      scenario.reference.sampleHorizon(t, settings.model.dt_s, refs);
       for (const auto& e : npe.table().elements()) {
         checker.theta(*e, odom, refs, d);
         KktReport fast, full;

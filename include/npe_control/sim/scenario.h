@@ -118,6 +118,10 @@ class Reference {
   /// The reference at time t [s] (any t, also negative or past the end). No allocation;
   /// never throws.
   ReferencePoint sample(double t_s) const;
+  /// The controllers' references r1..rN at t + k dt, k = 1..N (N = refs.size() / 12):
+  /// position, velocity and yaw of each sample(); the other entries are left as they are
+  /// (0 for the controllers). No allocation.
+  void sampleHorizon(double t_s, double dt_s, Eigen::Ref<Eigen::VectorXd> refs) const;
 
   Type type() const { return type_; }
   /// Name of the type as written in scenario files ("setpoints", "line_laps", "lissajous").
