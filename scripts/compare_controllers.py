@@ -32,7 +32,8 @@ class EvalError(Exception):
     pass
 
 
-def run_eval(evaluator, scenario, controller, out_dir, seed, extra=(), latency_ticks=None):
+def run_eval(evaluator, scenario, controller, out_dir, seed, extra=(), latency_ticks=None,
+             config=None):
     """One npe_eval run; returns its JSON. `extra` are table flags (they name the file)."""
     tag = controller + ("_" + "_".join(a.strip("-") for a in extra if a.startswith("--"))
                         if extra else "")
@@ -41,6 +42,8 @@ def run_eval(evaluator, scenario, controller, out_dir, seed, extra=(), latency_t
            "--quiet", "--json", json_path] + list(extra)
     if latency_ticks is not None:
         cmd += ["--latency-ticks", str(latency_ticks)]
+    if config is not None:
+        cmd += ["--config", config]
     print("running: " + " ".join(cmd), file=sys.stderr)
     proc = subprocess.run(cmd, stderr=subprocess.PIPE, text=True)
     if proc.returncode != 0:
@@ -142,7 +145,7 @@ def single(args, controllers):
     try:
         for label, c, extra in first + second:
             results.append((label, run_eval(args.eval, scenario, c, args.out, args.seed, extra,
-                                            args.latency_ticks)))
+                                            args.latency_ticks, args.config)))
     except EvalError as e:
         sys.exit("compare_controllers: %s" % e)
     print("\n### %s\n" % scenario_name(scenario))
@@ -168,7 +171,7 @@ def run_all(args, controllers):
             key = (scenario_name(scenario), label)
             order.append(key)
             jobs[key] = pool.submit(run_eval, args.eval, scenario, c, out_dir, args.seed, extra,
-                                    args.latency_ticks)
+                                    args.latency_ticks, args.config)
 
     with concurrent.futures.ThreadPoolExecutor(max_workers=args.jobs) as pool:
         later = []
@@ -262,6 +265,9 @@ def main():
     ap.add_argument("--eval", default=os.path.join(ROOT, "build/ws/devel/lib/npe_control/npe_eval"))
     ap.add_argument("--out", default=os.path.join(ROOT, "build/compare"))
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--config", default=None, metavar="FILE",
+                    help="controller configuration passed to npe_eval (default: its own, "
+                         "config/npe.yaml)")
     ap.add_argument("--latency-ticks", type=int, default=None, metavar="N",
                     help="passed to npe_eval: NPE's elements arrive N ticks after their job "
                          "started (default: not passed, the measured worker latency)")
