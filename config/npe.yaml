@@ -57,6 +57,8 @@ validity:                  # when a table element may be used (doc/formulation.m
   refine_eps: 0.01         # [0, eps]; while the reference holds still, an element serving with a
                            # stationarity ratio above this makes the idle worker solve the NLP
                            # here (a law at the edge of its region leaves a steady offset); 0: off
+  newton_step: true        # command = law's input less one Newton step on the NLP's Lagrangian
+                           # gradient of the nonlinear test (doc/formulation.md "Newton step")
 
 table:
   max_size: 100            # elements kept, least recently used evicted [1, 10000]

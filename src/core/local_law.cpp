@@ -180,6 +180,19 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   llt_.matrixU().solveInPlace(y_);
   u_all_ = -y_.colwise().reverse();
 
+  // Newton rows: H^-1 - H^-1 Ga' (Ga H^-1 Ga')^-1 Ga H^-1 (= Z (Z' H Z)^-1 Z') is symmetric,
+  // so its first kNu rows are its columns for e_0..e_3: in the reversed order the unit
+  // vectors e_{n-1-j}, through the same factors as the law's columns.
+  newton_.setZero(n, kNu);
+  for (int j = 0; j < kNu; ++j) newton_(n - 1 - j, j) = 1.0;
+  lr.solveInPlace(newton_);
+  if (na > 0) {
+    nz_.noalias() = z.transpose() * newton_;
+    mf.solveInPlace(nz_);
+    newton_.noalias() -= z * nz_;
+  }
+  llt_.matrixU().solveInPlace(newton_);
+
   e.x0 = x0;
   e.refs = refs;
   e.d = d;
@@ -222,9 +235,10 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
     e.s0[i] = q.gamma0[r] - row.sign * gk(nt);
   }
   e.diag_h = q.H.diagonal();
+  e.newton = newton_.colwise().reverse().transpose();
   info.law_ms = elapsedMs(start);
   if (!allFiniteFast(e.K) || !allFiniteFast(e.k) || !allFiniteFast(e.L) || !allFiniteFast(e.l) ||
-      !allFiniteFast(e.S) || !allFiniteFast(e.s0)) {
+      !allFiniteFast(e.S) || !allFiniteFast(e.s0) || !allFiniteFast(e.newton)) {
     info.status = BuildStatus::kNonFinite;
     return false;
   }

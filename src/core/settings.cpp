@@ -163,14 +163,16 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
       yaml::readInt(n, "qp", "max_iterations", s.qp.max_iterations);
     }
     if (const YAML::Node n = root["validity"]) {
-      yaml::requireKnownKeys(n, "validity",
-                             {"tol_dual", "tol_primal", "eps", "delta", "tol_g", "refine_eps"});
+      yaml::requireKnownKeys(
+          n, "validity",
+          {"tol_dual", "tol_primal", "eps", "delta", "tol_g", "refine_eps", "newton_step"});
       yaml::readDouble(n, "validity", "tol_dual", s.validity.tol_dual);
       yaml::readDouble(n, "validity", "tol_primal", s.validity.tol_primal);
       yaml::readDouble(n, "validity", "eps", s.validity.eps);
       yaml::readDouble(n, "validity", "delta", s.validity.delta);
       yaml::readDouble(n, "validity", "tol_g", s.validity.tol_g);
       yaml::readDouble(n, "validity", "refine_eps", s.validity.refine_eps);
+      yaml::readBool(n, "validity", "newton_step", s.validity.newton_step);
     }
     if (const YAML::Node n = root["table"]) {
       yaml::requireKnownKeys(n, "table", {"max_size"});

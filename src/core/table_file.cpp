@@ -173,6 +173,7 @@ bool saveElements(const std::string& path, const std::vector<const TableElement*
     w.putDoubles(e->U.data(), n);
     w.putDoubles(e->k.data(), n);
     w.putDoubles(e->diag_h.data(), n);
+    w.putDoubles(e->newton.data(), static_cast<std::size_t>(kNu) * n);
     w.putDoubles(e->K.data(), static_cast<std::size_t>(n) * nt);
     w.put<std::uint32_t>(static_cast<std::uint32_t>(e->active.size()));
     w.putInts(e->active);
@@ -276,12 +277,14 @@ bool loadTable(const std::string& path, const MpcProblem& p,
     e->U.resize(n);
     e->k.resize(n);
     e->diag_h.resize(n);
+    e->newton.resize(kNu, n);
     e->K.resize(n, nt);
     std::uint32_t na = 0, ni = 0;
     bool ok = r.get(e->id) && r.get(e->last_used_s) && r.getDoubles(e->x0.data(), kNx) &&
               r.getDoubles(e->refs.data(), kNx * N) && r.getDoubles(e->d.data(), kNd) &&
               r.getDoubles(e->U.data(), n) && r.getDoubles(e->k.data(), n) &&
               r.getDoubles(e->diag_h.data(), n) &&
+              r.getDoubles(e->newton.data(), static_cast<std::size_t>(kNu) * n) &&
               r.getDoubles(e->K.data(), static_cast<std::size_t>(n) * nt) && r.get(na);
     if (!ok || na > m) return setError(error, where + "truncated or bad active-row count");
     std::vector<char> seen(m, 0);
@@ -312,9 +315,10 @@ bool loadTable(const std::string& path, const MpcProblem& p,
     ok = r.getDoubles(e->S.data(), e->S.size()) && r.getDoubles(e->s0.data(), ni_state);
     if (!ok) return setError(error, where + "truncated");
     if (!e->x0.allFinite() || !e->refs.allFinite() || !e->d.allFinite() || !e->U.allFinite() ||
-        !e->k.allFinite() || !e->diag_h.allFinite() || !e->K.allFinite() || !e->L.allFinite() ||
-        !e->l.allFinite() || !e->S.allFinite() || !e->s0.allFinite() ||
-        !std::isfinite(e->last_used_s) || !(e->diag_h.minCoeff() > 0.0) || e->id == 0)
+        !e->k.allFinite() || !e->diag_h.allFinite() || !e->newton.allFinite() ||
+        !e->K.allFinite() || !e->L.allFinite() || !e->l.allFinite() || !e->S.allFinite() ||
+        !e->s0.allFinite() || !std::isfinite(e->last_used_s) || !(e->diag_h.minCoeff() > 0.0) ||
+        e->id == 0)
       return setError(error, where + "non-finite or invalid values");
     // saveTable() never writes a duplicate id or an id >= next_id (the table assigns ids from
     // next_id), so such a file is corrupt; accepted, the next learned element would reuse a

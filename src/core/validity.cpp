@@ -34,6 +34,7 @@ ValidityChecker::ValidityChecker(const MpcProblem& p)
   lam_.setZero(m);
   ubar_.setZero(n);
   U_.setZero(n);
+  grad_.setZero(n);
   lam_rows_.setZero(m);
   g_.setZero(p.numStateRows());
   refs_cached_.setZero(kNx * p.horizon());
@@ -59,6 +60,7 @@ void ValidityChecker::theta(const TableElement& e, const Vector12& x0,
                             const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d) {
   computeTheta(x0, refs, d, e.x0, e.refs, e.d, theta_);
   ubar_valid_ = false;
+  grad_of_ = nullptr;
 }
 
 bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
@@ -219,6 +221,7 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
     for (int i = 0; i < kNu; ++i) {
       const int j = kNu * k + i;
       dl[i] += lam_rows_[ns + j] - lam_rows_[ns + n + j];
+      grad_[j] = dl[i];
       const double scale = e.diag_h[j] * (problem_.UMax()[j] - problem_.UMin()[j]);
       const double ratio = std::fabs(dl[i]) / scale;
       if (ratio > worst) worst = ratio, worst_i = j;
@@ -243,6 +246,7 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
     return false;
   }
   report.result = CheckResult::kValid;
+  grad_of_ = &e;
   return true;
 }
 
@@ -257,6 +261,16 @@ bool ValidityChecker::check(const TableElement& e, const Vector12& x0,
 Vector4 ValidityChecker::control(const TableElement& e) const {
   Vector4 u = e.U.head<kNu>() + e.k.head<kNu>();
   u.noalias() += e.K.topRows<kNu>() * theta_;
+  // The law is the first-order expansion of the NLP's solution about theta = 0; away from 0
+  // its input leaves a Lagrangian gradient (the one the stationarity test bounds), and its
+  // error is systematic where the solution curves (the thrust that holds altitude at a tilt
+  // grows like 1 / cos). The element's reduced inverse Hessian turns that gradient into the
+  // Newton correction, for the cost of one 4 x 4N product.
+  if (grad_of_ == &e && problem_.settings().validity.newton_step &&
+      e.newton.cols() == grad_.size()) {
+    u.noalias() -= e.newton * grad_;
+    u = u.cwiseMax(problem_.UMin().head<kNu>()).cwiseMin(problem_.UMax().head<kNu>());
+  }
   return u;
 }
 

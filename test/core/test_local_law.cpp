@@ -7,6 +7,7 @@
 #include "npe_control/core/validity.h"
 
 #include <gtest/gtest.h>
+#include <Eigen/LU>
 
 #include "../common/reference_checks.h"
 #include "../common/test_util.h"
@@ -39,9 +40,17 @@ class LawTest : public ::testing::Test {
   LawTest()
       : settings_(loadSettings(kConfig)),
         problem_(settings_, settings_.model.horizon),
+        law_settings_(withoutNewtonStep(settings_)),
+        law_problem_(law_settings_, law_settings_.model.horizon),
         nlp_(problem_),
         builder_(problem_),
-        checker_(problem_) {}
+        checker_(problem_),
+        law_checker_(law_problem_) {}
+
+  static NpeSettings withoutNewtonStep(NpeSettings s) {
+    s.validity.newton_step = false;
+    return s;
+  }
 
   // NLP + element at a nominal point; fails the test if either fails.
   std::unique_ptr<TableElement> makeElement(const Vector12& x0, const Eigen::Vector3d& target,
@@ -116,9 +125,12 @@ class LawTest : public ::testing::Test {
 
   NpeSettings settings_;
   MpcProblem problem_;
+  NpeSettings law_settings_;  // validity.newton_step off: control() is the law's input
+  MpcProblem law_problem_;
   NlpSolver nlp_;
   ElementBuilder builder_;
   ValidityChecker checker_;
+  ValidityChecker law_checker_;
   Eigen::VectorXd nominal_refs_;
 };
 
@@ -132,15 +144,18 @@ TEST_F(LawTest, AtItsNominalPointTheLawIsTheNlpInputAndValid) {
     auto e = makeElement(pt.x0, pt.target);
     const Eigen::VectorXd refs = problem_.constantReference(pt.target, 0.0);
     KktReport report;
-    ASSERT_TRUE(checker_.check(*e, pt.x0, refs, Vector6::Zero(), report))
+    ASSERT_TRUE(law_checker_.check(*e, pt.x0, refs, Vector6::Zero(), report))
         << toString(report.result) << " row " << report.row << " value " << report.value;
-    EXPECT_EQ(checker_.lastTheta().cwiseAbs().maxCoeff(), 0.0);
-    const Vector4 u = checker_.control(*e);
+    EXPECT_EQ(law_checker_.lastTheta().cwiseAbs().maxCoeff(), 0.0);
+    const Vector4 u = law_checker_.control(*e);
     // Exactly the local QP's solution at theta = 0 (k), added to U*.
     EXPECT_LT((u - (e->U.head<4>() + builder_.qpSolver().solution().head<4>())).norm(), 1e-12);
     // The NLP's first input to within its convergence tolerance (accept_max_ubar).
     EXPECT_LT((u - nlp_.solution().head<4>()).cwiseAbs().maxCoeff(), settings_.nlp.accept_max_ubar);
     EXPECT_LT(report.stationarity, settings_.validity.eps);
+    // With the Newton step: the same to the NLP's tolerance (its gradient is about 0 here).
+    ASSERT_TRUE(checker_.check(*e, pt.x0, refs, Vector6::Zero(), report));
+    EXPECT_LT((checker_.control(*e) - u).cwiseAbs().maxCoeff(), settings_.nlp.accept_max_ubar);
   }
 }
 
@@ -403,6 +418,76 @@ TEST_F(LawTest, NonlinearTestPassesNearAndFailsFar) {
   td_checker.theta(*e, moved, refs, Vector6::Zero());
   EXPECT_FALSE(td_checker.nonlinearTest(*e, moved, refs, Vector6::Zero(), report));
   EXPECT_EQ(report.result, CheckResult::kComplementarity);
+}
+
+// The Newton rows are the first input's rows of Z (Z' H Z)^-1 Z', Z a basis of the null space
+// of the active rows (formed here densely from the local QP, without the builder's factors).
+TEST_F(LawTest, NewtonRowsAreTheReducedInverseHessianOfTheActiveSet) {
+  const std::vector<Nominal> points = {{"takeoff", at(0, 0), {0, 0, 1.5}},
+                                       {"lateral", at(0, 1.5), {2, 0, 1.5}},
+                                       {"hover", at(0, 1.0), {0, 0, 1.0}}};
+  int with_active = 0;
+  for (const Nominal& pt : points) {
+    SCOPED_TRACE(pt.name);
+    auto e = makeElement(pt.x0, pt.target);
+    const LocalQp& q = builder_.localQp();
+    const int n = problem_.numInputs(), na = static_cast<int>(e->active.size());
+    Eigen::MatrixXd ga(na, n);
+    for (int i = 0; i < na; ++i) ga.row(i) = q.Gamma.row(e->active[i]);
+    Eigen::MatrixXd z = Eigen::MatrixXd::Identity(n, n);
+    if (na > 0) {
+      Eigen::FullPivLU<Eigen::MatrixXd> lu(ga);
+      z = lu.kernel();
+      ASSERT_EQ(z.cols(), n - na);
+      ++with_active;
+    }
+    const Eigen::MatrixXd reduced = z * (z.transpose() * q.H * z).inverse() * z.transpose();
+    ASSERT_EQ(e->newton.rows(), 4);
+    ASSERT_EQ(e->newton.cols(), n);
+    EXPECT_LT((e->newton - reduced.topRows(4)).cwiseAbs().maxCoeff(),
+              1e-9 * reduced.topRows(4).cwiseAbs().maxCoeff());
+  }
+  EXPECT_GE(with_active, 1);
+}
+
+// Away from an element's nominal point, the Newton step brings the command closer to the NLP
+// re-solved at that point (ground truth) than the law's input: at states perturbed in tilt,
+// rates and velocity (where the thrust that holds altitude curves like 1 / cos), every one
+// the element still serves.
+TEST_F(LawTest, TheNewtonStepMovesTheCommandTowardsTheResolvedNlp) {
+  const Vector12 x0 = at(0, 1.5);
+  const Eigen::Vector3d target(1, 0, 1.5);
+  auto e = makeElement(x0, target);
+  const Eigen::VectorXd refs = problem_.constantReference(target, 0.0);
+  std::mt19937_64 rng(5);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  const Vector4 range = problem_.UMax().head<4>() - problem_.UMin().head<4>();
+  double law_error = 0.0, newton_error = 0.0;
+  int served = 0, closer = 0;
+  for (int trial = 0; trial < 40; ++trial) {
+    Vector12 x = x0;
+    x[kRoll] += 0.05 * n01(rng);
+    x[kPitch] += 0.05 * n01(rng);
+    x.segment<3>(kWx) += 0.1 * Eigen::Vector3d(n01(rng), n01(rng), n01(rng));
+    x.segment<3>(kVx) += 0.1 * Eigen::Vector3d(n01(rng), n01(rng), n01(rng));
+    KktReport report;
+    if (!checker_.check(*e, x, refs, Vector6::Zero(), report)) continue;
+    const Vector4 u_newton = checker_.control(*e);
+    ASSERT_TRUE(law_checker_.check(*e, x, refs, Vector6::Zero(), report));
+    const Vector4 u_law = law_checker_.control(*e);
+    ASSERT_EQ(nlp_.solve(x, refs, e->U), NlpStatus::kSolved);
+    const Vector4 u_star = nlp_.solution().head<4>();
+    const double el = (u_law - u_star).cwiseQuotient(range).norm();
+    const double en = (u_newton - u_star).cwiseQuotient(range).norm();
+    law_error += el;
+    newton_error += en;
+    closer += en < el ? 1 : 0;
+    ++served;
+  }
+  ASSERT_GE(served, 10);
+  EXPECT_GE(closer, served * 9 / 10) << closer << " of " << served;
+  // 0.05 measured.
+  EXPECT_LT(newton_error, 0.2 * law_error) << "Newton " << newton_error << ", law " << law_error;
 }
 
 TEST_F(LawTest, TableQueriesInLruOrderAndEvicts) {

@@ -56,6 +56,11 @@ struct TableElement {
   RowMatrix S;
   Eigen::VectorXd s0;
   Eigen::VectorXd diag_h;  ///< diag of the local QP's Hessian (4N), scales the KKT test
+  /// First input's rows (4 x 4N) of the local QP's inverse Hessian on the null space of the
+  /// active rows, Z (Z' H Z)^-1 Z': ValidityChecker::control() subtracts newton * dL/dU of
+  /// the nonlinear test, one Newton step on the NLP from the law's input (doc/formulation.md
+  /// "Newton step").
+  RowMatrix newton;
 
   /// Bound screening of the linear test (ValidityChecker::linearTest): a row of L or S whose
   /// value at an anchor theta_a, less its norm times |theta - theta_a|, clears its tolerance
@@ -133,6 +138,7 @@ class ElementBuilder {
   Eigen::MatrixXd m_;                // Ga H^-1 Ga' = z_' z_
   Eigen::LDLT<Eigen::MatrixXd> mf_;  // of m_
   Eigen::MatrixXd lam_;              // [L l]
+  Eigen::MatrixXd newton_, nz_;      // TableElement::newton transposed, reversed; Z' of it
   Eigen::MatrixXd u_all_;            // [K k]
   Eigen::MatrixXd bbu_;              // BB [K k] on the constrained state entries
 };

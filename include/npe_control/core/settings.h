@@ -76,6 +76,9 @@ struct ValiditySettings {
   /// current point, so a hold is flown by an exact law, not one used at the edge of its
   /// region (which leaves a steady offset). [0, eps]; 0 disables.
   double refine_eps = 0.01;
+  /// The command of a valid element is the law's input less one Newton step on the NLP's
+  /// Lagrangian gradient (ValidityChecker::control); false: the law's input (paper eq. 10).
+  bool newton_step = true;
 };
 
 /// The learned table (Alg. 1, 2).

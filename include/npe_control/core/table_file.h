@@ -14,7 +14,7 @@ namespace npe {
 
 /// 3: theta holds the disturbance and each element its nominal d* (2: S maps only the
 /// inactive state rows; 1: all inactive rows).
-constexpr std::uint32_t kTableFileVersion = 3;
+constexpr std::uint32_t kTableFileVersion = 4;
 
 /// FNV-1a signature over everything that shapes an element: horizon, dt, substeps,
 /// gravity, vehicle mass and inertia, weights, terminal cost, bounds. Two problems with

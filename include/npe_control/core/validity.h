@@ -55,7 +55,10 @@ class ValidityChecker {
   bool check(const TableElement& e, const Vector12& x0,
              const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d, KktReport& report);
 
-  /// u0 = u0* + K[0:4] theta + k[0:4] for the last theta() (paper eq. 10).
+  /// u0 = u0* + K[0:4] theta + k[0:4] for the last theta() (paper eq. 10). If the last
+  /// nonlinearTest() passed for `e` on this theta and validity.newton_step is on, less
+  /// e.newton times that test's Lagrangian gradient dL/dU, clamped to the input bounds: one
+  /// Newton step on the NLP from the law's input (doc/formulation.md "Newton step").
   Vector4 control(const TableElement& e) const;
   const Eigen::VectorXd& lastTheta() const { return theta_; }
   /// Rows of L and S the last linearTest() evaluated (the others its screening cleared).
@@ -70,6 +73,8 @@ class ValidityChecker {
   Vector6 d_cached_ = Vector6::Zero();
   bool targets_valid_ = false;
   Eigen::VectorXd theta_, lam_, ubar_, U_, lam_rows_;
+  Eigen::VectorXd grad_;                   // dL/dU of the last nonlinearTest()
+  const TableElement* grad_of_ = nullptr;  // the element it passed for on theta_, or null
   bool ubar_valid_ = false;
   int rows_evaluated_ = 0;  // ubar_ = K theta + k for the current theta_ and element
   std::vector<Vector12, Eigen::aligned_allocator<Vector12>> xs_;    // rollout x[0..N]
