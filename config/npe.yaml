@@ -8,6 +8,11 @@ model:
   horizon: 10              # N, prediction steps [1, 50]
   dt_s: 0.02               # [s] prediction step (0, 0.2]
   rk4_substeps: 1          # RK4 sub-steps per prediction step [1, 20]
+  drag_nspm: [0.1, 0.1, 0.1]  # [N s/m] [0, 10] per world axis: linear air drag, v' -= drag v / m.
+                           # A vehicle property like the mass (the simulated vehicle has 0.1,
+                           # heavy_mismatch 0.15). 0 leaves the drag to the observer, which lags
+                           # it: figure8_fast npe rms 0.056 m instead of 0.027 (0.05: 0.038,
+                           # 0.2: 0.049)
 
 weights:
   # diag(Q) on [px py pz vx vy vz roll pitch yaw wx wy wz] (>= 0; units 1/m^2, s^2/m^2,
@@ -22,8 +27,10 @@ weights:
   # reference's acceleration (backward difference of its velocities). false: from the
   # disturbance only (figure8_fast rms 0.18-0.20 m for every MPC instead of 0.054-0.064 m).
   reference_feedforward: true
-  feedforward_accel_max_mps2: [5.0, 3.0]  # clamp of a_ref: |a_xy|, |a_z| [m/s^2] > 0; keep
-                                          # |a_xy| inside g tan(tilt bound) (6.7 at 0.6 rad)
+  feedforward_accel_max_mps2: [6.0, 3.0]  # clamp of a_ref: |a_xy|, |a_z| [m/s^2] > 0; keep
+                                          # |a_xy| inside g tan(tilt bound) (6.7 at 0.6 rad):
+                                          # 0.9 of it leaves a tenth of the tilt to feedback.
+                                          # 5.0 cut figure8_fast's peaks (5.8): npe rms 0.034 m
 
 bounds:
   velocity_max_mps: [3.5, 3.5, 1.0]  # |v| per world axis [m/s] > 0

@@ -45,9 +45,10 @@ DisturbanceObserver::DisturbanceObserver(const ObserverSettings& settings,
 }
 
 DisturbanceObserver::DisturbanceObserver(const NpeSettings& settings)
-    : DisturbanceObserver(settings.observer,
-                          QuadrotorModel(settings.vehicle, settings.model.gravity_mps2,
-                                         settings.model.dt_s, settings.model.rk4_substeps)) {}
+    : DisturbanceObserver(
+          settings.observer,
+          QuadrotorModel(settings.vehicle, settings.model.gravity_mps2, settings.model.dt_s,
+                         settings.model.rk4_substeps, settings.model.drag_nspm)) {}
 
 bool DisturbanceObserver::reject(ObserverRejection reason) noexcept {
   last_rejection_ = reason;

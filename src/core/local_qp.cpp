@@ -80,6 +80,7 @@ void buildLocalQp(const MpcProblem& p, const Vector12& x0, const Eigen::VectorXd
       add(qp.Hr.middleCols<3>(kNx * (jac.hi - 1) + kVx), jac.dv);
       add(qp.Hr.middleCols<3>(kNx * (jac.lo - 1) + kVx), (-jac.dv).eval());
     }
+    add(qp.Hr.middleCols<3>(kNx * k + kVx), jac.dv_own);
     add(qp.Hr.col(kNx * k + kYaw), jac.dyaw);
     add(qp.Hd.leftCols<kNd>(), jac.dd);
     // Input cost about u_t = (thrust target, -tau_d): RR (U* - U_t) in h0, +R on the torque

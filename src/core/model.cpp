@@ -26,18 +26,42 @@ Eigen::Matrix3d rotationFromEuler(double roll, double pitch, double yaw) {
 }
 
 QuadrotorModel::QuadrotorModel(double mass_kg, const Eigen::Matrix3d& inertia, double gravity_mps2,
-                               double dt_s, int substeps)
-    : mass_(mass_kg), gravity_(gravity_mps2), dt_(dt_s), substeps_(substeps), inertia_(inertia) {
+                               double dt_s, int substeps, const Eigen::Vector3d& drag_nspm)
+    : mass_(mass_kg),
+      gravity_(gravity_mps2),
+      dt_(dt_s),
+      substeps_(substeps),
+      inertia_(inertia),
+      drag_(drag_nspm) {
   if (!(mass_kg > 0.0)) throw std::invalid_argument("QuadrotorModel: mass must be > 0");
   if (!(dt_s > 0.0)) throw std::invalid_argument("QuadrotorModel: dt must be > 0");
   if (substeps < 1) throw std::invalid_argument("QuadrotorModel: substeps must be >= 1");
+  if (!(drag_.array() >= 0.0).all() || !drag_.allFinite())
+    throw std::invalid_argument("QuadrotorModel: drag must be finite and >= 0");
   inertia_inv_ = inertia_.inverse();
   if (!inertia_inv_.allFinite()) throw std::invalid_argument("QuadrotorModel: singular inertia");
+  // The step's response to a unit force from p = v = 0: the RK4 stages of p' = v,
+  // v' = (1 - c v) / m, the force's path through step() (the attitude stages do not see it).
+  const double h = dt_ / substeps_;
+  for (int i = 0; i < 3; ++i) {
+    const double lambda = -drag_[i] / mass_, b = 1.0 / mass_;
+    double p = 0.0, v = 0.0;
+    for (int s = 0; s < substeps_; ++s) {
+      const double v1 = lambda * v + b, p1 = v;
+      const double v2 = lambda * (v + 0.5 * h * v1) + b, p2 = v + 0.5 * h * v1;
+      const double v3 = lambda * (v + 0.5 * h * v2) + b, p3 = v + 0.5 * h * v2;
+      const double v4 = lambda * (v + h * v3) + b, p4 = v + h * v3;
+      p += (h / 6.0) * (p1 + 2.0 * p2 + 2.0 * p3 + p4);
+      v += (h / 6.0) * (v1 + 2.0 * v2 + 2.0 * v3 + v4);
+    }
+    bd_p_[i] = p;
+    bd_v_[i] = v;
+  }
 }
 
 QuadrotorModel::QuadrotorModel(const VehicleParams& v, double gravity_mps2, double dt_s,
-                               int substeps)
-    : QuadrotorModel(v.mass_kg, v.inertia_kgm2, gravity_mps2, dt_s, substeps) {}
+                               int substeps, const Eigen::Vector3d& drag_nspm)
+    : QuadrotorModel(v.mass_kg, v.inertia_kgm2, gravity_mps2, dt_s, substeps, drag_nspm) {}
 
 Vector4 QuadrotorModel::hoverInput() const { return Vector4(mass_ * gravity_, 0.0, 0.0, 0.0); }
 
@@ -64,9 +88,10 @@ Vector12 QuadrotorModel::derivative(const RkStage& st, const Vector4& u, const V
   Vector12 f;
   f.segment<3>(kPx) = st.z.segment<3>(kVx);
   const double a = u[0] / mass_;
-  f[kVx] = a * (cy * sp * cr + sy * sr) + d[0] / mass_;
-  f[kVy] = a * (sy * sp * cr - cy * sr) + d[1] / mass_;
-  f[kVz] = a * cp * cr - gravity_ + d[2] / mass_;
+  const Eigen::Vector3d v = st.z.segment<3>(kVx);
+  f[kVx] = a * (cy * sp * cr + sy * sr) + (d[0] - drag_[0] * v[0]) / mass_;
+  f[kVy] = a * (sy * sp * cr - cy * sr) + (d[1] - drag_[1] * v[1]) / mass_;
+  f[kVz] = a * cp * cr - gravity_ + (d[2] - drag_[2] * v[2]) / mass_;
   f[kRoll] = w[0] + sr * tp * w[1] + cr * tp * w[2];
   f[kPitch] = cr * w[1] - sr * w[2];
   f[kYaw] = (sr * w[1] + cr * w[2]) / cp;
@@ -90,7 +115,8 @@ void QuadrotorModel::derivativeAdjoint(const RkStage& st, const Vector4& u, cons
   const Eigen::Vector3d dre3_dyaw(-sy * sp * cr + cy * sr, cy * sp * cr + sy * sr, 0.0);
   const double s1 = sr * w[1] + cr * w[2], c1 = cr * w[1] - sr * w[2];
   xb.segment<3>(kPx).setZero();
-  xb.segment<3>(kVx) = lam.segment<3>(kPx);  // p' = v
+  // p' = v and the drag of v'.
+  xb.segment<3>(kVx) = lam.segment<3>(kPx) - (drag_ / mass_).cwiseProduct(lv);
   // xi' = S(xi) w: fx(roll, roll) = c1 tp, fx(roll, pitch) = s1 sec^2, fx(pitch, roll) = -s1,
   // fx(yaw, roll) = c1 sec, fx(yaw, pitch) = s1 sec tp.
   xb[kRoll] = a * dre3_droll.dot(lv) + c1 * tp * lr - s1 * lp + c1 * sec * ly;
@@ -122,7 +148,7 @@ void QuadrotorModel::derivativeJacobians(const Vector12& x, const Vector4& u, Ve
   const Eigen::Vector3d dre3_dyaw(-sy * sp * cr + cy * sr, cy * sp * cr + sy * sr, 0.0);
 
   f.segment<3>(kPx) = x.segment<3>(kVx);
-  f.segment<3>(kVx) = a * re3 + d.head<3>() / mass_;
+  f.segment<3>(kVx) = a * re3 + (d.head<3>() - drag_.cwiseProduct(x.segment<3>(kVx))) / mass_;
   f[kVz] -= gravity_;
   f[kRoll] = w[0] + sr * tp * w[1] + cr * tp * w[2];
   f[kPitch] = cr * w[1] - sr * w[2];
@@ -132,6 +158,7 @@ void QuadrotorModel::derivativeJacobians(const Vector12& x, const Vector4& u, Ve
   fx.setZero();
   fu.setZero();
   fx.block<3, 3>(kPx, kVx).setIdentity();
+  fx.block<3, 3>(kVx, kVx).diagonal() = -drag_ / mass_;
   fx.block<3, 1>(kVx, kRoll) = a * dre3_droll;
   fx.block<3, 1>(kVx, kPitch) = a * dre3_dpitch;
   fx.block<3, 1>(kVx, kYaw) = a * dre3_dyaw;
@@ -223,8 +250,8 @@ void QuadrotorModel::stepJacobians(const Vector12& x0, const Vector4& u, Vector1
 
 void QuadrotorModel::disturbanceJacobian(const Matrix12x4& B, Matrix12x6& Bd) const {
   Bd.setZero();
-  Bd.block<3, 3>(kPx, 0).diagonal().setConstant(0.5 * dt_ * dt_ / mass_);
-  Bd.block<3, 3>(kVx, 0).diagonal().setConstant(dt_ / mass_);
+  Bd.block<3, 3>(kPx, 0).diagonal() = bd_p_;
+  Bd.block<3, 3>(kVx, 0).diagonal() = bd_v_;
   Bd.rightCols<3>() = B.rightCols<3>();
 }
 

@@ -9,7 +9,8 @@ namespace npe {
 
 MpcProblem::MpcProblem(const NpeSettings& s, int horizon)
     : settings_(s),
-      model_(s.vehicle, s.model.gravity_mps2, s.model.dt_s, s.model.rk4_substeps),
+      model_(s.vehicle, s.model.gravity_mps2, s.model.dt_s, s.model.rk4_substeps,
+             s.model.drag_nspm),
       horizon_(horizon) {
   const BoundSettings& b = s.bounds;
   for (int i = 0; i < 3; ++i) {
@@ -82,12 +83,14 @@ StepTarget MpcProblem::stepTarget(const Eigen::Ref<const Eigen::VectorXd>& refs,
     else
       da(2, 2) = inv_dt;
   }
-  // Force to produce (world), then expressed in the frame yawed by the reference yaw:
-  // F' = Rz(yaw)' (f + m g e3) = (X, Y, Z). The thrust axis of ZYX angles (roll, pitch) in that
-  // frame is (cos r sin p, -sin r, cos r cos p), so pitch = atan2(X, Z),
-  // roll = atan2(-Y, sqrt(X^2 + Z^2)), thrust = |F'|.
+  // Force to produce (world), against d and the drag at the step's reference velocity, then
+  // expressed in the frame yawed by the reference yaw: F' = Rz(yaw)' (f + m g e3) = (X, Y, Z). The
+  // thrust axis of ZYX angles (roll, pitch) in that frame is (cos r sin p, -sin r, cos r cos p), so
+  // pitch = atan2(X, Z), roll = atan2(-Y, sqrt(X^2 + Z^2)), thrust = |F'|.
   const double m = model_.mass(), w = m * model_.gravity();
-  const Eigen::Vector3d f = m * t.accel - d.head<3>();
+  const Eigen::Vector3d& drag = model_.drag();
+  const Eigen::Vector3d f =
+      m * t.accel - d.head<3>() + drag.cwiseProduct(refs.segment<3>(kNx * (k - 1) + kVx));
   const double yaw = refs[kNx * (k - 1) + kYaw];
   const double c = std::cos(yaw), s = std::sin(yaw);
   const double X = c * f[0] + s * f[1], Y = -s * f[0] + c * f[1];
@@ -112,6 +115,7 @@ StepTarget MpcProblem::stepTarget(const Eigen::Ref<const Eigen::VectorXd>& refs,
     jf << c, s, 0.0, -s, c, 0.0, 0.0, 0.0, lift_clamped ? 0.0 : 1.0;
     const Eigen::Matrix3d jof = jo * jf;
     jac->dv = m * jof * da;
+    jac->dv_own = jof * drag.asDiagonal();
     jac->dyaw = jo * Eigen::Vector3d(Y, -X, 0.0);
     jac->dd.setZero();
     jac->dd.leftCols<3>() = -jof;

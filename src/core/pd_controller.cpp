@@ -11,7 +11,8 @@ PdController::PdController(const NpeSettings& s)
       mass_(s.vehicle.mass_kg),
       gravity_(s.model.gravity_mps2),
       tan_tilt_(std::tan(s.pd.max_tilt_rad)),
-      inertia_(s.vehicle.inertia_kgm2) {
+      inertia_(s.vehicle.inertia_kgm2),
+      drag_(s.model.drag_nspm) {
   if (!(mass_ > 0.0)) throw std::invalid_argument("PdController: vehicle mass must be > 0");
   if (!(s.pd.max_tilt_rad > 0.0 && s.pd.max_tilt_rad <= 1.5))
     throw std::invalid_argument("PdController: pd.max_tilt_rad must be in (0, 1.5]");
@@ -34,7 +35,7 @@ void PdController::compute(const Vector12& x0, const Eigen::Vector3d& p_ref,
   Eigen::Vector3d a = gains_.kp_position.cwiseProduct(p_ref - x0.segment<3>(kPx)) +
                       gains_.kd_position.cwiseProduct(v_ref - x0.segment<3>(kVx));
   a.z() += gravity_;
-  a -= d.head<3>() / mass_;
+  a -= (d.head<3>() - drag_.cwiseProduct(x0.segment<3>(kVx))) / mass_;
   // The rotors can only push along +body z: keep a_z positive so the direction is defined
   // (a command to fall faster than 0.9 g becomes minimum thrust, upright).
   a.z() = std::max(a.z(), 0.1 * gravity_);

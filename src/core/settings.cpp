@@ -36,6 +36,8 @@ void NpeSettings::validate() const {
   checkRange("model.horizon", model.horizon, 1, 50);
   checkRange("model.dt_s", model.dt_s, 1e-4, 0.2);
   checkRange("model.rk4_substeps", model.rk4_substeps, 1, 20);
+  for (int i = 0; i < 3; ++i)
+    checkRange("model.drag_nspm[" + std::to_string(i) + "]", model.drag_nspm[i], 0.0, 10.0);
   for (int i = 0; i < 12; ++i)
     checkNonNegative("weights.q[" + std::to_string(i) + "]", weights.q[i]);
   for (int i = 0; i < 4; ++i) checkPositive("weights.r[" + std::to_string(i) + "]", weights.r[i]);
@@ -115,13 +117,14 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
                            {"model", "weights", "bounds", "nlp", "qp", "validity", "table",
                             "intermediate", "pd", "observer"});
     if (const YAML::Node n = root["model"]) {
-      yaml::requireKnownKeys(n, "model",
-                             {"urdf", "gravity_mps2", "horizon", "dt_s", "rk4_substeps"});
+      yaml::requireKnownKeys(
+          n, "model", {"urdf", "gravity_mps2", "horizon", "dt_s", "rk4_substeps", "drag_nspm"});
       yaml::readString(n, "model", "urdf", s.model.urdf);
       yaml::readDouble(n, "model", "gravity_mps2", s.model.gravity_mps2);
       yaml::readInt(n, "model", "horizon", s.model.horizon);
       yaml::readDouble(n, "model", "dt_s", s.model.dt_s);
       yaml::readInt(n, "model", "rk4_substeps", s.model.rk4_substeps);
+      yaml::readVector3(n, "model", "drag_nspm", s.model.drag_nspm);
     }
     if (const YAML::Node n = root["weights"]) {
       yaml::requireKnownKeys(

@@ -132,6 +132,7 @@ std::uint64_t tableSignature(const MpcProblem& p) {
   mix(s.model.dt_s);
   mix(s.model.rk4_substeps);
   mix(s.model.gravity_mps2);
+  for (int i = 0; i < 3; ++i) mix(s.model.drag_nspm[i]);
   mix(s.vehicle.mass_kg);
   for (int i = 0; i < 9; ++i) mix(s.vehicle.inertia_kgm2.data()[i]);
   for (int i = 0; i < 12; ++i) mix(s.weights.q[i]);

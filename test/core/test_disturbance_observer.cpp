@@ -44,7 +44,8 @@ using DisturbanceAt = std::function<Vector6(double t_s)>;
 using ControllerAt = std::function<Vector4(double t_s, const Vector12& x)>;
 
 QuadrotorModel shippedModel() {
-  return QuadrotorModel(shipped().vehicle, shipped().model.gravity_mps2, shipped().model.dt_s);
+  return QuadrotorModel(shipped().vehicle, shipped().model.gravity_mps2, shipped().model.dt_s, 1,
+                        shipped().model.drag_nspm);
 }
 
 Vector6 wrench(double fx, double fy, double fz, double tx, double ty, double tz) {
@@ -312,11 +313,16 @@ struct Converged {
   Vector4 u;
 };
 
+// The vehicle drifts under d against the model's drag, so its acceleration decays while the
+// observer predicts each tick with the derivative at its start (Euler): that leaves about
+// c dt |a| / 2 = 0.1 * 0.005 * 0.7 / 2 = 2e-4 N of the force unexplained (the truth is RK4).
+constexpr double kConvergedTol = 3e-4;
+
 Converged converge(DisturbanceObserver& obs, const Vector6& d) {
   const DisturbanceAt at = [d](double) { return d; };
   const Flight f =
       fly(obs, test::hoverState(Eigen::Vector3d(0, 0, 5), 0.0), cancellingTorque(at), at, 6.0);
-  EXPECT_LE((obs.estimate() - d).cwiseAbs().maxCoeff(), 1e-4);
+  EXPECT_LE((obs.estimate() - d).cwiseAbs().maxCoeff(), kConvergedTol);
   return {f.x.back(), f.t.back(), cancellingTorque(at)(0.0, f.x.back())};
 }
 
@@ -358,7 +364,7 @@ TEST(DisturbanceObserver, NonFiniteInputIsRejectedAndCounted) {
   // The history is untouched: the next good measurement is used as if nothing happened.
   EXPECT_TRUE(obs.update(c.t + kTick, x1, c.u));
   EXPECT_EQ(obs.lastRejection(), ObserverRejection::kNone);
-  EXPECT_LE((obs.estimate() - kD).cwiseAbs().maxCoeff(), 1e-4);
+  EXPECT_LE((obs.estimate() - kD).cwiseAbs().maxCoeff(), kConvergedTol);
 }
 
 TEST(DisturbanceObserver, TimeThatDoesNotIncreaseIsRejected) {
@@ -373,7 +379,7 @@ TEST(DisturbanceObserver, TimeThatDoesNotIncreaseIsRejected) {
   EXPECT_EQ(obs.estimate(), before);
   const Vector12 x1 = Truth(shippedModel()).rk4(c.x, c.u, kD, kTick);
   EXPECT_TRUE(obs.update(c.t + kTick, x1, c.u));
-  EXPECT_LE((obs.estimate() - kD).cwiseAbs().maxCoeff(), 1e-4);
+  EXPECT_LE((obs.estimate() - kD).cwiseAbs().maxCoeff(), kConvergedTol);
 }
 
 TEST(DisturbanceObserver, GapReinitialisesWithoutDisturbingTheEstimate) {

@@ -366,7 +366,7 @@ std::vector<Vector12, Eigen::aligned_allocator<Vector12>> closedLoop(const Contr
                                                                      double duration_s) {
   const NpeSettings& s = shipped();
   constexpr double kDt = 0.005;
-  const QuadrotorModel plant(s.vehicle, s.model.gravity_mps2, kDt, 1);
+  const QuadrotorModel plant(s.vehicle, s.model.gravity_mps2, kDt, 1, s.model.drag_nspm);
   std::vector<Vector12, Eigen::aligned_allocator<Vector12>> xs;
   Vector12 x = x0;
   xs.push_back(x);

@@ -34,9 +34,16 @@ Vector4 randomInput(std::mt19937_64& rng) {
   return Vector4(6.67 + 4.0 * u(rng), 0.3 * u(rng), 0.3 * u(rng), 0.1 * u(rng));
 }
 
+// The shipped vehicle with its drag (every derivative test then covers the drag terms too).
 QuadrotorModel shippedModel(int substeps = 1) {
   const NpeSettings s = loadSettings(kConfig);
-  return QuadrotorModel(s.vehicle, s.model.gravity_mps2, s.model.dt_s, substeps);
+  EXPECT_GT(s.model.drag_nspm.minCoeff(), 0.0);
+  return QuadrotorModel(s.vehicle, s.model.gravity_mps2, s.model.dt_s, substeps, s.model.drag_nspm);
+}
+
+QuadrotorModel dragFreeModel() {
+  const NpeSettings s = loadSettings(kConfig);
+  return QuadrotorModel(s.vehicle, s.model.gravity_mps2, s.model.dt_s, 1);
 }
 
 TEST(Model, WrapAngle) {
@@ -159,7 +166,7 @@ TEST(Model, HoverIsAFixedPoint) {
 }
 
 TEST(Model, FreeFallMatchesClosedForm) {
-  const QuadrotorModel model = shippedModel();
+  const QuadrotorModel model = dragFreeModel();
   Vector12 x = Vector12::Zero();
   x[kPz] = 10.0;
   x[kVx] = 0.5;
@@ -171,6 +178,27 @@ TEST(Model, FreeFallMatchesClosedForm) {
   EXPECT_NEAR(x[kVz], 1.0 - 9.81 * t, 1e-12);
   EXPECT_NEAR(x[kPx], 0.5 * t, 1e-12);
   EXPECT_LT((x.segment<6>(kRoll) - x0.segment<6>(kRoll)).norm(), 1e-15);
+}
+
+// With the drag and no thrust, each velocity entry obeys v' = -c v / m (- g for z), whose
+// solution is exponential; RK4 at c dt / m = 0.003 matches it to rounding.
+TEST(Model, DragDecaysVelocityAsTheClosedForm) {
+  const QuadrotorModel model = shippedModel();
+  const Eigen::Vector3d c = model.drag();
+  const double m = model.mass(), g = model.gravity();
+  Vector12 x = Vector12::Zero();
+  x.segment<3>(kVx) = Eigen::Vector3d(2.0, -1.0, 0.5);
+  const Vector12 x0 = x;
+  for (int k = 0; k < 50; ++k) x = model.step(x, Vector4::Zero());
+  const double t = 50 * model.dt();
+  for (int i = 0; i < 3; ++i) {
+    const double tau = m / c[i], e = std::exp(-t / tau);
+    const double vinf = i == 2 ? -g * tau : 0.0;  // terminal velocity
+    const double v = vinf + (x0[kVx + i] - vinf) * e;
+    const double p = vinf * t + (x0[kVx + i] - vinf) * tau * (1.0 - e);
+    EXPECT_NEAR(x[kVx + i], v, 1e-10) << "axis " << i;
+    EXPECT_NEAR(x[kPx + i], p, 1e-10) << "axis " << i;
+  }
 }
 
 TEST(Model, TorqueFreeRotationConservesEnergyAndMomentum) {

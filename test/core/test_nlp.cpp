@@ -200,11 +200,12 @@ TEST_F(NlpTest, NonFiniteInputIsRefused) {
 }
 
 // The step target is what the vehicle must do to follow the reference: at the target's attitude
-// (reference yaw, zero rates) with the target input, the model accelerates at the
+// (reference yaw and velocity, zero rates) with the target input, the model accelerates at the
 // reference's acceleration (backward difference of its velocities, a_1 = a_2), clamped, under
-// the disturbance d. Ground truth: QuadrotorModel::derivative.
+// the disturbance d and the drag. Ground truth: QuadrotorModel::derivative.
 TEST_F(NlpTest, StepTargetAcceleratesTheModelAsTheReference) {
   ASSERT_TRUE(settings_.weights.reference_feedforward);
+  ASSERT_GT(problem_.model().drag().minCoeff(), 0.0);
   const int N = problem_.horizon();
   const double dt = settings_.model.dt_s;
   const Eigen::Vector2d amax = settings_.weights.feedforward_accel_max_mps2;
@@ -236,6 +237,7 @@ TEST_F(NlpTest, StepTargetAcceleratesTheModelAsTheReference) {
       a[2] = std::max(-amax[1], std::min(amax[1], a[2]));
       EXPECT_LT((t.accel - a).norm(), 1e-12);
       Vector12 x = Vector12::Zero();
+      x.segment<3>(kVx) = refs.segment<3>(12 * (k - 1) + kVx);  // the drag at this velocity
       x[kRoll] = t.roll;
       x[kPitch] = t.pitch;
       x[kYaw] = refs[12 * (k - 1) + kYaw];
@@ -276,17 +278,22 @@ TEST_F(NlpTest, StepTargetJacobianMatchesCentralDifferences) {
     problem_.stepTarget(refs, k, d, &jac);
     ASSERT_EQ(jac.hi, std::max(k, 2));
     ASSERT_EQ(jac.lo, jac.hi - 1);
-    for (int i = 0; i < 3; ++i) {
-      for (int side = 0; side < 2; ++side) {
-        const int col = 12 * ((side ? jac.hi : jac.lo) - 1) + kVx + i;
+    // Every velocity entry of the horizon: through a_k (steps lo, hi) and the drag (step k).
+    for (int j = 1; j <= N; ++j) {
+      for (int i = 0; i < 3; ++i) {
+        const int col = 12 * (j - 1) + kVx + i;
         Eigen::VectorXd rp = refs, rm = refs;
         rp[col] += h;
         rm[col] -= h;
         const Eigen::Vector3d fd = (out(rp, d, k) - out(rm, d, k)) / (2 * h);
-        const Eigen::Vector3d an = side ? jac.dv.col(i) : Eigen::Vector3d(-jac.dv.col(i));
+        Eigen::Vector3d an = Eigen::Vector3d::Zero();
+        if (j == jac.hi) an += jac.dv.col(i);
+        if (j == jac.lo) an -= jac.dv.col(i);
+        if (j == k) an += jac.dv_own.col(i);
         worst = std::max(worst, (fd - an).cwiseAbs().maxCoeff() / (1 + fd.norm()));
       }
     }
+    EXPECT_GT(jac.dv_own.cwiseAbs().maxCoeff(), 1e-3);  // the drag column is exercised
     Eigen::VectorXd rp = refs, rm = refs;
     rp[12 * (k - 1) + kYaw] += h;
     rm[12 * (k - 1) + kYaw] -= h;
@@ -315,10 +322,11 @@ TEST_F(NlpTest, WithoutFeedforwardTheStepTargetHoldsAgainstTheDisturbanceOnly) {
     const StepTarget t = p.stepTarget(refs, k, d);
     EXPECT_EQ(t.accel, Eigen::Vector3d::Zero());
     Vector12 x = Vector12::Zero();
+    x.segment<3>(kVx) = refs.segment<3>(12 * (k - 1) + kVx);
     x[kRoll] = t.roll;
     x[kPitch] = t.pitch;
     const Vector12 f = p.model().derivative(x, p.inputTarget(refs, k, d), d);
-    EXPECT_LT(f.segment<3>(kVx).norm(), 1e-9);  // holds still
+    EXPECT_LT(f.segment<3>(kVx).norm(), 1e-9);  // holds its velocity against d and the drag
   }
 }
 

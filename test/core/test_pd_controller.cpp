@@ -119,7 +119,7 @@ States flyPd(const Vector12& x0, const Eigen::Vector3d& p_ref, double yaw_ref, d
              double* max_cmd_tilt) {
   const NpeSettings& s = shipped();
   constexpr double kDt = 0.005;
-  const QuadrotorModel plant(s.vehicle, s.model.gravity_mps2, kDt, 1);
+  const QuadrotorModel plant(s.vehicle, s.model.gravity_mps2, kDt, 1, s.model.drag_nspm);
   PdController pd(s);
   States xs{x0};
   Vector12 x = x0;

@@ -28,7 +28,8 @@ struct FlightStats {
 // Takeoff/land cycles 0 -> 1.5 -> 0 m (6 s each) on the nonlinear model at 200 Hz, with
 // the ground as a floor.
 FlightStats fly(NpeScheduler& sched, int cycles) {
-  const QuadrotorModel plant(sched.problem().settings().vehicle, 9.81, kDt, 1);
+  const NpeSettings& ps = sched.problem().settings();
+  const QuadrotorModel plant(ps.vehicle, 9.81, kDt, 1, ps.model.drag_nspm);
   Vector12 x = Vector12::Zero();
   FlightStats f;
   const long ticks = static_cast<long>(cycles * 12.0 / kDt);
@@ -224,7 +225,7 @@ TEST(Scheduler, ControlStepDoesNotAllocate) {
   opt.mode = WorkerMode::kThreaded;
   opt.control_dt_s = kDt;
   NpeScheduler sched(s, opt);
-  const QuadrotorModel plant(s.vehicle, 9.81, kDt, 1);
+  const QuadrotorModel plant(s.vehicle, 9.81, kDt, 1, s.model.drag_nspm);
   Vector12 x = Vector12::Zero();
   Eigen::VectorXd refs = sched.problem().constantReference({0, 0, 1.5}, 0.0);
   countThisThread();  // the worker's allocations (NLP, element) do not count

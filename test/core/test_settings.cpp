@@ -156,6 +156,21 @@ TEST(Settings, CostTargetKeysAreReadAndCheckedByName) {
                     "intermediate.thrust_tilt_compensation");
 }
 
+TEST(Settings, DragAndNewtonStepKeysAreReadAndCheckedByName) {
+  const NpeSettings s = parseSettings(
+      "model: {drag_nspm: [0.2, 0.3, 0.0]}\nvalidity: {newton_step: false}", kConfigDir,
+      "test.yaml");
+  EXPECT_EQ(s.model.drag_nspm, Eigen::Vector3d(0.2, 0.3, 0.0));
+  EXPECT_FALSE(s.validity.newton_step);
+  const NpeSettings shipped = loadSettings(kConfigDir + "/npe.yaml");
+  EXPECT_EQ(shipped.model.drag_nspm, Eigen::Vector3d::Constant(0.1));
+  EXPECT_TRUE(shipped.validity.newton_step);
+  EXPECT_EQ(shipped.weights.feedforward_accel_max_mps2, Eigen::Vector2d(6.0, 3.0));
+  expectConfigError("model: {drag_nspm: [0.1, -0.1, 0.1]}", "model.drag_nspm[1]");
+  expectConfigError("model: {drag_nspm: [0.1, 0.1]}", "model.drag_nspm");
+  expectConfigError("validity: {newton_step: maybe}", "validity.newton_step");
+}
+
 TEST(Settings, ObserverUnknownKeyIsRefused) {
   expectConfigError("observer: {bandwidth_radps: 2.5}", "observer.bandwidth_radps");
   expectConfigError("observer: {enabled: true, force_max: [1, 1, 1]}", "observer.force_max");

@@ -337,10 +337,13 @@ TEST(Plant, ExternalWrenchFromSimSettingsActsFromTheStart) {
 TEST(Plant, ObserverFindsTheInjectedWrenchAtHover) {
   // The plant hovers (hover thrust; the commanded moment cancels the injected torque, so it
   // stays level) with an external force and torque; no motor lag, so the commanded wrench
-  // is the applied one. The observer, fed the true state and the command, finds both.
+  // is the applied one, and the model's drag, so the force is all the observer must find.
+  // The observer, fed the true state and the command, finds both.
   const VehicleParams v = vehicle();
   const NpeSettings& settings = test::shipped();
-  QuadrotorPlant plant(v, ideal(0.0), 1);
+  SimSettings sim = ideal(0.0);
+  sim.drag_nspm = settings.model.drag_nspm;
+  QuadrotorPlant plant(v, sim, 1);
   const Eigen::Vector3d force(0.5, -0.3, 0.8), torque(0.02, -0.01, 0.005);
   plant.setExternalWrench(force, torque);
   const double hover = v.mass_kg * 9.81;

@@ -56,13 +56,16 @@ struct RkStage {
 class QuadrotorModel {
  public:
   /// @param mass_kg > 0, @param inertia SPD body inertia [kg m^2], @param gravity [m/s^2],
-  /// @param dt_s discrete step [s] > 0, @param substeps RK4 stages per step >= 1.
+  /// @param dt_s discrete step [s] > 0, @param substeps RK4 stages per step >= 1,
+  /// @param drag_nspm linear air drag per world axis [N s/m] >= 0.
   QuadrotorModel(double mass_kg, const Eigen::Matrix3d& inertia, double gravity_mps2, double dt_s,
-                 int substeps = 1);
-  QuadrotorModel(const VehicleParams& vehicle, double gravity_mps2, double dt_s, int substeps = 1);
+                 int substeps = 1, const Eigen::Vector3d& drag_nspm = Eigen::Vector3d::Zero());
+  QuadrotorModel(const VehicleParams& vehicle, double gravity_mps2, double dt_s, int substeps = 1,
+                 const Eigen::Vector3d& drag_nspm = Eigen::Vector3d::Zero());
 
-  /// x' = f(x, u, d) (paper eq. 14, plus the external disturbance d, which the paper's
-  /// model does not have): v' gains d_force / m, w' gains J^-1 d_torque.
+  /// x' = f(x, u, d) (paper eq. 14, plus the external disturbance d and a linear drag, which
+  /// the paper's model does not have): v' gains (d_force - D v) / m with D = diag(drag),
+  /// w' gains J^-1 d_torque.
   Vector12 derivative(const Vector12& x, const Vector4& u,
                       const Vector6& d = Vector6::Zero()) const;
   /// f and its exact Jacobians df/dx, df/du (neither depends on d: it enters additively).
@@ -77,8 +80,9 @@ class QuadrotorModel {
                      Matrix12x4& B, const Vector6& d = Vector6::Zero()) const;
   /// dPhi/dd of a step from its B = dPhi/du, exactly: the torque enters w' like tau does
   /// (same continuous Jacobian J^-1), so its columns are B's torque columns; the force
-  /// enters v' through a constant Jacobian that nothing downstream of p and v feeds back
-  /// into, so its columns are those of a double integrator, [dt^2 / 2m I ; dt / m I ; 0 ; 0].
+  /// enters v' through a constant Jacobian, and p and v feed back into nothing but the drag
+  /// of v' (linear), so its columns are those of the RK4 step of p' = v, v' = (f - D v) / m
+  /// per axis: [dt^2 / 2m I ; dt / m I ; 0 ; 0] without drag.
   void disturbanceJacobian(const Matrix12x4& B, Matrix12x6& Bd) const;
 
   /// Phi(x, u, d) recording every RK4 stage (4 per sub-step: `stages` must point to
@@ -100,6 +104,7 @@ class QuadrotorModel {
   double dt() const { return dt_; }
   int substeps() const { return substeps_; }
   const Eigen::Matrix3d& inertia() const { return inertia_; }
+  const Eigen::Vector3d& drag() const { return drag_; }
 
  private:
   void stage(const Vector12& z, RkStage& st) const;  // z and its attitude's sines and cosines
@@ -111,6 +116,8 @@ class QuadrotorModel {
   double mass_, gravity_, dt_;
   int substeps_;
   Eigen::Matrix3d inertia_, inertia_inv_;
+  Eigen::Vector3d drag_;         // [N s/m]
+  Eigen::Vector3d bd_p_, bd_v_;  // position, velocity response of a step to a unit force
 };
 
 }  // namespace npe

@@ -29,11 +29,13 @@ struct StepTarget {
 };
 
 /// Derivatives of (roll, pitch, thrust) of a StepTarget. a_k depends on the velocities of
-/// reference steps lo and hi (MpcProblem::accelSteps): d/dv_lo = -dv.
+/// reference steps lo and hi (MpcProblem::accelSteps): d/dv_lo = -dv; the drag on the
+/// velocity of step k itself.
 struct StepTargetJacobian {
   int lo = 1, hi = 1;
-  Eigen::Matrix3d dv = Eigen::Matrix3d::Zero();    ///< d / d v_hi [rad s/m, N s/m]
-  Eigen::Vector3d dyaw = Eigen::Vector3d::Zero();  ///< d / d yaw_k [1, N/rad]
+  Eigen::Matrix3d dv = Eigen::Matrix3d::Zero();      ///< d / d v_hi through a_k [rad s/m, N s/m]
+  Eigen::Matrix3d dv_own = Eigen::Matrix3d::Zero();  ///< d / d v_k through the drag
+  Eigen::Vector3d dyaw = Eigen::Vector3d::Zero();    ///< d / d yaw_k [1, N/rad]
   Eigen::Matrix<double, 3, kNd> dd = Eigen::Matrix<double, 3, kNd>::Zero();  ///< d / d d
 };
 

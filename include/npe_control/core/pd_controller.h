@@ -26,6 +26,7 @@ struct PdInfo {
 /// Cascaded PD controller (settings.pd):
 ///
 ///     a     = kp_p (p_ref - p) + kd_p (v_ref - v) + g e3            (per-axis gains)
+///             - (d_force - D v) / m           (disturbance and the model's drag cancelled)
 ///     a    -> tilt limited: |a_xy| <= a_z tan(max_tilt), a_z >= 0.1 g
 ///     F     = m a . (R(xi) e3)       (projection on the current body z: the thrust that
 ///                                     produces the wanted acceleration along the axis the
@@ -51,7 +52,8 @@ class PdController {
   /// @param yaw_ref reference yaw [rad] (any angle)
   /// @param u [out] [F tau_x tau_y tau_z] [N, N m], finite and within the input bounds.
   /// @param d disturbance estimate [world force [N]; body torque [N m]] (model.h), cancelled
-  ///        by feed-forward: -d_force / m on the commanded acceleration, -d_torque on tau.
+  ///        by feed-forward: -d_force / m on the commanded acceleration, -d_torque on tau
+  ///        (and the model's drag, model.drag_nspm, at the measured velocity).
   void compute(const Vector12& x0, const Eigen::Vector3d& p_ref, const Eigen::Vector3d& v_ref,
                double yaw_ref, Vector4& u, const Vector6& d = Vector6::Zero());
 
@@ -62,6 +64,7 @@ class PdController {
  private:
   PdSettings gains_;
   double mass_, gravity_, tan_tilt_;
+  Eigen::Vector3d drag_;  // model.drag_nspm: its force at the measured velocity is cancelled
   Eigen::Matrix3d inertia_;
   Vector4 u_min_, u_max_;
   PdInfo info_;

@@ -19,6 +19,9 @@ struct ModelSettings {
   int horizon = 10;                     ///< N, prediction steps, [1, 50]
   double dt_s = 0.02;                   ///< prediction step [s], (0, 0.2]
   int rk4_substeps = 1;                 ///< RK4 stages per prediction step, [1, 20]
+  /// Linear air drag of the vehicle per world axis [N s/m], each >= 0: the model's v' gains
+  /// -drag v / m. A vehicle property like the mass; what it gets wrong, the observer takes.
+  Eigen::Vector3d drag_nspm = Eigen::Vector3d::Constant(0.1);
 };
 
 /// Cost weights (paper J, with the terminal cost of doc/formulation.md "NLP").
@@ -34,7 +37,7 @@ struct WeightSettings {
   bool reference_feedforward = true;
   /// Clamp of that acceleration [m/s^2]: |a_xy| <= [0], |a_z| <= [1], each > 0. A reference
   /// whose velocity jumps asks for no more than this.
-  Eigen::Vector2d feedforward_accel_max_mps2{5.0, 3.0};
+  Eigen::Vector2d feedforward_accel_max_mps2{6.0, 3.0};
 };
 
 /// Box constraints g(x, u) <= 0 (paper Sect. III).

@@ -56,7 +56,7 @@ const States& recordedFlight() {
   static const States states = [] {
     const NpeSettings& s = benchSettings();
     LinearMpc mpc(s, s.intermediate.horizon);
-    const QuadrotorModel plant(s.vehicle, s.model.gravity_mps2, kTickS, 1);
+    const QuadrotorModel plant(s.vehicle, s.model.gravity_mps2, kTickS, 1, s.model.drag_nspm);
     States xs;
     Vector12 x = Vector12::Zero();
     x[kYaw] = kYaw;
