@@ -157,9 +157,9 @@ TEST(Settings, CostTargetKeysAreReadAndCheckedByName) {
 }
 
 TEST(Settings, DragAndNewtonStepKeysAreReadAndCheckedByName) {
-  const NpeSettings s = parseSettings(
-      "model: {drag_nspm: [0.2, 0.3, 0.0]}\nvalidity: {newton_step: false}", kConfigDir,
-      "test.yaml");
+  const NpeSettings s =
+      parseSettings("model: {drag_nspm: [0.2, 0.3, 0.0]}\nvalidity: {newton_step: false}",
+                    kConfigDir, "test.yaml");
   EXPECT_EQ(s.model.drag_nspm, Eigen::Vector3d(0.2, 0.3, 0.0));
   EXPECT_FALSE(s.validity.newton_step);
   const NpeSettings shipped = loadSettings(kConfigDir + "/npe.yaml");
