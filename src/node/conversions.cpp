@@ -199,23 +199,6 @@ bool inRange(double x, double y, double z, double limit) {
   return std::abs(x) <= limit && std::abs(y) <= limit && std::abs(z) <= limit;
 }
 
-// Where time t falls among a reference's samples: value = (1 - a) sample[lo] + a sample[hi],
-// clamped to the first / last sample outside them. `seg` is where the search starts and is
-// left at the segment found (callers with increasing t walk forward once). count > 0.
-struct Blend {
-  int lo, hi;
-  double a;
-};
-
-Blend blendAt(const ReferenceSamples& ref, double t, int& seg) {
-  const int n = ref.count;
-  if (n == 1 || t <= ref.time_s[0]) return {0, 0, 0.0};
-  if (t >= ref.time_s[n - 1]) return {n - 1, n - 1, 0.0};
-  while (seg + 1 < n - 1 && ref.time_s[seg + 1] <= t) ++seg;
-  const double span = ref.time_s[seg + 1] - ref.time_s[seg];
-  return {seg, seg + 1, span > 1e-12 ? (t - ref.time_s[seg]) / span : 1.0};
-}
-
 }  // namespace
 
 ReferenceCheck referenceFromTrajectory(const trajectory_msgs::MultiDOFJointTrajectory& msg,
@@ -282,35 +265,14 @@ ReferenceCheck referenceFromPose(const geometry_msgs::PoseStamped& msg, double r
   return ReferenceCheck::kOk;
 }
 
-Eigen::Vector3d referencePositionAt(const ReferenceSamples& ref, double t_s) {
-  int seg = 0;
-  const Blend b = blendAt(ref, t_s, seg);
-  return (1.0 - b.a) * ref.position_m[b.lo] + b.a * ref.position_m[b.hi];
-}
-
 ReferenceCheck checkReferenceJumps(const ReferenceSamples& ref, double now_s,
                                    const Eigen::Vector3d& current_m, double max_jump_m,
                                    double* jump_m) {
-  double worst = ref.count > 0 ? (referencePositionAt(ref, now_s) - current_m).norm() : 0.0;
+  double worst = ref.count > 0 ? (ref.sample(now_s).position_m - current_m).norm() : 0.0;
   for (int k = 1; k < ref.count; ++k)
     worst = std::max(worst, (ref.position_m[k] - ref.position_m[k - 1]).norm());
   if (jump_m) *jump_m = worst;
   return worst > max_jump_m ? ReferenceCheck::kJump : ReferenceCheck::kOk;
-}
-
-void sampleReference(const ReferenceSamples& ref, double t_s, double dt_s, int n,
-                     Eigen::Ref<Eigen::VectorXd> refs) {
-  refs.setZero();
-  if (ref.count <= 0) return;
-  int seg = 0;  // samples are sorted and so are the query times: walk forward once
-  for (int k = 1; k <= n; ++k) {
-    const Blend b = blendAt(ref, t_s + k * dt_s, seg);
-    auto r = refs.segment<kNx>(kNx * (k - 1));
-    r.segment<3>(kPx) = (1.0 - b.a) * ref.position_m[b.lo] + b.a * ref.position_m[b.hi];
-    if (ref.count > 1)  // a single sample is a setpoint: velocity 0
-      r.segment<3>(kVx) = (1.0 - b.a) * ref.velocity_mps[b.lo] + b.a * ref.velocity_mps[b.hi];
-    r(kYaw) = wrapAngle((1.0 - b.a) * ref.yaw_rad[b.lo] + b.a * ref.yaw_rad[b.hi]);
-  }
 }
 
 void trajectoryPoint(const Eigen::Vector3d& position_m, const Eigen::Vector3d& velocity_mps,

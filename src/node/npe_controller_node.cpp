@@ -461,9 +461,9 @@ void NpeControllerNode::offerReference(ReferenceCheck check, double now_s, const
   if (check == ReferenceCheck::kOk) {
     // Jumps are measured from what the reference in effect asks for now; before the first
     // reference that is where the vehicle is (the query thread holds that pose).
-    Eigen::Vector3d current = referencePositionAt(candidate_, now_s);
+    Eigen::Vector3d current = candidate_.sample(now_s).position_m;
     if (reference_cb_.count > 0) {
-      current = referencePositionAt(reference_cb_, now_s);
+      current = reference_cb_.sample(now_s).position_m;
     } else {
       std::lock_guard<std::mutex> lock(odometry_cb_mutex_);
       if (odometry_cb_.have_good) current = odometry_cb_.x.segment<3>(kPx);
@@ -626,7 +626,7 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
     have_hold_ = true;
   }
   const ReferenceSamples& ref = received.count > 0 ? received : hold_reference_;
-  sampleReference(ref, t_ros, dt_s_, horizon_, refs_);
+  sampleHorizon(ref, t_ros, dt_s_, refs_);
 
   // The disturbance estimate: updated with this tick's state and the command published in
   // the previous tick (held since). Not on stale or refused odometry (the safe modes): the

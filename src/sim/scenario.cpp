@@ -1,6 +1,5 @@
 #include "npe_control/sim/scenario.h"
 
-#include "npe_control/core/model.h"
 #include "npe_control/core/yaml_util.h"
 
 #include <cmath>
@@ -162,16 +161,6 @@ double Reference::naturalDuration() const {
       return std::numeric_limits<double>::infinity();
   }
   return 0.0;
-}
-
-void Reference::sampleHorizon(double t, double dt, Eigen::Ref<Eigen::VectorXd> refs) const {
-  const int n = static_cast<int>(refs.size()) / kNx;
-  for (int k = 0; k < n; ++k) {
-    const ReferencePoint r = sample(t + (k + 1) * dt);
-    refs.segment<3>(kNx * k + kPx) = r.position_m;
-    refs.segment<3>(kNx * k + kVx) = r.velocity_mps;
-    refs[kNx * k + kYaw] = r.yaw_rad;
-  }
 }
 
 ReferencePoint Reference::sample(double t) const {

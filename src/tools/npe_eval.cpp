@@ -199,7 +199,7 @@ int run(const Args& args) {
     const Vector12 odom = plant.odometry();
     observer.update(t, odom, u_applied);
     const Vector6 d = observer.estimate();
-    scenario.reference.sampleHorizon(t, settings.model.dt_s, refs);
+    sampleHorizon(scenario.reference, t, settings.model.dt_s, refs);
     Vector4 u = problem.uHover();
     std::uint32_t id = 0;
     double query_ms = 0.0, intermediate_ms = 0.0, step_ms = 0.0;

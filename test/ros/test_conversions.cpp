@@ -315,9 +315,9 @@ TEST(InputChecks, ReferenceJumps) {
   ReferenceSamples ref;
   ASSERT_EQ(referenceFromTrajectory(ramp(10.0, 11, 2.0), 0.0, "world", ref), ReferenceCheck::kOk);
   // Samples (0.04 k, 0, 1) at t = 10 + 0.02 k. At t = 10.05 the reference is at x = 0.1.
-  EXPECT_NEAR(referencePositionAt(ref, 10.05).x(), 0.1, 1e-12);
-  EXPECT_NEAR(referencePositionAt(ref, 0.0).x(), 0.0, 1e-12);   // before: first sample
-  EXPECT_NEAR(referencePositionAt(ref, 99.0).x(), 0.4, 1e-12);  // after: last sample
+  EXPECT_NEAR(ref.sample(10.05).position_m.x(), 0.1, 1e-12);
+  EXPECT_NEAR(ref.sample(0.0).position_m.x(), 0.0, 1e-12);   // before: first sample
+  EXPECT_NEAR(ref.sample(99.0).position_m.x(), 0.4, 1e-12);  // after: last sample
   double jump = -1.0;
   const Eigen::Vector3d here(0.1, 0.0, 1.0);
   EXPECT_EQ(checkReferenceJumps(ref, 10.05, here, 0.5, &jump), ReferenceCheck::kOk);
@@ -355,7 +355,7 @@ TEST(Conversions, SetpointIsHeldOverTheHorizon) {
   ReferenceSamples ref;
   ASSERT_EQ(referenceFromPose(pose, 0.0, "world", ref), ReferenceCheck::kOk);
   Eigen::VectorXd refs(12 * 10);
-  sampleReference(ref, 100.0, 0.02, 10, refs);
+  sampleHorizon(ref, 100.0, 0.02, refs);
   for (int k = 0; k < 10; ++k) {
     EXPECT_DOUBLE_EQ(refs(12 * k + kPz), 1.5);
     EXPECT_NEAR(refs(12 * k + kYaw), 0.7, 1e-12);
@@ -375,7 +375,7 @@ TEST(Conversions, TrajectoryIsResampledAtTheHorizonTimes) {
   ASSERT_EQ(referenceFromTrajectory(msg, 0.0, "world", ref), ReferenceCheck::kOk);
   Eigen::VectorXd refs(12 * 10);
   const double t = 50.013;  // 13 ms after the stamp: between the samples
-  sampleReference(ref, t, 0.02, 10, refs);
+  sampleHorizon(ref, t, 0.02, refs);
   for (int k = 1; k <= 9; ++k) {  // inside the samples: exact on a ramp
     EXPECT_NEAR(refs(12 * (k - 1) + kPx), t + 0.02 * k, 1e-9) << k;
     EXPECT_NEAR(refs(12 * (k - 1) + kVx), 1.0, 1e-12);
@@ -398,7 +398,7 @@ TEST(Conversions, YawIsUnwrappedBetweenSamples) {
   ReferenceSamples ref;
   ASSERT_EQ(referenceFromTrajectory(msg, 0.0, "world", ref), ReferenceCheck::kOk);
   Eigen::VectorXd refs(12);
-  sampleReference(ref, 1.5 - 0.02, 0.02, 1, refs);  // halfway: through pi, not through 0
+  sampleHorizon(ref, 1.5 - 0.02, 0.02, refs);  // halfway: through pi, not through 0
   EXPECT_NEAR(std::abs(refs(kYaw)), M_PI, 1e-9);
 }
 

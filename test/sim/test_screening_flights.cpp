@@ -69,7 +69,7 @@ TEST(ScreeningFlights, ScreenedLinearTestDecidesAsTheFullEvaluationInEveryScenar
       const Vector12 odom = plant.odometry();
       observer.update(t, odom, u_applied);
       const Vector6 d = observer.estimate();
-      scenario.reference.sampleHorizon(t, settings.model.dt_s, refs);
+      sampleHorizon(scenario.reference, t, settings.model.dt_s, refs);
       for (const auto& e : npe.table().elements()) {
         checker.theta(*e, odom, refs, d);
         KktReport fast, full;

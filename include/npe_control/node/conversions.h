@@ -22,6 +22,7 @@
 #pragma once
 
 #include "npe_control/core/model.h"
+#include "npe_control/core/reference.h"
 
 #include <geometry_msgs/PoseStamped.h>
 #include <geometry_msgs/WrenchStamped.h>
@@ -31,7 +32,6 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
-#include <array>
 #include <string>
 
 namespace npe {
@@ -108,17 +108,6 @@ void wrenchFromInput(const Vector4& u, geometry_msgs::Wrench& msg);
 /// Wrench -> input; false (u untouched) if an entry is non-finite.
 bool inputFromWrench(const geometry_msgs::Wrench& msg, Vector4& u);
 
-/// A reference as received: up to kMaxPoints samples at absolute times. Plain fixed-size
-/// data, so copying it never allocates (it travels through a RealtimeBuffer).
-struct ReferenceSamples {
-  static constexpr int kMaxPoints = 64;
-  int count = 0;                          ///< 0 = no reference yet
-  std::array<double, kMaxPoints> time_s;  ///< absolute times [s] (ROS time), non-decreasing
-  std::array<Eigen::Vector3d, kMaxPoints> position_m;
-  std::array<Eigen::Vector3d, kMaxPoints> velocity_mps;
-  std::array<double, kMaxPoints> yaw_rad;  ///< unwrapped along the samples
-};
-
 /// Why a reference message was refused (kCount = number of reasons, for counters).
 enum class ReferenceCheck {
   kOk,
@@ -146,10 +135,6 @@ ReferenceCheck referenceFromTrajectory(const trajectory_msgs::MultiDOFJointTraje
 ReferenceCheck referenceFromPose(const geometry_msgs::PoseStamped& msg, double receipt_time_s,
                                  const std::string& world_frame, ReferenceSamples& out);
 
-/// Position of a reference at time t_s (linear interpolation, clamped at both ends, as
-/// sampleReference). ref.count must be > 0.
-Eigen::Vector3d referencePositionAt(const ReferenceSamples& ref, double t_s);
-
 /// Jump check of a new reference: no two consecutive samples more than max_jump_m apart,
 /// and its position at now_s no more than max_jump_m from `current_m` (the position the
 /// reference in effect asks for now, or the vehicle's position when there is none yet).
@@ -157,13 +142,6 @@ Eigen::Vector3d referencePositionAt(const ReferenceSamples& ref, double t_s);
 ReferenceCheck checkReferenceJumps(const ReferenceSamples& ref, double now_s,
                                    const Eigen::Vector3d& current_m, double max_jump_m,
                                    double* jump_m = nullptr);
-
-/// Fills refs (12 n) with r_k at times t_s + k dt_s, k = 1..n: position and yaw linearly
-/// interpolated between samples (clamped at both ends, so a single sample is a setpoint),
-/// velocity of the segment's samples interpolated likewise; roll, pitch and rates 0. Yaw
-/// wrapped to (-pi, pi]. Real-time safe: no allocation (refs must have 12 n entries).
-void sampleReference(const ReferenceSamples& ref, double t_s, double dt_s, int n,
-                     Eigen::Ref<Eigen::VectorXd> refs);
 
 /// One reference point (position, velocity, yaw) -> trajectory point at time_from_start_s.
 void trajectoryPoint(const Eigen::Vector3d& position_m, const Eigen::Vector3d& velocity_mps,

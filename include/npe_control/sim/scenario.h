@@ -4,6 +4,8 @@
 /// differ from the controller's model. ROS-free.
 #pragma once
 
+#include "npe_control/core/reference.h"
+
 #include <Eigen/Core>
 
 #include <string>
@@ -66,13 +68,6 @@ struct SimSettings {
   void validate() const;
 };
 
-/// The reference at one time: what the controllers track (roll, pitch, rates: 0).
-struct ReferencePoint {
-  Eigen::Vector3d position_m = Eigen::Vector3d::Zero();    ///< [m] world
-  Eigen::Vector3d velocity_mps = Eigen::Vector3d::Zero();  ///< [m/s] world
-  double yaw_rad = 0.0;                                    ///< [rad] in (-pi, pi]
-};
-
 /// One setpoint of a `setpoints` reference.
 struct Setpoint {
   Eigen::Vector3d position_m = Eigen::Vector3d::Zero();  ///< [m] world
@@ -81,7 +76,8 @@ struct Setpoint {
 };
 
 /// A reference trajectory: a pure function of time, so a controller can sample it at
-/// t + k dt for its horizon. Immutable after construction; safe to share between threads.
+/// t + k dt for its horizon (sampleHorizon(), core/reference.h). Immutable after
+/// construction; safe to share between threads.
 ///
 /// - setpoints: the points in order, each held `hold_s`, the whole list `repeat` times;
 ///   velocity 0. Before t = 0 the reference is the scenario's start pose; after the last
@@ -93,7 +89,7 @@ struct Setpoint {
 /// - lissajous: hover at p(0) for `lead_in_s`, then
 ///   p(s) = center + amplitude .* sin(2 pi frequency s + phase), s = t - lead_in_s, with
 ///   the analytic velocity, constant yaw. Before 0 and during the lead-in: hover at p(0).
-class Reference {
+class Reference final : public ReferenceSource {
  public:
   enum class Type { kSetpoints, kLineLaps, kLissajous };
 
@@ -117,11 +113,7 @@ class Reference {
 
   /// The reference at time t [s] (any t, also negative or past the end). No allocation;
   /// never throws.
-  ReferencePoint sample(double t_s) const;
-  /// The controllers' references r1..rN at t + k dt, k = 1..N (N = refs.size() / 12):
-  /// position, velocity and yaw of each sample(); the other entries are left as they are
-  /// (0 for the controllers). No allocation.
-  void sampleHorizon(double t_s, double dt_s, Eigen::Ref<Eigen::VectorXd> refs) const;
+  ReferencePoint sample(double t_s) const override;
 
   Type type() const { return type_; }
   /// Name of the type as written in scenario files ("setpoints", "line_laps", "lissajous").
