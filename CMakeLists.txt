@@ -146,6 +146,7 @@ if(CATKIN_ENABLE_TESTING)
   npe_add_core_test(test_disturbance_observer test/core/test_disturbance_observer.cpp)
   npe_add_core_test(test_table_crash test/core/test_table_crash.cpp)
   npe_add_core_test(test_reference test/core/test_reference.cpp)
+  npe_add_core_test(test_rate_loop test/core/test_rate_loop.cpp)
 
   catkin_add_gtest(test_sim test/sim/test_sim.cpp)
   if(TARGET test_sim)

@@ -1,8 +1,8 @@
 // npe_controller: the ROS wrapper of NpeScheduler (and of the baselines lmpc, pd, nmpc).
 //
 // Threads:
-//  - query thread (this file's QueryLoop): 200 Hz on absolute steady-clock deadlines
-//    (sleep_until), reads the newest odometry and reference from RealtimeBuffers without
+//  - query thread (this file's queryLoop): a RateLoop, 200 Hz on absolute steady-clock
+//    deadlines, reads the newest odometry and reference from RealtimeBuffers without
 //    waiting, updates the disturbance observer, runs one controller step with its estimate,
 //    publishes command/wrench, npe/status and npe/disturbance, carries out save/clear/
 //    reset-observer requests between ticks. Owns the scheduler (hence the table) and the
@@ -16,6 +16,7 @@
 #include "npe_control/core/nmpc_controller.h"
 #include "npe_control/core/npe_scheduler.h"
 #include "npe_control/core/pd_controller.h"
+#include "npe_control/core/rate_loop.h"
 #include "npe_control/core/settings.h"
 #include "npe_control/node/conversions.h"
 #include "npe_control/node/params.h"
@@ -234,10 +235,7 @@ class NpeControllerNode {
   TableSnapshot table_rt_;  // query-thread scratch, preallocated
   std::atomic<int> mode_{ControllerStatus::MODE_NO_ODOMETRY};
   std::atomic<double> odometry_age_s_{0.0};
-  std::atomic<long> deadline_misses_{0};
-  // Query thread timing [ms].
-  double worst_tick_ms_ = 0.0, last_tick_ms_ = 0.0, wakeup_late_ms_ = 0.0;
-  double worst_wakeup_late_ms_ = 0.0;
+  RateLoop<> loop_{200.0};  // at rate_hz_ after init(); its timing goes into npe/status
   std::atomic<int> last_id_{0};
   std::atomic<int> table_size_{0};
 
@@ -339,6 +337,7 @@ bool NpeControllerNode::init() {
     }
   }
 
+  loop_ = RateLoop<>(rate_hz_);
   // Preallocate everything the query thread touches.
   refs_ = Eigen::VectorXd::Zero(kNx * horizon_);
   odometry_ = std::make_unique<RealtimeBuffer<OdometrySample>>();
@@ -537,27 +536,11 @@ void NpeControllerNode::queryLoop() {
   if (!refused.empty())
     ROS_WARN("npe_controller: SCHED_FIFO priority %d refused (%s): normal scheduling",
              realtime_priority_, refused.c_str());
-  const auto period = std::chrono::duration_cast<SteadyClock::duration>(
-      std::chrono::duration<double>(1.0 / rate_hz_));
-  auto deadline = SteadyClock::now();
-  while (running_.load(std::memory_order_relaxed) && ros::ok()) {
-    const auto woke = SteadyClock::now();
-    wakeup_late_ms_ = std::chrono::duration<double, std::milli>(woke - deadline).count();
-    worst_wakeup_late_ms_ = std::max(worst_wakeup_late_ms_, wakeup_late_ms_);
-    tick(woke);
-    serveRequest();
-    const auto now = SteadyClock::now();
-    last_tick_ms_ = std::chrono::duration<double, std::milli>(now - woke).count();
-    worst_tick_ms_ = std::max(worst_tick_ms_, last_tick_ms_);
-    deadline += period;
-    if (now > deadline) {
-      // Missed: skip the lost periods instead of running a burst of late ticks.
-      deadline_misses_.fetch_add(1, std::memory_order_relaxed);
-      const auto behind = (now - deadline) / period + 1;
-      deadline += behind * period;
-    }
-    std::this_thread::sleep_until(deadline);
-  }
+  loop_.run([this] { return running_.load(std::memory_order_relaxed) && ros::ok(); },
+            [this](SteadyClock::time_point woke) {
+              tick(woke);
+              serveRequest();
+            });
 }
 
 void NpeControllerNode::serveRequest() {
@@ -710,7 +693,7 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   s.nlp_ms = last_nlp_ms_;
   s.local_qp_ms = last_qp_ms_;
   s.add_element_ms = last_add_ms_;
-  s.deadline_misses = static_cast<std::uint64_t>(deadline_misses_.load());
+  s.deadline_misses = static_cast<std::uint64_t>(loop_.stats().misses);
   s.mode = mode;
   s.ticks = ticks_;
   s.table_ticks = table_ticks_;
@@ -742,10 +725,10 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   s.reference_time_not_increasing = reference(ReferenceCheck::kTimesNotIncreasing);
   s.reference_wrong_frame = reference(ReferenceCheck::kWrongFrame);
   s.reference_jump = reference(ReferenceCheck::kJump);
-  s.worst_tick_ms = worst_tick_ms_;
-  s.last_tick_ms = last_tick_ms_;
-  s.wakeup_late_ms = wakeup_late_ms_;
-  s.worst_wakeup_late_ms = worst_wakeup_late_ms_;
+  s.worst_tick_ms = loop_.stats().worst_tick_ms;
+  s.last_tick_ms = loop_.stats().last_tick_ms;
+  s.wakeup_late_ms = loop_.stats().wakeup_late_ms;
+  s.worst_wakeup_late_ms = loop_.stats().worst_wakeup_late_ms;
   s.job_posted = res.job_posted;
   s.element_added = res.element_added;
   s.fallback = res.fallback;

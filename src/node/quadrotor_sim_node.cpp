@@ -1,8 +1,9 @@
 // quadrotor_sim: QuadrotorPlant (Simbody) stepped in real time at a fixed rate on absolute
-// steady-clock deadlines. The command/wrench callback copies the wrench into a
-// RealtimeBuffer that the stepping loop reads without waiting; each step publishes the
-// plant's (noisy) odometry (twist in child_frame_id, the body frame), tf world -> base_link,
-// and /clock when use_sim_time is set.
+// steady-clock deadlines (RateLoop, the same loop as npe_controller's query thread). The
+// command/wrench callback copies the wrench into a RealtimeBuffer that the stepping loop reads
+// without waiting; each step publishes the plant's (noisy) odometry (twist in child_frame_id, the
+// body frame), tf world -> base_link, and /clock when use_sim_time is set.
+#include "npe_control/core/rate_loop.h"
 #include "npe_control/core/settings.h"
 #include "npe_control/node/conversions.h"
 #include "npe_control/node/params.h"
@@ -24,7 +25,6 @@
 #include <cstring>
 #include <memory>
 #include <string>
-#include <thread>
 
 namespace npe {
 namespace {
@@ -44,6 +44,7 @@ class QuadrotorSimNode {
   void run();  // until shutdown
 
  private:
+  void step(SteadyClock::time_point now);  // one period of the plant, at `now`
   void onWrench(const geometry_msgs::WrenchStamped::ConstPtr& msg);
   void publishVehicleMarker(const ros::Time& stamp);
 
@@ -57,6 +58,9 @@ class QuadrotorSimNode {
   std::unique_ptr<QuadrotorPlant> plant_;
   RealtimeBuffer<CommandSample> command_;
   std::atomic<long> bad_commands_{0};
+  RateLoop<> loop_{200.0};  // at rate_hz_ after init()
+  long steps_ = 0, misses_logged_ = 0;
+  bool timed_out_logged_ = false;
 
   ros::Publisher odom_pub_, clock_pub_, marker_pub_;
   ros::Subscriber wrench_sub_;
@@ -90,6 +94,7 @@ bool QuadrotorSimNode::init() {
   }
   if (scenario_path_.empty()) scenario_path_ = default_scenario;
   if (config_path_.empty()) config_path_ = default_config;
+  loop_ = RateLoop<>(rate_hz_);
   nh_.param("/use_sim_time", sim_time_, false);
   try {
     scenario_ = loadScenario(scenario_path_);
@@ -168,60 +173,51 @@ void QuadrotorSimNode::run() {
   if (!refused.empty())
     ROS_WARN("quadrotor_sim: SCHED_FIFO priority %d refused (%s): normal scheduling",
              realtime_priority_, refused.c_str());
-  const double dt = 1.0 / rate_hz_;
-  const auto period =
-      std::chrono::duration_cast<SteadyClock::duration>(std::chrono::duration<double>(dt));
-  const int marker_every = std::max(1, static_cast<int>(std::lround(rate_hz_ / marker_rate_hz_)));
-  auto deadline = SteadyClock::now();
-  long steps = 0, misses = 0;
-  bool timed_out_logged = false;
-  while (ros::ok()) {
-    const auto now = SteadyClock::now();
-    const CommandSample& c = command_.readFromRT();
-    Eigen::Vector4d u = Eigen::Vector4d::Zero();
-    const bool fresh =
-        c.valid && std::chrono::duration<double>(now - c.received).count() <= command_timeout_s_;
-    if (fresh) {
-      u = c.u;
-      timed_out_logged = false;
-    } else if (c.valid && !timed_out_logged) {
-      ROS_WARN("quadrotor_sim: no command/wrench for %.3f s: rotors off", command_timeout_s_);
-      timed_out_logged = true;
-    }
-    plant_->step(u, dt);
-    ++steps;
-    if (plant_->failed()) {
-      ROS_ERROR_THROTTLE(5.0, "quadrotor_sim: the simulation failed (non-finite state)");
-    }
-    const ros::Time stamp = sim_time_ ? ros::Time(1.0 + plant_->time()) : ros::Time::now();
-    if (sim_time_) {
-      clock_msg_.clock = stamp;
-      clock_pub_.publish(clock_msg_);
-    }
-    const QuadrotorPlant::State x = plant_->odometry();
-    odom_msg_.header.stamp = stamp;
-    odometryFromState(x, TwistFrame::kChild, odom_msg_);  // as nav_msgs/Odometry defines
-    odom_pub_.publish(odom_msg_);
-    tf_msg_.header.stamp = stamp;
-    tf_msg_.transform.translation.x = odom_msg_.pose.pose.position.x;
-    tf_msg_.transform.translation.y = odom_msg_.pose.pose.position.y;
-    tf_msg_.transform.translation.z = odom_msg_.pose.pose.position.z;
-    tf_msg_.transform.rotation = odom_msg_.pose.pose.orientation;
-    tf_->sendTransform(tf_msg_);
-    if (steps % marker_every == 0) publishVehicleMarker(stamp);
-
-    deadline += period;
-    const auto after = SteadyClock::now();
-    if (after > deadline) {
-      ++misses;
-      ROS_WARN_THROTTLE(10.0, "quadrotor_sim: %ld steps overran the %.1f ms period", misses,
-                        dt * 1e3);
-      deadline += ((after - deadline) / period + 1) * period;  // skip, do not burst
-    }
-    std::this_thread::sleep_until(deadline);
-  }
-  ROS_INFO("quadrotor_sim: %ld steps, %ld overruns, %.1f s simulated", steps, misses,
+  loop_.run([] { return ros::ok(); }, [this](SteadyClock::time_point now) { step(now); });
+  ROS_INFO("quadrotor_sim: %ld steps, %ld overruns, %.1f s simulated", steps_, loop_.stats().misses,
            plant_->time());
+}
+
+void QuadrotorSimNode::step(SteadyClock::time_point now) {
+  const double dt = 1.0 / rate_hz_;
+  if (loop_.stats().misses > misses_logged_) {  // the previous step overran
+    misses_logged_ = loop_.stats().misses;
+    ROS_WARN_THROTTLE(10.0, "quadrotor_sim: %ld steps overran the %.1f ms period", misses_logged_,
+                      dt * 1e3);
+  }
+  const CommandSample& c = command_.readFromRT();
+  Eigen::Vector4d u = Eigen::Vector4d::Zero();
+  const bool fresh =
+      c.valid && std::chrono::duration<double>(now - c.received).count() <= command_timeout_s_;
+  if (fresh) {
+    u = c.u;
+    timed_out_logged_ = false;
+  } else if (c.valid && !timed_out_logged_) {
+    ROS_WARN("quadrotor_sim: no command/wrench for %.3f s: rotors off", command_timeout_s_);
+    timed_out_logged_ = true;
+  }
+  plant_->step(u, dt);
+  ++steps_;
+  if (plant_->failed()) {
+    ROS_ERROR_THROTTLE(5.0, "quadrotor_sim: the simulation failed (non-finite state)");
+  }
+  const ros::Time stamp = sim_time_ ? ros::Time(1.0 + plant_->time()) : ros::Time::now();
+  if (sim_time_) {
+    clock_msg_.clock = stamp;
+    clock_pub_.publish(clock_msg_);
+  }
+  const QuadrotorPlant::State x = plant_->odometry();
+  odom_msg_.header.stamp = stamp;
+  odometryFromState(x, TwistFrame::kChild, odom_msg_);  // as nav_msgs/Odometry defines
+  odom_pub_.publish(odom_msg_);
+  tf_msg_.header.stamp = stamp;
+  tf_msg_.transform.translation.x = odom_msg_.pose.pose.position.x;
+  tf_msg_.transform.translation.y = odom_msg_.pose.pose.position.y;
+  tf_msg_.transform.translation.z = odom_msg_.pose.pose.position.z;
+  tf_msg_.transform.rotation = odom_msg_.pose.pose.orientation;
+  tf_->sendTransform(tf_msg_);
+  const int marker_every = std::max(1, static_cast<int>(std::lround(rate_hz_ / marker_rate_hz_)));
+  if (steps_ % marker_every == 0) publishVehicleMarker(stamp);
 }
 
 }  // namespace
