@@ -59,6 +59,7 @@ add_library(npe_control_core
   src/core/controller_table.cpp
   src/core/table_file.cpp
   src/core/npe_scheduler.cpp
+  src/core/controller.cpp
   src/core/reference.cpp
   src/core/nmpc_controller.cpp
   src/core/linear_mpc.cpp
@@ -147,6 +148,7 @@ if(CATKIN_ENABLE_TESTING)
   npe_add_core_test(test_table_crash test/core/test_table_crash.cpp)
   npe_add_core_test(test_reference test/core/test_reference.cpp)
   npe_add_core_test(test_rate_loop test/core/test_rate_loop.cpp)
+  npe_add_core_test(test_controller test/core/test_controller.cpp)
 
   catkin_add_gtest(test_sim test/sim/test_sim.cpp)
   if(TARGET test_sim)

@@ -1,9 +1,9 @@
-// npe_controller: the ROS wrapper of NpeScheduler (and of the baselines lmpc, pd, nmpc).
+// npe_controller: the ROS wrapper of the Controller (npe, lmpc, pd, nmpc; controller.h).
 //
 // Threads:
 //  - query thread (this file's queryLoop): a RateLoop, 200 Hz on absolute steady-clock
 //    deadlines, reads the newest odometry and reference from RealtimeBuffers without
-//    waiting, updates the disturbance observer, runs one controller step with its estimate,
+//    waiting, updates the disturbance observer, runs one Controller step with its estimate,
 //    publishes command/wrench, npe/status and npe/disturbance, carries out save/clear/
 //    reset-observer requests between ticks. Owns the scheduler (hence the table) and the
 //    observer.
@@ -11,11 +11,9 @@
 //  - ROS spinner threads: callbacks copy messages into the buffers; the marker and log
 //    timers read what the query thread hands them through lock-free or try-lock buffers.
 #include "npe_control/ControllerStatus.h"
+#include "npe_control/core/controller.h"
 #include "npe_control/core/disturbance_observer.h"
-#include "npe_control/core/linear_mpc.h"
-#include "npe_control/core/nmpc_controller.h"
-#include "npe_control/core/npe_scheduler.h"
-#include "npe_control/core/pd_controller.h"
+#include "npe_control/core/mpc_problem.h"
 #include "npe_control/core/rate_loop.h"
 #include "npe_control/core/settings.h"
 #include "npe_control/node/conversions.h"
@@ -52,23 +50,6 @@ using npe_control::ControllerStatus;
 
 double secondsSince(SteadyClock::time_point since, SteadyClock::time_point now) {
   return std::chrono::duration<double>(now - since).count();
-}
-
-enum class ControllerKind { kNpe, kLmpc, kPd, kNmpc };
-
-bool parseControllerKind(const std::string& name, ControllerKind& kind) {
-  if (name == "npe") {
-    kind = ControllerKind::kNpe;
-  } else if (name == "lmpc") {
-    kind = ControllerKind::kLmpc;
-  } else if (name == "pd") {
-    kind = ControllerKind::kPd;
-  } else if (name == "nmpc") {
-    kind = ControllerKind::kNmpc;
-  } else {
-    return false;
-  }
-  return true;
 }
 
 /// The latest odometry as the callbacks leave it for the query thread.
@@ -177,15 +158,12 @@ class NpeControllerNode {
   double odometry_timeout_s_ = 0.1, hover_hold_time_s_ = 2.0, rate_hz_ = 200.0;
   double marker_rate_hz_ = 5.0, max_reference_jump_m_ = 5.0;
   int path_length_ = 5000, path_decimation_ = 4, realtime_priority_ = 0;
-  ControllerKind kind_ = ControllerKind::kNpe;
 
   // Controllers (only the selected one is built).
   NpeSettings settings_;
   std::unique_ptr<MpcProblem> problem_;  // for N, dt, hover input
-  std::unique_ptr<NpeScheduler> scheduler_;
-  std::unique_ptr<LinearMpc> lmpc_;
-  std::unique_ptr<PdController> pd_;
-  std::unique_ptr<NmpcController> nmpc_;
+  std::unique_ptr<Controller> controller_;
+  NpeScheduler* scheduler_ = nullptr;  // the controller's table, if it has one
   int horizon_ = 10;
   double dt_s_ = 0.02;
   Vector4 u_hover_ = Vector4::Zero();
@@ -281,7 +259,7 @@ bool NpeControllerNode::init() {
     return false;
   }
   if (config_path_.empty()) config_path_ = default_config;
-  if (!parseControllerKind(controller_name_, kind_)) {
+  if (!isControllerName(controller_name_)) {
     ROS_FATAL("npe_controller: parameter ~controller: '%s' is not one of npe, lmpc, pd, nmpc",
               controller_name_.c_str());
     return false;
@@ -300,28 +278,16 @@ bool NpeControllerNode::init() {
     dt_s_ = problem_->model().dt();
     u_hover_ = problem_->uHover();
     observer_ = std::make_unique<DisturbanceObserver>(settings_);
-    switch (kind_) {
-      case ControllerKind::kNpe: {
-        SchedulerOptions options;
-        options.mode = WorkerMode::kThreaded;
-        options.control_dt_s = 1.0 / rate_hz_;
-        scheduler_ = std::make_unique<NpeScheduler>(settings_, options);
-        break;
-      }
-      case ControllerKind::kLmpc:
-        lmpc_ = std::make_unique<LinearMpc>(settings_, settings_.model.horizon);
-        break;
-      case ControllerKind::kPd:
-        pd_ = std::make_unique<PdController>(settings_);
-        break;
-      case ControllerKind::kNmpc:
-        nmpc_ = std::make_unique<NmpcController>(settings_);
-        ROS_WARN(
-            "npe_controller: controller nmpc solves the NLP inside the query thread: it cannot "
-            "keep %.0f Hz (deadline misses are counted in npe/status)",
-            rate_hz_);
-        break;
-    }
+    SchedulerOptions options;
+    options.mode = WorkerMode::kThreaded;
+    options.control_dt_s = 1.0 / rate_hz_;
+    controller_ = makeController(controller_name_, settings_, options);
+    scheduler_ = controller_->scheduler();
+    if (controller_name_ == "nmpc")
+      ROS_WARN(
+          "npe_controller: controller nmpc solves the NLP inside the query thread: it cannot "
+          "keep %.0f Hz (deadline misses are counted in npe/status)",
+          rate_hz_);
   } catch (const std::exception& e) {
     ROS_FATAL("npe_controller: %s", e.what());
     return false;
@@ -620,32 +586,16 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
 
   Vector4 u = Vector4::Zero();
   int id = -1;
-  StepResult res;
+  ControlReport res;  // what the controller did (nothing in a safe mode)
   if (mode != ControllerStatus::MODE_CONTROL) {
     ++safe_ticks_;
     if (mode == ControllerStatus::MODE_STALE_HOVER) u = u_hover_;  // else zero thrust
   } else {
-    switch (kind_) {
-      case ControllerKind::kNpe:
-        res = scheduler_->step(odo.x, refs_, t_s, d);
-        u = res.u;
-        id = static_cast<int>(res.controller_id);
-        if (id == 0)
-          ++intermediate_ticks_;
-        else
-          ++table_ticks_;
-        break;
-      case ControllerKind::kLmpc:
-        lmpc_->compute(odo.x, refs_, u, d);
-        res.fallback = lmpc_->info().fallback;
-        break;
-      case ControllerKind::kPd:
-        pd_->compute(odo.x, refs_.segment<3>(kPx), refs_.segment<3>(kVx), refs_(kYaw), u, d);
-        break;
-      case ControllerKind::kNmpc:
-        nmpc_->compute(odo.x, refs_, u, d);
-        break;
-    }
+    controller_->step(odo.x, refs_, t_s, d, res);
+    u = res.u;
+    id = res.controller_id;
+    if (id == 0) ++intermediate_ticks_;
+    if (id > 0) ++table_ticks_;
     if (!u.allFinite()) u = u_hover_;  // the libraries promise finite output; belt and braces
   }
 
@@ -655,7 +605,8 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
       ++jobs_;
       job_posted_at_ = now;
     }
-    const bool running = scheduler_->jobRunning();
+    // The worker's result is only taken in a step: in a safe tick the job keeps running.
+    const bool running = mode == ControllerStatus::MODE_CONTROL ? res.nlp_running : was_running_;
     if (was_running_ && !running) job_ms_ = secondsSince(job_posted_at_, now) * 1e3;
     was_running_ = running;
     if (res.job_finished) {  // this tick took a worker job's result: its timings
@@ -747,10 +698,9 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   }
   s.reference_yaw = refs_(kYaw);
   for (int i = 0; i < 4; ++i) s.command[i] = u(i);
-  // Everything this thread did in the tick (the scheduler's own control_step_ms excludes
-  // conversion and publishing; the baselines have no other measure).
+  // The controller's own step; a safe tick, in which none ran, reports the tick's time.
   s.control_step_ms =
-      kind_ == ControllerKind::kNpe && mode == ControllerStatus::MODE_CONTROL
+      mode == ControllerStatus::MODE_CONTROL
           ? res.control_step_ms
           : std::chrono::duration<double, std::milli>(SteadyClock::now() - start).count();
   status_pub_.publish(s);
@@ -845,7 +795,7 @@ void NpeControllerNode::onMarkerTimer(const ros::WallTimerEvent&) {
   char label[128];
   if (mode != ControllerStatus::MODE_CONTROL)
     std::snprintf(label, sizeof(label), "%s: SAFE (mode %d)", controller_name_.c_str(), mode);
-  else if (kind_ == ControllerKind::kNpe)
+  else if (scheduler_)
     std::snprintf(label, sizeof(label), "npe: %s %d | table %d",
                   id == 0 ? "intermediate" : "element", id, table_size_.load());
   else

@@ -1,11 +1,9 @@
 // npe_eval: one closed-loop flight of a controller on the Simbody plant, faster than real
 // time, deterministic for a seed (for npe, up to the measured worker latency unless
 // --latency-ticks is given). Contract: doc/interfaces.md "npe_eval".
+#include "npe_control/core/controller.h"
 #include "npe_control/core/disturbance_observer.h"
-#include "npe_control/core/linear_mpc.h"
-#include "npe_control/core/nmpc_controller.h"
-#include "npe_control/core/npe_scheduler.h"
-#include "npe_control/core/pd_controller.h"
+#include "npe_control/core/mpc_problem.h"
 #include "npe_control/core/settings.h"
 #include "npe_control/core/timing.h"
 #include "npe_control/sim/flight_metrics.h"
@@ -94,8 +92,7 @@ Args parseArgs(int argc, char** argv) {
       usage("unknown argument '" + k + "'");
   }
   if (a.scenario.empty()) usage("--scenario is required");
-  if (a.controller != "npe" && a.controller != "lmpc" && a.controller != "pd" &&
-      a.controller != "nmpc")
+  if (!isControllerName(a.controller))
     usage("--controller must be npe, lmpc, pd or nmpc (got '" + a.controller + "')");
   if (a.controller != "npe" && (!a.table_in.empty() || !a.table_out.empty()))
     usage("--table-in/--table-out only apply to --controller npe");
@@ -137,31 +134,20 @@ int run(const Args& args) {
   const int N = problem.horizon();
 
   // The controller under test.
-  std::unique_ptr<NpeScheduler> npe;
-  std::unique_ptr<LinearMpc> lmpc;
-  std::unique_ptr<PdController> pd;
-  std::unique_ptr<NmpcController> nmpc;
-  TimingStats control_step, nlp_times;
-  if (args.controller == "npe") {
-    SchedulerOptions opt;
-    opt.mode = WorkerMode::kDeterministic;
-    opt.control_dt_s = kControlDt;
-    opt.deliver_after_ticks = args.latency_ticks;
-    npe = std::make_unique<NpeScheduler>(settings, opt);
-    if (!args.table_in.empty()) {
-      std::string error;
-      if (!npe->loadTable(args.table_in, &error)) {
-        std::fprintf(stderr, "npe_eval: %s\n", error.c_str());
-        return 2;
-      }
+  SchedulerOptions opt;
+  opt.mode = WorkerMode::kDeterministic;
+  opt.control_dt_s = kControlDt;
+  opt.deliver_after_ticks = args.latency_ticks;
+  const std::unique_ptr<Controller> controller = makeController(args.controller, settings, opt);
+  NpeScheduler* npe = controller->scheduler();
+  if (npe && !args.table_in.empty()) {
+    std::string error;
+    if (!npe->loadTable(args.table_in, &error)) {
+      std::fprintf(stderr, "npe_eval: %s\n", error.c_str());
+      return 2;
     }
-  } else if (args.controller == "lmpc") {
-    lmpc = std::make_unique<LinearMpc>(settings, settings.model.horizon);
-  } else if (args.controller == "pd") {
-    pd = std::make_unique<PdController>(settings);
-  } else {
-    nmpc = std::make_unique<NmpcController>(settings);
   }
+  TimingStats control_step, nlp_times;
 
   QuadrotorPlant plant(settings.vehicle, scenario.sim, static_cast<std::uint64_t>(args.seed));
   plant.resetToStart(scenario);
@@ -191,7 +177,7 @@ int run(const Args& args) {
   double viol_v = 0.0, viol_att = 0.0, viol_u = 0.0;
   bool diverged = false;
   long done = 0;
-  std::map<std::uint32_t, long> usage;
+  std::map<int, long> usage;
   const auto wall_start = std::chrono::steady_clock::now();
   int progress_step = 1;
   for (long i = 0; i < ticks; ++i) {
@@ -200,31 +186,14 @@ int run(const Args& args) {
     observer.update(t, odom, u_applied);
     const Vector6 d = observer.estimate();
     sampleHorizon(scenario.reference, t, settings.model.dt_s, refs);
-    Vector4 u = problem.uHover();
-    std::uint32_t id = 0;
-    double query_ms = 0.0, intermediate_ms = 0.0, step_ms = 0.0;
-    if (npe) {
-      const StepResult r = npe->step(odom, refs, t, d);
-      u = r.u;
-      id = r.controller_id;
-      query_ms = r.query_ms;
-      intermediate_ms = r.intermediate_ms;
-      step_ms = r.control_step_ms;
-      ++usage[id];
-    } else {
-      const auto start = std::chrono::steady_clock::now();
-      if (lmpc) {
-        lmpc->compute(odom, refs, u, d);
-      } else if (pd) {
-        const ReferencePoint r = scenario.reference.sample(t);
-        pd->compute(odom, r.position_m, r.velocity_mps, r.yaw_rad, u, d);
-      } else {
-        nmpc->compute(odom, refs, u, d);
-        nlp_times.record(nmpc->info().solve_time_ms);
-      }
-      step_ms = elapsedMs(start);
-      control_step.record(step_ms);
-    }
+    ControlReport r;
+    controller->step(odom, refs, t, d, r);
+    const Vector4 u = r.u;
+    if (npe)
+      ++usage[r.controller_id];
+    else
+      control_step.record(r.control_step_ms);
+    if (r.nlp_solved) nlp_times.record(r.nlp_ms);
     plant.step(u, kControlDt);
     u_applied = u;
     ++done;
@@ -257,7 +226,9 @@ int run(const Args& args) {
           << ',' << ref.velocity_mps.x() << ',' << ref.velocity_mps.y() << ','
           << ref.velocity_mps.z() << ',' << ref.yaw_rad;
       for (int j = 0; j < 4; ++j) csv << ',' << u[j];
-      csv << ',' << id << ',' << query_ms << ',' << intermediate_ms << ',' << step_ms;
+      // controller_id: 0 for the baselines (doc/interfaces.md "CSV columns").
+      csv << ',' << std::max(r.controller_id, 0) << ',' << r.query_ms << ',' << r.intermediate_ms
+          << ',' << r.control_step_ms;
       for (int j = 0; j < kNd; ++j) csv << ',' << d[j];
       csv << '\n';
     }
@@ -333,7 +304,7 @@ int run(const Args& args) {
     j << "}}\n";
   } else {
     j << " \"table\": {\"size_final\": null, \"nlp_solves\": "
-      << (nmpc ? std::to_string(nlp_times.count()) : std::string("null"))
+      << (args.controller == "nmpc" ? std::to_string(nlp_times.count()) : std::string("null"))
       << ", \"elements_added\": null, \"evictions\": null, \"table_ticks\": null, "
          "\"intermediate_ticks\": null, \"intermediate_fraction\": null, \"nlp_failures\": null, "
          "\"build_failures\": null, \"refinements\": null},\n"
