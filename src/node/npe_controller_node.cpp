@@ -3,7 +3,7 @@
 // Threads:
 //  - query thread (this file's queryLoop): a RateLoop, 200 Hz on absolute steady-clock
 //    deadlines, reads the newest odometry and reference from RealtimeBuffers without
-//    waiting, updates the disturbance observer, runs one Controller step with its estimate,
+//    waiting, runs one Supervisor tick (mode, reference samples, observer, Controller),
 //    publishes command/wrench, npe/status and npe/disturbance, carries out save/clear/
 //    reset-observer requests between ticks. Owns the scheduler (hence the table) and the
 //    observer.
@@ -12,10 +12,9 @@
 //    timers read what the query thread hands them through lock-free or try-lock buffers.
 #include "npe_control/ControllerStatus.h"
 #include "npe_control/core/controller.h"
-#include "npe_control/core/disturbance_observer.h"
-#include "npe_control/core/mpc_problem.h"
 #include "npe_control/core/rate_loop.h"
 #include "npe_control/core/settings.h"
+#include "npe_control/core/supervisor.h"
 #include "npe_control/node/conversions.h"
 #include "npe_control/node/params.h"
 #include "npe_control/node/realtime_buffer.h"
@@ -159,17 +158,11 @@ class NpeControllerNode {
   double marker_rate_hz_ = 5.0, max_reference_jump_m_ = 5.0;
   int path_length_ = 5000, path_decimation_ = 4, realtime_priority_ = 0;
 
-  // Controllers (only the selected one is built).
+  // The controller behind the observer, the reference sampling and the mode (the query
+  // thread's after start()).
   NpeSettings settings_;
-  std::unique_ptr<MpcProblem> problem_;  // for N, dt, hover input
-  std::unique_ptr<Controller> controller_;
+  std::unique_ptr<Supervisor> supervisor_;
   NpeScheduler* scheduler_ = nullptr;  // the controller's table, if it has one
-  int horizon_ = 10;
-  double dt_s_ = 0.02;
-  Vector4 u_hover_ = Vector4::Zero();
-  // Disturbance estimate in front of every controller (query thread only after start()).
-  std::unique_ptr<DisturbanceObserver> observer_;
-  Vector4 u_published_ = Vector4::Zero();  // the command published in the previous tick
 
   // Callback -> query thread.
   std::unique_ptr<RealtimeBuffer<OdometrySample>> odometry_;
@@ -191,15 +184,6 @@ class NpeControllerNode {
   std::atomic<bool> running_{false};
   bool stopped_ = false;
   SteadyClock::time_point t0_;
-  Eigen::VectorXd refs_;
-  bool have_hold_ = false;
-  ReferenceSamples hold_reference_;
-  long ticks_ = 0, safe_ticks_ = 0, table_ticks_ = 0, intermediate_ticks_ = 0, jobs_ = 0;
-  long elements_ = 0, job_failures_ = 0, refinements_ = 0;
-  double last_nlp_ms_ = 0, last_qp_ms_ = 0, last_add_ms_ = 0;  // of the last finished job
-  bool was_running_ = false;
-  SteadyClock::time_point job_posted_at_{};
-  double job_ms_ = 0.0;
   int last_table_size_ = -1;
   bool table_dirty_ = true;
   geometry_msgs::WrenchStamped wrench_msg_;
@@ -273,16 +257,15 @@ bool NpeControllerNode::init() {
   parseTwistFrame(twist_frame_name_, odometry_convention_.twist_frame);  // checked by read()
   try {
     settings_ = loadSettings(config_path_);
-    problem_ = std::make_unique<MpcProblem>(settings_, settings_.model.horizon);
-    horizon_ = problem_->horizon();
-    dt_s_ = problem_->model().dt();
-    u_hover_ = problem_->uHover();
-    observer_ = std::make_unique<DisturbanceObserver>(settings_);
     SchedulerOptions options;
     options.mode = WorkerMode::kThreaded;
     options.control_dt_s = 1.0 / rate_hz_;
-    controller_ = makeController(controller_name_, settings_, options);
-    scheduler_ = controller_->scheduler();
+    SupervisorSettings supervision;
+    supervision.odometry_timeout_s = odometry_timeout_s_;
+    supervision.hover_hold_time_s = hover_hold_time_s_;
+    supervisor_ = std::make_unique<Supervisor>(makeController(controller_name_, settings_, options),
+                                               settings_, supervision);
+    scheduler_ = supervisor_->controller().scheduler();
     if (controller_name_ == "nmpc")
       ROS_WARN(
           "npe_controller: controller nmpc solves the NLP inside the query thread: it cannot "
@@ -305,7 +288,6 @@ bool NpeControllerNode::init() {
 
   loop_ = RateLoop<>(rate_hz_);
   // Preallocate everything the query thread touches.
-  refs_ = Eigen::VectorXd::Zero(kNx * horizon_);
   odometry_ = std::make_unique<RealtimeBuffer<OdometrySample>>();
   reference_ = std::make_unique<RealtimeBuffer<ReferenceSamples>>();
   TableSnapshot empty;
@@ -345,11 +327,12 @@ bool NpeControllerNode::init() {
   ROS_INFO(
       "npe_controller: controller %s, config %s, N = %d, dt = %.3f s, %.0f Hz, odometry_timeout "
       "%.3f s, odometry twist in the %s frame (%s), table_out '%s', disturbance observer %s",
-      controller_name_.c_str(), config_path_.c_str(), horizon_, dt_s_, rate_hz_,
-      odometry_timeout_s_, toString(odometry_convention_.twist_frame),
+      controller_name_.c_str(), config_path_.c_str(), supervisor_->horizon(),
+      supervisor_->stepSeconds(), rate_hz_, odometry_timeout_s_,
+      toString(odometry_convention_.twist_frame),
       odometry_convention_.twist_frame == TwistFrame::kChild ? body_frame_.c_str()
                                                              : world_frame_.c_str(),
-      table_out_.c_str(), observer_->enabled() ? "on" : "off");
+      table_out_.c_str(), supervisor_->observer().enabled() ? "on" : "off");
   return true;
 }
 
@@ -524,9 +507,10 @@ void NpeControllerNode::serveRequest() {
     why = "cleared " + std::to_string(n) + " elements";
     table_dirty_ = true;
   } else if (request == kResetObserver) {
-    observer_->reset();  // zero estimate; the next tick's update initialises it again
-    why = observer_->enabled() ? "disturbance estimate reset to zero"
-                               : "disturbance estimate reset (the observer is disabled)";
+    supervisor_->observer().reset();  // zero estimate; the next tick's update initialises it
+    why = supervisor_->observer().enabled()
+              ? "disturbance estimate reset to zero"
+              : "disturbance estimate reset (the observer is disabled)";
   }
   std::snprintf(reply_text_, sizeof(reply_text_), "%s", why.c_str());
   reply_ok_.store(ok, std::memory_order_release);
@@ -554,77 +538,28 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   const OdometrySample& odo = odometry_->readFromRT();
   const ReferenceSamples& received = reference_->readFromRT();
 
-  // Is the state usable?
-  const double age = odo.have_good ? secondsSince(odo.good_received, now) : 1e9;
-  odometry_age_s_.store(age, std::memory_order_relaxed);
-  std::uint8_t mode = ControllerStatus::MODE_CONTROL;
-  if (!odo.have_good)
-    mode = ControllerStatus::MODE_NO_ODOMETRY;
-  else if (odo.last_was_bad || age > odometry_timeout_s_)
-    mode = age <= hover_hold_time_s_ ? ControllerStatus::MODE_STALE_HOVER
-                                     : ControllerStatus::MODE_STALE_ZERO;
+  OdometryInput input;
+  input.x = odo.x;
+  input.received_s = secondsSince(t0_, odo.good_received);
+  input.have_good = odo.have_good;
+  input.last_was_bad = odo.last_was_bad;
+  const TickResult& r =
+      supervisor_->tick(t_s, t_ros, input, received.count > 0 ? &received : nullptr);
+  const std::uint8_t mode = static_cast<std::uint8_t>(r.mode);
+  const Vector4& u = r.u;
+  const Vector6& d = r.d;
+  const ControlReport& res = r.control;
+  const int id = res.controller_id;
   mode_.store(mode, std::memory_order_relaxed);
+  odometry_age_s_.store(r.odometry_age_s, std::memory_order_relaxed);
 
-  // The reference: the newest received, else hold the first valid pose.
-  if (!have_hold_ && odo.have_good) {
-    hold_reference_.count = 1;
-    hold_reference_.time_s[0] = t_ros;
-    hold_reference_.position_m[0] = odo.x.segment<3>(kPx);
-    hold_reference_.velocity_mps[0].setZero();
-    hold_reference_.yaw_rad[0] = odo.x(kYaw);
-    have_hold_ = true;
-  }
-  const ReferenceSamples& ref = received.count > 0 ? received : hold_reference_;
-  sampleHorizon(ref, t_ros, dt_s_, refs_);
-
-  // The disturbance estimate: updated with this tick's state and the command published in
-  // the previous tick (held since). Not on stale or refused odometry (the safe modes): the
-  // state is old; a gap longer than observer.max_gap_s re-initialises the observer (kept
-  // estimate). RT-safe: no allocation, lock or throw.
-  if (mode == ControllerStatus::MODE_CONTROL) observer_->update(t_s, odo.x, u_published_);
-  const Vector6 d = observer_->estimate();
-
-  Vector4 u = Vector4::Zero();
-  int id = -1;
-  ControlReport res;  // what the controller did (nothing in a safe mode)
-  if (mode != ControllerStatus::MODE_CONTROL) {
-    ++safe_ticks_;
-    if (mode == ControllerStatus::MODE_STALE_HOVER) u = u_hover_;  // else zero thrust
-  } else {
-    controller_->step(odo.x, refs_, t_s, d, res);
-    u = res.u;
-    id = res.controller_id;
-    if (id == 0) ++intermediate_ticks_;
-    if (id > 0) ++table_ticks_;
-    if (!u.allFinite()) u = u_hover_;  // the libraries promise finite output; belt and braces
-  }
-
-  // Worker bookkeeping (NPE only).
-  if (scheduler_) {
-    if (res.job_posted) {
-      ++jobs_;
-      job_posted_at_ = now;
-    }
-    // The worker's result is only taken in a step: in a safe tick the job keeps running.
-    const bool running = mode == ControllerStatus::MODE_CONTROL ? res.nlp_running : was_running_;
-    if (was_running_ && !running) job_ms_ = secondsSince(job_posted_at_, now) * 1e3;
-    was_running_ = running;
-    if (res.job_finished) {  // this tick took a worker job's result: its timings
-      last_nlp_ms_ = res.job_nlp_ms;
-      last_qp_ms_ = res.job_local_qp_ms;
-      last_add_ms_ = res.job_add_element_ms;
-    }
-    const auto& c = scheduler_->counters();
-    elements_ = c.elements_added;
-    refinements_ = c.refinements;
-    job_failures_ = c.nlp_failures + c.build_failures;
+  if (scheduler_) {  // the table's nominal points for the markers
     const int size = scheduler_->table().size();
     if (size != last_table_size_ || res.element_added) table_dirty_ = true;
     last_table_size_ = size;
     table_size_.store(size, std::memory_order_relaxed);
     if (table_dirty_) snapshotTable();
   }
-  ++ticks_;
   last_id_.store(id, std::memory_order_relaxed);
 
   // Publish.
@@ -632,27 +567,30 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   wrench_msg_.header.stamp = stamp;
   wrenchFromInput(u, wrench_msg_.wrench);
   wrench_pub_.publish(wrench_msg_);
-  u_published_ = u;
 
   auto& s = status_msg_;
   s.header.stamp = stamp;
   s.active_id = id;
   s.table_size = static_cast<std::uint32_t>(table_size_.load(std::memory_order_relaxed));
-  s.nlp_running = was_running_;  // this tick's jobRunning() (false without a scheduler)
+  const SupervisorCounters& n = supervisor_->counters();
+  const JobRecord& jobs = supervisor_->jobs();
+  s.nlp_running = jobs.running;
   s.query_ms = res.query_ms;
   s.intermediate_ms = res.intermediate_ms;
-  s.nlp_ms = last_nlp_ms_;
-  s.local_qp_ms = last_qp_ms_;
-  s.add_element_ms = last_add_ms_;
+  s.nlp_ms = jobs.nlp_ms;
+  s.local_qp_ms = jobs.local_qp_ms;
+  s.add_element_ms = jobs.add_element_ms;
   s.deadline_misses = static_cast<std::uint64_t>(loop_.stats().misses);
   s.mode = mode;
-  s.ticks = ticks_;
-  s.table_ticks = table_ticks_;
-  s.intermediate_ticks = intermediate_ticks_;
-  s.safe_ticks = safe_ticks_;
-  s.jobs_posted = jobs_;
-  s.elements_added = elements_;
-  s.nlp_failures = job_failures_;
+  s.ticks = n.ticks;
+  s.table_ticks = n.table_ticks;
+  s.intermediate_ticks = n.intermediate_ticks;
+  s.safe_ticks = n.safe_ticks;
+  s.jobs_posted = n.jobs_posted;
+  // The status's nlp_failures counts every job that made no element: NLP or build failures.
+  const SchedulerCounters* c = scheduler_ ? &scheduler_->counters() : nullptr;
+  s.elements_added = c ? c->elements_added : 0;
+  s.nlp_failures = c ? c->nlp_failures + c->build_failures : 0;
   const auto odometry = [this](OdometryCheck c) {
     return static_cast<std::uint64_t>(odometry_refused_[static_cast<std::size_t>(c)].load());
   };
@@ -683,20 +621,20 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   s.job_posted = res.job_posted;
   s.element_added = res.element_added;
   s.fallback = res.fallback;
-  s.job_ms = job_ms_;
+  s.job_ms = jobs.job_ms;
   for (int i = 0; i < 3; ++i) {
     s.disturbance_force[i] = d(i);
     s.disturbance_torque[i] = d(3 + i);
   }
-  s.observer_rejections = observer_->rejectionsTotal();
-  s.refinements = static_cast<std::uint64_t>(refinements_);
+  s.observer_rejections = supervisor_->observer().rejectionsTotal();
+  s.refinements = c ? static_cast<std::uint64_t>(c->refinements) : 0;
   for (int i = 0; i < 3; ++i) {
     s.position[i] = odo.x(kPx + i);
     s.velocity[i] = odo.x(kVx + i);
     s.attitude[i] = odo.x(kRoll + i);
-    s.reference_position[i] = refs_(kPx + i);
+    s.reference_position[i] = supervisor_->references()(kPx + i);
   }
-  s.reference_yaw = refs_(kYaw);
+  s.reference_yaw = supervisor_->references()(kYaw);
   for (int i = 0; i < 4; ++i) s.command[i] = u(i);
   // The controller's own step; a safe tick, in which none ran, reports the tick's time.
   s.control_step_ms =
@@ -716,7 +654,7 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   disturbance_msg_.wrench.torque.z = d(5);
   disturbance_pub_.publish(disturbance_msg_);
 
-  if (odo.have_good && ticks_ % path_decimation_ == 0)
+  if (odo.have_good && n.ticks % path_decimation_ == 0)
     path_ring_.push(
         PathSample{odo.x.segment<3>(kPx), mode == ControllerStatus::MODE_CONTROL ? id : -2});
 }

@@ -1,10 +1,12 @@
 // npe_eval: one closed-loop flight of a controller on the Simbody plant, faster than real
 // time, deterministic for a seed (for npe, up to the measured worker latency unless
-// --latency-ticks is given). Contract: doc/interfaces.md "npe_eval".
+// --latency-ticks is given). Each tick goes through the node's Supervisor (observer,
+// reference samples, the Controller) on always-fresh odometry. Contract:
+// doc/interfaces.md "npe_eval".
 #include "npe_control/core/controller.h"
-#include "npe_control/core/disturbance_observer.h"
 #include "npe_control/core/mpc_problem.h"
 #include "npe_control/core/settings.h"
+#include "npe_control/core/supervisor.h"
 #include "npe_control/core/timing.h"
 #include "npe_control/sim/flight_metrics.h"
 #include "npe_control/sim/quadrotor_plant.h"
@@ -131,15 +133,15 @@ int run(const Args& args) {
       loadSettings(args.config.empty() ? defaultConfigPath() : args.config);
   const double duration = args.duration > 0 ? args.duration : scenario.duration_s;
   const MpcProblem problem(settings, settings.model.horizon);
-  const int N = problem.horizon();
 
-  // The controller under test.
+  // The controller under test, behind the observer and the reference sampling of the node.
   SchedulerOptions opt;
   opt.mode = WorkerMode::kDeterministic;
   opt.control_dt_s = kControlDt;
   opt.deliver_after_ticks = args.latency_ticks;
-  const std::unique_ptr<Controller> controller = makeController(args.controller, settings, opt);
-  NpeScheduler* npe = controller->scheduler();
+  Supervisor supervisor(makeController(args.controller, settings, opt), settings,
+                        SupervisorSettings());
+  NpeScheduler* npe = supervisor.controller().scheduler();
   if (npe && !args.table_in.empty()) {
     std::string error;
     if (!npe->loadTable(args.table_in, &error)) {
@@ -165,14 +167,11 @@ int run(const Args& args) {
     csv.precision(9);
   }
 
-  // The observer sits in front of every controller: each gets the same estimate.
-  DisturbanceObserver observer(settings);
   SteadyStateMeter steady(4.0, 2.0,
-                          0.25);         // a hold ends 0.25 s early: the horizon sees the next step
-  Vector4 u_applied = problem.uHover();  // the command held over the last period
+                          0.25);  // a hold ends 0.25 s early: the horizon sees the next step
+  const DisturbanceObserver& observer = supervisor.observer();
 
   const long ticks = static_cast<long>(std::llround(duration / kControlDt));
-  Eigen::VectorXd refs = Eigen::VectorXd::Zero(kNx * N);
   double err2 = 0.0, verr2 = 0.0, max_err = 0.0, max_roll = 0.0, max_pitch = 0.0;
   double viol_v = 0.0, viol_att = 0.0, viol_u = 0.0;
   bool diverged = false;
@@ -182,20 +181,20 @@ int run(const Args& args) {
   int progress_step = 1;
   for (long i = 0; i < ticks; ++i) {
     const double t = i * kControlDt;
-    const Vector12 odom = plant.odometry();
-    observer.update(t, odom, u_applied);
-    const Vector6 d = observer.estimate();
-    sampleHorizon(scenario.reference, t, settings.model.dt_s, refs);
-    ControlReport r;
-    controller->step(odom, refs, t, d, r);
-    const Vector4 u = r.u;
+    OdometryInput odometry;  // fresh every tick: the supervisor is always in control mode
+    odometry.x = plant.odometry();
+    odometry.received_s = t;
+    odometry.have_good = true;
+    const TickResult& tick = supervisor.tick(t, t, odometry, &scenario.reference);
+    const ControlReport& r = tick.control;
+    const Vector4 u = tick.u;
+    const Vector6& d = tick.d;
     if (npe)
       ++usage[r.controller_id];
     else
       control_step.record(r.control_step_ms);
     if (r.nlp_solved) nlp_times.record(r.nlp_ms);
     plant.step(u, kControlDt);
-    u_applied = u;
     ++done;
 
     // Metrics on the true state against the reference at the new time.

@@ -1,0 +1,140 @@
+/// @file supervisor.h
+/// One control tick around the controller, the same in npe_controller's 200 Hz thread and
+/// in npe_eval: is the odometry fresh enough to fly on (the mode), which reference is in
+/// effect (the newest valid one, else a hold of the first valid pose), its samples
+/// r1..rN, the disturbance estimate (the one observer, in front of every controller), then
+/// the controller's command or the safe command, and the counters the status reports.
+/// ROS-free; the node's callbacks check each message and leave the result here.
+#pragma once
+
+#include "npe_control/core/controller.h"
+#include "npe_control/core/disturbance_observer.h"
+#include "npe_control/core/reference.h"
+#include "npe_control/core/settings.h"
+
+#include <Eigen/Core>
+
+#include <cstdint>
+#include <memory>
+
+namespace npe {
+
+/// Why the command is what it is (the values of ControllerStatus::mode).
+enum class ControlMode : std::uint8_t {
+  kControl = 0,     ///< the controller ran on valid odometry
+  kNoOdometry = 1,  ///< no valid odometry yet: zero thrust
+  kStaleHover = 2,  ///< odometry stale or refused, valid within hover_hold_time: hover thrust
+  kStaleZero = 3,   ///< stale or refused for longer than hover_hold_time: zero thrust
+};
+
+/// When the odometry is too old to fly on (the node parameters of the same names,
+/// doc/interfaces.md "npe_controller").
+struct SupervisorSettings {
+  double odometry_timeout_s = 0.1;  ///< [s] > 0: valid odometry older than this is stale
+  /// [s] >= 0: how long after the last valid odometry hover thrust (zero moments) is held
+  /// before the thrust is cut.
+  double hover_hold_time_s = 2.0;
+};
+
+/// The odometry as the tick finds it: the newest message the node's callbacks checked.
+struct OdometryInput {
+  Vector12 x = Vector12::Zero();  ///< the last VALID state
+  double received_s = 0.0;        ///< [s] when that state arrived, on the tick's clock
+  bool have_good = false;         ///< some valid message has arrived
+  bool last_was_bad = false;      ///< the newest message was refused
+};
+
+/// Age of the odometry without any valid message [s] (older than any setting).
+constexpr double kNoOdometryAge = 1e9;
+
+/// The mode at time now_s [s]: kNoOdometry before any valid message; kControl while the
+/// newest message was valid and its state is at most odometry_timeout_s old; otherwise
+/// (refused newest message, or older) kStaleHover up to hover_hold_time_s after the last
+/// valid state, kStaleZero after. *age_s (optional) gets the state's age [s]
+/// (kNoOdometryAge without one).
+ControlMode decideMode(const OdometryInput& odometry, double now_s,
+                       const SupervisorSettings& settings, double* age_s = nullptr);
+
+/// What one Supervisor::tick() did.
+struct TickResult {
+  ControlMode mode = ControlMode::kNoOdometry;
+  double odometry_age_s = kNoOdometryAge;  ///< [s]
+  Vector4 u = Vector4::Zero();             ///< the command to send [F tau_x tau_y tau_z]
+  Vector6 d = Vector6::Zero();             ///< the disturbance estimate given to the controller
+  ControlReport control;  ///< the controller's report; in a safe mode nothing ran (id -1)
+};
+
+/// Counters since construction.
+struct SupervisorCounters {
+  long ticks = 0;
+  long safe_ticks = 0;          ///< ticks with the safe command (mode != kControl)
+  long table_ticks = 0;         ///< ticks served by a table element (id >= 1)
+  long intermediate_ticks = 0;  ///< ticks served by NPE's intermediate controller (id 0)
+  long jobs_posted = 0;         ///< worker jobs started
+};
+
+/// The worker's jobs as the status reports them (zeros for the baselines).
+struct JobRecord {
+  bool running = false;         ///< a job is in progress (as of the last controller step)
+  double nlp_ms = 0.0;          ///< the last finished job's NLP time [ms]
+  double local_qp_ms = 0.0;     ///< its local QP time [ms] (of the last job with an element)
+  double add_element_ms = 0.0;  ///< its law + insert time [ms] (likewise)
+  double job_ms = 0.0;          ///< [ms] from posting the last finished job to its delivery
+};
+
+/// Thread rules: construct on any thread (allocates, may throw); tick() and everything
+/// else on the control thread only. tick() is real-time safe when the controller's step()
+/// is (npe, lmpc, pd): no allocation, lock or exception.
+class Supervisor {
+ public:
+  /// @param controller the controller (owned), e.g. makeController()
+  /// @param settings its settings: the observer's, the horizon N, the step dt, hover thrust
+  /// @param supervision odometry timeout and hover hold
+  /// @throws std::invalid_argument on a null controller or bad supervision settings, and
+  ///         what the observer throws on bad settings. Setup time only.
+  Supervisor(std::unique_ptr<Controller> controller, const NpeSettings& settings,
+             const SupervisorSettings& supervision);
+
+  /// One tick.
+  /// @param t_s [s] the tick's monotonic clock: odometry age, observer, controller time
+  /// @param reference_time_s [s] the reference's clock (ROS time in the node: reference
+  ///        stamps are ROS times; t_s in npe_eval)
+  /// @param odometry the newest odometry
+  /// @param reference the reference in effect, nullptr while none was received: then the
+  ///        first valid pose is held (zero velocity)
+  /// The controller runs only in kControl, on references sampled at reference_time_s +
+  /// k dt and the observer's estimate, updated first with this state and the command of
+  /// the previous tick (not in the safe modes: the state is old). A safe tick commands
+  /// hover thrust with zero moments (kStaleHover) or nothing (kNoOdometry, kStaleZero).
+  const TickResult& tick(double t_s, double reference_time_s, const OdometryInput& odometry,
+                         const ReferenceSource* reference);
+
+  Controller& controller() { return *controller_; }
+  const Controller& controller() const { return *controller_; }
+  DisturbanceObserver& observer() { return observer_; }
+  const DisturbanceObserver& observer() const { return observer_; }
+  /// r1..rN of the last tick (12 N).
+  const Eigen::VectorXd& references() const { return refs_; }
+  const TickResult& last() const { return result_; }
+  const SupervisorCounters& counters() const { return counters_; }
+  const JobRecord& jobs() const { return jobs_; }
+  const SupervisorSettings& settings() const { return supervision_; }
+  int horizon() const { return horizon_; }
+  double stepSeconds() const { return dt_s_; }  ///< [s] the references' spacing dt
+
+ private:
+  std::unique_ptr<Controller> controller_;
+  SupervisorSettings supervision_;
+  DisturbanceObserver observer_;
+  int horizon_;
+  double dt_s_;
+  Vector4 u_hover_;
+  Eigen::VectorXd refs_;
+  ReferenceSamples hold_;  // the first valid pose (count 0 until there is one)
+  double job_posted_s_ = 0.0;
+  TickResult result_;  // this tick's, and the command sent in the previous one
+  SupervisorCounters counters_;
+  JobRecord jobs_;
+};
+
+}  // namespace npe
