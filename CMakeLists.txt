@@ -148,9 +148,9 @@ if(CATKIN_ENABLE_TESTING)
   npe_add_core_test(test_disturbance_observer test/core/test_disturbance_observer.cpp)
   npe_add_core_test(test_table_crash test/core/test_table_crash.cpp)
   npe_add_core_test(test_reference test/core/test_reference.cpp)
-  npe_add_core_test(test_rate_loop test/core/test_rate_loop.cpp)
   npe_add_core_test(test_controller test/core/test_controller.cpp)
   npe_add_core_test(test_supervisor test/core/test_supervisor.cpp)
+  npe_add_core_test(test_rate_loop test/core/test_rate_loop.cpp)
 
   catkin_add_gtest(test_sim test/sim/test_sim.cpp)
   if(TARGET test_sim)
@@ -188,19 +188,25 @@ target_include_directories(npe_control_conversions PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> ${NPE_NODE_INCLUDES})
 target_link_libraries(npe_control_conversions PUBLIC npe_control_core ${NPE_NODE_LIBS})
 
+# npe_controller's parts around the core: input hand-over, status, markers.
+add_library(npe_control_node src/node/inputs.cpp src/node/status.cpp src/node/markers.cpp)
+target_link_libraries(npe_control_node PUBLIC npe_control_conversions)
+add_dependencies(npe_control_node ${${PROJECT_NAME}_EXPORTED_TARGETS} ${catkin_EXPORTED_TARGETS})
+
 function(npe_add_node name source)
   add_executable(${name} ${source})
   target_link_libraries(${name} npe_control_conversions ${ARGN} ${NPE_NODE_LIBS})
   add_dependencies(${name} ${${PROJECT_NAME}_EXPORTED_TARGETS} ${catkin_EXPORTED_TARGETS})
 endfunction()
-npe_add_node(npe_controller src/node/npe_controller_node.cpp npe_control_core)
+npe_add_node(npe_controller src/node/npe_controller_node.cpp npe_control_node)
 npe_add_node(quadrotor_sim src/node/quadrotor_sim_node.cpp npe_control_sim)
 npe_add_node(reference_player src/node/reference_player_node.cpp npe_control_sim)
 add_custom_target(npe_nodes DEPENDS npe_controller quadrotor_sim reference_player)
 
 catkin_install_python(PROGRAMS scripts/analyze_bag.py test/ros/flight_checks.py
   DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
-install(TARGETS npe_control_conversions npe_controller quadrotor_sim reference_player
+install(TARGETS npe_control_conversions npe_control_node npe_controller quadrotor_sim
+  reference_player
   ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
@@ -214,6 +220,11 @@ if(CATKIN_ENABLE_TESTING)
   catkin_add_gtest(test_params test/ros/test_params.cpp)
   if(TARGET test_params)
     target_link_libraries(test_params npe_control_conversions gtest_main)
+  endif()
+  catkin_add_gtest(test_node_parts test/ros/test_node_parts.cpp)
+  if(TARGET test_node_parts)
+    target_link_libraries(test_node_parts npe_control_node gtest_main)
+    target_compile_definitions(test_node_parts PRIVATE ${NPE_TEST_DEFS})
   endif()
   # rostests: each launches the real nodes (run them one at a time: they measure rates).
   find_package(rostest REQUIRED)

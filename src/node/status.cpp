@@ -1,0 +1,90 @@
+#include "npe_control/node/status.h"
+
+namespace npe {
+
+using npe_control::ControllerStatus;
+
+static_assert(static_cast<int>(ControlMode::kControl) == ControllerStatus::MODE_CONTROL &&
+                  static_cast<int>(ControlMode::kNoOdometry) ==
+                      ControllerStatus::MODE_NO_ODOMETRY &&
+                  static_cast<int>(ControlMode::kStaleHover) ==
+                      ControllerStatus::MODE_STALE_HOVER &&
+                  static_cast<int>(ControlMode::kStaleZero) == ControllerStatus::MODE_STALE_ZERO,
+              "ControllerStatus.msg's modes are ControlMode's values");
+
+void fillStatus(const Supervisor& supervisor, const TickResult& tick, const Vector12& x,
+                const RefusalCounters& refused, const RateLoopStats& loop, double tick_ms,
+                ControllerStatus& s) {
+  const ControlReport& c = tick.control;
+  const SupervisorCounters& n = supervisor.counters();
+  const JobRecord& jobs = supervisor.jobs();
+  const NpeScheduler* npe = supervisor.controller().scheduler();
+  s.active_id = c.controller_id;
+  s.table_size = npe ? static_cast<std::uint32_t>(npe->table().size()) : 0;
+  s.nlp_running = jobs.running;
+  s.query_ms = c.query_ms;
+  s.intermediate_ms = c.intermediate_ms;
+  s.control_step_ms = tick.mode == ControlMode::kControl ? c.control_step_ms : tick_ms;
+  s.nlp_ms = jobs.nlp_ms;
+  s.local_qp_ms = jobs.local_qp_ms;
+  s.add_element_ms = jobs.add_element_ms;
+  s.deadline_misses = static_cast<std::uint64_t>(loop.misses);
+  s.mode = static_cast<std::uint8_t>(tick.mode);
+  s.ticks = n.ticks;
+  s.table_ticks = n.table_ticks;
+  s.intermediate_ticks = n.intermediate_ticks;
+  s.safe_ticks = n.safe_ticks;
+  s.jobs_posted = n.jobs_posted;
+  // The status's nlp_failures counts every job that made no element: NLP or build failures.
+  s.elements_added = npe ? npe->counters().elements_added : 0;
+  s.nlp_failures = npe ? npe->counters().nlp_failures + npe->counters().build_failures : 0;
+  s.refinements = npe ? static_cast<std::uint64_t>(npe->counters().refinements) : 0;
+  s.bad_odometry = refused.odometryTotal();
+  s.bad_reference = refused.referenceTotal();
+  s.odometry_non_finite = refused.odometry(OdometryCheck::kNonFinite);
+  s.odometry_bad_quaternion = refused.odometry(OdometryCheck::kBadQuaternion);
+  s.odometry_wrong_frame = refused.odometry(OdometryCheck::kWrongFrame);
+  s.odometry_wrong_child_frame = refused.odometry(OdometryCheck::kWrongChildFrame);
+  s.odometry_stale = refused.odometry(OdometryCheck::kStale);
+  s.odometry_future_stamp = refused.odometry(OdometryCheck::kFutureStamp);
+  s.odometry_time_backwards = refused.odometry(OdometryCheck::kTimeBackwards);
+  s.reference_empty = refused.reference(ReferenceCheck::kEmpty);
+  s.reference_non_finite = refused.reference(ReferenceCheck::kNonFinite);
+  s.reference_out_of_range = refused.reference(ReferenceCheck::kOutOfRange);
+  s.reference_time_not_increasing = refused.reference(ReferenceCheck::kTimesNotIncreasing);
+  s.reference_wrong_frame = refused.reference(ReferenceCheck::kWrongFrame);
+  s.reference_jump = refused.reference(ReferenceCheck::kJump);
+  s.worst_tick_ms = loop.worst_tick_ms;
+  s.last_tick_ms = loop.last_tick_ms;
+  s.wakeup_late_ms = loop.wakeup_late_ms;
+  s.worst_wakeup_late_ms = loop.worst_wakeup_late_ms;
+  s.job_posted = c.job_posted;
+  s.element_added = c.element_added;
+  s.fallback = c.fallback;
+  s.job_ms = jobs.job_ms;
+  for (int i = 0; i < 3; ++i) {
+    s.disturbance_force[i] = tick.d(i);
+    s.disturbance_torque[i] = tick.d(3 + i);
+  }
+  s.observer_rejections = supervisor.observer().rejectionsTotal();
+  const Eigen::VectorXd& refs = supervisor.references();
+  for (int i = 0; i < 3; ++i) {
+    s.position[i] = x(kPx + i);
+    s.velocity[i] = x(kVx + i);
+    s.attitude[i] = x(kRoll + i);
+    s.reference_position[i] = refs(kPx + i);
+  }
+  s.reference_yaw = refs(kYaw);
+  for (int i = 0; i < 4; ++i) s.command[i] = tick.u(i);
+}
+
+void disturbanceWrench(const Vector6& d, geometry_msgs::Wrench& w) {
+  w.force.x = d(0);
+  w.force.y = d(1);
+  w.force.z = d(2);
+  w.torque.x = d(3);
+  w.torque.y = d(4);
+  w.torque.z = d(5);
+}
+
+}  // namespace npe

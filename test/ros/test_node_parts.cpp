@@ -1,0 +1,357 @@
+// npe_controller's parts around the core, without a ROS master: the input gate between the
+// callbacks and the query thread, the status message of a tick, the markers, and the
+// service mailbox.
+#include "npe_control/node/inputs.h"
+#include "npe_control/node/markers.h"
+#include "npe_control/node/request_mailbox.h"
+#include "npe_control/node/status.h"
+
+#include "npe_control/core/controller.h"
+#include "npe_control/core/supervisor.h"
+
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <string>
+#include <thread>
+
+namespace npe {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+const std::string kConfig = std::string(NPE_SOURCE_DIR) + "/config/npe.yaml";
+
+nav_msgs::Odometry odometryAt(double z, double stamp_s) {
+  nav_msgs::Odometry msg;
+  msg.header.frame_id = "world";
+  msg.header.stamp = ros::Time(stamp_s);
+  msg.pose.pose.orientation.w = 1.0;
+  msg.pose.pose.position.z = z;
+  return msg;
+}
+
+geometry_msgs::PoseStamped setpointAt(double x, double y, double z) {
+  geometry_msgs::PoseStamped pose;
+  pose.header.frame_id = "world";
+  pose.pose.orientation.w = 1.0;
+  pose.pose.position.x = x, pose.pose.position.y = y, pose.pose.position.z = z;
+  return pose;
+}
+
+// What reaches the query thread: the newest valid state with its arrival time, whether the
+// newest message was refused, and refusals counted by reason.
+TEST(InputGate, OdometryReachesTheQueryThreadWithItsArrivalTime) {
+  InputGate gate(OdometryConvention(), 0.1, 5.0);
+  const Clock::time_point t0 = Clock::now();
+  EXPECT_FALSE(gate.odometry(t0).have_good);
+  ASSERT_EQ(gate.offerOdometry(odometryAt(2.0, 100.0), 100.0, t0 + std::chrono::milliseconds(250)),
+            OdometryCheck::kOk);
+  OdometryInput o = gate.odometry(t0);
+  EXPECT_TRUE(o.have_good);
+  EXPECT_FALSE(o.last_was_bad);
+  EXPECT_EQ(o.x(kPz), 2.0);
+  EXPECT_DOUBLE_EQ(o.received_s, 0.25);
+  // Stale (0.2 s old): refused, counted; the state stays, the newest is marked bad.
+  EXPECT_EQ(gate.offerOdometry(odometryAt(3.0, 99.9), 100.1, t0 + std::chrono::seconds(1)),
+            OdometryCheck::kStale);
+  o = gate.odometry(t0);
+  EXPECT_TRUE(o.last_was_bad);
+  EXPECT_EQ(o.x(kPz), 2.0);
+  EXPECT_DOUBLE_EQ(o.received_s, 0.25);
+  EXPECT_EQ(decideMode(o, 0.26, SupervisorSettings()), ControlMode::kStaleHover);
+  nav_msgs::Odometry bad = odometryAt(3.0, 100.2);
+  bad.header.frame_id = "map";
+  EXPECT_EQ(gate.offerOdometry(bad, 100.2, t0), OdometryCheck::kWrongFrame);
+  EXPECT_EQ(gate.refused().odometry(OdometryCheck::kStale), 1u);
+  EXPECT_EQ(gate.refused().odometry(OdometryCheck::kWrongFrame), 1u);
+  EXPECT_EQ(gate.refused().odometryTotal(), 2u);
+  ASSERT_EQ(gate.offerOdometry(odometryAt(3.0, 100.3), 100.3, t0 + std::chrono::seconds(2)),
+            OdometryCheck::kOk);
+  o = gate.odometry(t0);
+  EXPECT_FALSE(o.last_was_bad);
+  EXPECT_EQ(o.x(kPz), 3.0);
+}
+
+// Jumps are measured from the vehicle before the first reference, then from the reference
+// in effect; a refused reference leaves the previous one in effect.
+TEST(InputGate, ReferencesAreCheckedForJumpsFromWhatIsInEffect) {
+  InputGate gate(OdometryConvention(), 0.1, 5.0);
+  EXPECT_EQ(gate.reference(), nullptr);
+  ASSERT_EQ(gate.offerOdometry(odometryAt(10.0, 1.0), 1.0, Clock::now()), OdometryCheck::kOk);
+  double jump = -1.0;
+  // 6 m from the vehicle at (0, 0, 10): refused.
+  EXPECT_EQ(gate.offerSetpoint(setpointAt(0, 0, 4.0), 1.0, &jump), ReferenceCheck::kJump);
+  EXPECT_DOUBLE_EQ(jump, 6.0);
+  EXPECT_EQ(gate.reference(), nullptr);
+  ASSERT_EQ(gate.offerSetpoint(setpointAt(3.0, 0, 14.0), 1.0, &jump), ReferenceCheck::kOk);  // 5 m
+  const ReferenceSamples* r = gate.reference();
+  ASSERT_NE(r, nullptr);
+  EXPECT_EQ(r->position_m[0], Eigen::Vector3d(3, 0, 14));
+  // Now measured from (3, 0, 14), not from the vehicle: (3, 4, 14) is 4 m away.
+  ASSERT_EQ(gate.offerSetpoint(setpointAt(3.0, 4.0, 14.0), 1.0, &jump), ReferenceCheck::kOk);
+  EXPECT_DOUBLE_EQ(jump, 4.0);
+  EXPECT_EQ(gate.offerSetpoint(setpointAt(9.0, 4.0, 14.0), 1.0, &jump), ReferenceCheck::kJump);
+  geometry_msgs::PoseStamped wrong = setpointAt(3.0, 4.0, 14.0);
+  wrong.header.frame_id = "map";
+  EXPECT_EQ(gate.offerSetpoint(wrong, 1.0, &jump), ReferenceCheck::kWrongFrame);
+  trajectory_msgs::MultiDOFJointTrajectory empty;
+  EXPECT_EQ(gate.offerTrajectory(empty, 1.0, &jump), ReferenceCheck::kEmpty);
+  ReferenceSamples in_effect;
+  gate.referenceInEffect(in_effect);
+  EXPECT_EQ(in_effect.count, 1);
+  EXPECT_EQ(in_effect.position_m[0], Eigen::Vector3d(3, 4, 14));
+  EXPECT_EQ(gate.refused().reference(ReferenceCheck::kJump), 2u);
+  EXPECT_EQ(gate.refused().referenceTotal(), 4u);
+}
+
+// A controller whose every report is set by the test.
+class ScriptedController final : public Controller {
+ public:
+  const char* name() const override { return "scripted"; }
+  void step(const Vector12&, const Eigen::Ref<const Eigen::VectorXd>&, double, const Vector6&,
+            ControlReport& out) override {
+    out = report;
+  }
+  ControlReport report;
+};
+
+TEST(Status, OneTickFillsTheMessage) {
+  const NpeSettings settings = loadSettings(kConfig);
+  auto c = std::make_unique<ScriptedController>();
+  ScriptedController* scripted = c.get();
+  Supervisor sup(std::move(c), settings, SupervisorSettings());
+  scripted->report.u << 6.0, 0.01, -0.02, 0.003;
+  scripted->report.controller_id = 0;
+  scripted->report.query_ms = 0.5;
+  scripted->report.intermediate_ms = 0.25;
+  scripted->report.control_step_ms = 0.875;
+  scripted->report.job_posted = true;
+  scripted->report.nlp_running = true;
+  scripted->report.fallback = true;
+  InputGate gate(OdometryConvention(), 0.1, 5.0);
+  nav_msgs::Odometry bad = odometryAt(1.0, 0.0);
+  bad.pose.pose.orientation.w = 0.0;
+  gate.offerOdometry(bad, 0.0, Clock::now());
+  double jump = 0.0;
+  gate.offerSetpoint(setpointAt(0, 0, 1e7), 0.0, &jump);
+
+  OdometryInput o;
+  o.x = Vector12::Zero();
+  o.x(kPx) = 1.0, o.x(kVy) = 2.0, o.x(kYaw) = 0.3;
+  o.have_good = true;
+  ReferenceSamples ref;
+  ref.count = 1;
+  ref.time_s[0] = 0.0;
+  ref.position_m[0] = Eigen::Vector3d(4, 5, 6);
+  ref.velocity_mps[0] = Eigen::Vector3d::Zero();
+  ref.yaw_rad[0] = 0.7;
+  const TickResult& r = sup.tick(0.0, 0.0, o, &ref);
+  RateLoopStats loop;
+  loop.misses = 3;
+  loop.worst_tick_ms = 2.0;
+  loop.last_tick_ms = 0.1;
+  loop.wakeup_late_ms = 0.05;
+  loop.worst_wakeup_late_ms = 1.5;
+  npe_control::ControllerStatus s;
+  fillStatus(sup, r, o.x, gate.refused(), loop, 9.0, s);
+  EXPECT_EQ(s.mode, npe_control::ControllerStatus::MODE_CONTROL);
+  EXPECT_EQ(s.active_id, 0);
+  EXPECT_EQ(s.table_size, 0u);  // no table
+  EXPECT_TRUE(s.nlp_running);
+  EXPECT_TRUE(s.job_posted);
+  EXPECT_TRUE(s.fallback);
+  EXPECT_EQ(s.query_ms, 0.5);
+  EXPECT_EQ(s.intermediate_ms, 0.25);
+  EXPECT_EQ(s.control_step_ms, 0.875);  // the controller's own time, not the tick's
+  EXPECT_EQ(s.deadline_misses, 3u);
+  EXPECT_EQ(s.worst_tick_ms, 2.0);
+  EXPECT_EQ(s.worst_wakeup_late_ms, 1.5);
+  EXPECT_EQ(s.ticks, 1u);
+  EXPECT_EQ(s.intermediate_ticks, 1u);
+  EXPECT_EQ(s.jobs_posted, 1u);
+  EXPECT_EQ(s.bad_odometry, 1u);
+  EXPECT_EQ(s.odometry_bad_quaternion, 1u);
+  EXPECT_EQ(s.bad_reference, 1u);
+  EXPECT_EQ(s.reference_out_of_range, 1u);
+  EXPECT_EQ(s.position[0], 1.0);
+  EXPECT_EQ(s.velocity[1], 2.0);
+  EXPECT_EQ(s.attitude[2], 0.3);
+  EXPECT_EQ(s.reference_position[2], 6.0);  // r1
+  EXPECT_DOUBLE_EQ(s.reference_yaw, 0.7);
+  for (int i = 0; i < 4; ++i) EXPECT_EQ(s.command[i], scripted->report.u(i));
+
+  // A safe tick: no controller ran, so control_step_ms is the tick's own time.
+  o.last_was_bad = true;
+  fillStatus(sup, sup.tick(0.005, 0.005, o, &ref), o.x, gate.refused(), loop, 9.0, s);
+  EXPECT_EQ(s.mode, npe_control::ControllerStatus::MODE_STALE_HOVER);
+  EXPECT_EQ(s.active_id, -1);
+  EXPECT_EQ(s.control_step_ms, 9.0);
+  EXPECT_EQ(s.safe_ticks, 1u);
+  EXPECT_FALSE(s.job_posted);
+  EXPECT_TRUE(s.nlp_running);  // the job is still out: only a controller step takes it
+
+  Vector6 d;
+  d << 1, 2, 3, 4, 5, 6;
+  geometry_msgs::Wrench w;
+  disturbanceWrench(d, w);
+  EXPECT_EQ(w.force.z, 3.0);
+  EXPECT_EQ(w.torque.x, 4.0);
+}
+
+TEST(Status, TheTableOfNpeIsReported) {
+  const NpeSettings settings = loadSettings(kConfig);
+  SchedulerOptions opt;
+  opt.mode = WorkerMode::kDeterministic;
+  opt.deliver_after_ticks = 1;
+  Supervisor sup(makeController("npe", settings, opt), settings, SupervisorSettings());
+  OdometryInput o;  // on the ground at the origin
+  o.have_good = true;
+  ReferenceSamples takeoff;  // a setpoint 1 m up
+  takeoff.count = 1;
+  takeoff.time_s[0] = 0.0;
+  takeoff.position_m[0] = Eigen::Vector3d(0, 0, 1);
+  takeoff.velocity_mps[0] = Eigen::Vector3d::Zero();
+  takeoff.yaw_rad[0] = 0.0;
+  npe_control::ControllerStatus s;
+  long added = 0;
+  for (int i = 0; i < 40; ++i) {
+    o.received_s = i * 0.005;
+    const TickResult& r = sup.tick(o.received_s, o.received_s, o, &takeoff);
+    fillStatus(sup, r, o.x, RefusalCounters(), RateLoopStats(), 0.0, s);
+    added += s.element_added;
+  }
+  ASSERT_GT(added, 0);
+  EXPECT_EQ(s.table_size, static_cast<std::uint32_t>(sup.controller().scheduler()->table().size()));
+  EXPECT_EQ(s.elements_added, static_cast<std::uint64_t>(added));
+  EXPECT_GT(s.nlp_ms, 0.0);
+  EXPECT_GT(s.job_ms, 0.0);
+}
+
+TEST(Markers, ColoursOfControllerIds) {
+  const std_msgs::ColorRGBA red = colourOf(0), white = colourOf(kBaselineId);
+  EXPECT_EQ(red.r, 1.0f);
+  EXPECT_LT(red.g, 0.2f);
+  EXPECT_EQ(white.r, white.g);
+  EXPECT_EQ(white.g, white.b);
+  for (int id = 1; id < 50; ++id) {  // neighbouring elements differ; none is red or grey
+    const std_msgs::ColorRGBA a = colourOf(id), b = colourOf(id + 1);
+    EXPECT_GT(std::abs(a.r - b.r) + std::abs(a.g - b.g) + std::abs(a.b - b.b), 0.05f) << id;
+    EXPECT_FALSE(a.r == a.g && a.g == a.b) << id;
+  }
+}
+
+TEST(Markers, PathAndReference) {
+  MarkerFeed feed("npe", true, 10, 3);     // three path samples kept
+  for (long tick = 1; tick <= 20; ++tick)  // every 4th tick is kept: 4, 8, 12, 16, 20
+    feed.addPathPoint(tick, Eigen::Vector3d(tick, 0, 1), tick < 16 ? 5 : 0, tick == 20);
+  feed.collect();
+  ReferenceSamples ref;
+  visualization_msgs::MarkerArray out;
+  feed.build("world", ros::Time(5.0), ref, out);
+  ASSERT_EQ(out.markers.size(), 4u);
+  const auto& path = out.markers[0];
+  EXPECT_EQ(path.ns, "path");
+  EXPECT_EQ(path.header.frame_id, "world");
+  ASSERT_EQ(path.points.size(), 4u);  // samples 12, 16, 20: two segments
+  EXPECT_EQ(path.points[0].x, 12.0);
+  EXPECT_EQ(path.points[3].x, 20.0);
+  EXPECT_EQ(path.colors[0].r, colourOf(0).r);  // the segment's end was flown by id 0
+  EXPECT_FLOAT_EQ(path.colors[2].r, 0.4f);     // ... then by a safe command: grey
+  EXPECT_EQ(out.markers[1].action, visualization_msgs::Marker::DELETE);  // no table yet
+  EXPECT_EQ(out.markers[2].pose.position.x, 20.0);                       // the label
+  EXPECT_EQ(out.markers[3].action, visualization_msgs::Marker::DELETE);  // no reference
+  ref.count = 2;
+  ref.position_m[0] = Eigen::Vector3d(1, 2, 3);
+  ref.position_m[1] = Eigen::Vector3d(4, 5, 6);
+  feed.build("world", ros::Time(5.0), ref, out);
+  ASSERT_EQ(out.markers[3].points.size(), 2u);
+  EXPECT_EQ(out.markers[3].points[1].z, 6.0);
+}
+
+// The label and the path come from the Supervisor's ticks.
+TEST(Markers, TheLabelSaysWhoFlewTheLastTick) {
+  const NpeSettings settings = loadSettings(kConfig);
+  auto c = std::make_unique<ScriptedController>();
+  ScriptedController* scripted = c.get();
+  Supervisor sup(std::move(c), settings, SupervisorSettings());
+  MarkerFeed npe_like("npe", true, 10, 100), baseline("pd", false, 10, 100);
+  OdometryInput o;
+  o.have_good = true;
+  scripted->report.controller_id = 0;
+  for (int i = 0; i < 8; ++i) {
+    o.received_s = i * 0.005;
+    const TickResult& r = sup.tick(o.received_s, o.received_s, o, nullptr);
+    npe_like.addTick(sup, r, o);
+    baseline.addTick(sup, r, o);
+  }
+  visualization_msgs::MarkerArray out;
+  npe_like.build("world", ros::Time(1.0), ReferenceSamples(), out);
+  EXPECT_EQ(out.markers[2].text, "npe: intermediate 0 | table 0");
+  EXPECT_EQ(out.markers[2].color.r, colourOf(0).r);
+  baseline.build("world", ros::Time(1.0), ReferenceSamples(), out);
+  EXPECT_EQ(out.markers[2].text, "pd");
+  o.last_was_bad = true;  // a safe tick
+  baseline.addTick(sup, sup.tick(0.1, 0.1, o, nullptr), o);
+  baseline.collect();
+  baseline.build("world", ros::Time(1.0), ReferenceSamples(), out);
+  EXPECT_EQ(out.markers[2].text, "pd: SAFE (mode 2)");
+  EXPECT_EQ(out.markers[0].points.size(), 2u);  // ticks 4 and 8 of 9: one segment
+}
+
+TEST(Markers, TheTableIsCopiedWhenItChanges) {
+  const NpeSettings settings = loadSettings(kConfig);
+  SchedulerOptions opt;
+  opt.mode = WorkerMode::kDeterministic;
+  opt.deliver_after_ticks = 1;
+  NpeScheduler npe(settings, opt);
+  MarkerFeed feed("npe", true, settings.table.max_size, 100);
+  const Eigen::VectorXd refs = npe.problem().constantReference({0, 0, 1}, 0.0);
+  for (int i = 0; i < 40; ++i) {
+    const StepResult r = npe.step(Vector12::Zero(), refs, i * 0.005);
+    feed.updateTable(npe.table(), r.element_added);
+  }
+  ASSERT_GT(npe.table().size(), 0);
+  feed.collect();
+  visualization_msgs::MarkerArray out;
+  feed.build("world", ros::Time(1.0), ReferenceSamples(), out);
+  const auto& table = out.markers[1];
+  ASSERT_EQ(table.points.size(), static_cast<std::size_t>(npe.table().size()));
+  EXPECT_EQ(table.points[0].z, npe.table().elements().front()->x0(kPz));
+  npe.clearTable();
+  feed.markTableChanged();
+  feed.updateTable(npe.table(), false);
+  feed.collect();
+  feed.build("world", ros::Time(1.0), ReferenceSamples(), out);
+  EXPECT_EQ(out.markers[1].action, visualization_msgs::Marker::DELETE);
+}
+
+// A request is answered between two ticks of a thread that never waits; one that nobody
+// answers is withdrawn after its timeout.
+TEST(RequestMailbox, RequestsAreAnsweredOrWithdrawn) {
+  RequestMailbox mailbox;
+  std::atomic<bool> alive{true};
+  std::thread query([&] {
+    while (alive.load()) {
+      if (mailbox.pending() == 2) mailbox.answer(true, "done 2");
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+  });
+  bool ok = false;
+  std::string text;
+  ASSERT_TRUE(mailbox.call(2, std::chrono::seconds(5), alive, ok, text));
+  EXPECT_TRUE(ok);
+  EXPECT_EQ(text, "done 2");
+  const auto start = Clock::now();
+  EXPECT_FALSE(mailbox.call(3, std::chrono::milliseconds(50), alive, ok, text));  // unanswered
+  EXPECT_GE(Clock::now() - start, std::chrono::milliseconds(50));
+  EXPECT_EQ(mailbox.pending(), 0);  // withdrawn
+  alive = false;
+  query.join();
+  EXPECT_FALSE(mailbox.call(2, std::chrono::seconds(5), alive, ok, text));  // nobody there
+}
+
+}  // namespace
+}  // namespace npe
