@@ -2,7 +2,6 @@
 
 #include "npe_control/core/mpc_problem.h"
 
-#include <cmath>
 #include <stdexcept>
 #include <utility>
 

@@ -115,10 +115,8 @@ class Supervisor {
   const DisturbanceObserver& observer() const { return observer_; }
   /// r1..rN of the last tick (12 N).
   const Eigen::VectorXd& references() const { return refs_; }
-  const TickResult& last() const { return result_; }
   const SupervisorCounters& counters() const { return counters_; }
   const JobRecord& jobs() const { return jobs_; }
-  const SupervisorSettings& settings() const { return supervision_; }
   int horizon() const { return horizon_; }
   double stepSeconds() const { return dt_s_; }  ///< [s] the references' spacing dt
 
