@@ -61,6 +61,7 @@ add_library(npe_control_core
   src/core/npe_scheduler.cpp
   src/core/controller.cpp
   src/core/supervisor.cpp
+  src/core/health.cpp
   src/core/reference.cpp
   src/core/nmpc_controller.cpp
   src/core/linear_mpc.cpp
@@ -151,6 +152,7 @@ if(CATKIN_ENABLE_TESTING)
   npe_add_core_test(test_controller test/core/test_controller.cpp)
   npe_add_core_test(test_supervisor test/core/test_supervisor.cpp)
   npe_add_core_test(test_rate_loop test/core/test_rate_loop.cpp)
+  npe_add_core_test(test_health test/core/test_health.cpp)
 
   catkin_add_gtest(test_sim test/sim/test_sim.cpp)
   if(TARGET test_sim)
