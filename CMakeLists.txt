@@ -25,7 +25,7 @@ endif()
 
 find_package(catkin REQUIRED COMPONENTS
   roscpp std_msgs std_srvs geometry_msgs nav_msgs trajectory_msgs visualization_msgs tf2_ros
-  message_generation)
+  diagnostic_msgs message_generation)
 find_package(Eigen3 REQUIRED NO_MODULE)
 find_package(NLopt CONFIG REQUIRED)
 find_package(yaml-cpp REQUIRED)
@@ -39,7 +39,7 @@ catkin_package(
   INCLUDE_DIRS include
   LIBRARIES npe_control_core npe_control_sim
   CATKIN_DEPENDS roscpp std_msgs geometry_msgs nav_msgs trajectory_msgs visualization_msgs
-                 tf2_ros message_runtime
+                 tf2_ros diagnostic_msgs message_runtime
   DEPENDS urdfdom)
 
 # ---------------------------------------------------------------------------
@@ -190,8 +190,9 @@ target_include_directories(npe_control_conversions PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> ${NPE_NODE_INCLUDES})
 target_link_libraries(npe_control_conversions PUBLIC npe_control_core ${NPE_NODE_LIBS})
 
-# npe_controller's parts around the core: input hand-over, status, markers.
-add_library(npe_control_node src/node/inputs.cpp src/node/status.cpp src/node/markers.cpp)
+# npe_controller's parts around the core: input hand-over, status, markers, diagnostics.
+add_library(npe_control_node src/node/inputs.cpp src/node/status.cpp src/node/markers.cpp
+  src/node/diagnostics.cpp)
 target_link_libraries(npe_control_node PUBLIC npe_control_conversions)
 add_dependencies(npe_control_node ${${PROJECT_NAME}_EXPORTED_TARGETS} ${catkin_EXPORTED_TARGETS})
 
@@ -239,5 +240,6 @@ if(CATKIN_ENABLE_TESTING)
   add_rostest(test/ros/deadline_stress.test DEPENDENCIES ${NPE_ROSTEST_DEPS})
   add_rostest(test/ros/observer_mismatch.test DEPENDENCIES ${NPE_ROSTEST_DEPS})
   add_rostest(test/ros/yaw_odometry.test DEPENDENCIES ${NPE_ROSTEST_DEPS})
+  add_rostest(test/ros/diagnostics.test DEPENDENCIES ${NPE_ROSTEST_DEPS})
 endif()
 # ==== ROS layer END ====

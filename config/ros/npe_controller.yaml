@@ -29,3 +29,25 @@ odometry_twist_frame: child  # child | world: frame of the odometry's twist (lin
                          # world = world_frame, for an estimator that publishes a world-frame twist
 realtime_priority: 0     # SCHED_FIFO priority of the query thread, [0, 99]; 0 = normal
                          # scheduling (needs root or CAP_SYS_NICE; refused: a warning)
+# /diagnostics (diagnostic_msgs/DiagnosticArray, once a second): levels of its items. Counts
+# are per report (per second); a value out of range, or an ERROR threshold on the better side
+# of its WARN threshold, stops the node with a one-line error.
+diag_rate_warn: 0.95           # [x rate] control rate below this fraction of `rate`: WARN, [0, 1]
+diag_rate_error: 0.8           # [x rate] ... ERROR, [0, 1], <= diag_rate_warn
+diag_misses_warn: 1            # deadline misses per report from which WARN, [1, 1e6]
+diag_misses_error: 20          # ... ERROR, [1, 1e6], >= diag_misses_warn
+diag_odometry_age_warn: 0.05   # [s] valid odometry older than this while flying: WARN,
+                               # (0, odometry_timeout]; stale (older than odometry_timeout,
+                               # or refused): ERROR, whatever this is
+diag_bad_input_warn: 1         # refused odometry + reference messages per report from which
+                               # WARN, [1, 1e6]
+diag_bad_input_error: 50       # ... ERROR, [1, 1e6], >= diag_bad_input_warn
+diag_hit_rate_warn: 0.0        # npe: share of the report's controlled ticks served by the
+                               # table below which WARN, [0, 1]; 0 = never (an empty table
+                               # starts at 0)
+diag_nlp_p99_warn: 100.0       # [ms] p99 of the last 100 jobs' NLP times above which WARN, > 0
+diag_nlp_p99_error: 500.0      # [ms] ... ERROR, > 0, >= diag_nlp_p99_warn (500 ms =
+                               # nlp.time_limit_s: solves cut off)
+diag_nlp_failures_warn: 0.25   # share of the last 100 jobs without an element (NLP or element
+                               # refused) from which WARN, once 4 finished, [0, 1]
+diag_nlp_failures_error: 0.75  # ... ERROR, [0, 1], >= diag_nlp_failures_warn

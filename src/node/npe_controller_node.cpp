@@ -1,7 +1,7 @@
 // npe_controller: the ROS wiring around the core's Supervisor and Controller (npe, lmpc, pd,
 // nmpc): parameters, callbacks, services, publishers, timers. What a tick does is
-// core/supervisor.h; the inputs' hand-over, the status and the markers are node/inputs.h,
-// node/status.h and node/markers.h.
+// core/supervisor.h; the inputs' hand-over, the status, the markers and /diagnostics are
+// node/inputs.h, node/status.h, node/markers.h and node/diagnostics.h.
 //
 // Threads:
 //  - query thread: a RateLoop at `rate`; each tick reads the newest odometry and reference
@@ -9,7 +9,8 @@
 //    and the observer), publishes command/wrench, npe/status and npe/disturbance, then
 //    carries out a pending save/clear/reset-observer request.
 //  - the scheduler's worker thread (npe, threaded mode): NLP + local QP.
-//  - ROS spinner threads: the callbacks (through the InputGate), the marker and log timers.
+//  - ROS spinner threads: the callbacks (through the InputGate), the marker, log and
+//    diagnostics timers.
 #include "npe_control/ControllerStatus.h"
 #include "npe_control/core/controller.h"
 #include "npe_control/core/rate_loop.h"
@@ -17,6 +18,7 @@
 #include "npe_control/core/supervisor.h"
 #include "npe_control/core/timing.h"
 #include "npe_control/node/conversions.h"
+#include "npe_control/node/diagnostics.h"
 #include "npe_control/node/inputs.h"
 #include "npe_control/node/markers.h"
 #include "npe_control/node/params.h"
@@ -24,6 +26,7 @@
 #include "npe_control/node/request_mailbox.h"
 #include "npe_control/node/status.h"
 
+#include <diagnostic_msgs/DiagnosticArray.h>
 #include <geometry_msgs/PoseStamped.h>
 #include <geometry_msgs/WrenchStamped.h>
 #include <nav_msgs/Odometry.h>
@@ -72,6 +75,7 @@ class NpeControllerNode {
   bool callQueryThread(Request request, std_srvs::Trigger::Response& res);
   void onMarkerTimer(const ros::WallTimerEvent&);
   void onLogTimer(const ros::WallTimerEvent&);
+  void onDiagnosticsTimer(const ros::WallTimerEvent&);
   void queryLoop();
   void tick(SteadyClock::time_point now);
   void serveRequest();
@@ -81,6 +85,7 @@ class NpeControllerNode {
   std::string world_frame_ = "world", body_frame_ = "base_link", twist_frame_name_ = "child";
   OdometryConvention odometry_convention_;
   SupervisorSettings supervision_;
+  HealthThresholds health_;
   double rate_hz_ = 200.0, marker_rate_hz_ = 5.0, max_reference_jump_m_ = 5.0;
   int path_length_ = 5000, realtime_priority_ = 0;
 
@@ -99,6 +104,7 @@ class NpeControllerNode {
   ControllerStatus status_msg_;
   ros::Publisher wrench_pub_, status_pub_, marker_pub_, disturbance_pub_;
   std::unique_ptr<MarkerFeed> markers_;
+  std::unique_ptr<DiagnosticsFeed> diagnostics_;
   std::atomic<int> mode_{static_cast<int>(ControlMode::kNoOdometry)};  // for the log timer
   std::atomic<double> odometry_age_s_{0.0};
 
@@ -107,10 +113,12 @@ class NpeControllerNode {
   // Marker timer.
   ReferenceSamples reference_markers_;
   visualization_msgs::MarkerArray marker_msg_;
+  diagnostic_msgs::DiagnosticArray diagnostics_msg_;  // diagnostics timer
+  ros::Publisher diagnostics_pub_;
 
   std::vector<ros::Subscriber> subs_;
   std::vector<ros::ServiceServer> services_;
-  ros::WallTimer marker_timer_, log_timer_;
+  ros::WallTimer marker_timer_, log_timer_, diagnostics_timer_;
 };
 
 bool NpeControllerNode::init() {
@@ -134,8 +142,14 @@ bool NpeControllerNode::init() {
   params.read("body_frame", body_frame_);
   params.read("odometry_twist_frame", twist_frame_name_, {"child", "world"});
   params.read("realtime_priority", realtime_priority_, Range::closed(0, 99));
+  readHealthThresholds(params, health_);
   if (!params.ok()) {
     ROS_FATAL("%s", params.error().c_str());
+    return false;
+  }
+  const std::string bad_thresholds = validateThresholds(health_, supervision_.odometry_timeout_s);
+  if (!bad_thresholds.empty()) {
+    ROS_FATAL("npe_controller: %s", bad_thresholds.c_str());
     return false;
   }
   if (config_path_.empty()) config_path_ = default_config;
@@ -182,6 +196,8 @@ bool NpeControllerNode::init() {
   }
   markers_ = std::make_unique<MarkerFeed>(controller_name_, npe_ != nullptr,
                                           settings.table.max_size, path_length_);
+  diagnostics_ =
+      std::make_unique<DiagnosticsFeed>(health_, rate_hz_, ros::this_node::getName().substr(1));
   loop_ = RateLoop<>(rate_hz_);
   wrench_msg_.header.frame_id = body_frame_;
   status_msg_.header.frame_id = world_frame_;
@@ -194,6 +210,7 @@ bool NpeControllerNode::init() {
   status_pub_ = nh_.advertise<ControllerStatus>("npe/status", 50);
   marker_pub_ = nh_.advertise<visualization_msgs::MarkerArray>("npe/markers", 2);
   disturbance_pub_ = nh_.advertise<geometry_msgs::WrenchStamped>("npe/disturbance", 50);
+  diagnostics_pub_ = nh_.advertise<diagnostic_msgs::DiagnosticArray>("/diagnostics", 10);
   const auto hints = ros::TransportHints().tcpNoDelay();
   subs_.push_back(nh_.subscribe("odometry", 5, &NpeControllerNode::onOdometry, this, hints));
   subs_.push_back(nh_.subscribe("reference", 5, &NpeControllerNode::onReference, this, hints));
@@ -227,6 +244,9 @@ void NpeControllerNode::start() {
   t0_ = SteadyClock::now();
   running_.store(true);
   query_thread_ = std::thread(&NpeControllerNode::queryLoop, this);
+  // After t0_ is set: the reports read it. Once a second, as diag_* thresholds count.
+  diagnostics_timer_ =
+      nh_.createWallTimer(ros::WallDuration(1.0), &NpeControllerNode::onDiagnosticsTimer, this);
 }
 
 void NpeControllerNode::stop() {
@@ -315,6 +335,7 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   const TickResult& r =
       supervisor_->tick(secondsSince(t0_, now), t_ros, odometry, inputs_->reference());
   markers_->addTick(*supervisor_, r, odometry);
+  diagnostics_->addTick(*supervisor_, r, loop_.stats(), secondsSince(t0_, now));
   mode_.store(static_cast<int>(r.mode), std::memory_order_relaxed);
   odometry_age_s_.store(r.odometry_age_s, std::memory_order_relaxed);
 
@@ -355,7 +376,7 @@ void NpeControllerNode::serveRequest() {
 }
 
 // ---------------------------------------------------------------------------------------
-// Non-real-time side: markers and logs.
+// Non-real-time side: markers, logs and diagnostics.
 
 void NpeControllerNode::onMarkerTimer(const ros::WallTimerEvent&) {
   markers_->collect();
@@ -381,6 +402,12 @@ void NpeControllerNode::onLogTimer(const ros::WallTimerEvent&) {
                       "%.1f s): commanding zero thrust",
                       age, supervision_.hover_hold_time_s);
   }
+}
+
+void NpeControllerNode::onDiagnosticsTimer(const ros::WallTimerEvent&) {
+  diagnostics_->report(secondsSince(t0_, SteadyClock::now()), inputs_->refused(), ros::Time::now(),
+                       diagnostics_msg_);
+  diagnostics_pub_.publish(diagnostics_msg_);
 }
 
 }  // namespace

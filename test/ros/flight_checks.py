@@ -22,6 +22,10 @@ Private parameter ~check selects the test case:
   bad_params     npe_controller started with a misspelt key, a wrong type, a value out of
                  range or an unknown odometry_twist_frame exits with status 1 and one FATAL
                  line naming the key
+  diagnostics    no simulator: this node publishes odometry at ~odometry_rate; /diagnostics
+                 reports once a second, its mode item OK while the odometry flows, ERROR
+                 (hover hold) within ~max_delay s once it stops, OK again within ~max_delay s
+                 after it resumes
   yaw_odometry   a flight with large yaw changes (and translations during them) recorded to
                  ~bag: the recorded twist, rotated by the recorded attitude (the twist is in
                  child_frame_id), matches the central-difference velocity of the recorded
@@ -710,13 +714,112 @@ class FlightChecks(unittest.TestCase):
                 self.assertGreater(float(found.group(2)), min_world_error)
                 self.assertIn("try --odometry-twist-frame child", text)
 
+    def check_diagnostics(self):
+        """/diagnostics of a controller fed odometry by this node (no simulator)."""
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+        rate = rospy.get_param("~odometry_rate", 50.0)
+        max_delay = rospy.get_param("~max_delay", 3.0)
+        pub = rospy.Publisher("odometry", Odometry, queue_size=10, tcp_nodelay=True)
+        lock = threading.Lock()
+        reports = []  # (receipt wall time, {name: status})
+
+        def on_diagnostics(m):
+            with lock:
+                reports.append((time.time(), {s.name: s for s in m.status}))
+        sub = rospy.Subscriber("/diagnostics", DiagnosticArray, on_diagnostics, queue_size=10)
+        flowing = threading.Event()
+        done = threading.Event()
+
+        def publish():  # hovering at 1 m, at rest
+            while not done.is_set() and not rospy.is_shutdown():
+                if flowing.is_set():
+                    m = Odometry()
+                    m.header.stamp = rospy.Time.now()
+                    m.header.frame_id, m.child_frame_id = "world", "base_link"
+                    m.pose.pose.position.z = 1.0
+                    m.pose.pose.orientation.w = 1.0
+                    pub.publish(m)
+                time.sleep(1.0 / rate)
+        publisher = threading.Thread(target=publish)
+        publisher.start()
+        mode_name = "npe_controller: mode"
+        levels = {DiagnosticStatus.OK: "OK", DiagnosticStatus.WARN: "WARN",
+                  DiagnosticStatus.ERROR: "ERROR"}
+
+        def wait_mode(level, timeout, since):
+            """The first report received after `since` whose mode item has `level`."""
+            end = time.time() + timeout
+            while time.time() < end and not rospy.is_shutdown():
+                with lock:
+                    for t, items in reports:
+                        if t > since and mode_name in items and items[mode_name].level == level:
+                            return t, items
+                time.sleep(0.05)
+            with lock:
+                seen = [(round(t - since, 2), levels.get(i[mode_name].level), i[mode_name].message)
+                        for t, i in reports if t > since and mode_name in i]
+            self.fail("no %s report of %s within %.1f s (after: %s)"
+                      % (levels[level], mode_name, timeout, seen))
+
+        def show(what, t, items, since):
+            print("DIAGNOSTICS %s, %.2f s after the change: %s" % (what, t - since, "; ".join(
+                "%s %s (%s)" % (n, levels.get(s.level), s.message) for n, s in sorted(items.items()))))
+        try:
+            start = time.time()
+            flowing.set()
+            t, items = wait_mode(DiagnosticStatus.OK, 5.0 + max_delay, start)
+            show("flowing", t, items, start)
+            self.assertEqual(len(items), 5, list(items))
+            for name in ["control loop", "mode", "inputs", "table", "worker"]:
+                self.assertIn("npe_controller: " + name, items)
+            self.assertTrue(all(s.hardware_id == "npe_controller" for s in items.values()))
+            mode = {kv.key: kv.value for kv in items[mode_name].values}
+            self.assertEqual(mode["mode"], "flying")
+            self.assertEqual(mode["odometry stale"], "no")
+            loop = {kv.key: kv.value for kv in items["npe_controller: control loop"].values}
+            print("DIAGNOSTICS control rate %s Hz, deadline misses %s"
+                  % (loop["rate [Hz]"], loop["deadline misses"]))
+            self.assertGreater(float(loop["rate [Hz]"]), 150.0)
+
+            time.sleep(1.0)
+            stopped = time.time()
+            flowing.clear()
+            t, items = wait_mode(DiagnosticStatus.ERROR, max_delay, stopped)
+            show("stopped", t, items, stopped)
+            mode = {kv.key: kv.value for kv in items[mode_name].values}
+            self.assertIn(mode["mode"], ["hover hold", "zero thrust"])
+            self.assertEqual(mode["odometry stale"], "yes")
+            self.assertIn("odometry stale", items[mode_name].message)
+
+            time.sleep(1.0)
+            resumed = time.time()
+            flowing.set()
+            t, items = wait_mode(DiagnosticStatus.OK, max_delay, resumed)
+            show("resumed", t, items, resumed)
+            self.assertEqual({kv.key: kv.value for kv in items[mode_name].values}["mode"],
+                             "flying")
+        finally:
+            done.set()
+            publisher.join()
+            sub.unregister()
+        with lock:
+            stamps = [t for t, _ in reports if t >= start]
+        gaps = [b - a for a, b in zip(stamps, stamps[1:])]
+        print("DIAGNOSTICS %d reports, %.2f s apart on average (%.2f .. %.2f s)"
+              % (len(stamps), sum(gaps) / len(gaps), min(gaps), max(gaps)))
+        self.assertAlmostEqual(sum(gaps) / len(gaps), 1.0, delta=0.15)
+
     def check_bad_params(self):
         """npe_controller refuses to start on a misspelt key, a wrong type, a bad range."""
         cases = [("_odometry_timout:=0.2", "unknown parameter ~odometry_timout"),
                  ("_rate:=fast", "parameter ~rate: expected a number [Hz], got a string"),
                  ("_hover_hold_time:=-1.0", "parameter ~hover_hold_time: -1 s is outside >= 0"),
                  ("_odometry_twist_frame:=body",
-                  "parameter ~odometry_twist_frame: 'body' is not one of child, world")]
+                  "parameter ~odometry_twist_frame: 'body' is not one of child, world"),
+                 ("_diag_rate_warn:=1.5",
+                  "parameter ~diag_rate_warn: 1.5 x rate is outside [0, 1]"),
+                 ("_diag_rate_error:=0.99",
+                  "parameter ~diag_rate_error: 0.99 must not be above ~diag_rate_warn (0.95)")]
         for i, (arg, expected) in enumerate(cases):
             r = subprocess.run(["rosrun", PKG, "npe_controller", "__name:=bad_params_%d" % i, arg],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, timeout=60)

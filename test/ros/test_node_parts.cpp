@@ -1,6 +1,7 @@
 // npe_controller's parts around the core, without a ROS master: the input gate between the
-// callbacks and the query thread, the status message of a tick, the markers, and the
-// service mailbox.
+// callbacks and the query thread, the status message of a tick, the markers, /diagnostics,
+// and the service mailbox.
+#include "npe_control/node/diagnostics.h"
 #include "npe_control/node/inputs.h"
 #include "npe_control/node/markers.h"
 #include "npe_control/node/request_mailbox.h"
@@ -17,6 +18,9 @@
 #include <limits>
 #include <string>
 #include <thread>
+
+// After the system headers: it redeclares malloc and friends.
+#include "../common/alloc_counter.h"
 
 namespace npe {
 namespace {
@@ -326,6 +330,83 @@ TEST(Markers, TheTableIsCopiedWhenItChanges) {
   feed.collect();
   feed.build("world", ros::Time(1.0), ReferenceSamples(), out);
   EXPECT_EQ(out.markers[1].action, visualization_msgs::Marker::DELETE);
+}
+
+const diagnostic_msgs::DiagnosticStatus* findStatus(const diagnostic_msgs::DiagnosticArray& a,
+                                                    const std::string& name) {
+  for (const auto& s : a.status)
+    if (s.name == name) return &s;
+  return nullptr;
+}
+
+std::string findValue(const diagnostic_msgs::DiagnosticStatus& s, const std::string& key) {
+  for (const auto& kv : s.values)
+    if (kv.key == key) return kv.value;
+  return "<missing " + key + ">";
+}
+
+// The query thread's ticks reach the report without the query thread allocating; the
+// report is one DiagnosticStatus per item, the worker's jobs included.
+TEST(Diagnostics, TicksReachTheReportWithoutAllocation) {
+  const NpeSettings settings = loadSettings(kConfig);
+  auto c = std::make_unique<ScriptedController>();
+  ScriptedController* scripted = c.get();
+  Supervisor sup(std::move(c), settings, SupervisorSettings());
+  DiagnosticsFeed feed(HealthThresholds(), 200.0, "npe_controller");
+  RefusalCounters refused;
+  diagnostic_msgs::DiagnosticArray msg;
+  OdometryInput o;
+  o.have_good = true;
+  RateLoopStats loop;
+  // The first tick (the feed's buffers are set up at construction).
+  feed.addTick(sup, sup.tick(0.0, 0.0, o, nullptr), loop, 0.0);
+  g_allocations = 0;
+  g_count_allocations = true;
+  for (int i = 1; i <= 200; ++i) {
+    const double t = i * 0.005;
+    o.received_s = t;
+    scripted->report.job_finished = i % 50 == 0;  // four jobs, one without an element
+    scripted->report.element_added = i % 50 == 0 && i != 100;
+    scripted->report.job_nlp_ms = i == 150 ? 300.0 : 2.0;
+    loop.misses = i >= 100 ? 2 : 0;
+    feed.addTick(sup, sup.tick(t, t, o, nullptr), loop, t);
+  }
+  g_count_allocations = false;
+  EXPECT_EQ(g_allocations.load(), 0);
+
+  feed.report(1.002, refused, ros::Time(5.0), msg);
+  EXPECT_EQ(msg.header.stamp, ros::Time(5.0));
+  ASSERT_EQ(msg.status.size(), 5u);
+  for (const auto& s : msg.status) EXPECT_EQ(s.hardware_id, "npe_controller");
+  const auto* loop_status = findStatus(msg, "npe_controller: control loop");
+  ASSERT_NE(loop_status, nullptr);
+  EXPECT_EQ(loop_status->level, diagnostic_msgs::DiagnosticStatus::WARN);  // 2 misses
+  EXPECT_EQ(findValue(*loop_status, "rate [Hz]"), "200.00");
+  const auto* mode = findStatus(msg, "npe_controller: mode");
+  ASSERT_NE(mode, nullptr);
+  EXPECT_EQ(mode->level, diagnostic_msgs::DiagnosticStatus::OK);
+  EXPECT_EQ(mode->message, "flying");
+  const auto* worker = findStatus(msg, "npe_controller: worker");
+  ASSERT_NE(worker, nullptr);
+  EXPECT_EQ(worker->level, diagnostic_msgs::DiagnosticStatus::WARN);  // p99 300 ms
+  EXPECT_EQ(findValue(*worker, "jobs in the window"), "4");
+  EXPECT_EQ(findValue(*worker, "failed jobs in the window"), "1");
+  EXPECT_EQ(feed.monitor().nlpP99Ms(), 300.0);
+
+  // No tick since: the loop is an ERROR; the odometry stops: the mode too.
+  feed.report(2.0, refused, ros::Time(6.0), msg);
+  EXPECT_EQ(findStatus(msg, "npe_controller: control loop")->level,
+            diagnostic_msgs::DiagnosticStatus::ERROR);
+  for (int i = 201; i <= 400; ++i) {
+    const double t = i * 0.005;
+    feed.addTick(sup, sup.tick(t, t, o, nullptr), loop, t);  // o.received_s stays at 1 s
+  }
+  feed.report(2.001, refused, ros::Time(7.0), msg);
+  const auto* stale = findStatus(msg, "npe_controller: mode");
+  EXPECT_EQ(stale->level, diagnostic_msgs::DiagnosticStatus::ERROR);
+  EXPECT_EQ(findValue(*stale, "mode"), "hover hold");
+  EXPECT_EQ(findStatus(msg, "npe_controller: control loop")->level,
+            diagnostic_msgs::DiagnosticStatus::OK);
 }
 
 // A request is answered between two ticks of a thread that never waits; one that nobody
