@@ -149,7 +149,8 @@ void NpeScheduler::postJob(const Vector12& x0, const Eigen::Ref<const Eigen::Vec
     inline_job_ms_ = elapsedMs(start);
     const double wall_s = inline_job_ms_ * 1e-3;
     const long delay =
-        options_.deliver_after_ticks >= 0
+        options_.deliver_after_ticks_for_job ? std::max(0, options_.deliver_after_ticks_for_job())
+        : options_.deliver_after_ticks >= 0
             ? options_.deliver_after_ticks
             : std::max(1L, static_cast<long>(std::ceil(wall_s / options_.control_dt_s)));
     deliver_at_tick_ = tick_ + delay;

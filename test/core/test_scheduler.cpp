@@ -99,6 +99,34 @@ TEST(Scheduler, TakeoffLandLearnsATableAndReusesItFromAFile) {
   std::remove(path.c_str());
 }
 
+// Deterministic mode with a delay per job (npe_replay's recorded latencies): each element
+// arrives exactly its own number of ticks after its job was posted.
+TEST(Scheduler, DeterministicDelaysPerJob) {
+  const NpeSettings s = loadSettings(kConfig);
+  SchedulerOptions opt;
+  opt.mode = WorkerMode::kDeterministic;
+  opt.control_dt_s = kDt;
+  opt.deliver_after_ticks = 1;  // overridden by the hook
+  const std::vector<int> delays = {3, 1, 5, 2, 4};
+  std::size_t asked = 0;
+  opt.deliver_after_ticks_for_job = [&] { return delays[asked++ % delays.size()]; };
+  NpeScheduler sched(s, opt);
+  const QuadrotorModel plant(s.vehicle, 9.81, kDt, 1, s.model.drag_nspm);
+  Vector12 x = Vector12::Zero();
+  std::vector<long> seen;  // ticks from each job's post to its delivery
+  long posted_at = -1;
+  for (long i = 0; i < 1200 && seen.size() < delays.size(); ++i) {
+    const Eigen::VectorXd refs = sched.problem().constantReference({0.3 * (i / 200), 0, 1.0}, 0.0);
+    const StepResult r = sched.step(x, refs, i * kDt);
+    if (r.job_finished) seen.push_back(i - posted_at);
+    if (r.job_posted) posted_at = i;
+    x = plant.step(x, r.u);
+    x[kPz] = std::max(0.0, x[kPz]);
+  }
+  ASSERT_EQ(seen.size(), delays.size());
+  for (std::size_t j = 0; j < delays.size(); ++j) EXPECT_EQ(seen[j], delays[j]) << "job " << j;
+}
+
 TEST(Scheduler, SlowWorkerNeverBlocksTheControlStep) {
   const NpeSettings s = loadSettings(kConfig);
   SchedulerOptions opt;

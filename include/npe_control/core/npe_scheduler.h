@@ -48,6 +48,9 @@ struct SchedulerOptions {
   /// Deterministic mode: deliver an element this many ticks after its job started; < 0
   /// models the worker faithfully: ceil(job wall time / control_dt_s) ticks (>= 1).
   int deliver_after_ticks = -1;
+  /// Deterministic mode: when set, asked as each job is posted for that job's delay [ticks]
+  /// instead (a replay delivers each element when the recorded flight's arrived).
+  std::function<int()> deliver_after_ticks_for_job;
   /// After a failed job (e.g. infeasible NLP), wait this long before the next one [s].
   double retry_after_s = 0.05;
   /// Test and fault-injection hook, called on the worker at the start of every job (may
