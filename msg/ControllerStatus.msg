@@ -76,3 +76,8 @@ float64[3] disturbance_force
 float64[3] disturbance_torque
 uint64 observer_rejections   # observer updates refused since start (non-finite, time, gap)
 uint64 refinements           # worker jobs posted to refine a hold served by an inexact law
+# header stamps of the messages this tick flew on (0 before any, or when the message had
+# none): the odometry whose state it used, and the reference or setpoint in effect. A replay
+# (npe_replay) feeds exactly these.
+time odometry_stamp
+time reference_stamp

@@ -228,6 +228,7 @@ ReferenceCheck referenceFromTrajectory(const trajectory_msgs::MultiDOFJointTraje
   }
   if (!isWorldFrame(msg.header.frame_id, world_frame)) return ReferenceCheck::kWrongFrame;
   out.count = n;
+  out.stamp_s = msg.header.stamp.toSec();
   for (int k = 0; k < n; ++k) {
     const auto& pt = msg.points[k];
     const auto& tr = pt.transforms[0].translation;
@@ -258,6 +259,7 @@ ReferenceCheck referenceFromPose(const geometry_msgs::PoseStamped& msg, double r
   if (!isWorldFrame(msg.header.frame_id, world_frame)) return ReferenceCheck::kWrongFrame;
   const Eigen::Quaterniond qq(q.w, q.x, q.y, q.z);
   out.count = 1;
+  out.stamp_s = msg.header.stamp.toSec();
   out.time_s[0] = msg.header.stamp.isZero() ? receipt_time_s : msg.header.stamp.toSec();
   out.position_m[0] = Eigen::Vector3d(p.x, p.y, p.z);
   out.velocity_mps[0] = Eigen::Vector3d::Zero();

@@ -35,6 +35,7 @@ OdometryCheck InputGate::offerOdometry(const nav_msgs::Odometry& msg, double now
     odometry.last_was_bad = true;
   } else {
     odometry.x = x;
+    odometry.stamp_s = msg.header.stamp.toSec();
     odometry_cb_.good_received = received;
     odometry.have_good = true;
     odometry.last_was_bad = false;

@@ -332,8 +332,8 @@ void NpeControllerNode::queryLoop() {
 void NpeControllerNode::tick(SteadyClock::time_point now) {
   const double t_ros = ros::Time::now().toSec();  // the reference's clock (its stamps)
   const OdometryInput odometry = inputs_->odometry(t0_);
-  const TickResult& r =
-      supervisor_->tick(secondsSince(t0_, now), t_ros, odometry, inputs_->reference());
+  const ReferenceSamples* reference = inputs_->reference();
+  const TickResult& r = supervisor_->tick(secondsSince(t0_, now), t_ros, odometry, reference);
   markers_->addTick(*supervisor_, r, odometry);
   diagnostics_->addTick(*supervisor_, r, loop_.stats(), secondsSince(t0_, now));
   mode_.store(static_cast<int>(r.mode), std::memory_order_relaxed);
@@ -344,8 +344,8 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   wrenchFromInput(r.u, wrench_msg_.wrench);
   wrench_pub_.publish(wrench_msg_);
   status_msg_.header.stamp = stamp;
-  fillStatus(*supervisor_, r, odometry.x, inputs_->refused(), loop_.stats(), elapsedMs(now),
-             status_msg_);
+  fillStatus(*supervisor_, r, odometry, reference, inputs_->refused(), loop_.stats(),
+             elapsedMs(now), status_msg_);
   status_pub_.publish(status_msg_);
   // The estimate this tick's controller used: force world frame, torque BODY frame.
   disturbance_msg_.header.stamp = stamp;

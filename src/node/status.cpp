@@ -12,9 +12,10 @@ static_assert(static_cast<int>(ControlMode::kControl) == ControllerStatus::MODE_
                   static_cast<int>(ControlMode::kStaleZero) == ControllerStatus::MODE_STALE_ZERO,
               "ControllerStatus.msg's modes are ControlMode's values");
 
-void fillStatus(const Supervisor& supervisor, const TickResult& tick, const Vector12& x,
-                const RefusalCounters& refused, const RateLoopStats& loop, double tick_ms,
-                ControllerStatus& s) {
+void fillStatus(const Supervisor& supervisor, const TickResult& tick, const OdometryInput& odometry,
+                const ReferenceSamples* reference, const RefusalCounters& refused,
+                const RateLoopStats& loop, double tick_ms, ControllerStatus& s) {
+  const Vector12& x = odometry.x;
   const ControlReport& c = tick.control;
   const SupervisorCounters& n = supervisor.counters();
   const JobRecord& jobs = supervisor.jobs();
@@ -76,6 +77,8 @@ void fillStatus(const Supervisor& supervisor, const TickResult& tick, const Vect
   }
   s.reference_yaw = refs(kYaw);
   for (int i = 0; i < 4; ++i) s.command[i] = tick.u(i);
+  s.odometry_stamp = ros::Time(odometry.stamp_s);
+  s.reference_stamp = ros::Time(reference ? reference->stamp_s : 0.0);
 }
 
 void disturbanceWrench(const Vector6& d, geometry_msgs::Wrench& w) {

@@ -160,7 +160,11 @@ TEST(Status, OneTickFillsTheMessage) {
   loop.wakeup_late_ms = 0.05;
   loop.worst_wakeup_late_ms = 1.5;
   npe_control::ControllerStatus s;
-  fillStatus(sup, r, o.x, gate.refused(), loop, 9.0, s);
+  o.stamp_s = 12.5;
+  ref.stamp_s = 7.25;
+  fillStatus(sup, r, o, &ref, gate.refused(), loop, 9.0, s);
+  EXPECT_EQ(s.odometry_stamp, ros::Time(12.5));  // the messages the tick flew on
+  EXPECT_EQ(s.reference_stamp, ros::Time(7.25));
   EXPECT_EQ(s.mode, npe_control::ControllerStatus::MODE_CONTROL);
   EXPECT_EQ(s.active_id, 0);
   EXPECT_EQ(s.table_size, 0u);  // no table
@@ -189,7 +193,8 @@ TEST(Status, OneTickFillsTheMessage) {
 
   // A safe tick: no controller ran, so control_step_ms is the tick's own time.
   o.last_was_bad = true;
-  fillStatus(sup, sup.tick(0.005, 0.005, o, &ref), o.x, gate.refused(), loop, 9.0, s);
+  fillStatus(sup, sup.tick(0.005, 0.005, o, nullptr), o, nullptr, gate.refused(), loop, 9.0, s);
+  EXPECT_EQ(s.reference_stamp, ros::Time(0.0));  // no reference
   EXPECT_EQ(s.mode, npe_control::ControllerStatus::MODE_STALE_HOVER);
   EXPECT_EQ(s.active_id, -1);
   EXPECT_EQ(s.control_step_ms, 9.0);
@@ -224,7 +229,7 @@ TEST(Status, TheTableOfNpeIsReported) {
   for (int i = 0; i < 40; ++i) {
     o.received_s = i * 0.005;
     const TickResult& r = sup.tick(o.received_s, o.received_s, o, &takeoff);
-    fillStatus(sup, r, o.x, RefusalCounters(), RateLoopStats(), 0.0, s);
+    fillStatus(sup, r, o, &takeoff, RefusalCounters(), RateLoopStats(), 0.0, s);
     added += s.element_added;
   }
   ASSERT_GT(added, 0);

@@ -42,7 +42,8 @@ void sampleHorizon(const ReferenceSource& source, double t_s, double dt_s,
 /// it never allocates (it travels through a RealtimeBuffer).
 struct ReferenceSamples final : ReferenceSource {
   static constexpr int kMaxPoints = 64;
-  int count = 0;                          ///< 0 = no reference yet
+  int count = 0;         ///< 0 = no reference yet
+  double stamp_s = 0.0;  ///< [s] header stamp of the message they came from (0: none given)
   std::array<double, kMaxPoints> time_s;  ///< absolute times [s], non-decreasing
   std::array<Eigen::Vector3d, kMaxPoints> position_m;
   std::array<Eigen::Vector3d, kMaxPoints> velocity_mps;

@@ -42,6 +42,7 @@ struct OdometryInput {
   double received_s = 0.0;        ///< [s] when that state arrived, on the tick's clock
   bool have_good = false;         ///< some valid message has arrived
   bool last_was_bad = false;      ///< the newest message was refused
+  double stamp_s = 0.0;           ///< [s] header stamp of the message x came from (0: none given)
 };
 
 /// Age of the odometry without any valid message [s] (older than any setting).

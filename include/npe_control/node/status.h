@@ -15,12 +15,13 @@
 namespace npe {
 
 /// Fills every field of `s` but the header and `controller` (set once at start) for the
-/// tick `tick` of `supervisor`, flown on the state x (the last valid odometry).
+/// tick `tick` of `supervisor`, flown on `odometry` (its state: the last valid odometry)
+/// and `reference` (the one in effect, nullptr before any).
 /// @param tick_ms [ms] the tick's time so far: the control_step_ms of a safe tick, in which
 ///        no controller ran (a controller tick reports the controller's own step time).
-void fillStatus(const Supervisor& supervisor, const TickResult& tick, const Vector12& x,
-                const RefusalCounters& refused, const RateLoopStats& loop, double tick_ms,
-                npe_control::ControllerStatus& s);
+void fillStatus(const Supervisor& supervisor, const TickResult& tick, const OdometryInput& odometry,
+                const ReferenceSamples* reference, const RefusalCounters& refused,
+                const RateLoopStats& loop, double tick_ms, npe_control::ControllerStatus& s);
 
 /// The disturbance estimate as npe/disturbance carries it: force [N] in the WORLD frame,
 /// torque [N m] in the BODY frame (model.h), although frame_id is the world frame's name.
