@@ -206,10 +206,21 @@ npe_add_node(quadrotor_sim src/node/quadrotor_sim_node.cpp npe_control_sim)
 npe_add_node(reference_player src/node/reference_player_node.cpp npe_control_sim)
 add_custom_target(npe_nodes DEPENDS npe_controller quadrotor_sim reference_player)
 
+# npe_replay: a recorded flight through the node's path, no ROS master (rosbag's storage API).
+# Debian's rosbag_storage config loads ROS 2's pluginlib and ament_cmake, whose templates run
+# Python3_EXECUTABLE (scripts/build passes /usr/bin/python3: doc/ros_on_debian.md
+# "rosbag_storage pulls in ament").
+find_package(rosbag_storage REQUIRED)
+add_library(npe_control_replay src/node/replay.cpp)
+target_include_directories(npe_control_replay PUBLIC ${rosbag_storage_INCLUDE_DIRS})
+target_link_libraries(npe_control_replay PUBLIC npe_control_node ${rosbag_storage_LIBRARIES})
+add_executable(npe_replay src/tools/npe_replay.cpp)
+target_link_libraries(npe_replay npe_control_replay)
+
 catkin_install_python(PROGRAMS scripts/analyze_bag.py test/ros/flight_checks.py
   DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
-install(TARGETS npe_control_conversions npe_control_node npe_controller quadrotor_sim
-  reference_player
+install(TARGETS npe_control_conversions npe_control_node npe_control_replay npe_controller
+  quadrotor_sim reference_player npe_replay
   ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
@@ -229,6 +240,11 @@ if(CATKIN_ENABLE_TESTING)
     target_link_libraries(test_node_parts npe_control_node gtest_main)
     target_compile_definitions(test_node_parts PRIVATE ${NPE_TEST_DEFS})
   endif()
+  catkin_add_gtest(test_replay test/ros/test_replay.cpp)
+  if(TARGET test_replay)
+    target_link_libraries(test_replay npe_control_replay npe_control_sim gtest_main)
+    target_compile_definitions(test_replay PRIVATE ${NPE_TEST_DEFS})
+  endif()
   # rostests: each launches the real nodes (run them one at a time: they measure rates).
   find_package(rostest REQUIRED)
   set(NPE_ROSTEST_DEPS npe_controller quadrotor_sim reference_player)
@@ -241,5 +257,6 @@ if(CATKIN_ENABLE_TESTING)
   add_rostest(test/ros/observer_mismatch.test DEPENDENCIES ${NPE_ROSTEST_DEPS})
   add_rostest(test/ros/yaw_odometry.test DEPENDENCIES ${NPE_ROSTEST_DEPS})
   add_rostest(test/ros/diagnostics.test DEPENDENCIES ${NPE_ROSTEST_DEPS})
+  add_rostest(test/ros/replay.test DEPENDENCIES ${NPE_ROSTEST_DEPS} npe_replay)
 endif()
 # ==== ROS layer END ====

@@ -36,6 +36,7 @@
   <!-- ROS layer: nodes, launch files, bag analysis, rostests -->
   <depend>roslib</depend>
   <depend>rosgraph_msgs</depend>
+  <depend>rosbag_storage</depend>
   <exec_depend>rosbag</exec_depend>
   <exec_depend>rviz</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

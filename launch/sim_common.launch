@@ -41,7 +41,7 @@
   </node>
 
   <node if="$(eval record != '')" pkg="rosbag" type="record" name="recorder" output="log"
-        args="-O $(arg record) /odometry /reference /command/wrench /npe/status"/>
+        args="-O $(arg record) /odometry /reference /setpoint /command/wrench /npe/status"/>
 
   <node if="$(arg rviz)" pkg="rviz" type="rviz" name="rviz"
         args="-d $(find npe_control)/config/npe_rviz.rviz"/>

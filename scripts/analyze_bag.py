@@ -3,6 +3,7 @@
 
     analyze_bag.py BAG [--out DIR] [--config npe.yaml] [--period S]
                        [--odometry-twist-frame child|world]
+    analyze_bag.py --replay DIR|replay.csv [--out DIR]
 
 Writes DIR/table1.md (the paper's Table I from the npe/status timings) and the figures
 DIR/fig2_tracking.png, DIR/fig3_usage.png, DIR/fig4_constraints.png,
@@ -17,6 +18,10 @@ twist (a bag from an estimator that publishes one, or from quadrotor_sim when it
 Its mean over windows of about 0.1 s is compared with the finite difference of the positions
 over the same window; the other reading's error is printed beside it, with a warning when
 that one fits clearly better (the reading is never switched without the flag).
+
+--replay reads what npe_replay wrote (its replay.csv: the replayed commands beside the
+recorded ones), prints the rms and largest difference per axis and how many ticks the same
+controller id served, and writes DIR/fig_replay.png (default DIR: the CSV's folder).
 
 Table I rows: query, intermediate and control_step are per tick (ticks in which the
 component ran); nlp is one sample per finished worker job (the tick where nlp_running
@@ -314,9 +319,70 @@ def fig_switching(d, starts, path):
     plt.close(fig)
 
 
+def read_replay(path):
+    """npe_replay's CSV (a file, or the folder holding replay.csv) as named columns."""
+    csv = os.path.join(path, "replay.csv") if os.path.isdir(path) else path
+    if not os.path.isfile(csv):
+        raise SystemExit("analyze_bag: no such replay CSV: %s" % csv)
+    d = np.genfromtxt(csv, delimiter=",", names=True)
+    if d.size < 1 or "recorded_F" not in d.dtype.names:
+        raise SystemExit("analyze_bag: %s is not a replay.csv of npe_replay" % csv)
+    return csv, np.atleast_1d(d)
+
+
+REPLAY_AXES = [("F", "N"), ("tau_x", "N m"), ("tau_y", "N m"), ("tau_z", "N m")]
+
+
+def replay_summary(d):
+    """One line: rms / max |replayed - recorded| per axis over the ticks with a recorded
+    command, and the ticks served by the recorded controller id."""
+    have = np.isfinite(d["recorded_F"])
+    parts = []
+    for axis, unit in REPLAY_AXES:
+        e = (d[axis] - d["recorded_" + axis])[have]
+        parts.append("%s rms %.4g max %.4g %s" % (axis, np.sqrt(np.mean(e ** 2)) if e.size else 0.0,
+                                                   np.abs(e).max() if e.size else 0.0, unit))
+    ids = np.isfinite(d["recorded_id"])
+    same = int(np.sum(d["controller_id"][ids] == d["recorded_id"][ids]))
+    return ("replay: %d ticks compared; |replayed - recorded|: %s; same controller id in %d of "
+            "%d ticks" % (int(have.sum()), ", ".join(parts), same, int(ids.sum())))
+
+
+def fig_replay(d, path):
+    t = d["t"]
+    fig, ax = plt.subplots(5, 1, figsize=(10, 11), sharex=True)
+    for i, (axis, unit) in enumerate(REPLAY_AXES):
+        ax[i].plot(t, d["recorded_" + axis], "k", lw=1.2, label="recorded")
+        ax[i].plot(t, d[axis], "C1--", lw=0.9, label="replayed")
+        ax[i].set_ylabel("%s [%s]" % (axis, unit))
+        twin = ax[i].twinx()
+        twin.plot(t, d[axis] - d["recorded_" + axis], "C3", lw=0.6)
+        twin.set_ylabel("difference", color="C3", fontsize=8)
+    ax[0].legend(ncol=2, fontsize=8)
+    ax[4].plot(t, d["recorded_id"], "k.", ms=2, label="recorded")
+    ax[4].plot(t, d["controller_id"], "C1.", ms=1, label="replayed")
+    ax[4].set_ylabel("controller id")
+    ax[4].set_xlabel("time [s]")
+    ax[4].legend(ncol=2, fontsize=8)
+    fig.suptitle("npe_replay: replayed against recorded commands (difference in red)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def main_replay(a):
+    csv, d = read_replay(a.replay)
+    out = a.out or os.path.dirname(os.path.abspath(csv))
+    os.makedirs(out, exist_ok=True)
+    path = os.path.join(out, "fig_replay.png")
+    fig_replay(d, path)
+    print(replay_summary(d))
+    print(path)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("bag")
+    ap.add_argument("bag", nargs="?")
     ap.add_argument("--out", default=None, help="output folder (default: next to the bag)")
     ap.add_argument("--config", default=DEFAULT_CONFIG, help="npe.yaml for the bounds")
     ap.add_argument("--period", type=float, default=10.0,
@@ -324,7 +390,15 @@ def main():
     ap.add_argument("--odometry-twist-frame", choices=["child", "world"], default="child",
                     help="frame of the recorded /odometry twist: child (child_frame_id, as "
                     "nav_msgs/Odometry defines it) or world (bags with a world-frame twist)")
+    ap.add_argument("--replay", default=None, metavar="DIR|CSV",
+                    help="read npe_replay's replay.csv (or the folder holding it) instead of a bag")
     a = ap.parse_args()
+    if a.replay is not None:
+        if a.bag is not None:
+            raise SystemExit("analyze_bag: give a bag or --replay, not both")
+        return main_replay(a)
+    if a.bag is None:
+        raise SystemExit("analyze_bag: a bag (or --replay DIR) is required")
     if not os.path.isfile(a.bag):
         raise SystemExit("analyze_bag: no such bag: %s" % a.bag)
     out = a.out or os.path.splitext(os.path.abspath(a.bag))[0] + "_analysis"

@@ -26,6 +26,11 @@ Private parameter ~check selects the test case:
                  reports once a second, its mode item OK while the odometry flows, ERROR
                  (hover hold) within ~max_delay s once it stops, OK again within ~max_delay s
                  after it resumes
+  replay         a flight recorded to ~bag from the controller's first flying tick, replayed
+                 by npe_replay (no master): the commands within ~max_rms_thrust /
+                 ~max_rms_torque rms of the recorded ones, the same controller id in at least
+                 ~min_same_id_fraction of the ticks, the same result twice; analyze_bag.py
+                 --replay reads the CSV
   yaw_odometry   a flight with large yaw changes (and translations during them) recorded to
                  ~bag: the recorded twist, rotated by the recorded attitude (the twist is in
                  child_frame_id), matches the central-difference velocity of the recorded
@@ -808,6 +813,78 @@ class FlightChecks(unittest.TestCase):
         print("DIAGNOSTICS %d reports, %.2f s apart on average (%.2f .. %.2f s)"
               % (len(stamps), sum(gaps) / len(gaps), min(gaps), max(gaps)))
         self.assertAlmostEqual(sum(gaps) / len(gaps), 1.0, delta=0.15)
+
+    def check_replay(self):
+        """npe_replay on a bag of this flight (recorded by the .test file)."""
+        import json
+        bag = rospy.get_param("~bag")
+        end = time.time() + 60.0
+
+        def written():  # by this run's recorder, closed (rosbag record --duration)
+            return (os.path.isfile(bag) and os.path.getmtime(bag) > self.started
+                    and not os.path.exists(bag + ".active"))
+        while time.time() < end and not written():
+            time.sleep(0.5)
+        self.assertTrue(written(), "the bag %s was not written" % bag)
+        out = os.path.splitext(bag)[0] + "_replay"
+        runs = []
+        for _ in range(2):
+            r = subprocess.run(["rosrun", PKG, "npe_replay", bag, "--out", out],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, timeout=120)
+            self.assertEqual(r.returncode, 0, r.stderr.decode())
+            runs.append(json.loads(r.stdout.decode()))
+        s = runs[0]
+        print("REPLAY stderr: " + r.stderr.decode().strip())
+        print("REPLAY: %d ticks (%s), odometry matched %d, reference matched %d, latency %s "
+              "ticks (recorded jobs %d, up to %d ticks; replayed jobs at the recorded latency %d, "
+              "at the median %d), %d identical, same id %s of %d; rms difference F %.4g N, tau "
+              "%.3g %.3g %.3g N m (inputs known, %d ticks: F %.4g N, tau %.3g %.3g %.3g N m; "
+              "same id: F %.4g N; other id: F %.4g N); max F %.4g N, tau %.3g %.3g %.3g N m; "
+              "table %d elements (%d NLPs)"
+              % (s["ticks"], s["tick_source"], s["odometry_matched_ticks"],
+                 s["reference_matched_ticks"], s["latency_ticks"], s["recorded_jobs"],
+                 s["recorded_latency_ticks_max"], s["jobs_at_recorded_latency"],
+                 s["jobs_at_median_latency"], s["identical_ticks"], s["same_id_ticks"],
+                 s["compared_ticks"], s["rms_difference"]["F"], s["rms_difference"]["tau_x"],
+                 s["rms_difference"]["tau_y"], s["rms_difference"]["tau_z"],
+                 s["inputs_known_ticks"], s["rms_difference_inputs_known"]["F"],
+                 s["rms_difference_inputs_known"]["tau_x"],
+                 s["rms_difference_inputs_known"]["tau_y"],
+                 s["rms_difference_inputs_known"]["tau_z"],
+                 s["rms_difference_same_id"]["F"], s["rms_difference_other_id"]["F"],
+                 s["max_difference"]["F"], s["max_difference"]["tau_x"],
+                 s["max_difference"]["tau_y"], s["max_difference"]["tau_z"],
+                 s["table"]["size_end"], s["table"]["nlp_solves"]))
+        self.assertEqual(s["tick_source"], "npe/status")
+        self.assertFalse(s["starts_mid_flight"], "the bag missed the controller's first ticks")
+        self.assertGreater(s["ticks"], 0.9 * 200 * 13)
+        self.assertGreater(s["table"]["elements_added"], 0, "the replay learnt nothing")
+        self.assertGreater(s["recorded_flying_ticks"], 0.9 * 200 * 10)
+        self.assertGreaterEqual(s["odometry_matched_ticks"], 0.98 * s["recorded_flying_ticks"])
+        # The worker is deterministic in a replay: twice the same.
+        self.assertEqual(runs[0]["rms_difference"], runs[1]["rms_difference"])
+        self.assertEqual(runs[0]["same_id_ticks"], runs[1]["same_id_ticks"])
+        # The bag lacks the inputs of a few ticks at most (the first flying ones, when the
+        # recorder connected to the simulator after the controller did).
+        self.assertGreaterEqual(s["inputs_known_ticks"], 0.98 * s["compared_ticks"])
+        self.assertLessEqual(s["rms_difference"]["F"], rospy.get_param("~max_rms_thrust"))
+        for axis in ["tau_x", "tau_y", "tau_z"]:
+            self.assertLessEqual(s["rms_difference"][axis], rospy.get_param("~max_rms_torque"))
+        self.assertGreaterEqual(s["same_id_ticks"],
+                                rospy.get_param("~min_same_id_fraction") * s["compared_ticks"])
+
+        script = os.path.join(rospy.get_param("~package_dir"), "scripts", "analyze_bag.py")
+        r = subprocess.run(["/usr/bin/python3", script, "--replay", out],
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, timeout=120)
+        text = r.stdout.decode()
+        print("ANALYZE_BAG --replay: " + text.strip())
+        self.assertEqual(r.returncode, 0, text)
+        found = re.search(r"F rms ([0-9.e+-]+) max", text)
+        self.assertIsNotNone(found, text)
+        self.assertAlmostEqual(float(found.group(1)), s["rms_difference"]["F"],
+                               delta=1e-3 * s["rms_difference"]["F"] + 1e-12)
+        fig = os.path.join(out, "fig_replay.png")
+        self.assertTrue(os.path.isfile(fig) and os.path.getsize(fig) > 5000, fig)
 
     def check_bad_params(self):
         """npe_controller refuses to start on a misspelt key, a wrong type, a bad range."""

@@ -110,6 +110,11 @@ class Supervisor {
   const TickResult& tick(double t_s, double reference_time_s, const OdometryInput& odometry,
                          const ReferenceSource* reference);
 
+  /// The command the vehicle holds until the next tick, when it is not the one this tick
+  /// computed: a replay of a recorded flight, whose states answer the recorded commands.
+  /// The next tick's observer update uses it (the tick's own command otherwise).
+  void setHeldCommand(const Vector4& u) { result_.u = u; }
+
   Controller& controller() { return *controller_; }
   const Controller& controller() const { return *controller_; }
   DisturbanceObserver& observer() { return observer_; }
