@@ -100,6 +100,34 @@ std::size_t matchReference(const RecordedFlight& flight, std::size_t next, std::
   return choice;
 }
 
+// The odometry as the recorded tick judged it: its age decides the mode, and the node's
+// receipt times are not in the bag (the recorder's may be earlier or later; a node starved
+// of CPU gets its messages late). With a status, the age is moved just enough for
+// decideMode() to find the recorded mode: fresh when it flew, stale when it held hover
+// thrust (the newest message taken as refused), older than hover_hold_time when it cut the
+// thrust.
+OdometryInput recordedMode(OdometryInput in, const RecordedTick& k, double t_s,
+                           const SupervisorSettings& supervision) {
+  if (!k.has_status || !in.have_good) return in;
+  switch (static_cast<ControlMode>(k.mode)) {
+    case ControlMode::kControl:
+      in.last_was_bad = false;
+      in.received_s = std::max(in.received_s, t_s - supervision.odometry_timeout_s);
+      break;
+    case ControlMode::kStaleHover:
+      in.last_was_bad = true;
+      in.received_s = std::max(in.received_s, t_s - supervision.hover_hold_time_s);
+      break;
+    case ControlMode::kStaleZero:
+      in.last_was_bad = true;
+      in.received_s = std::min(in.received_s, t_s - supervision.hover_hold_time_s - 1e-3);
+      break;
+    case ControlMode::kNoOdometry:
+      break;
+  }
+  return in;
+}
+
 }  // namespace
 
 RecordedFlight readFlight(const std::string& path, const ReplayTopics& topics) {
@@ -290,7 +318,8 @@ ReplayResult replayFlight(const RecordedFlight& flight, const NpeSettings& setti
       return std::fabs(flight.odometry[i].msg.header.stamp.toSec() - k.odometry_stamp_s) <=
              kSameStamp;
     };
-    if (k.has_status && k.mode == static_cast<int>(ControlMode::kControl) &&
+    // (In a safe tick too: the node held an older state than the bag's newest.)
+    if (k.has_status && k.mode != static_cast<int>(ControlMode::kNoOdometry) &&
         k.odometry_stamp_s > 0.0) {
       if (last_fed >= 0 && odometryStamped(static_cast<std::size_t>(last_fed))) {
         matched = true;
@@ -306,7 +335,31 @@ ReplayResult replayFlight(const RecordedFlight& flight, const NpeSettings& setti
         }
       }
     }
-    if (!matched && k.has_status && k.mode == static_cast<int>(ControlMode::kControl)) {
+    // Stamped but not in the bag (the recorder connected to the odometry's publisher after
+    // the node did, or dropped it): a message made of the status's state, with the body
+    // rates of the bag's next message (the status has none).
+    bool made = false;
+    if (!matched && k.has_status && k.mode == static_cast<int>(ControlMode::kControl) &&
+        k.odometry_stamp_s > 0.0) {
+      Vector12 x = Vector12::Zero();
+      x.segment<3>(kPx) = k.position;
+      x.segment<3>(kVx) = k.velocity;
+      x.segment<3>(kRoll) = k.attitude;
+      Vector12 next;
+      if (next_odometry < flight.odometry.size() &&
+          stateFromOdometry(flight.odometry[next_odometry].msg, options.convention.twist_frame,
+                            next) == OdometryCheck::kOk)
+        x.segment<3>(kWx) = next.segment<3>(kWx);
+      nav_msgs::Odometry msg;
+      odometryFromState(x, options.convention.twist_frame, msg);
+      msg.header.stamp = ros::Time(k.odometry_stamp_s);
+      msg.header.frame_id = options.convention.world_frame;
+      msg.child_frame_id = options.convention.body_frame;
+      gate.offerOdometry(msg, tick_start, steadyAt(tick_start));
+      made = true;
+      ++out.odometry_made;
+    }
+    if (!matched && !made && k.has_status && k.mode == static_cast<int>(ControlMode::kControl)) {
       if (last_fed >= 0 && flownOn(static_cast<std::size_t>(last_fed), k)) {
         matched = true;
       } else {
@@ -324,7 +377,7 @@ ReplayResult replayFlight(const RecordedFlight& flight, const NpeSettings& setti
     // A tick that had no valid odometry yet (its node was not yet connected to the
     // odometry's publisher, or refused it) gets none.
     const bool none_yet = k.has_status && k.mode == static_cast<int>(ControlMode::kNoOdometry);
-    if (!matched && !none_yet)
+    if (!matched && !made && !none_yet)
       for (; next_odometry < flight.odometry.size() &&
              flight.odometry[next_odometry].received_s <= tick_start;
            ++next_odometry)
@@ -334,7 +387,7 @@ ReplayResult replayFlight(const RecordedFlight& flight, const NpeSettings& setti
     // that the flight starts at the same tick (on the ground, where it matters, the
     // vehicle hardly moves in between).
     if (k.has_status && k.mode == static_cast<int>(ControlMode::kControl) && last_fed < 0 &&
-        next_odometry < flight.odometry.size() &&
+        !made && next_odometry < flight.odometry.size() &&
         flight.odometry[next_odometry].received_s <= tick_start + kStampWindow)
       feedOdometry(next_odometry++, tick_start);
     out.odometry_matched += matched ? 1 : 0;
@@ -393,7 +446,8 @@ ReplayResult replayFlight(const RecordedFlight& flight, const NpeSettings& setti
     }
     out.reference_matched += reference_matched ? 1 : 0;
 
-    const OdometryInput odometry = gate.odometry(t0);
+    const OdometryInput odometry =
+        recordedMode(gate.odometry(t0), k, tick_start - t_first, options.supervision);
     const TickResult& r =
         supervisor.tick(tick_start - t_first, tick_start, odometry, gate.reference());
     ReplayedTick t;
@@ -431,7 +485,7 @@ ReplayResult replayFlight(const RecordedFlight& flight, const NpeSettings& setti
 ReplayComparison compareReplay(const ReplayResult& result) {
   ReplayComparison c;
   Vector4 sum2 = Vector4::Zero(), rec2 = Vector4::Zero(), same2 = Vector4::Zero(),
-          other2 = Vector4::Zero(), known2 = Vector4::Zero();
+          other2 = Vector4::Zero();
   long same = 0, other = 0, with_status = 0;
   for (const ReplayedTick& t : result.ticks) {
     if (!t.recorded.has_command) continue;
@@ -441,11 +495,6 @@ ReplayComparison compareReplay(const ReplayResult& result) {
     rec2 += t.recorded.u.cwiseAbs2();
     c.max_difference = c.max_difference.cwiseMax(e.cwiseAbs());
     if (e.cwiseAbs().maxCoeff() <= 1e-9) ++c.identical;
-    if (!t.recorded.has_status || t.odometry_matched ||
-        t.recorded.mode != static_cast<int>(ControlMode::kControl)) {
-      ++c.inputs_known;
-      known2 += e.cwiseAbs2();
-    }
     if (!t.recorded.has_status) continue;
     ++with_status;
     if (t.id == t.recorded.id) {
@@ -460,7 +509,7 @@ ReplayComparison compareReplay(const ReplayResult& result) {
   c.rms_difference = (sum2 / c.ticks).cwiseSqrt();
   c.rms_recorded = (rec2 / c.ticks).cwiseSqrt();
   if (with_status > 0) c.same_id = same;
-  if (c.inputs_known > 0) c.rms_inputs_known = (known2 / c.inputs_known).cwiseSqrt();
+
   if (same > 0) c.rms_same_id = (same2 / same).cwiseSqrt();
   if (other > 0) c.rms_other_id = (other2 / other).cwiseSqrt();
   return c;

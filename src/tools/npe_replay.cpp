@@ -213,6 +213,7 @@ int run(const Args& args) {
     << ", \"starts_mid_flight\": " << (flight.starts_mid_flight ? "true" : "false")
     << ",\n \"recorded_flying_ticks\": " << flying
     << ", \"odometry_matched_ticks\": " << result.odometry_matched
+    << ", \"odometry_made_ticks\": " << result.odometry_made
     << ", \"reference_matched_ticks\": " << result.reference_matched << ", \"latency_ticks\": "
     << (result.latency_ticks < 0 ? std::string("\"recorded\"")
                                  : std::to_string(result.latency_ticks))
@@ -225,8 +226,6 @@ int run(const Args& args) {
     << ", \"same_id_ticks\": " << (c.same_id < 0 ? std::string("null") : std::to_string(c.same_id))
     << ",\n \"rms_difference\": " << axes(c.rms_difference)
     << ",\n \"max_difference\": " << axes(c.max_difference)
-    << ",\n \"inputs_known_ticks\": " << c.inputs_known
-    << ", \"rms_difference_inputs_known\": " << axes(c.rms_inputs_known)
     << ",\n \"rms_difference_same_id\": " << axes(c.rms_same_id)
     << ",\n \"rms_difference_other_id\": " << axes(c.rms_other_id)
     << ",\n \"rms_recorded\": " << axes(c.rms_recorded)

@@ -837,20 +837,16 @@ class FlightChecks(unittest.TestCase):
         print("REPLAY stderr: " + r.stderr.decode().strip())
         print("REPLAY: %d ticks (%s), odometry matched %d, reference matched %d, latency %s "
               "ticks (recorded jobs %d, up to %d ticks; replayed jobs at the recorded latency %d, "
-              "at the median %d), %d identical, same id %s of %d; rms difference F %.4g N, tau "
-              "%.3g %.3g %.3g N m (inputs known, %d ticks: F %.4g N, tau %.3g %.3g %.3g N m; "
-              "same id: F %.4g N; other id: F %.4g N); max F %.4g N, tau %.3g %.3g %.3g N m; "
-              "table %d elements (%d NLPs)"
+              "at the median %d), odometry made of the status %d, %d identical, same id %s of "
+              "%d; rms difference F %.4g N, tau %.3g %.3g %.3g N m (same id: F %.4g N; other "
+              "id: F %.4g N); max F %.4g N, tau %.3g %.3g %.3g N m; table %d elements (%d NLPs)"
               % (s["ticks"], s["tick_source"], s["odometry_matched_ticks"],
                  s["reference_matched_ticks"], s["latency_ticks"], s["recorded_jobs"],
                  s["recorded_latency_ticks_max"], s["jobs_at_recorded_latency"],
-                 s["jobs_at_median_latency"], s["identical_ticks"], s["same_id_ticks"],
-                 s["compared_ticks"], s["rms_difference"]["F"], s["rms_difference"]["tau_x"],
-                 s["rms_difference"]["tau_y"], s["rms_difference"]["tau_z"],
-                 s["inputs_known_ticks"], s["rms_difference_inputs_known"]["F"],
-                 s["rms_difference_inputs_known"]["tau_x"],
-                 s["rms_difference_inputs_known"]["tau_y"],
-                 s["rms_difference_inputs_known"]["tau_z"],
+                 s["jobs_at_median_latency"], s["odometry_made_ticks"], s["identical_ticks"],
+                 s["same_id_ticks"], s["compared_ticks"], s["rms_difference"]["F"],
+                 s["rms_difference"]["tau_x"], s["rms_difference"]["tau_y"],
+                 s["rms_difference"]["tau_z"],
                  s["rms_difference_same_id"]["F"], s["rms_difference_other_id"]["F"],
                  s["max_difference"]["F"], s["max_difference"]["tau_x"],
                  s["max_difference"]["tau_y"], s["max_difference"]["tau_z"],
@@ -860,13 +856,12 @@ class FlightChecks(unittest.TestCase):
         self.assertGreater(s["ticks"], 0.9 * 200 * 13)
         self.assertGreater(s["table"]["elements_added"], 0, "the replay learnt nothing")
         self.assertGreater(s["recorded_flying_ticks"], 0.9 * 200 * 10)
+        # The bag lacks the odometry of a few flying ticks at most (the first ones, when the
+        # recorder connected to the simulator after the controller did).
         self.assertGreaterEqual(s["odometry_matched_ticks"], 0.98 * s["recorded_flying_ticks"])
         # The worker is deterministic in a replay: twice the same.
         self.assertEqual(runs[0]["rms_difference"], runs[1]["rms_difference"])
         self.assertEqual(runs[0]["same_id_ticks"], runs[1]["same_id_ticks"])
-        # The bag lacks the inputs of a few ticks at most (the first flying ones, when the
-        # recorder connected to the simulator after the controller did).
-        self.assertGreaterEqual(s["inputs_known_ticks"], 0.98 * s["compared_ticks"])
         self.assertLessEqual(s["rms_difference"]["F"], rospy.get_param("~max_rms_thrust"))
         for axis in ["tau_x", "tau_y", "tau_z"]:
             self.assertLessEqual(s["rms_difference"][axis], rospy.get_param("~max_rms_torque"))

@@ -39,13 +39,22 @@ std::string tempBag(const char* name) {
   return "/tmp/npe_test_replay_" + std::to_string(getpid()) + "_" + name + ".bag";
 }
 
+// How the node's view of the odometry differs from the recorder's.
+struct Differences {
+  long starved_from = -1, starved_to = -1;  ///< the node gets these ticks' odometry at the last
+  long again_from = -1, again_to = -1;      ///< a second such stretch
+  long missing_from = -1, missing_to = -1;  ///< odometry the recorder does not get
+};
+
 // Flies `ticks` ticks of `controller` (worker latency `latency_ticks`) from the ground to a
 // 1 m setpoint, then a trajectory point 0.5 m to the side, and writes what the node and a
 // recorder of launch/sim_common.launch would have: odometry 1 ms before each tick, the
 // references when received, npe/status and command/wrench stamped at the tick. with_status
-// false leaves npe/status out. Returns the commands sent.
+// false leaves npe/status out. Returns the commands sent and, in *modes, the ticks' modes.
 std::vector<Vector4> record(const std::string& path, const std::string& controller,
-                            int latency_ticks, int ticks, bool with_status) {
+                            int latency_ticks, int ticks, bool with_status,
+                            const Differences& differ = Differences(),
+                            std::vector<ControlMode>* modes = nullptr) {
   const NpeSettings settings = loadSettings(kSource + "/config/npe.yaml");
   const Scenario scenario = loadScenario(kSource + "/config/scenarios/takeoff_land.yaml");
   SchedulerOptions opt;
@@ -58,6 +67,7 @@ std::vector<Vector4> record(const std::string& path, const std::string& controll
 
   rosbag::Bag bag(path, rosbag::bagmode::Write);
   std::vector<Vector4> sent;
+  std::vector<nav_msgs::Odometry> late;  // received by the recorder, not yet by the node
   const double t_first = tickTime(0).toSec();
   npe_control::ControllerStatus status;
   status.controller = controller;
@@ -90,13 +100,22 @@ std::vector<Vector4> record(const std::string& path, const std::string& controll
     o.header.frame_id = "world";
     o.child_frame_id = "base_link";
     odometryFromState(plant.odometry(), TwistFrame::kChild, o);
-    gate.offerOdometry(o, received.toSec(), steadyAt(received.toSec()));
-    bag.write("/odometry", received, o);
+    const auto in = [k](long from, long to) { return k >= from && k < to; };
+    if (in(differ.starved_from, differ.starved_to) || in(differ.again_from, differ.again_to)) {
+      late.push_back(o);
+    } else {
+      for (const nav_msgs::Odometry& m : late)  // all at once, now
+        gate.offerOdometry(m, received.toSec(), steadyAt(received.toSec()));
+      late.clear();
+      gate.offerOdometry(o, received.toSec(), steadyAt(received.toSec()));
+    }
+    if (!in(differ.missing_from, differ.missing_to)) bag.write("/odometry", received, o);
 
     const OdometryInput odometry = gate.odometry(steadyAt(t_first));
     const ReferenceSamples* reference = gate.reference();
     const TickResult& r = sup.tick(t.toSec() - t_first, t.toSec(), odometry, reference);
     sent.push_back(r.u);
+    if (modes) modes->push_back(r.mode);
     plant.step(r.u, 0.005);
     fillStatus(sup, r, odometry, reference, gate.refused(), RateLoopStats(), 0.0, status);
     status.header.stamp = t;
@@ -154,6 +173,38 @@ TEST(Replay, ADeterministicFlightReplaysExactly) {
   EXPECT_LT(d.identical, d.ticks);
   EXPECT_LT(d.same_id, d.ticks);
   EXPECT_LT(d.rms_difference(0), 0.1 * c.rms_recorded(0));
+  std::remove(bag.c_str());
+}
+
+// The node and the recorder saw different odometry: the node none at first while the bag
+// has some, then messages the recorder missed, then late odometry that put the node in
+// hover hold while the bag got it on time. The status's stamps and modes give the replay
+// what the node had.
+TEST(Replay, WhatTheNodeSawNotWhatTheBagGot) {
+  const std::string bag = tempBag("differ");
+  Differences differ;
+  differ.starved_from = 0, differ.starved_to = 10;   // no odometry yet for the node
+  differ.missing_from = 20, differ.missing_to = 31;  // the recorder dropped 11
+  differ.again_from = 300, differ.again_to = 360;    // 0.3 s late: hover hold
+  std::vector<ControlMode> modes;
+  const std::vector<Vector4> sent = record(bag, "npe", 3, 600, true, differ, &modes);
+  ASSERT_EQ(modes[5], ControlMode::kNoOdometry);
+  ASSERT_EQ(modes[350], ControlMode::kStaleHover);
+  const RecordedFlight flight = readFlight(bag);
+  EXPECT_EQ(flight.odometry.size(), 589u);
+  const ReplayResult r =
+      replayFlight(flight, loadSettings(kSource + "/config/npe.yaml"), ReplayOptions());
+  EXPECT_EQ(r.odometry_made, 11);
+  ASSERT_EQ(r.ticks.size(), sent.size());
+  double worst = 0.0;
+  for (std::size_t k = 0; k < sent.size(); ++k) {
+    ASSERT_EQ(r.ticks[k].mode, modes[k]) << "tick " << k;
+    EXPECT_EQ(r.ticks[k].id, r.ticks[k].recorded.id) << "tick " << k;
+    worst = std::max(worst, (r.ticks[k].u - sent[k]).cwiseAbs().maxCoeff());
+  }
+  // The made messages' body rates are the next message's: a trace in the observer.
+  std::printf("REPLAY with different views: largest difference %.3g\n", worst);
+  EXPECT_LT(worst, 1e-6);
   std::remove(bag.c_str());
 }
 

@@ -13,8 +13,10 @@
 /// (or, while a connection was being set up, not at all): the odometry and the reference of
 /// the status's odometry_stamp and reference_stamp, else the odometry whose state is the
 /// status's (position, velocity, attitude) and the reference that makes the tick's first
-/// sample r1 closest to the recorded one; a tick that had no valid odometry yet gets none.
-/// NPE's
+/// sample r1 closest to the recorded one; a flying tick whose stamped odometry the bag
+/// lacks gets one made of the status's state; a tick that had no valid odometry yet none,
+/// and the odometry's age is taken such that the Supervisor finds the recorded mode (the
+/// node's receipt times are not in the bag). NPE's
 /// worker runs deterministically: a job's element is delivered a fixed number of ticks
 /// after the job was posted: by default the latency of the flight's own job posted at the
 /// same tick (npe/status: from job_posted to element_added, or to the tick in which
@@ -140,7 +142,8 @@ struct ReplayResult {
   long jobs_at_recorded_latency = 0;  ///< jobs posted where the flight posted one (latency < 0)
   long jobs_at_median_latency = 0;    ///< other jobs (latency < 0)
   std::vector<ReplayedTick> ticks;
-  long odometry_matched = 0;   ///< ticks whose odometry was found by state
+  long odometry_matched = 0;  ///< ticks whose odometry was found (by stamp or state)
+  long odometry_made = 0;  ///< ticks whose stamped odometry was not in the bag: made of the status
   long reference_matched = 0;  ///< ticks whose reference was chosen by r1
   int table_size_start = 0, table_size_end = 0;
   long elements_added = 0, nlp_solves = 0;
@@ -161,10 +164,6 @@ struct ReplayComparison {
   /// The rms difference over the ticks with the same / another id than recorded.
   Vector4 rms_same_id = Vector4::Zero(), rms_other_id = Vector4::Zero();
   long identical = 0;  ///< ticks whose command equals the recorded one to 1e-9
-  /// The ticks whose inputs the bag holds (npe/status: the odometry flown on was found, or
-  /// the tick flew on none), and the rms difference over them.
-  long inputs_known = 0;
-  Vector4 rms_inputs_known = Vector4::Zero();
 };
 ReplayComparison compareReplay(const ReplayResult& result);
 
