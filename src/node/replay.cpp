@@ -163,6 +163,7 @@ RecordedFlight readFlight(const std::string& path, const ReplayTopics& topics) {
         RecordedTick k;
         k.stamp_s = s->header.stamp.toSec();
         k.elapsed_ms = s->control_step_ms;
+        k.late_ms = s->wakeup_late_ms;
         k.has_status = true;
         k.has_command = true;
         for (int i = 0; i < 4; ++i) k.u(i) = s->command[i];
@@ -289,6 +290,32 @@ ReplayResult replayFlight(const RecordedFlight& flight, const NpeSettings& setti
   const auto start_of = [](const RecordedTick& k) { return k.stamp_s - 1e-3 * k.elapsed_ms; };
   const double t_first = start_of(flight.ticks.front());
   const SteadyClock::time_point t0 = steadyAt(t_first);
+  // The Supervisor's clock, which NPE's back-off after a failed job, its table ages and the
+  // observer's steps run on: the node's deadlines, start + m period, and how late each tick
+  // woke (the status's wakeup_late_ms). Every use of it is a difference, so the node's own
+  // start cancels; the stamps, taken after some of the tick's work, would move a 50 ms
+  // back-off across a tick now and then. Without status: the stamps.
+  const std::size_t n = flight.ticks.size();
+  std::vector<double> clock(n);
+  for (std::size_t i = 0; i < n; ++i) clock[i] = start_of(flight.ticks[i]) - t_first;
+  if (flight.ticks.front().has_status && n > 1) {
+    std::vector<double> steps(n - 1);
+    for (std::size_t i = 1; i < n; ++i) steps[i - 1] = clock[i] - clock[i - 1];
+    std::nth_element(steps.begin(), steps.begin() + steps.size() / 2, steps.end());
+    out.rate_hz = std::round(1.0 / steps[steps.size() / 2]);  // rates are whole Hz
+    const double period = 1.0 / out.rate_hz;
+    long m = 0;
+    const std::vector<double> stamped = clock;
+    clock[0] = 1e-3 * flight.ticks[0].late_ms;
+    for (std::size_t i = 1; i < n; ++i) {
+      // Less the lateness, a start is its deadline and the bit of the tick before the
+      // controller: whole periods apart.
+      const double deadlines = (stamped[i] - 1e-3 * flight.ticks[i].late_ms) -
+                               (stamped[i - 1] - 1e-3 * flight.ticks[i - 1].late_ms);
+      m += std::max(1L, std::lround(deadlines / period));
+      clock[i] = m * period + 1e-3 * flight.ticks[i].late_ms;
+    }
+  }
   std::size_t next_odometry = 0, next_reference = 0;
   long last_fed = -1;  // the odometry message last given to the gate
   const auto feedOdometry = [&](std::size_t i, double tick_start) {
@@ -447,9 +474,9 @@ ReplayResult replayFlight(const RecordedFlight& flight, const NpeSettings& setti
     out.reference_matched += reference_matched ? 1 : 0;
 
     const OdometryInput odometry =
-        recordedMode(gate.odometry(t0), k, tick_start - t_first, options.supervision);
+        recordedMode(gate.odometry(t0), k, clock[tick_index], options.supervision);
     const TickResult& r =
-        supervisor.tick(tick_start - t_first, tick_start, odometry, gate.reference());
+        supervisor.tick(clock[tick_index], tick_start, odometry, gate.reference());
     ReplayedTick t;
     t.t_s = tick_start - t_first;
     t.recorded = k;

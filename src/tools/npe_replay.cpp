@@ -214,6 +214,7 @@ int run(const Args& args) {
     << ",\n \"recorded_flying_ticks\": " << flying
     << ", \"odometry_matched_ticks\": " << result.odometry_matched
     << ", \"odometry_made_ticks\": " << result.odometry_made
+    << ", \"rate_hz\": " << num(result.rate_hz)
     << ", \"reference_matched_ticks\": " << result.reference_matched << ", \"latency_ticks\": "
     << (result.latency_ticks < 0 ? std::string("\"recorded\"")
                                  : std::to_string(result.latency_ticks))

@@ -113,7 +113,8 @@ std::vector<Vector4> record(const std::string& path, const std::string& controll
 
     const OdometryInput odometry = gate.odometry(steadyAt(t_first));
     const ReferenceSamples* reference = gate.reference();
-    const TickResult& r = sup.tick(t.toSec() - t_first, t.toSec(), odometry, reference);
+    // The node's clock: its deadlines k period (it wakes on time here).
+    const TickResult& r = sup.tick(k * (1.0 / 200.0), t.toSec(), odometry, reference);
     sent.push_back(r.u);
     if (modes) modes->push_back(r.mode);
     plant.step(r.u, 0.005);
@@ -219,8 +220,10 @@ TEST(Replay, ABaselineReplaysExactlyFromCommandsAlone) {
   opt.controller = "lmpc";
   const ReplayResult r = replayFlight(flight, loadSettings(kSource + "/config/npe.yaml"), opt);
   EXPECT_EQ(r.odometry_matched, 0);  // by receipt time: no status to match
-  for (std::size_t k = 0; k < sent.size(); ++k) ASSERT_EQ(r.ticks[k].u, sent[k]) << "tick " << k;
+  // Without status the stamps stand in for the node's clock (the observer's time steps).
   const ReplayComparison c = compareReplay(r);
+  std::printf("REPLAY from commands alone: largest difference %.3g\n", c.max_difference.maxCoeff());
+  EXPECT_LT(c.max_difference.maxCoeff(), 1e-9);
   EXPECT_EQ(c.identical, 400);
   EXPECT_EQ(c.same_id, -1);  // no status: ids unknown
   std::remove(bag.c_str());

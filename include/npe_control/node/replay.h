@@ -8,8 +8,9 @@
 /// The ticks are the recorded ones: npe/status's stamps (one per tick of the node's query
 /// thread), else command/wrench's, else 200 Hz over the odometry. Each tick sees the
 /// odometry and references the bag received up to the tick's start (the stamp less the
-/// tick's own time so far). With npe/status in the bag the messages are those the recorded
-/// tick flew on, which the recorder may have received a little before or after the node
+/// tick's own time so far); the Supervisor runs on the node's clock (its deadlines and how
+/// late each tick woke, from the status). With npe/status in the bag the messages are those the
+/// recorded tick flew on, which the recorder may have received a little before or after the node
 /// (or, while a connection was being set up, not at all): the odometry and the reference of
 /// the status's odometry_stamp and reference_stamp, else the odometry whose state is the
 /// status's (position, velocity, attitude) and the reference that makes the tick's first
@@ -52,6 +53,7 @@ struct ReplayTopics {
 struct RecordedTick {
   double stamp_s = 0.0;      ///< [s] ROS time of the tick's messages (after its controller)
   double elapsed_ms = 0.0;   ///< [ms] from the tick's start to the stamp (status: control_step_ms)
+  double late_ms = 0.0;      ///< status: wakeup_late_ms, how late after its deadline it woke
   bool has_status = false;   ///< the fields below the command come from npe/status
   bool has_command = false;  ///< u is known (status command, or command/wrench)
   Vector4 u = Vector4::Zero();  ///< the command sent
@@ -144,6 +146,7 @@ struct ReplayResult {
   std::vector<ReplayedTick> ticks;
   long odometry_matched = 0;  ///< ticks whose odometry was found (by stamp or state)
   long odometry_made = 0;  ///< ticks whose stamped odometry was not in the bag: made of the status
+  double rate_hz = 0.0;    ///< the node's rate, from the ticks' stamps (npe/status)
   long reference_matched = 0;  ///< ticks whose reference was chosen by r1
   int table_size_start = 0, table_size_end = 0;
   long elements_added = 0, nlp_solves = 0;
