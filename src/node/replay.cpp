@@ -254,9 +254,42 @@ ReplayResult replayFlight(const RecordedFlight& flight, const NpeSettings& setti
       flight.job_latency_ticks.empty() ? kDefaultLatencyTicks : median(flight.job_latency_ticks);
   if (flight.ticks.empty()) return out;
 
+  // The ticks' starts on ROS time (the reference samples' time); the gate's receipt times
+  // count from the first one.
+  const auto start_of = [](const RecordedTick& k) { return k.stamp_s - 1e-3 * k.elapsed_ms; };
+  const double t_first = start_of(flight.ticks.front());
+  const SteadyClock::time_point t0 = steadyAt(t_first);
+  // The Supervisor's clock, which NPE's back-off after a failed job, its table ages and the
+  // observer's steps run on: the node's deadlines, start + m period, and how late each tick
+  // woke (the status's wakeup_late_ms). Every use of it is a difference, so the node's own
+  // start cancels; the stamps, taken after some of the tick's work, would move a 50 ms
+  // back-off across a tick now and then. Without status: the stamps.
+  const std::size_t n = flight.ticks.size();
+  std::vector<double> clock(n);
+  for (std::size_t i = 0; i < n; ++i) clock[i] = start_of(flight.ticks[i]) - t_first;
+  if (flight.ticks.front().has_status && n > 1) {
+    std::vector<double> steps(n - 1);
+    for (std::size_t i = 1; i < n; ++i) steps[i - 1] = clock[i] - clock[i - 1];
+    std::nth_element(steps.begin(), steps.begin() + steps.size() / 2, steps.end());
+    const double median_step = steps[steps.size() / 2];
+    out.rate_hz = median_step > 0.0 ? std::max(1.0, std::round(1.0 / median_step))  // whole Hz
+                                    : kDefaultRateHz;
+    const double period = 1.0 / out.rate_hz;
+    long m = 0;
+    const std::vector<double> stamped = clock;
+    clock[0] = 1e-3 * flight.ticks[0].late_ms;
+    for (std::size_t i = 1; i < n; ++i) {
+      // Less the lateness, a start is its deadline and the bit of the tick before the
+      // controller: whole periods apart.
+      const double deadlines = (stamped[i] - 1e-3 * flight.ticks[i].late_ms) -
+                               (stamped[i - 1] - 1e-3 * flight.ticks[i - 1].late_ms);
+      m += std::max(1L, std::lround(deadlines / period));
+      clock[i] = m * period + 1e-3 * flight.ticks[i].late_ms;
+    }
+  }
   SchedulerOptions scheduler;
   scheduler.mode = WorkerMode::kDeterministic;
-  scheduler.control_dt_s = 1.0 / kDefaultRateHz;
+  scheduler.control_dt_s = 1.0 / (out.rate_hz > 0.0 ? out.rate_hz : kDefaultRateHz);
   scheduler.deliver_after_ticks = out.latency_ticks;
   // Recorded latencies: a job posted at the tick where the flight posted one arrives when
   // that one did; the others after the median.
@@ -286,36 +319,6 @@ ReplayResult replayFlight(const RecordedFlight& flight, const NpeSettings& setti
                  options.max_reference_jump_m);
   const double settings_dt = supervisor.stepSeconds();
 
-  // The ticks' clock: 0 at the first tick's start, as the node's t0 at its query thread.
-  const auto start_of = [](const RecordedTick& k) { return k.stamp_s - 1e-3 * k.elapsed_ms; };
-  const double t_first = start_of(flight.ticks.front());
-  const SteadyClock::time_point t0 = steadyAt(t_first);
-  // The Supervisor's clock, which NPE's back-off after a failed job, its table ages and the
-  // observer's steps run on: the node's deadlines, start + m period, and how late each tick
-  // woke (the status's wakeup_late_ms). Every use of it is a difference, so the node's own
-  // start cancels; the stamps, taken after some of the tick's work, would move a 50 ms
-  // back-off across a tick now and then. Without status: the stamps.
-  const std::size_t n = flight.ticks.size();
-  std::vector<double> clock(n);
-  for (std::size_t i = 0; i < n; ++i) clock[i] = start_of(flight.ticks[i]) - t_first;
-  if (flight.ticks.front().has_status && n > 1) {
-    std::vector<double> steps(n - 1);
-    for (std::size_t i = 1; i < n; ++i) steps[i - 1] = clock[i] - clock[i - 1];
-    std::nth_element(steps.begin(), steps.begin() + steps.size() / 2, steps.end());
-    out.rate_hz = std::round(1.0 / steps[steps.size() / 2]);  // rates are whole Hz
-    const double period = 1.0 / out.rate_hz;
-    long m = 0;
-    const std::vector<double> stamped = clock;
-    clock[0] = 1e-3 * flight.ticks[0].late_ms;
-    for (std::size_t i = 1; i < n; ++i) {
-      // Less the lateness, a start is its deadline and the bit of the tick before the
-      // controller: whole periods apart.
-      const double deadlines = (stamped[i] - 1e-3 * flight.ticks[i].late_ms) -
-                               (stamped[i - 1] - 1e-3 * flight.ticks[i - 1].late_ms);
-      m += std::max(1L, std::lround(deadlines / period));
-      clock[i] = m * period + 1e-3 * flight.ticks[i].late_ms;
-    }
-  }
   std::size_t next_odometry = 0, next_reference = 0;
   long last_fed = -1;  // the odometry message last given to the gate
   const auto feedOdometry = [&](std::size_t i, double tick_start) {
