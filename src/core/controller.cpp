@@ -36,6 +36,7 @@ class NpeControl final : public Controller {
     out.job_local_qp_ms = r.job_local_qp_ms;
     out.job_add_element_ms = r.job_add_element_ms;
   }
+  bool plannedInputs(Eigen::Ref<Eigen::VectorXd> U) const override { return npe_.plannedInputs(U); }
 
  private:
   NpeScheduler npe_;
@@ -52,10 +53,20 @@ class LmpcControl final : public Controller {
     lmpc_.compute(x0, refs, out.u, d);
     out.fallback = lmpc_.info().fallback;
     out.control_step_ms = elapsedMs(start);
+    applied_ = out.u;
+    stepped_ = true;
+  }
+  bool plannedInputs(Eigen::Ref<Eigen::VectorXd> U) const override {
+    if (!stepped_) return false;
+    lmpc_.plannedInputs(U);
+    U.head<kNu>() = applied_;  // with the tilt compensation the plan's thrust has not
+    return true;
   }
 
  private:
   LinearMpc lmpc_;
+  Vector4 applied_ = Vector4::Zero();
+  bool stepped_ = false;
 };
 
 class PdControl final : public Controller {
@@ -91,10 +102,17 @@ class NmpcControl final : public Controller {
     out.nlp_solved = true;
     out.nlp_ms = nmpc_.info().solve_time_ms;
     out.control_step_ms = elapsedMs(start);
+    stepped_ = true;
+  }
+  bool plannedInputs(Eigen::Ref<Eigen::VectorXd> U) const override {
+    if (!stepped_) return false;
+    nmpc_.plannedInputs(U);
+    return true;
   }
 
  private:
   NmpcController nmpc_;
+  bool stepped_ = false;
 };
 
 }  // namespace

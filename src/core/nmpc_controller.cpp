@@ -24,4 +24,13 @@ NlpStatus NmpcController::compute(const Vector12& x0, const Eigen::Ref<const Eig
   return status;
 }
 
+void NmpcController::plannedInputs(Eigen::Ref<Eigen::VectorXd> U) const {
+  const Eigen::VectorXd& solution = nlp_.solution();
+  if (solution.size() == U.size() && solution.allFinite())
+    U = solution;
+  else
+    U = problem_.UHover();
+  U.head<kNu>() = U.head<kNu>().cwiseMax(problem_.uMin()).cwiseMin(problem_.uMax());
+}
+
 }  // namespace npe

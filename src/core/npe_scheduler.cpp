@@ -208,6 +208,16 @@ void NpeScheduler::takeResult(StepResult& out, double t_s) {
   job_running_.store(false, std::memory_order_release);
 }
 
+bool NpeScheduler::plannedInputs(Eigen::Ref<Eigen::VectorXd> U) const {
+  if (plan_ == Plan::kNone) return false;
+  if (plan_ == Plan::kElement)
+    U = table_.checker().lastInputs();  // the serving element passed the last nonlinear test
+  else
+    intermediate_.plannedInputs(U);
+  U.head<kNu>() = applied_;
+  return true;
+}
+
 StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
                               double t_s, const Vector6& d) {
   const auto start = std::chrono::steady_clock::now();
@@ -256,6 +266,8 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
   // The law may leave the bounds slightly (outside its linear region's tolerance): saturate.
   out.u = out.u.cwiseMax(problem_.uMin()).cwiseMin(problem_.uMax());
   if (!out.u.allFinite()) out.u = problem_.uHover();
+  plan_ = out.controller_id == 0 ? Plan::kIntermediate : Plan::kElement;
+  applied_ = out.u;
   ++tick_;
   out.nlp_running = job_running_.load(std::memory_order_acquire);
   out.table_size = table_.size();

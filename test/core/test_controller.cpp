@@ -157,6 +157,71 @@ TEST(Controller, NpeReportsTheSchedulersSteps) {
   EXPECT_EQ(npe->scheduler()->counters().ticks, 400);
 }
 
+// The plan of the command in use (npe/predicted_path): the applied input first, then the
+// controller's own plan; its rollout on the prediction model tracks the reference.
+TEST(Controller, PlannedInputsAreTheCommandsPlan) {
+  const NpeSettings& s = test::shipped();
+  const int N = s.model.horizon;
+  Eigen::VectorXd U = Eigen::VectorXd::Constant(kNu * N, -7.0), expected(kNu * N);
+  for (const char* name : {"npe", "lmpc", "pd", "nmpc"})
+    EXPECT_FALSE(makeController(name, s, deterministic())->plannedInputs(U)) << name;
+  EXPECT_EQ(U(0), -7.0);  // untouched
+
+  // The baselines: their own class's plan, the first input the one applied.
+  const Vector12 x = someState();
+  const Eigen::VectorXd refs = movingReference(N);
+  ControlReport r;
+  const std::unique_ptr<Controller> pd = makeController("pd", s, deterministic());
+  pd->step(x, refs, 0.0, someDisturbance(), r);
+  EXPECT_FALSE(pd->plannedInputs(U));  // plans nothing
+  LinearMpc lmpc(s, N);
+  Vector4 u;
+  lmpc.compute(x, refs, u, someDisturbance());
+  lmpc.plannedInputs(expected);
+  const std::unique_ptr<Controller> l = makeController("lmpc", s, deterministic());
+  l->step(x, refs, 0.0, someDisturbance(), r);
+  ASSERT_TRUE(l->plannedInputs(U));
+  EXPECT_EQ(U.head<kNu>(), r.u);
+  EXPECT_EQ(U.tail(kNu * (N - 1)), expected.tail(kNu * (N - 1)));
+  NmpcController nmpc(s);
+  nmpc.compute(x, refs, u, someDisturbance());
+  nmpc.plannedInputs(expected);
+  const std::unique_ptr<Controller> n = makeController("nmpc", s, deterministic());
+  n->step(x, refs, 0.0, someDisturbance(), r);
+  ASSERT_TRUE(n->plannedInputs(U));
+  EXPECT_EQ(U, expected);
+  EXPECT_EQ(U.head<kNu>(), r.u);
+
+  // NPE, taking off to 1 m: elements and the intermediate controller both plan; in the
+  // hover the plan's rollout stays at the setpoint over the horizon.
+  const std::unique_ptr<Controller> npe = makeController("npe", s, deterministic());
+  const MpcProblem& problem = npe->scheduler()->problem();
+  const QuadrotorModel plant(s.vehicle, 9.81, kDt, 1);
+  const Eigen::VectorXd hold = problem.constantReference({0, 0, 1.0}, 0.0);
+  Vector12 y = Vector12::Zero();
+  int element_ticks = 0, intermediate_ticks = 0;
+  double worst = 0.0;
+  for (int i = 0; i < 1200; ++i) {
+    npe->step(y, hold, i * kDt, Vector6::Zero(), r);
+    ASSERT_TRUE(npe->plannedInputs(U)) << i;
+    ASSERT_EQ(U.head<kNu>(), r.u) << i;
+    ASSERT_TRUE(U.allFinite()) << i;
+    (r.controller_id > 0 ? element_ticks : intermediate_ticks) += 1;
+    if (i >= 1000) {  // hovering
+      Vector12 z = y;
+      for (int k = 0; k < N; ++k) {
+        z = problem.model().step(z, U.segment<kNu>(kNu * k));
+        worst = std::max(worst, (z.segment<3>(kPx) - Eigen::Vector3d(0, 0, 1.0)).norm());
+      }
+    }
+    y = plant.step(y, r.u);
+    y[kPz] = std::max(0.0, y[kPz]);
+  }
+  EXPECT_GT(element_ticks, 0);
+  EXPECT_GT(intermediate_ticks, 0);
+  EXPECT_LT(worst, 0.01) << "the hover's plan leaves the setpoint";
+}
+
 // The real-time controllers' step() through the interface allocates nothing (NPE with its
 // worker thread, whose NLPs do allocate, on another thread).
 TEST(Controller, RealTimeStepsDoNotAllocate) {

@@ -67,6 +67,12 @@ class Controller {
   virtual void step(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs, double t_s,
                     const Vector6& d, ControlReport& out) = 0;
 
+  /// The inputs over the horizon (4N entries in U) of the command the last step() applied,
+  /// as its controller planned them, the first being the applied one: NPE the serving
+  /// element's law or the intermediate MPC's plan, lmpc and nmpc their solutions. False (U
+  /// untouched) for pd, which plans nothing, and before the first step. No allocation.
+  virtual bool plannedInputs(Eigen::Ref<Eigen::VectorXd> U) const { return false; }
+
   /// NPE's scheduler (table, counters, timings, worker), nullptr for the baselines.
   NpeScheduler* scheduler() { return scheduler_; }
   const NpeScheduler* scheduler() const { return scheduler_; }

@@ -50,6 +50,8 @@ class ControllerTable {
 
   int size() const { return static_cast<int>(order_.size()); }
   int maxSize() const { return max_size_; }
+  /// The checker of the last query (its theta and the tested element's inputs).
+  const ValidityChecker& checker() const { return checker_; }
   long evictions() const { return evictions_; }
   /// Elements in LRU order (front = most recently used).
   const std::vector<ElementPtr>& elements() const { return order_; }

@@ -23,6 +23,9 @@ class NmpcController {
   const NlpInfo& info() const { return nlp_.info(); }
   const MpcProblem& problem() const { return problem_; }
   void reset() { warm_ = problem_.UHover(); }
+  /// The last compute()'s NLP solution over the horizon (4N; hover before the first), its
+  /// first input clamped as applied.
+  void plannedInputs(Eigen::Ref<Eigen::VectorXd> U) const;
 
  private:
   MpcProblem problem_;

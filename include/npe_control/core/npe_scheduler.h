@@ -126,6 +126,11 @@ class NpeScheduler {
   const SchedulerTimings& timings() const { return timings_; }
   const MpcProblem& problem() const { return problem_; }
   bool jobRunning() const { return job_running_.load(std::memory_order_acquire); }
+  /// The inputs over the horizon (4N) of the last step()'s command: the serving element's
+  /// law, or the intermediate controller's plan, the first input replaced by the one
+  /// applied (the law's after its Newton step). False (U untouched) before the first step.
+  /// No allocation.
+  bool plannedInputs(Eigen::Ref<Eigen::VectorXd> U) const;
 
  private:
   struct Job {
@@ -175,6 +180,8 @@ class NpeScheduler {
   long deliver_at_tick_ = -1;
   double inline_job_ms_ = 0.0;  // deterministic mode: job time inside this step()
   long tick_ = 0;
+  enum class Plan { kNone, kElement, kIntermediate } plan_ = Plan::kNone;  // of the last step
+  Vector4 applied_ = Vector4::Zero();                                      // its command
   double retry_at_s_ = -1e300;
   ControllerTable::ElementPtr graveyard_;  // evicted, handed to the worker with the next job
 

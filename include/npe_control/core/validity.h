@@ -61,6 +61,8 @@ class ValidityChecker {
   /// Newton step on the NLP from the law's input (doc/formulation.md "Newton step").
   Vector4 control(const TableElement& e) const;
   const Eigen::VectorXd& lastTheta() const { return theta_; }
+  /// The law's inputs U* + Ubar(theta) over the horizon (4N) of the last nonlinearTest().
+  const Eigen::VectorXd& lastInputs() const { return U_; }
   /// Rows of L and S the last linearTest() evaluated (the others its screening cleared).
   int rowsEvaluated() const { return rows_evaluated_; }
 
