@@ -18,6 +18,8 @@ max_reference_jump: 5.0  # [m] a reference or setpoint that asks for a step larg
                          # vehicle's position at its receipt) is refused: the last valid
                          # reference is held. > 0
 marker_rate: 5.0         # [Hz] npe/markers publishing rate, (0, 100]
+path_rate: 10.0          # [Hz] npe/predicted_path and npe/reference_path publishing rate,
+                         # (0, 100]
 path_length: 5000        # flown-path samples kept for the markers (50 per second), [2, 1e6]
 world_frame: world       # frame of odometry, references, markers and status: messages stamped
                          # with another frame_id are refused ("" and "/world" are accepted)

@@ -1,7 +1,8 @@
 // npe_controller: the ROS wiring around the core's Supervisor and Controller (npe, lmpc, pd,
 // nmpc): parameters, callbacks, services, publishers, timers. What a tick does is
-// core/supervisor.h; the inputs' hand-over, the status, the markers and /diagnostics are
-// node/inputs.h, node/status.h, node/markers.h and node/diagnostics.h.
+// core/supervisor.h; the inputs' hand-over, the status, the markers, /diagnostics and the
+// paths are node/inputs.h, node/status.h, node/markers.h, node/diagnostics.h and
+// node/paths.h.
 //
 // Threads:
 //  - query thread: a RateLoop at `rate`; each tick reads the newest odometry and reference
@@ -9,8 +10,8 @@
 //    and the observer), publishes command/wrench, npe/status and npe/disturbance, then
 //    carries out a pending save/clear/reset-observer request.
 //  - the scheduler's worker thread (npe, threaded mode): NLP + local QP.
-//  - ROS spinner threads: the callbacks (through the InputGate), the marker, log and
-//    diagnostics timers.
+//  - ROS spinner threads: the callbacks (through the InputGate), the marker, log,
+//    diagnostics and path timers.
 #include "npe_control/ControllerStatus.h"
 #include "npe_control/core/controller.h"
 #include "npe_control/core/rate_loop.h"
@@ -22,6 +23,7 @@
 #include "npe_control/node/inputs.h"
 #include "npe_control/node/markers.h"
 #include "npe_control/node/params.h"
+#include "npe_control/node/paths.h"
 #include "npe_control/node/realtime_buffer.h"
 #include "npe_control/node/request_mailbox.h"
 #include "npe_control/node/status.h"
@@ -30,6 +32,7 @@
 #include <geometry_msgs/PoseStamped.h>
 #include <geometry_msgs/WrenchStamped.h>
 #include <nav_msgs/Odometry.h>
+#include <nav_msgs/Path.h>
 #include <ros/package.h>
 #include <ros/ros.h>
 #include <std_srvs/Trigger.h>
@@ -76,6 +79,7 @@ class NpeControllerNode {
   void onMarkerTimer(const ros::WallTimerEvent&);
   void onLogTimer(const ros::WallTimerEvent&);
   void onDiagnosticsTimer(const ros::WallTimerEvent&);
+  void onPathTimer(const ros::WallTimerEvent&);
   void queryLoop();
   void tick(SteadyClock::time_point now);
   void serveRequest();
@@ -86,7 +90,7 @@ class NpeControllerNode {
   OdometryConvention odometry_convention_;
   SupervisorSettings supervision_;
   HealthThresholds health_;
-  double rate_hz_ = 200.0, marker_rate_hz_ = 5.0, max_reference_jump_m_ = 5.0;
+  double rate_hz_ = 200.0, marker_rate_hz_ = 5.0, path_rate_hz_ = 10.0, max_reference_jump_m_ = 5.0;
   int path_length_ = 5000, realtime_priority_ = 0;
 
   std::unique_ptr<Supervisor> supervisor_;  // the query thread's after start()
@@ -105,6 +109,7 @@ class NpeControllerNode {
   ros::Publisher wrench_pub_, status_pub_, marker_pub_, disturbance_pub_;
   std::unique_ptr<MarkerFeed> markers_;
   std::unique_ptr<DiagnosticsFeed> diagnostics_;
+  std::unique_ptr<PathFeed> paths_;
   std::atomic<int> mode_{static_cast<int>(ControlMode::kNoOdometry)};  // for the log timer
   std::atomic<double> odometry_age_s_{0.0};
 
@@ -114,11 +119,12 @@ class NpeControllerNode {
   ReferenceSamples reference_markers_;
   visualization_msgs::MarkerArray marker_msg_;
   diagnostic_msgs::DiagnosticArray diagnostics_msg_;  // diagnostics timer
-  ros::Publisher diagnostics_pub_;
+  nav_msgs::Path predicted_msg_, reference_msg_;      // path timer
+  ros::Publisher diagnostics_pub_, predicted_pub_, reference_pub_;
 
   std::vector<ros::Subscriber> subs_;
   std::vector<ros::ServiceServer> services_;
-  ros::WallTimer marker_timer_, log_timer_, diagnostics_timer_;
+  ros::WallTimer marker_timer_, log_timer_, diagnostics_timer_, path_timer_;
 };
 
 bool NpeControllerNode::init() {
@@ -137,6 +143,7 @@ bool NpeControllerNode::init() {
   params.read("hover_hold_time", supervision_.hover_hold_time_s, Range::atLeast(0.0), "s");
   params.read("max_reference_jump", max_reference_jump_m_, Range::above(0.0), "m");
   params.read("marker_rate", marker_rate_hz_, Range::aboveUpTo(0.0, 100.0), "Hz");
+  params.read("path_rate", path_rate_hz_, Range::aboveUpTo(0.0, 100.0), "Hz");
   params.read("path_length", path_length_, Range::closed(2, 1000000));
   params.read("world_frame", world_frame_);
   params.read("body_frame", body_frame_);
@@ -196,6 +203,7 @@ bool NpeControllerNode::init() {
   }
   markers_ = std::make_unique<MarkerFeed>(controller_name_, npe_ != nullptr,
                                           settings.table.max_size, path_length_);
+  paths_ = std::make_unique<PathFeed>(settings, rate_hz_, path_rate_hz_);
   diagnostics_ =
       std::make_unique<DiagnosticsFeed>(health_, rate_hz_, ros::this_node::getName().substr(1));
   loop_ = RateLoop<>(rate_hz_);
@@ -211,6 +219,8 @@ bool NpeControllerNode::init() {
   marker_pub_ = nh_.advertise<visualization_msgs::MarkerArray>("npe/markers", 2);
   disturbance_pub_ = nh_.advertise<geometry_msgs::WrenchStamped>("npe/disturbance", 50);
   diagnostics_pub_ = nh_.advertise<diagnostic_msgs::DiagnosticArray>("/diagnostics", 10);
+  predicted_pub_ = nh_.advertise<nav_msgs::Path>("npe/predicted_path", 2);
+  reference_pub_ = nh_.advertise<nav_msgs::Path>("npe/reference_path", 2);
   const auto hints = ros::TransportHints().tcpNoDelay();
   subs_.push_back(nh_.subscribe("odometry", 5, &NpeControllerNode::onOdometry, this, hints));
   subs_.push_back(nh_.subscribe("reference", 5, &NpeControllerNode::onReference, this, hints));
@@ -247,6 +257,8 @@ void NpeControllerNode::start() {
   // After t0_ is set: the reports read it. Once a second, as diag_* thresholds count.
   diagnostics_timer_ =
       nh_.createWallTimer(ros::WallDuration(1.0), &NpeControllerNode::onDiagnosticsTimer, this);
+  path_timer_ = nh_.createWallTimer(ros::WallDuration(1.0 / path_rate_hz_),
+                                    &NpeControllerNode::onPathTimer, this);
 }
 
 void NpeControllerNode::stop() {
@@ -336,6 +348,7 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   const TickResult& r = supervisor_->tick(secondsSince(t0_, now), t_ros, odometry, reference);
   markers_->addTick(*supervisor_, r, odometry);
   diagnostics_->addTick(*supervisor_, r, loop_.stats(), secondsSince(t0_, now));
+  paths_->addTick(*supervisor_, r, odometry);
   mode_.store(static_cast<int>(r.mode), std::memory_order_relaxed);
   odometry_age_s_.store(r.odometry_age_s, std::memory_order_relaxed);
 
@@ -408,6 +421,12 @@ void NpeControllerNode::onDiagnosticsTimer(const ros::WallTimerEvent&) {
   diagnostics_->report(secondsSince(t0_, SteadyClock::now()), inputs_->refused(), ros::Time::now(),
                        diagnostics_msg_);
   diagnostics_pub_.publish(diagnostics_msg_);
+}
+
+void NpeControllerNode::onPathTimer(const ros::WallTimerEvent&) {
+  if (!paths_->build(world_frame_, ros::Time::now(), predicted_msg_, reference_msg_)) return;
+  predicted_pub_.publish(predicted_msg_);
+  reference_pub_.publish(reference_msg_);
 }
 
 }  // namespace

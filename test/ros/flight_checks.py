@@ -25,7 +25,8 @@ Private parameter ~check selects the test case:
   diagnostics    no simulator: this node publishes odometry at ~odometry_rate; /diagnostics
                  reports once a second, its mode item OK while the odometry flows, ERROR
                  (hover hold) within ~max_delay s once it stops, OK again within ~max_delay s
-                 after it resumes
+                 after it resumes; npe/predicted_path (N + 1 poses, from the state) and
+                 npe/reference_path (N poses) come at ~path_rate
   replay         a flight recorded to ~bag from the controller's first flying tick, replayed
                  by npe_replay (no master): the commands within ~max_rms_thrust /
                  ~max_rms_torque rms of the recorded ones, the same controller id in at least
@@ -722,6 +723,7 @@ class FlightChecks(unittest.TestCase):
     def check_diagnostics(self):
         """/diagnostics of a controller fed odometry by this node (no simulator)."""
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+        from nav_msgs.msg import Path
         rate = rospy.get_param("~odometry_rate", 50.0)
         max_delay = rospy.get_param("~max_delay", 3.0)
         pub = rospy.Publisher("odometry", Odometry, queue_size=10, tcp_nodelay=True)
@@ -732,6 +734,13 @@ class FlightChecks(unittest.TestCase):
             with lock:
                 reports.append((time.time(), {s.name: s for s in m.status}))
         sub = rospy.Subscriber("/diagnostics", DiagnosticArray, on_diagnostics, queue_size=10)
+        paths = {"npe/predicted_path": [], "npe/reference_path": []}  # (receipt, message)
+
+        def on_path(m, topic):
+            with lock:
+                paths[topic].append((time.time(), m))
+        path_subs = [rospy.Subscriber(topic, Path, on_path, callback_args=topic, queue_size=10)
+                     for topic in paths]
         flowing = threading.Event()
         done = threading.Event()
 
@@ -785,6 +794,24 @@ class FlightChecks(unittest.TestCase):
             print("DIAGNOSTICS control rate %s Hz, deadline misses %s"
                   % (loop["rate [Hz]"], loop["deadline misses"]))
             self.assertGreater(float(loop["rate [Hz]"]), 150.0)
+            # The paths while the odometry flows, over 2 s.
+            t_paths = time.time()
+            time.sleep(2.0)
+            with lock:
+                got = {k: [m for t, m in v if t >= t_paths] for k, v in paths.items()}
+            predicted, reference = got["npe/predicted_path"], got["npe/reference_path"]
+            path_rate = rospy.get_param("~path_rate", 10.0)
+            print("PATHS over 2 s: %d predicted (%d poses, first z %.3f), %d reference (%d poses)"
+                  % (len(predicted), len(predicted[-1].poses) if predicted else -1,
+                     predicted[-1].poses[0].pose.position.z if predicted else float("nan"),
+                     len(reference), len(reference[-1].poses) if reference else -1))
+            for msgs in (predicted, reference):
+                self.assertGreaterEqual(len(msgs), 0.7 * 2.0 * path_rate)
+                self.assertLessEqual(len(msgs), 1.3 * 2.0 * path_rate + 1)
+                self.assertTrue(all(m.header.frame_id == "world" for m in msgs))
+            self.assertEqual(len(predicted[-1].poses), len(reference[-1].poses) + 1)
+            self.assertAlmostEqual(predicted[-1].poses[0].pose.position.z, 1.0, delta=1e-9)
+            self.assertAlmostEqual(reference[-1].poses[0].pose.position.z, 1.0, delta=1e-9)
 
             time.sleep(1.0)
             stopped = time.time()
@@ -807,6 +834,8 @@ class FlightChecks(unittest.TestCase):
             done.set()
             publisher.join()
             sub.unregister()
+            for s in path_subs:
+                s.unregister()
         with lock:
             stamps = [t for t, _ in reports if t >= start]
         gaps = [b - a for a, b in zip(stamps, stamps[1:])]

@@ -4,6 +4,7 @@
 #include "npe_control/node/diagnostics.h"
 #include "npe_control/node/inputs.h"
 #include "npe_control/node/markers.h"
+#include "npe_control/node/paths.h"
 #include "npe_control/node/request_mailbox.h"
 #include "npe_control/node/status.h"
 
@@ -412,6 +413,79 @@ TEST(Diagnostics, TicksReachTheReportWithoutAllocation) {
   EXPECT_EQ(findValue(*stale, "mode"), "hover hold");
   EXPECT_EQ(findStatus(msg, "npe_controller: control loop")->level,
             diagnostic_msgs::DiagnosticStatus::OK);
+}
+
+// The paths: the plan of the command in use rolled out on the prediction model from the
+// tick's state under its estimate, and r1..rN; one tick in a path period is copied, without
+// allocating; a safe-mode tick holds its command.
+TEST(Paths, TheCommandInUseRolledOut) {
+  const NpeSettings settings = loadSettings(kConfig);
+  SchedulerOptions opt;
+  opt.mode = WorkerMode::kDeterministic;
+  opt.deliver_after_ticks = 1;
+  Supervisor sup(makeController("npe", settings, opt), settings, SupervisorSettings());
+  PathFeed feed(settings, 200.0, 5.0);  // one tick in 20
+  const MpcProblem problem(settings, settings.model.horizon);
+  const int N = problem.horizon();
+  ReferenceSamples takeoff;
+  takeoff.count = 1;
+  takeoff.time_s[0] = 0.0;
+  takeoff.position_m[0] = Eigen::Vector3d(0.5, 0, 1);
+  takeoff.velocity_mps[0] = Eigen::Vector3d::Zero();
+  takeoff.yaw_rad[0] = 0.4;
+  OdometryInput o;
+  o.have_good = true;
+  o.x(kPz) = 0.2;
+  nav_msgs::Path predicted, reference;
+  predicted.poses.reserve(N + 1);
+  reference.poses.reserve(N);
+  Eigen::VectorXd U(kNu * N);
+  bool counting = false;  // the feed's allocations (the deterministic worker's NLPs do)
+  const auto tick = [&](int i) -> const TickResult& {
+    o.received_s = i * 0.005;
+    const TickResult& r = sup.tick(o.received_s, o.received_s, o, &takeoff);
+    g_count_allocations = counting;
+    feed.addTick(sup, r, o);
+    g_count_allocations = false;
+    return r;
+  };
+  tick(0);  // the first copy (its buffers were set up at construction)
+  ASSERT_TRUE(feed.build("world", ros::Time(3.0), predicted, reference));
+  EXPECT_FALSE(feed.build("world", ros::Time(3.1), predicted, reference));  // nothing new
+  g_allocations = 0;
+  counting = true;
+  for (int i = 1; i < 40; ++i) tick(i);
+  const TickResult& r = tick(40);  // copied: 40 = 2 x 20
+  counting = false;
+  EXPECT_EQ(g_allocations.load(), 0);
+  ASSERT_TRUE(sup.controller().plannedInputs(U));
+  const Vector6 d = r.d;
+  ASSERT_TRUE(feed.build("world", ros::Time(5.0), predicted, reference));
+  ASSERT_EQ(predicted.poses.size(), static_cast<std::size_t>(N + 1));
+  ASSERT_EQ(reference.poses.size(), static_cast<std::size_t>(N));
+  EXPECT_EQ(predicted.header.frame_id, "world");
+  EXPECT_EQ(predicted.poses[0].pose.position.z, 0.2);  // x0
+  Vector12 x = o.x;
+  for (int k = 0; k < N; ++k) x = problem.model().step(x, U.segment<kNu>(kNu * k), d);
+  EXPECT_NEAR(predicted.poses[N].pose.position.z, x(kPz), 1e-12);
+  EXPECT_NEAR(predicted.poses[N].pose.position.x, x(kPx), 1e-12);
+  EXPECT_NEAR((predicted.poses[N].header.stamp - ros::Time(5.0)).toSec(), N * problem.model().dt(),
+              1e-9);
+  EXPECT_EQ(reference.poses[0].pose.position.x, 0.5);
+  EXPECT_NEAR(
+      yawFromQuaternion(Eigen::Quaterniond(
+          reference.poses[N - 1].pose.orientation.w, reference.poses[N - 1].pose.orientation.x,
+          reference.poses[N - 1].pose.orientation.y, reference.poses[N - 1].pose.orientation.z)),
+      0.4, 1e-12);
+
+  // Stale odometry: hover thrust held from the last valid state.
+  o.last_was_bad = true;
+  for (int i = 41; i <= 60; ++i) tick(i);  // copied: 60
+  ASSERT_TRUE(feed.build("world", ros::Time(6.0), predicted, reference));
+  x = o.x;
+  for (int k = 0; k < N; ++k)
+    x = problem.model().step(x, problem.uHover(), sup.observer().estimate());
+  EXPECT_NEAR(predicted.poses[N].pose.position.z, x(kPz), 1e-12);
 }
 
 // A request is answered between two ticks of a thread that never waits; one that nobody
