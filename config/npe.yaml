@@ -98,3 +98,10 @@ observer:                  # disturbance observer of the external force and torq
                                    # torque bounds so that control authority remains
   max_gap_s: 0.05          # [s] (0, 1]: a longer gap between updates re-initialises the
                            # observer (a prediction across it is meaningless); estimate kept
+  thrust_effectiveness_bandwidth_radps: 0.5  # [rad/s] [0, 5]: the vertical force estimate
+                           # moves into the thrust effectiveness s (achieved / commanded
+                           # thrust: a heavier vehicle, weaker motors) at this rate, and the
+                           # command's thrust is divided by s; 0: s stays 1. A constant force
+                           # lags a mass error (it grows with every thrust change):
+                           # lissajous (5 % heavier) npe rms after t = 8 s 0.024 -> 0.005 m
+  thrust_effectiveness_range: [0.5, 1.5]     # [min, max] of s, 0 < min <= 1 <= max <= 2

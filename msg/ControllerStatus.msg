@@ -74,5 +74,8 @@ float64 worst_wakeup_late_ms
 # [N] in the WORLD frame, external torque [N m] in the BODY frame
 float64[3] disturbance_force
 float64[3] disturbance_torque
+# thrust effectiveness the observer estimated (achieved / commanded thrust; 1 until
+# estimated): command/wrench's thrust is the controller's divided by it
+float64 thrust_effectiveness
 uint64 observer_rejections   # observer updates refused since start (non-finite, time, gap)
 uint64 refinements           # worker jobs posted to refine a hold served by an inexact law

@@ -40,6 +40,12 @@ DisturbanceObserver::DisturbanceObserver(const ObserverSettings& settings,
   require((s.force_max_n.array() > 0.0).all(), "force_max_n must be > 0");
   require((s.torque_max_nm.array() > 0.0).all(), "torque_max_nm must be > 0");
   require(s.max_gap_s > 0.0 && s.max_gap_s <= 1.0, "max_gap_s must be in (0, 1]");
+  require(s.thrust_effectiveness_bandwidth_radps >= 0.0 &&
+              s.thrust_effectiveness_bandwidth_radps <= 5.0,
+          "thrust_effectiveness_bandwidth_radps must be in [0, 5]");
+  require(s.thrust_effectiveness_range[0] > 0.0 && s.thrust_effectiveness_range[0] <= 1.0 &&
+              s.thrust_effectiveness_range[1] >= 1.0 && s.thrust_effectiveness_range[1] <= 2.0,
+          "thrust_effectiveness_range must satisfy 0 < min <= 1 <= max <= 2");
   inertia_inv_ = model_.inertia().inverse();
   require(inertia_inv_.allFinite(), "singular inertia");
 }
@@ -86,7 +92,9 @@ bool DisturbanceObserver::update(double t_s, const Vector12& x, const Vector4& u
     return reject(ObserverRejection::kGap);
   }
 
-  const Vector12 f = model_.derivative(x_prev_, u);
+  Vector4 u_eff = u;
+  u_eff(0) *= thrust_eff_;
+  const Vector12 f = model_.derivative(x_prev_, u_eff);
   const double m = model_.mass();
   const Gains gf = gainsFor(settings_.force_bandwidth_radps, dt);
   const Gains gt = gainsFor(settings_.torque_bandwidth_radps, dt);
@@ -106,6 +114,18 @@ bool DisturbanceObserver::update(double t_s, const Vector12& x, const Vector4& u
       !allFiniteFast(tau_new))
     return reject(ObserverRejection::kNonFinite);
 
+  // The vertical force estimate moves into the effectiveness (header).
+  double s_new = thrust_eff_;
+  const double omega_s = settings_.thrust_effectiveness_bandwidth_radps;
+  const Eigen::Vector3d b3 =
+      rotationFromEuler(x_prev_(kRoll), x_prev_(kPitch), x_prev_(kYaw)).col(2);
+  if (omega_s > 0.0 && u(0) >= 0.25 * m * model_.gravity() && b3.z() >= 0.5) {
+    const double share = 1.0 - std::exp(-omega_s * dt);
+    const Eigen::Vector2d& range = settings_.thrust_effectiveness_range;
+    s_new = std::clamp(thrust_eff_ + share * f_new.z() / (u(0) * b3.z()), range[0], range[1]);
+    f_new -= ((s_new - thrust_eff_) * u(0)) * b3;
+  }
+
   for (int i = 0; i < 3; ++i) {
     const double fmax = settings_.force_max_n[i];
     if (std::abs(f_new[i]) > fmax) {
@@ -121,6 +141,7 @@ bool DisturbanceObserver::update(double t_s, const Vector12& x, const Vector4& u
 
   force_ = f_new;
   torque_ = tau_new;
+  thrust_eff_ = s_new;
   v_hat_ = v_new;
   w_hat_ = w_new;
   x_prev_ = x;
@@ -130,6 +151,7 @@ bool DisturbanceObserver::update(double t_s, const Vector12& x, const Vector4& u
 }
 
 void DisturbanceObserver::reset() noexcept {
+  thrust_eff_ = 1.0;
   force_.setZero();
   torque_.setZero();
   v_hat_.setZero();

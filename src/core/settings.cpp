@@ -95,6 +95,13 @@ void NpeSettings::validate() const {
   }
   checkPositive("observer.max_gap_s", observer.max_gap_s);
   checkRange("observer.max_gap_s", observer.max_gap_s, 0.0, 1.0);
+  checkRange("observer.thrust_effectiveness_bandwidth_radps",
+             observer.thrust_effectiveness_bandwidth_radps, 0.0, 5.0);
+  checkPositive("observer.thrust_effectiveness_range[0]", observer.thrust_effectiveness_range[0]);
+  checkRange("observer.thrust_effectiveness_range[0]", observer.thrust_effectiveness_range[0], 0.0,
+             1.0);
+  checkRange("observer.thrust_effectiveness_range[1]", observer.thrust_effectiveness_range[1], 1.0,
+             2.0);
   if (!(vehicle.mass_kg > 0.0)) throw ConfigError("model.urdf: vehicle not loaded");
   if (bounds.thrust_max_weight * vehicle.mass_kg * model.gravity_mps2 >
       4.0 * vehicle.rotor_max_thrust_n + 1e-9)
@@ -201,15 +208,21 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
       yaml::readDouble(n, "pd", "max_tilt_rad", s.pd.max_tilt_rad);
     }
     if (const YAML::Node n = root["observer"]) {
-      yaml::requireKnownKeys(n, "observer",
-                             {"enabled", "force_bandwidth_radps", "torque_bandwidth_radps",
-                              "force_max_n", "torque_max_nm", "max_gap_s"});
+      yaml::requireKnownKeys(
+          n, "observer",
+          {"enabled", "force_bandwidth_radps", "torque_bandwidth_radps", "force_max_n",
+           "torque_max_nm", "max_gap_s", "thrust_effectiveness_bandwidth_radps",
+           "thrust_effectiveness_range"});
       yaml::readBool(n, "observer", "enabled", s.observer.enabled);
       yaml::readDouble(n, "observer", "force_bandwidth_radps", s.observer.force_bandwidth_radps);
       yaml::readDouble(n, "observer", "torque_bandwidth_radps", s.observer.torque_bandwidth_radps);
       yaml::readVector3(n, "observer", "force_max_n", s.observer.force_max_n);
       yaml::readVector3(n, "observer", "torque_max_nm", s.observer.torque_max_nm);
       yaml::readDouble(n, "observer", "max_gap_s", s.observer.max_gap_s);
+      yaml::readDouble(n, "observer", "thrust_effectiveness_bandwidth_radps",
+                       s.observer.thrust_effectiveness_bandwidth_radps);
+      readFixed<2>(n, "observer", "thrust_effectiveness_range",
+                   s.observer.thrust_effectiveness_range);
     }
     try {
       s.vehicle = loadVehicleFromUrdf(resolve(base_dir, s.model.urdf));

@@ -2,6 +2,7 @@
 
 #include "npe_control/core/mpc_problem.h"
 
+#include <algorithm>
 #include <stdexcept>
 #include <utility>
 
@@ -28,6 +29,8 @@ Supervisor::Supervisor(std::unique_ptr<Controller> controller, const NpeSettings
   horizon_ = problem.horizon();
   dt_s_ = problem.model().dt();
   u_hover_ = problem.uHover();
+  thrust_max_n_ =
+      settings.bounds.thrust_max_weight * problem.model().mass() * problem.model().gravity();
   refs_ = Eigen::VectorXd::Zero(kNx * horizon_);
 }
 
@@ -51,17 +54,22 @@ const TickResult& Supervisor::tick(double t_s, double reference_time_s,
   // gap longer than observer.max_gap_s re-initialises the observer (estimate kept).
   if (r.mode == ControlMode::kControl) observer_.update(t_s, odometry.x, u_previous);
   r.d = observer_.estimate();
+  r.thrust_effectiveness = observer_.thrustEffectiveness();
+  const auto send = [&](Vector4 u) {  // the model's thrust -> the thrust to ask for
+    u(0) = std::min(u(0) / r.thrust_effectiveness, thrust_max_n_);
+    return u;
+  };
 
   r.control = ControlReport();
   ++counters_.ticks;
   if (r.mode != ControlMode::kControl) {
     ++counters_.safe_ticks;
-    r.u = r.mode == ControlMode::kStaleHover ? u_hover_ : Vector4::Zero();
+    r.u = r.mode == ControlMode::kStaleHover ? send(u_hover_) : Vector4::Zero();
     return r;
   }
   controller_->step(odometry.x, refs_, t_s, r.d, r.control);
-  r.u = r.control.u;
-  if (!r.u.allFinite()) r.u = u_hover_;  // the controllers promise finite output; belt and braces
+  // The controllers promise finite output; belt and braces.
+  r.u = send(r.control.u.allFinite() ? r.control.u : u_hover_);
   const int id = r.control.controller_id;
   if (id == 0) ++counters_.intermediate_ticks;
   if (id > 0) ++counters_.table_ticks;

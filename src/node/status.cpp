@@ -66,6 +66,7 @@ void fillStatus(const Supervisor& supervisor, const TickResult& tick, const Vect
     s.disturbance_force[i] = tick.d(i);
     s.disturbance_torque[i] = tick.d(3 + i);
   }
+  s.thrust_effectiveness = tick.thrust_effectiveness;
   s.observer_rejections = supervisor.observer().rejectionsTotal();
   const Eigen::VectorXd& refs = supervisor.references();
   for (int i = 0; i < 3; ++i) {

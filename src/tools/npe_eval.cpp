@@ -163,7 +163,7 @@ int run(const Args& args) {
     }
     csv << "t,px,py,pz,vx,vy,vz,roll,pitch,yaw,wx,wy,wz,ref_px,ref_py,ref_pz,ref_vx,ref_vy,"
            "ref_vz,ref_yaw,F,tau_x,tau_y,tau_z,controller_id,query_ms,intermediate_ms,"
-           "control_step_ms,d_fx,d_fy,d_fz,d_tx,d_ty,d_tz\n";
+           "control_step_ms,d_fx,d_fy,d_fz,d_tx,d_ty,d_tz,thrust_effectiveness\n";
     csv.precision(9);
   }
 
@@ -229,7 +229,7 @@ int run(const Args& args) {
       csv << ',' << std::max(r.controller_id, 0) << ',' << r.query_ms << ',' << r.intermediate_ms
           << ',' << r.control_step_ms;
       for (int j = 0; j < kNd; ++j) csv << ',' << d[j];
-      csv << '\n';
+      csv << ',' << tick.thrust_effectiveness << '\n';
     }
     if (e > kDivergedErrorM) {
       diverged = true;
@@ -273,7 +273,8 @@ int run(const Args& args) {
     << ", \"force_n\": [" << num(observer.force().x()) << ", " << num(observer.force().y()) << ", "
     << num(observer.force().z()) << "], \"torque_nm\": [" << num(observer.torque().x()) << ", "
     << num(observer.torque().y()) << ", " << num(observer.torque().z())
-    << "], \"rejections\": " << observer.rejectionsTotal() << "},\n"
+    << "], \"thrust_effectiveness\": " << num(observer.thrustEffectiveness())
+    << ", \"rejections\": " << observer.rejectionsTotal() << "},\n"
     << " \"attitude\": {\"max_roll_rad\": " << num(max_roll)
     << ", \"max_pitch_rad\": " << num(max_pitch) << "},\n"
     << " \"constraints\": {\"max_violation\": {\"velocity\": " << num(std::max(0.0, viol_v))

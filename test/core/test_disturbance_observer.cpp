@@ -55,13 +55,16 @@ Vector6 wrench(double fx, double fy, double fz, double tx, double ty, double tz)
 }
 
 // The truth: eq. 14 plus the disturbance (force in the world frame, torque in the body frame).
+// With thrust effectiveness s the vehicle achieves s F for a commanded thrust F.
 class Truth {
  public:
-  explicit Truth(const QuadrotorModel& model)
-      : model_(model), inertia_inv_(model.inertia().inverse()) {}
+  explicit Truth(const QuadrotorModel& model, double thrust_effectiveness = 1.0)
+      : model_(model), inertia_inv_(model.inertia().inverse()), s_(thrust_effectiveness) {}
 
   Vector12 derivative(const Vector12& x, const Vector4& u, const Vector6& d) const {
-    Vector12 f = model_.derivative(x, u);
+    Vector4 achieved = u;
+    achieved(0) *= s_;
+    Vector12 f = model_.derivative(x, achieved);
     f.segment<3>(kVx) += d.head<3>() / model_.mass();
     f.segment<3>(kWx) += inertia_inv_ * d.tail<3>();
     return f;
@@ -77,21 +80,25 @@ class Truth {
  private:
   QuadrotorModel model_;
   Eigen::Matrix3d inertia_inv_;
+  double s_;
 };
 
-// What a flight recorded at each tick: time, the estimate after the update, true state.
+// What a flight recorded at each tick: time, the estimate after the update, true state,
+// the thrust effectiveness and the thrust sent.
 struct Flight {
   std::vector<double> t;
   Vectors6 estimate;
   States x;
+  std::vector<double> effectiveness, thrust;
 };
 
 // One flight at 200 Hz: at each tick the observer gets the measured state and the command
-// of the previous tick, then the controller's command is held for the tick while the truth
-// integrates with the disturbance of each 1 ms sub-step.
+// of the previous tick, then the controller's command (its thrust divided by the estimated
+// effectiveness, as the Supervisor sends it) is held for the tick while the truth integrates
+// with the disturbance of each 1 ms sub-step.
 Flight fly(DisturbanceObserver& observer, const Vector12& x0, const ControllerAt& controller,
-           const DisturbanceAt& disturbance, double duration_s) {
-  const Truth truth(shippedModel());
+           const DisturbanceAt& disturbance, double duration_s, double thrust_effectiveness = 1.0) {
+  const Truth truth(shippedModel(), thrust_effectiveness);
   Flight f;
   Vector12 x = x0;
   Vector4 u_prev = shippedModel().hoverInput();
@@ -103,7 +110,10 @@ Flight fly(DisturbanceObserver& observer, const Vector12& x0, const ControllerAt
     f.t.push_back(t);
     f.estimate.push_back(observer.estimate());
     f.x.push_back(x);
-    const Vector4 u = controller(t, x);
+    Vector4 u = controller(t, x);
+    u(0) /= observer.thrustEffectiveness();
+    f.effectiveness.push_back(observer.thrustEffectiveness());
+    f.thrust.push_back(u(0));
     for (int s = 0; s < kSubsteps; ++s)
       x = truth.rk4(x, u, disturbance((k * kSubsteps + s) * h), h);
     u_prev = u;
@@ -176,10 +186,18 @@ Vector12 circleStart() {
   return x;
 }
 
+// The force channel alone: with the thrust effectiveness estimated, a force along the
+// thrust moves into the effectiveness (tested on its own below).
+NpeSettings forceOnly() {
+  NpeSettings s = shipped();
+  s.observer.thrust_effectiveness_bandwidth_radps = 0.0;
+  return s;
+}
+
 const Vector6 kD = wrench(0.6, -0.4, 1.0, 0.02, -0.015, 0.01);
 
 TEST(DisturbanceObserver, ConvergesAtHover) {
-  DisturbanceObserver obs(shipped());
+  DisturbanceObserver obs(forceOnly());
   const Flight f = fly(
       obs, test::hoverState(Eigen::Vector3d(0, 0, 1.5), 0.3),
       pdHolding(Eigen::Vector3d(0, 0, 1.5), 0.3), [](double) { return kD; }, 6.0);
@@ -189,7 +207,7 @@ TEST(DisturbanceObserver, ConvergesAtHover) {
 }
 
 TEST(DisturbanceObserver, ConvergesWhileMovingAndTilting) {
-  DisturbanceObserver obs(shipped());
+  DisturbanceObserver obs(forceOnly());
   const Flight f = fly(
       obs, circleStart(), pdCircling(), [](double) { return kD; }, 8.0);
   double speed = 0.0, tilt = 0.0, yaw_rate = 0.0;
@@ -215,13 +233,13 @@ TEST(DisturbanceObserver, StepAtFiveSecondsSettlesWithinThreeSeconds) {
   const Vector6 d2 = wrench(-0.6, 0.4, 1.0, -0.02, 0.015, 0.01);
   const DisturbanceAt d = [&](double t) { return t < 5.0 ? d1 : d2; };
   {
-    DisturbanceObserver obs(shipped());
+    DisturbanceObserver obs(forceOnly());
     const Flight f = fly(obs, test::hoverState(Eigen::Vector3d(0, 0, 1.5), 0.0),
                          pdHolding(Eigen::Vector3d(0, 0, 1.5), 0.0), d, 9.0);
     expectSettles(f, 5.0, d1, d2, "step at hover");
   }
   {
-    DisturbanceObserver obs(shipped());
+    DisturbanceObserver obs(forceOnly());
     const Flight f = fly(obs, circleStart(), pdCircling(), d, 9.0);
     expectSettles(f, 5.0, d1, d2, "step while moving");
   }
@@ -244,7 +262,7 @@ TEST(DisturbanceObserver, SettlingTimeFollowsTheBandwidth) {
   // so that the prediction is exact and only the observer's own dynamics show.
   const DisturbanceAt d = [](double) { return kD; };
   for (double omega : {0.5, 2.5, 10.0, 50.0}) {
-    NpeSettings s = shipped();
+    NpeSettings s = forceOnly();
     s.observer.force_bandwidth_radps = omega;
     s.observer.torque_bandwidth_radps = omega;
     DisturbanceObserver obs(s);
@@ -270,7 +288,7 @@ TEST(DisturbanceObserver, LimitsHoldAndReleaseWithoutWindup) {
   at_limit[3] = lim.torque_max_nm[0];
   auto run = [&](const Vector6& d_on) {
     const DisturbanceAt d = [d_on](double t) { return t < 5.0 ? d_on : Vector6::Zero(); };
-    DisturbanceObserver obs(shipped());
+    DisturbanceObserver obs(forceOnly());
     return fly(obs, test::hoverState(Eigen::Vector3d(0, 0, 10), 0.0), cancellingTorque(d), d, 9.0);
   };
   const Flight f_big = run(big), f_ref = run(at_limit);
@@ -327,7 +345,7 @@ Converged converge(DisturbanceObserver& obs, const Vector6& d) {
 }
 
 TEST(DisturbanceObserver, NonFiniteInputIsRejectedAndCounted) {
-  DisturbanceObserver obs(shipped());
+  DisturbanceObserver obs(forceOnly());
   const Converged c = converge(obs, kD);
   const Vector6 before = obs.estimate();
   const Truth truth(shippedModel());
@@ -368,7 +386,7 @@ TEST(DisturbanceObserver, NonFiniteInputIsRejectedAndCounted) {
 }
 
 TEST(DisturbanceObserver, TimeThatDoesNotIncreaseIsRejected) {
-  DisturbanceObserver obs(shipped());
+  DisturbanceObserver obs(forceOnly());
   const Converged c = converge(obs, kD);
   const Vector6 before = obs.estimate();
   EXPECT_FALSE(obs.update(c.t, c.x, c.u));  // dt = 0
@@ -384,7 +402,7 @@ TEST(DisturbanceObserver, TimeThatDoesNotIncreaseIsRejected) {
 
 TEST(DisturbanceObserver, GapReinitialisesWithoutDisturbingTheEstimate) {
   const ObserverSettings& s = shipped().observer;
-  DisturbanceObserver obs(shipped());
+  DisturbanceObserver obs(forceOnly());
   const Converged c = converge(obs, kD);
   const Vector6 before = obs.estimate();
   // During the gap something unmodelled happened: velocity and rates jumped.
@@ -411,7 +429,7 @@ TEST(DisturbanceObserver, GapReinitialisesWithoutDisturbingTheEstimate) {
 }
 
 TEST(DisturbanceObserver, FirstUpdateOnlyInitialisesAndResetForgets) {
-  DisturbanceObserver obs(shipped());
+  DisturbanceObserver obs(forceOnly());
   EXPECT_FALSE(obs.initialized());
   Vector12 x = test::hoverState(Eigen::Vector3d(0, 0, 1), 0.0);
   x.segment<3>(kVx) = Eigen::Vector3d(3.0, -2.0, 1.0);  // a large velocity: no jump in d
@@ -452,6 +470,98 @@ TEST(DisturbanceObserver, DisabledEstimateStaysZero) {
   EXPECT_FALSE(obs.initialized());
 }
 
+// First time after which s_hat stays within `tol` (relative) of `s`; infinity if never.
+double settledAfter(const Flight& f, double s, double tol) {
+  double last_off = -1.0;
+  for (std::size_t k = 0; k < f.t.size(); ++k)
+    if (std::abs(f.effectiveness[k] - s) > tol * s) last_off = f.t[k];
+  return last_off < f.t.back() ? last_off + kTick : std::numeric_limits<double>::infinity();
+}
+
+// A vehicle 30 % heavier than the model (it achieves 1 / 1.3 of the thrust its model
+// predicts) circling in a wind across it: the effectiveness converges to 1 / 1.3 without
+// overshoot, and the force estimate to the wind's force (its part along the thrust does
+// not stay in the effectiveness).
+TEST(DisturbanceObserver, ThrustEffectivenessOfAHeavyVehicle) {
+  const double s_true = 1.0 / 1.3;
+  const Vector6 d = wrench(0.6, -0.4, 0.0, 0.02, -0.015, 0.01);
+  DisturbanceObserver obs(shipped());
+  const Flight f = fly(
+      obs, circleStart(), pdCircling(), [&](double) { return d; }, 20.0, s_true);
+  const double t2 = settledAfter(f, s_true, 0.02), t05 = settledAfter(f, s_true, 0.005);
+  double below = 0.0;  // overshoot: s_hat falls from 1 towards s_true
+  for (double e : f.effectiveness) below = std::max(below, (s_true - e) / (1.0 - s_true));
+  std::printf(
+      "[ measured ] heavy vehicle: s_hat within 2 %% after %.2f s, 0.5 %% after %.2f s, "
+      "overshoot %.2f %%, end %.5f (true %.5f), force error %.4f N\n",
+      t2, t05, 100.0 * below, f.effectiveness.back(), s_true,
+      (f.estimate.back().head<3>() - d.head<3>()).norm());
+  EXPECT_LE(t2, 10.0);
+  EXPECT_LE(t05, 15.0);
+  EXPECT_LE(below, 0.05);
+  EXPECT_NEAR(f.effectiveness.back(), s_true, 1e-3);
+  EXPECT_LE((f.estimate.back().head<3>() - d.head<3>()).norm(), 0.01);
+  EXPECT_LE((f.estimate.back().tail<3>() - d.tail<3>()).norm(), 1e-3);
+}
+
+// At hover a vertical force and an effectiveness explain the same measurement:
+// their sum, the force the observer explains beyond the model, (s_hat - 1) F + f_z,
+// follows a vertical force step within the force channel's settling time, and then the
+// estimate moves into s_hat without the explained force leaving the step's value.
+TEST(DisturbanceObserver, AVerticalForceIsExplainedAtOnceThenMovesIntoTheEffectiveness) {
+  const double fz = 1.0;
+  DisturbanceObserver obs(shipped());
+  const Flight f = fly(
+      obs, test::hoverState(Eigen::Vector3d(0, 0, 1.5), 0.0),
+      pdHolding(Eigen::Vector3d(0, 0, 1.5), 0.0),
+      [&](double) { return wrench(0.0, 0.0, fz, 0.0, 0.0, 0.0); }, 20.0);
+  double settled = 0.0, overshoot = 0.0;
+  for (std::size_t k = 1; k < f.t.size(); ++k) {
+    // The thrust that acted before this update (what the update explained).
+    const double explained = (f.effectiveness[k] - 1.0) * f.thrust[k - 1] + f.estimate[k][2];
+    if (std::abs(explained - fz) > 0.02 * fz) settled = f.t[k];
+    overshoot = std::max(overshoot, (explained - fz) / fz);
+  }
+  std::printf(
+      "[ measured ] vertical force: explained to 2 %% after %.3f s, overshoot %.2f %%, "
+      "after 20 s s_hat %.4f, f_z %.4f N\n",
+      settled, 100.0 * overshoot, f.effectiveness.back(), f.estimate.back()[2]);
+  EXPECT_LE(settled, 3.0);
+  EXPECT_LE(overshoot, 0.05);
+  EXPECT_GT(f.effectiveness.back(), 1.0 + 0.9 * fz / shippedModel().hoverInput()(0));
+  EXPECT_LE(std::abs(f.estimate.back()[2]), 0.1 * fz);
+}
+
+// The effectiveness stays in its range (the rest stays in the force, itself clamped), is 1
+// with a bandwidth of 0, and reset() brings it back to 1.
+TEST(DisturbanceObserver, EffectivenessStaysInItsRangeOffAndReset) {
+  const auto level = [](double, const Vector12&) { return shippedModel().hoverInput(); };
+  const DisturbanceAt none = [](double) { return Vector6::Zero(); };
+  const Vector12 x0 = test::hoverState(Eigen::Vector3d(0, 0, 100), 0.0);
+  NpeSettings s = shipped();
+  s.observer.thrust_effectiveness_range << 0.8, 1.2;
+  {
+    DisturbanceObserver obs(s);
+    const Flight f = fly(obs, x0, level, none, 30.0, 0.6);
+    for (double e : f.effectiveness) ASSERT_GE(e, 0.8);
+    EXPECT_EQ(f.effectiveness.back(), 0.8);
+    obs.reset();
+    EXPECT_EQ(obs.thrustEffectiveness(), 1.0);
+  }
+  {
+    DisturbanceObserver obs(s);
+    const Flight f = fly(obs, x0, level, none, 30.0, 1.5);
+    for (double e : f.effectiveness) ASSERT_LE(e, 1.2);
+    EXPECT_EQ(f.effectiveness.back(), 1.2);
+  }
+  {
+    s.observer.thrust_effectiveness_bandwidth_radps = 0.0;
+    DisturbanceObserver obs(s);
+    const Flight f = fly(obs, x0, level, none, 5.0, 0.9);
+    for (double e : f.effectiveness) ASSERT_EQ(e, 1.0);
+  }
+}
+
 TEST(DisturbanceObserver, SettingsFromNpeSettingsAndBadSettingsThrow) {
   const DisturbanceObserver obs(shipped());
   EXPECT_EQ(obs.settings().force_bandwidth_radps, shipped().observer.force_bandwidth_radps);
@@ -469,14 +579,21 @@ TEST(DisturbanceObserver, SettingsFromNpeSettingsAndBadSettingsThrow) {
   bad([](ObserverSettings& s) { s.torque_max_nm[1] = -0.1; });
   bad([](ObserverSettings& s) { s.max_gap_s = 0.0; });
   bad([](ObserverSettings& s) { s.max_gap_s = 1.5; });
+  bad([](ObserverSettings& s) { s.thrust_effectiveness_bandwidth_radps = -0.1; });
+  bad([](ObserverSettings& s) { s.thrust_effectiveness_bandwidth_radps = 5.1; });
+  bad([](ObserverSettings& s) { s.thrust_effectiveness_range[0] = 0.0; });
+  bad([](ObserverSettings& s) { s.thrust_effectiveness_range[0] = 1.1; });
+  bad([](ObserverSettings& s) { s.thrust_effectiveness_range[1] = 0.9; });
+  bad([](ObserverSettings& s) { s.thrust_effectiveness_range[1] = 2.1; });
+  bad([](ObserverSettings& s) { s.thrust_effectiveness_range[1] = kNan; });
   EXPECT_NO_THROW(DisturbanceObserver(ObserverSettings(), model));
 }
 
 TEST(DisturbanceObserver, UpdateDoesNotAllocate) {
-  DisturbanceObserver obs(shipped());
+  DisturbanceObserver obs(shipped());  // with the effectiveness
   // A flight recorded beforehand (the recording allocates), replayed with counting on, with
   // hover input instead of the flown one (so the clamps act too), and every refusal path.
-  DisturbanceObserver recorder(shipped());
+  DisturbanceObserver recorder(forceOnly());
   const Flight f = fly(
       recorder, circleStart(), pdCircling(), [](double) { return kD; }, 2.0);
   const Vector4 u = shippedModel().hoverInput();

@@ -92,6 +92,8 @@ TEST(Settings, ObserverDefaultsLoad) {
   EXPECT_EQ(defaults.force_max_n, Eigen::Vector3d(3.0, 3.0, 5.0));
   EXPECT_EQ(defaults.torque_max_nm, Eigen::Vector3d(0.1, 0.1, 0.05));
   EXPECT_DOUBLE_EQ(defaults.max_gap_s, 0.05);
+  EXPECT_DOUBLE_EQ(defaults.thrust_effectiveness_bandwidth_radps, 0.5);
+  EXPECT_EQ(defaults.thrust_effectiveness_range, Eigen::Vector2d(0.5, 1.5));
   // The shipped file documents the defaults, and an absent section gives them too.
   for (const NpeSettings& s :
        {loadSettings(kConfigDir + "/npe.yaml"), parseSettings("{}", kConfigDir, "test.yaml")}) {
@@ -101,10 +103,14 @@ TEST(Settings, ObserverDefaultsLoad) {
     EXPECT_EQ(s.observer.force_max_n, defaults.force_max_n);
     EXPECT_EQ(s.observer.torque_max_nm, defaults.torque_max_nm);
     EXPECT_EQ(s.observer.max_gap_s, defaults.max_gap_s);
+    EXPECT_EQ(s.observer.thrust_effectiveness_bandwidth_radps,
+              defaults.thrust_effectiveness_bandwidth_radps);
+    EXPECT_EQ(s.observer.thrust_effectiveness_range, defaults.thrust_effectiveness_range);
   }
   const NpeSettings s = parseSettings(
       "observer: {enabled: false, force_bandwidth_radps: 50, torque_bandwidth_radps: 0.5, "
-      "force_max_n: [1, 2, 3], torque_max_nm: [0.2, 0.3, 0.4], max_gap_s: 1.0}",
+      "force_max_n: [1, 2, 3], torque_max_nm: [0.2, 0.3, 0.4], max_gap_s: 1.0, "
+      "thrust_effectiveness_bandwidth_radps: 0, thrust_effectiveness_range: [1, 2]}",
       kConfigDir, "test.yaml");
   EXPECT_FALSE(s.observer.enabled);
   EXPECT_EQ(s.observer.force_bandwidth_radps, 50.0);  // the ends of the ranges are allowed
@@ -112,6 +118,8 @@ TEST(Settings, ObserverDefaultsLoad) {
   EXPECT_EQ(s.observer.force_max_n, Eigen::Vector3d(1, 2, 3));
   EXPECT_EQ(s.observer.torque_max_nm, Eigen::Vector3d(0.2, 0.3, 0.4));
   EXPECT_EQ(s.observer.max_gap_s, 1.0);
+  EXPECT_EQ(s.observer.thrust_effectiveness_bandwidth_radps, 0.0);
+  EXPECT_EQ(s.observer.thrust_effectiveness_range, Eigen::Vector2d(1, 2));
 }
 
 TEST(Settings, ObserverValuesOutOfRangeAreRefusedByName) {
@@ -133,6 +141,20 @@ TEST(Settings, ObserverValuesOutOfRangeAreRefusedByName) {
   expectConfigError("observer: {max_gap_s: 0}", "observer.max_gap_s: must be > 0");
   expectConfigError("observer: {max_gap_s: 1.5}", "observer.max_gap_s: must be in");
   expectConfigError("observer: {enabled: maybe}", "observer.enabled");
+  const std::string te = "observer.thrust_effectiveness_";
+  expectConfigError("observer: {thrust_effectiveness_bandwidth_radps: -0.1}",
+                    te + "bandwidth_radps: must be in");
+  expectConfigError("observer: {thrust_effectiveness_bandwidth_radps: 6}",
+                    te + "bandwidth_radps: must be in");
+  expectConfigError("observer: {thrust_effectiveness_range: [0, 1.5]}",
+                    te + "range[0]: must be > 0");
+  expectConfigError("observer: {thrust_effectiveness_range: [1.1, 1.5]}",
+                    te + "range[0]: must be in");
+  expectConfigError("observer: {thrust_effectiveness_range: [0.5, 0.9]}",
+                    te + "range[1]: must be in");
+  expectConfigError("observer: {thrust_effectiveness_range: [0.5, 2.5]}",
+                    te + "range[1]: must be in");
+  expectConfigError("observer: {thrust_effectiveness_range: [0.5]}", te + "range");
   expectConfigError("observer: [1, 2]", "observer");
 }
 

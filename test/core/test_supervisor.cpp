@@ -112,7 +112,8 @@ TEST(Supervisor, SafeCommandsWhenTheOdometryStops) {
     odometry = fresh(x, i * kTick);
     const TickResult& r = sup.tick(i * kTick, 0.0, odometry, nullptr);
     ASSERT_EQ(r.mode, ControlMode::kControl);
-    ASSERT_EQ(r.u, rig.fake->report.u);
+    ASSERT_EQ(r.u.tail<3>(), rig.fake->report.u.tail<3>());
+    ASSERT_DOUBLE_EQ(r.u(0), rig.fake->report.u(0) / r.thrust_effectiveness);
     ASSERT_EQ(rig.fake->t, i * kTick);
   }
   const long last = i - 1;  // the last state, received at last * kTick
@@ -124,7 +125,7 @@ TEST(Supervisor, SafeCommandsWhenTheOdometryStops) {
       ASSERT_EQ(r.mode, ControlMode::kControl) << k;
     } else if (k <= 512) {
       ASSERT_EQ(r.mode, ControlMode::kStaleHover) << k;
-      ASSERT_NEAR(r.u(0), hoverThrust(), 1e-12);
+      ASSERT_NEAR(r.u(0), hoverThrust() / r.thrust_effectiveness, 1e-12);
       ASSERT_EQ(r.u.tail<3>(), Eigen::Vector3d::Zero());
     } else {
       ASSERT_EQ(r.mode, ControlMode::kStaleZero) << k;
@@ -146,7 +147,7 @@ TEST(Supervisor, ARefusedMessageStopsTheControllerAtOnce) {
   odometry.last_was_bad = true;
   const TickResult& r = rig.supervisor->tick(kTick, 0.0, odometry, nullptr);
   EXPECT_EQ(r.mode, ControlMode::kStaleHover);
-  EXPECT_NEAR(r.u(0), hoverThrust(), 1e-12);
+  EXPECT_NEAR(r.u(0), hoverThrust() / r.thrust_effectiveness, 1e-12);
   EXPECT_EQ(rig.fake->calls, 1);
   odometry = fresh(Vector12::Zero(), 2 * kTick);  // a good one again
   EXPECT_EQ(rig.supervisor->tick(2 * kTick, 0.0, odometry, nullptr).mode, ControlMode::kControl);
@@ -229,6 +230,31 @@ TEST(Supervisor, TheObserverRunsInFrontOfTheControllerOnFreshStatesOnly) {
   }
   EXPECT_GT(sup.observer().force().norm(), 0.1);  // it did learn something
   EXPECT_EQ(sup.observer().rejectionsTotal(), twin.rejectionsTotal());
+}
+
+// A vehicle that achieves 0.8 of the thrust it is asked for: the sent thrust is the
+// controller's divided by the observer's effectiveness, which learns the 0.8, so the thrust
+// achieved becomes the controller's; a thrust that would exceed the bound is clamped to it.
+TEST(Supervisor, SendsTheControllersThrustDividedByTheEffectiveness) {
+  const NpeSettings& s = test::shipped();
+  Rig rig;
+  rig.fake->report.u << hoverThrust(), 0.0, 0.0, 0.0;
+  Supervisor& sup = *rig.supervisor;
+  const QuadrotorModel plant(s.vehicle, s.model.gravity_mps2, kTick, 1, s.model.drag_nspm);
+  Vector12 x = test::hoverState({0, 0, 1}, 0.0);
+  for (long i = 0; i < 256 * 20; ++i) {
+    const TickResult& r = sup.tick(i * kTick, i * kTick, fresh(x, i * kTick), nullptr);
+    ASSERT_EQ(r.thrust_effectiveness, sup.observer().thrustEffectiveness());
+    ASSERT_DOUBLE_EQ(r.u(0), hoverThrust() / r.thrust_effectiveness) << i;
+    Vector4 achieved = r.u;
+    achieved(0) *= 0.8;
+    x = plant.step(x, achieved, Vector6::Zero());
+  }
+  EXPECT_NEAR(sup.observer().thrustEffectiveness(), 0.8, 2e-3);
+  EXPECT_NEAR(0.8 * sup.tick(20.0, 20.0, fresh(x, 20.0), nullptr).u(0), hoverThrust(), 0.02);
+  rig.fake->report.u(0) = 2.0 * hoverThrust();  // the bound: thrust_max_weight = 2
+  EXPECT_DOUBLE_EQ(sup.tick(20.01, 20.01, fresh(x, 20.01), nullptr).u(0),
+                   s.bounds.thrust_max_weight * hoverThrust());
 }
 
 TEST(Supervisor, CountsTicksByControllerAndTracksTheWorkersJobs) {

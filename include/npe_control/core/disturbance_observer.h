@@ -47,6 +47,26 @@ enum class ObserverRejection : std::uint8_t {
 /// in the disturbance is followed without overshoot, to 2 % in about 5.8 / omega seconds
 /// (omega = force_bandwidth_radps, torque_bandwidth_radps).
 ///
+/// Thrust effectiveness s (achieved / commanded thrust: a plant heavier than the model, a
+/// weaker motor constant or a sagging battery). A constant force cannot follow that error:
+/// it is (s - 1) F R e3, so it changes with every thrust change and turn, and a constant-
+/// force estimate lags it (on a heavy vehicle the lag was the largest tracking error left).
+/// The prediction above uses s_hat F for the thrust, and after each update a share
+/// 1 - exp(-omega_s dt) of the force estimate's vertical (world z) component moves into
+/// s_hat, as the thrust along R e3 that would explain it:
+///
+///     s_hat' = clamp(s_hat + share f_z / (F e3' R e3), range),   f_hat -= (s_hat' - s_hat) F R e3
+///
+/// which keeps the explained force s_hat F R e3 + f_hat unchanged at this instant. So f_hat
+/// settles to a horizontal force (wind, drag) and s_hat to the effectiveness, exactly when
+/// the external force is horizontal, at any tilt. A vertical external force cannot be told
+/// from an effectiveness (at hover they look the same) and ends in s_hat, as in a
+/// hover-thrust estimator; the force explained is the same either way. The Supervisor
+/// divides the commanded thrust by s_hat, so every controller's model (effectiveness 1)
+/// holds for the plant. Skipped while F < 0.25 m g (on the ground the thrust says little)
+/// or tilted by more than 60 degrees.
+/// omega_s = thrust_effectiveness_bandwidth_radps (0: s_hat stays 1).
+///
 /// Limits: each entry of f_hat is clamped to +-force_max_n, of tau_hat to +-torque_max_nm.
 /// An axis whose update is clamped also takes its velocity (rate) estimate from the
 /// measurement, so the part of the innovation the clamped estimate cannot explain is not
@@ -66,8 +86,9 @@ class DisturbanceObserver {
  public:
   /// @param settings observer settings (NpeSettings::observer)
   /// @param model prediction model: mass, inertia, gravity and derivative() (copied)
-  /// @throws std::invalid_argument if a bandwidth is outside (0, 50], a limit is not > 0 or
-  ///         max_gap_s is outside (0, 1]. Setup time only.
+  /// @throws std::invalid_argument if a bandwidth is outside (0, 50], a limit is not > 0,
+  ///         max_gap_s is outside (0, 1], the effectiveness bandwidth outside [0, 5] or its
+  ///         range not 0 < min <= 1 <= max <= 2. Setup time only.
   DisturbanceObserver(const ObserverSettings& settings, const QuadrotorModel& model);
   /// The observer of `settings.observer` on the model of settings.vehicle and
   /// settings.model.gravity_mps2.
@@ -77,18 +98,22 @@ class DisturbanceObserver {
   /// @param t_s measurement time [s], increasing (any clock: only differences are used)
   /// @param x measured state [p v xi w] (world position and velocity, ZYX Euler angles,
   ///        body rates)
-  /// @param u command [F tau_x tau_y tau_z] [N, N m] applied since the previous update
+  /// @param u command [F tau_x tau_y tau_z] [N, N m] applied since the previous update (as
+  ///        sent: the thrust the vehicle was asked for, before the effectiveness)
   /// @return true if the measurement was used (or initialised the observer); false if it
   ///         was refused (lastRejection() says why) or the observer is disabled.
   bool update(double t_s, const Vector12& x, const Vector4& u) noexcept;
 
-  /// Zero estimate, history forgotten (the next update initialises). Counters are kept.
+  /// Zero estimate and effectiveness 1, history forgotten (the next update initialises).
+  /// Counters are kept.
   void reset() noexcept;
 
   /// d_hat = [force (world) [N] ; torque (body) [N m]]; zero when disabled.
   Vector6 estimate() const noexcept;
   const Eigen::Vector3d& force() const noexcept { return force_; }    ///< [N] world
   const Eigen::Vector3d& torque() const noexcept { return torque_; }  ///< [N m] body
+  /// s_hat, achieved / commanded thrust (1 until estimated; 1 when disabled).
+  double thrustEffectiveness() const noexcept { return thrust_eff_; }
 
   bool enabled() const noexcept { return settings_.enabled; }
   /// True once an update has initialised the observer (since construction or reset()).
@@ -112,6 +137,7 @@ class DisturbanceObserver {
   Eigen::Vector3d torque_ = Eigen::Vector3d::Zero();  // tau_hat [N m], body
   Eigen::Vector3d v_hat_ = Eigen::Vector3d::Zero();   // [m/s] world
   Eigen::Vector3d w_hat_ = Eigen::Vector3d::Zero();   // [rad/s] body
+  double thrust_eff_ = 1.0;                           // s_hat
   Vector12 x_prev_ = Vector12::Zero();
   double t_prev_ = 0.0;
   bool initialized_ = false;

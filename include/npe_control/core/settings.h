@@ -121,6 +121,11 @@ struct ObserverSettings {
   Eigen::Vector3d force_max_n{3.0, 3.0, 5.0};     ///< |f_i| <= this [N] (world axes), > 0
   Eigen::Vector3d torque_max_nm{0.1, 0.1, 0.05};  ///< |tau_i| <= this [N m] (body axes), > 0
   double max_gap_s = 0.05;  ///< [s] (0, 1]: a longer gap between updates re-initialises
+  /// [rad/s] [0, 5]: how fast the thrust-direction part of the force estimate is moved into
+  /// the thrust effectiveness (achieved / commanded thrust); 0 keeps the effectiveness at 1.
+  double thrust_effectiveness_bandwidth_radps = 0.5;
+  /// [min, max] of the thrust effectiveness, 0 < min <= 1 <= max <= 2.
+  Eigen::Vector2d thrust_effectiveness_range{0.5, 1.5};
 };
 
 /// All controller settings, as in config/npe.yaml.

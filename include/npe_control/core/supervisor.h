@@ -61,6 +61,8 @@ struct TickResult {
   double odometry_age_s = kNoOdometryAge;  ///< [s]
   Vector4 u = Vector4::Zero();             ///< the command to send [F tau_x tau_y tau_z]
   Vector6 d = Vector6::Zero();             ///< the disturbance estimate given to the controller
+  /// The observer's thrust effectiveness s_hat: u's thrust is the controller's divided by it.
+  double thrust_effectiveness = 1.0;
   ControlReport control;  ///< the controller's report; in a safe mode nothing ran (id -1)
 };
 
@@ -106,6 +108,9 @@ class Supervisor {
   /// k dt and the observer's estimate, updated first with this state and the command of
   /// the previous tick (not in the safe modes: the state is old). A safe tick commands
   /// hover thrust with zero moments (kStaleHover) or nothing (kNoOdometry, kStaleZero).
+  /// Every controller plans with the model's thrust; the command sent asks for that thrust
+  /// divided by the observer's thrust effectiveness (so the vehicle achieves it), at most the
+  /// thrust bound bounds.thrust_max_weight m g. The hover thrust is divided likewise.
   const TickResult& tick(double t_s, double reference_time_s, const OdometryInput& odometry,
                          const ReferenceSource* reference);
 
@@ -127,6 +132,7 @@ class Supervisor {
   int horizon_;
   double dt_s_;
   Vector4 u_hover_;
+  double thrust_max_n_;  // [N] the sent thrust's bound
   Eigen::VectorXd refs_;
   ReferenceSamples hold_;  // the first valid pose (count 0 until there is one)
   double job_posted_s_ = 0.0;

@@ -8,6 +8,11 @@ model:
   horizon: 10              # N, prediction steps [1, 50]
   dt_s: 0.02               # [s] prediction step (0, 0.2]
   rk4_substeps: 1          # RK4 sub-steps per prediction step [1, 20]
+  drag_nspm: [0.1, 0.1, 0.1]  # [N s/m] [0, 10] per world axis: linear air drag, v' -= drag v / m.
+                           # A vehicle property like the mass (the simulated vehicle has 0.1,
+                           # heavy_mismatch 0.15). 0 leaves the drag to the observer, which lags
+                           # it: figure8_fast npe rms 0.056 m instead of 0.027 (0.05: 0.038,
+                           # 0.2: 0.049)
 
 weights:
   # diag(Q) on [px py pz vx vy vz roll pitch yaw wx wy wz] (>= 0; units 1/m^2, s^2/m^2,
@@ -17,6 +22,15 @@ weights:
   r: [0.1, 10, 10, 10]
   terminal_cost: true      # Pf = DARE(A_hover, B_hover, Q, R) on the last state
                            # (doc/formulation.md "NLP")
+  # Cost targets (doc/formulation.md "Cost targets"): the roll/pitch references and the input
+  # target are the attitude and input that produce m a_ref - f_disturbance, with a_ref the
+  # reference's acceleration (backward difference of its velocities). false: from the
+  # disturbance only (figure8_fast rms 0.18-0.20 m for every MPC instead of 0.054-0.064 m).
+  reference_feedforward: true
+  feedforward_accel_max_mps2: [6.0, 3.0]  # clamp of a_ref: |a_xy|, |a_z| [m/s^2] > 0; keep
+                                          # |a_xy| inside g tan(tilt bound) (6.7 at 0.6 rad):
+                                          # 0.9 of it leaves a tenth of the tilt to feedback.
+                                          # 5.0 cut figure8_fast's peaks (5.8): npe rms 0.034 m
 
 bounds:
   velocity_max_mps: [3.5, 3.5, 1.0]  # |v| per world axis [m/s] > 0
@@ -50,6 +64,8 @@ validity:                  # when a table element may be used (doc/formulation.m
   refine_eps: 0.01         # [0, eps]; while the reference holds still, an element serving with a
                            # stationarity ratio above this makes the idle worker solve the NLP
                            # here (a law at the edge of its region leaves a steady offset); 0: off
+  newton_step: true        # command = law's input less one Newton step on the NLP's Lagrangian
+                           # gradient of the nonlinear test (doc/formulation.md "Newton step")
 
 table:
   max_size: 100            # elements kept, least recently used evicted [1, 10000]
@@ -59,6 +75,9 @@ intermediate:              # soft-constrained linear MPC about hover (paper eqs.
                            # the LMPC baseline does; Nt = 5 flew worse (lateral_steps 0.634 vs 0.588 m)
   slack_quadratic: 1.0e4   # P in 1/2 c'Pc (> 0)
   slack_linear: 100.0      # rho in rho 1'c, makes the penalty exact (>= 0)
+  thrust_tilt_compensation: true  # command thrust / (cos roll cos pitch) of the measured
+                           # attitude: the model about hover has no tilt in its thrust.
+                           # Also the LMPC baseline's (lateral_steps lmpc 0.593 -> 0.579 m)
 
 pd:                        # cascaded PD baseline (not used by NPE)
   kp_position: [4.0, 4.0, 6.0]        # [1/s^2] > 0: commanded acceleration per m of error
@@ -79,3 +98,10 @@ observer:                  # disturbance observer of the external force and torq
                                    # torque bounds so that control authority remains
   max_gap_s: 0.05          # [s] (0, 1]: a longer gap between updates re-initialises the
                            # observer (a prediction across it is meaningless); estimate kept
+  thrust_effectiveness_bandwidth_radps: 0.5  # [rad/s] [0, 5]: the vertical force estimate
+                           # moves into the thrust effectiveness s (achieved / commanded
+                           # thrust: a heavier vehicle, weaker motors) at this rate, and the
+                           # command's thrust is divided by s; 0: s stays 1. A constant force
+                           # lags a mass error (it grows with every thrust change):
+                           # lissajous (5 % heavier) npe rms after t = 8 s 0.024 -> 0.005 m
+  thrust_effectiveness_range: [0.5, 1.5]     # [min, max] of s, 0 < min <= 1 <= max <= 2
