@@ -69,6 +69,12 @@ validity:                  # when a table element may be used (doc/formulation.m
 
 table:
   max_size: 100            # elements kept, least recently used evicted [1, 10000]
+  backfill_misses: true    # a tick missed while the worker was busy (the latest) is solved
+                           # when the worker is next idle, unless the element that arrived
+                           # covers it: a reused table then covers what the first flight
+                           # flew on the intermediate controller
+  solve_ahead: false       # a miss's NLP is solved at the state predicted for when its
+                           # element arrives (the worker's recent delivery time ahead)
 
 intermediate:              # soft-constrained linear MPC about hover (paper eqs. 12-13)
   horizon: 10              # Nt [1, model.horizon]. 10 = N: with our QP the intermediate costs what

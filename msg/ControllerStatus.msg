@@ -79,3 +79,4 @@ float64[3] disturbance_torque
 float64 thrust_effectiveness
 uint64 observer_rejections   # observer updates refused since start (non-finite, time, gap)
 uint64 refinements           # worker jobs posted to refine a hold served by an inexact law
+uint64 backfills             # worker jobs posted for a tick missed while the worker was busy

@@ -33,6 +33,12 @@ QueryResult ControllerTable::query(const Vector12& x0,
   return res;
 }
 
+bool ControllerTable::validAt(const TableElement& e, const Vector12& x0,
+                              const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d) {
+  KktReport report;
+  return checker_.check(e, x0, refs, d, report);
+}
+
 ControllerTable::ElementPtr ControllerTable::insert(ElementPtr element, double now_s) {
   ElementPtr evicted;
   if (!element) return evicted;

@@ -50,6 +50,12 @@ NpeScheduler::NpeScheduler(const NpeSettings& settings, const SchedulerOptions& 
     throw std::invalid_argument("NpeScheduler: control_dt_s must be > 0");
   job_.refs.setZero(kNx * problem_.horizon());
   job_.u_init = problem_.UHover();
+  missed_.x0.setZero();
+  missed_.d.setZero();
+  missed_.refs.setZero(kNx * problem_.horizon());
+  missed_.u_init = problem_.UHover();
+  if (options_.mode == WorkerMode::kDeterministic && options_.deliver_after_ticks >= 0)
+    delivery_s_ = options_.deliver_after_ticks * options_.control_dt_s;
   if (options_.mode == WorkerMode::kThreaded) worker_ = std::thread([this] { workerLoop(); });
 }
 
@@ -100,6 +106,7 @@ void NpeScheduler::runJob() {
     if (fault == WorkerFault::kException) throw std::runtime_error("injected worker exception");
     // The timeout drill starts from hover, where a 1 us limit always stops SLSQP short (from
     // a good start the point it returns may already pass the acceptance tests).
+    if (job_.lead_s > 0.0) solveAhead();
     const NlpStatus st =
         nlp_.solve(job_.x0, job_.refs,
                    fault == WorkerFault::kNlpTimeout ? problem_.UHover() : job_.u_init, job_.d);
@@ -131,9 +138,40 @@ void NpeScheduler::runJob() {
   }
 }
 
-void NpeScheduler::postJob(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
-                           const Vector6& d, const Eigen::Ref<const Eigen::VectorXd>& u_init) {
+void NpeScheduler::solveAhead() {
+  // The state: RK4 of the model over the lead with the tick's command held (the worker's
+  // model, so the prediction is the one the NLP itself would make).
+  const QuadrotorModel& m = problem_.model();
+  const double h = job_.lead_s;
+  const Vector12& x = job_.x0;
+  const Vector12 k1 = m.derivative(x, job_.u_hold, job_.d);
+  const Vector12 k2 = m.derivative(x + 0.5 * h * k1, job_.u_hold, job_.d);
+  const Vector12 k3 = m.derivative(x + 0.5 * h * k2, job_.u_hold, job_.d);
+  const Vector12 k4 = m.derivative(x + h * k3, job_.u_hold, job_.d);
+  const Vector12 x_ahead = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+  if (!x_ahead.allFinite()) return;
+  job_.x0 = x_ahead;
+  // The references r(t + lead + k dt), linear between the samples r(t + k dt) (and past the
+  // last one); exact for a hold and for a reference linear over the step.
+  const int N = problem_.horizon();
+  const double a = std::min(h / m.dt(), 1.0);
+  Eigen::VectorXd& r = job_.refs;
+  const Vector12 last_step =
+      N > 1 ? Vector12(r.segment<kNx>(kNx * (N - 1)) - r.segment<kNx>(kNx * (N - 2)))
+            : Vector12::Zero();
+  for (int k = 0; k + 1 < N; ++k)
+    r.segment<kNx>(kNx * k) += a * (r.segment<kNx>(kNx * (k + 1)) - r.segment<kNx>(kNx * k));
+  r.segment<kNx>(kNx * (N - 1)) += a * last_step;
+}
+
+void NpeScheduler::postJob(double t_s, const Vector12& x0,
+                           const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
+                           const Eigen::Ref<const Eigen::VectorXd>& u_init, const Vector4& u_hold,
+                           double lead_s) {
+  posted_at_s_ = t_s;
   job_.x0 = x0;
+  job_.u_hold = u_hold;
+  job_.lead_s = lead_s;
   job_.u_init = u_init;  // same size: no allocation
   job_.d = d;
   job_.refs = refs.head(job_.refs.size());  // same size: no allocation
@@ -154,6 +192,15 @@ void NpeScheduler::postJob(const Vector12& x0, const Eigen::Ref<const Eigen::Vec
             : std::max(1L, static_cast<long>(std::ceil(wall_s / options_.control_dt_s)));
     deliver_at_tick_ = tick_ + delay;
   }
+}
+
+void NpeScheduler::rememberMiss(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
+                                const Vector6& d) {
+  missed_.pending = true;
+  missed_.x0 = x0;
+  missed_.d = d;
+  missed_.refs = refs.head(missed_.refs.size());  // same size: no allocation
+  intermediate_.plannedInputs(missed_.u_init);
 }
 
 bool NpeScheduler::workerIdle(double t_s) const {
@@ -180,6 +227,8 @@ void NpeScheduler::takeResult(StepResult& out, double t_s) {
   }
   const auto start = std::chrono::steady_clock::now();
   ++counters_.nlp_solves;  // every job is one NLP solve, successful or not
+  const double delivery = t_s - posted_at_s_;
+  delivery_s_ = delivery_s_ < 0.0 ? delivery : 0.75 * delivery_s_ + 0.25 * delivery;
   timings_.nlp.record(result_.nlp_ms);
   out.job_finished = true;
   out.job_nlp_ms = result_.nlp_ms;
@@ -192,6 +241,10 @@ void NpeScheduler::takeResult(StepResult& out, double t_s) {
     }
     ++counters_.elements_added;
     out.element_added = true;
+    // Every other element already failed at the missed tick; only the new one can cover it.
+    if (missed_.pending &&
+        table_.validAt(*table_.elements().front(), missed_.x0, missed_.refs, missed_.d))
+      missed_.pending = false;
     // Table I's "add element": computing the law (worker) plus inserting it (here).
     out.job_local_qp_ms = result_.local_qp_ms;
     out.job_add_element_ms = result_.law_ms + elapsedMs(start);
@@ -228,11 +281,18 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
     // is idle then, so it solves the NLP here; the new element, exact at this point, goes to
     // the front of the table and serves from the next tick on.
     const double refine_eps = settings_.validity.refine_eps;
-    if (refine_eps > 0.0 && q.last_report.stationarity > refine_eps && workerIdle(t_s) &&
-        referenceHolds(refs) && x0.allFinite() && d.allFinite()) {
+    if (missed_.pending && workerIdle(t_s)) {
+      // Backfill: the worker is free and this tick needs nothing, so it learns the tick the
+      // table missed while it was busy (not covered by what arrived since).
+      missed_.pending = false;
+      postJob(t_s, missed_.x0, missed_.refs, missed_.d, missed_.u_init);
+      out.job_posted = true;
+      ++counters_.backfills;
+    } else if (refine_eps > 0.0 && q.last_report.stationarity > refine_eps && workerIdle(t_s) &&
+               referenceHolds(refs) && x0.allFinite() && d.allFinite()) {
       // The serving element (now at the front) solved a neighbouring NLP: its U* is a start
       // close to this one's solution.
-      postJob(x0, refs, d, table_.elements().front()->U);
+      postJob(t_s, x0, refs, d, table_.elements().front()->U);
       out.job_posted = true;
       ++counters_.refinements;
     }
@@ -248,8 +308,15 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
       // The NLP starts from the intermediate's plan (the same cost on the linear model),
       // extended by its last input if Nt < N; after a fallback, from hover.
       intermediate_.plannedInputs(warm_);
-      postJob(x0, refs, d, warm_);
+      const double lead = settings_.table.solve_ahead ? std::max(delivery_s_, 0.0) : 0.0;
+      postJob(t_s, x0, refs, d, warm_, out.u.cwiseMax(problem_.uMin()).cwiseMin(problem_.uMax()),
+              lead);
       out.job_posted = true;
+      // Solved ahead, the element may not cover this tick itself: remember it as missed.
+      if (lead > 0.0 && settings_.table.backfill_misses) rememberMiss(x0, refs, d);
+    } else if (settings_.table.backfill_misses && x0.allFinite() && refs.allFinite() &&
+               d.allFinite()) {
+      rememberMiss(x0, refs, d);
     }
   }
   // The law may leave the bounds slightly (outside its linear region's tolerance): saturate.

@@ -39,6 +39,7 @@ void fillStatus(const Supervisor& supervisor, const TickResult& tick, const Vect
   s.elements_added = npe ? npe->counters().elements_added : 0;
   s.nlp_failures = npe ? npe->counters().nlp_failures + npe->counters().build_failures : 0;
   s.refinements = npe ? static_cast<std::uint64_t>(npe->counters().refinements) : 0;
+  s.backfills = npe ? static_cast<std::uint64_t>(npe->counters().backfills) : 0;
   s.bad_odometry = refused.odometryTotal();
   s.bad_reference = refused.referenceTotal();
   s.odometry_non_finite = refused.odometry(OdometryCheck::kNonFinite);

@@ -295,7 +295,8 @@ int run(const Args& args) {
       << ", \"intermediate_ticks\": " << c.intermediate_ticks
       << ", \"intermediate_fraction\": " << num(static_cast<double>(c.intermediate_ticks) / n)
       << ", \"nlp_failures\": " << c.nlp_failures << ", \"build_failures\": " << c.build_failures
-      << ", \"refinements\": " << c.refinements << "},\n \"usage_s\": {";
+      << ", \"refinements\": " << c.refinements << ", \"backfills\": " << c.backfills
+      << "},\n \"usage_s\": {";
     bool first = true;
     for (const auto& kv : usage) {
       j << (first ? "" : ", ") << "\"" << kv.first << "\": " << num(kv.second * kControlDt);
@@ -307,7 +308,7 @@ int run(const Args& args) {
       << (args.controller == "nmpc" ? std::to_string(nlp_times.count()) : std::string("null"))
       << ", \"elements_added\": null, \"evictions\": null, \"table_ticks\": null, "
          "\"intermediate_ticks\": null, \"intermediate_fraction\": null, \"nlp_failures\": null, "
-         "\"build_failures\": null, \"refinements\": null},\n"
+         "\"build_failures\": null, \"refinements\": null, \"backfills\": null},\n"
       << " \"usage_s\": null}\n";
   }
   if (!args.json.empty()) {

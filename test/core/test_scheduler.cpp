@@ -219,6 +219,96 @@ TEST(Scheduler, EveryInjectedFaultIsReportedAndTheWorkerRecovers) {
   }
 }
 
+// table.backfill_misses: a tick the table missed while the worker was busy, and which the
+// element that arrived next does not cover, is solved as soon as the worker is idle and
+// the table serves the tick; its element is exact there (both validity tests pass).
+TEST(Scheduler, ATickMissedWhileTheWorkerWasBusyIsLearntWhenItIsIdle) {
+  for (bool backfill : {false, true}) {
+    NpeSettings s = loadSettings(kConfig);
+    s.table.backfill_misses = backfill;
+    SchedulerOptions opt;
+    opt.mode = WorkerMode::kDeterministic;
+    opt.control_dt_s = kDt;
+    opt.deliver_after_ticks = 2;
+    NpeScheduler sched(s, opt);
+    const Eigen::VectorXd refs = sched.problem().constantReference({0, 0, 1}, 0.0);
+    const Vector12 x_a = test::hoverState({0, 0, 1}, 0.0);
+    Vector12 x_b = test::hoverState({0.6, -0.4, 1.3}, 0.2);  // far from x_a
+    x_b[kVx] = 0.8;
+    const StepResult r0 = sched.step(x_a, refs, 0.0);  // empty table: job at x_a
+    ASSERT_TRUE(r0.job_posted);
+    const StepResult r1 = sched.step(x_b, refs, kDt);  // missed while busy
+    ASSERT_EQ(r1.controller_id, 0u);
+    ASSERT_FALSE(r1.job_posted);
+    const StepResult r2 = sched.step(x_a, refs, 2 * kDt);  // x_a's element arrives and serves
+    ASSERT_TRUE(r2.element_added) << sched.counters().last_failure;
+    ASSERT_NE(r2.controller_id, 0u);
+    ValidityChecker checker(sched.problem());
+    KktReport report;
+    ASSERT_FALSE(checker.check(*sched.table().elements().front(), x_b, refs, Vector6::Zero(),
+                               report));  // it does not cover x_b
+    EXPECT_EQ(r2.job_posted, backfill);
+    EXPECT_EQ(sched.counters().backfills, backfill ? 1 : 0);
+    sched.step(x_a, refs, 3 * kDt);
+    const StepResult r4 = sched.step(x_a, refs, 4 * kDt);
+    EXPECT_EQ(r4.element_added, backfill);
+    EXPECT_EQ(sched.table().size(), backfill ? 2 : 1);
+    if (backfill) {  // the table serves x_a with its element and holds x_b's
+      const TableElement& e = *sched.table().elements().back();
+      EXPECT_EQ(e.x0, x_b);
+      EXPECT_TRUE(checker.check(e, x_b, refs, Vector6::Zero(), report)) << toString(report.result);
+    }
+  }
+}
+
+// table.solve_ahead: the NLP of a job posted on a miss is solved at the state the model
+// predicts for the element's arrival (the tick's command held over the worker's delivery
+// time), and at the references of that time. Ground truth: a finer integration of the
+// model, and a reference linear in time (the samples' interpolation is exact on it).
+TEST(Scheduler, SolveAheadSolvesAtTheStateAndReferencesOfTheElementsArrival) {
+  for (bool ahead : {false, true}) {
+    NpeSettings s = loadSettings(kConfig);
+    s.table.solve_ahead = ahead;
+    SchedulerOptions opt;
+    opt.mode = WorkerMode::kDeterministic;
+    opt.control_dt_s = kDt;
+    opt.deliver_after_ticks = 2;
+    NpeScheduler sched(s, opt);
+    const MpcProblem& problem = sched.problem();
+    const int N = problem.horizon();
+    const double dt = problem.model().dt(), lead = 2 * kDt;
+    // A ramp at 0.5 m/s along x from hover at 1 m, starting now (t = 0).
+    auto rampRefs = [&](double t0) {
+      Eigen::VectorXd r = Eigen::VectorXd::Zero(kNx * N);
+      for (int k = 0; k < N; ++k) {
+        r(kNx * k + kPx) = 0.5 * (t0 + (k + 1) * dt);
+        r(kNx * k + kPz) = 1.0;
+        r(kNx * k + kVx) = 0.5;
+      }
+      return r;
+    };
+    Vector12 x0 = test::hoverState({0, 0, 1}, 0.0);
+    x0[kVx] = 0.2;
+    const StepResult r = sched.step(x0, rampRefs(0.0), 0.0);
+    ASSERT_TRUE(r.job_posted);
+    ASSERT_EQ(r.controller_id, 0u);
+    sched.step(x0, rampRefs(kDt), kDt);
+    const StepResult delivered = sched.step(x0, rampRefs(2 * kDt), 2 * kDt);
+    ASSERT_TRUE(delivered.element_added) << sched.counters().last_failure;
+    const TableElement& e = *sched.table().elements().front();
+    const QuadrotorModel fine(s.vehicle, s.model.gravity_mps2, lead, 100, s.model.drag_nspm);
+    const Vector12 x_expected = ahead ? fine.step(x0, r.u) : x0;
+    EXPECT_LE((e.x0 - x_expected).cwiseAbs().maxCoeff(), 1e-7) << "ahead " << ahead;
+    if (ahead) EXPECT_GT((e.x0 - x0).norm(), 1e-4);  // it did move
+    const Eigen::VectorXd refs_expected = rampRefs(ahead ? lead : 0.0);
+    const int stride = static_cast<int>(e.refs.size()) / N;  // position first in each step
+    for (int k = 0; k < N; ++k)
+      for (int j = 0; j < 3; ++j)
+        EXPECT_NEAR(e.refs(stride * k + j), refs_expected(kNx * k + kPx + j), 1e-12)
+            << "ahead " << ahead << " step " << k;
+  }
+}
+
 TEST(Scheduler, ControlStepDoesNotAllocate) {
   const NpeSettings s = loadSettings(kConfig);
   SchedulerOptions opt;

@@ -58,6 +58,15 @@ TEST(Settings, EmptyDocumentGivesDefaults) {
   const NpeSettings s = parseSettings("{}", kConfigDir, "test.yaml");
   EXPECT_EQ(s.model.horizon, ModelSettings().horizon);
   EXPECT_EQ(s.table.max_size, TableSettings().max_size);
+  EXPECT_TRUE(s.table.backfill_misses);
+  EXPECT_FALSE(s.table.solve_ahead);
+  const NpeSettings shipped = loadSettings(kConfigDir + "/npe.yaml");
+  EXPECT_EQ(shipped.table.backfill_misses, s.table.backfill_misses);
+  EXPECT_EQ(shipped.table.solve_ahead, s.table.solve_ahead);
+  const NpeSettings set =
+      parseSettings("table: {backfill_misses: false, solve_ahead: true}", kConfigDir, "test.yaml");
+  EXPECT_FALSE(set.table.backfill_misses);
+  EXPECT_TRUE(set.table.solve_ahead);
 }
 
 TEST(Settings, UnknownKeysAreRefusedByName) {
@@ -80,6 +89,8 @@ TEST(Settings, BadValuesAreRefusedByName) {
   expectConfigError("validity: {eps: 0}", "validity.eps");
   expectConfigError("intermediate: {horizon: 11}", "intermediate.horizon");
   expectConfigError("table: {max_size: 0}", "table.max_size");
+  expectConfigError("table: {backfill_misses: 2}", "table.backfill_misses");
+  expectConfigError("table: {solve_ahead: yes please}", "table.solve_ahead");
   expectConfigError("model: [1, 2]", "model");
   expectConfigError("model: {horizon: 10", "YAML syntax");
 }

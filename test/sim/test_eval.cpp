@@ -77,7 +77,7 @@ TEST(Eval, NpeLearnsOnTakeoffLandAndReusesTheTable) {
     std::stringstream ss(line);
     std::string c;
     while (std::getline(ss, c, ',')) cols.push_back(c);
-    ASSERT_EQ(cols.size(), 34u);
+    ASSERT_EQ(cols.size(), 35u);
     const int rep = std::min(7, static_cast<int>(std::stod(cols[0]) / 13.0));
     if (std::stoi(cols[24]) == 0) ++per_rep[rep];
   }

@@ -36,6 +36,11 @@ class ControllerTable {
   QueryResult query(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
                     const Vector6& d, double now_s);
 
+  /// Whether `e` passes both validity tests at (x0, refs, d), without using it (no reordering,
+  /// no importance change). Real-time safe.
+  bool validAt(const TableElement& e, const Vector12& x0,
+               const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d);
+
   /// Alg. 2 lines 5-8: adds `element` at the front with importance now_s (and a fresh id
   /// if its id is 0). If the table is full, the least recently used element is evicted and
   /// returned (nullptr otherwise). Real-time safe (no allocation).

@@ -82,6 +82,7 @@ struct SchedulerCounters {
   long jobs = 0, nlp_solves = 0, nlp_failures = 0, build_failures = 0;
   long elements_added = 0, evictions = 0, worker_exceptions = 0;
   long refinements = 0;          ///< jobs posted to refine a hold served by an inexact law
+  long backfills = 0;            ///< jobs posted for a tick missed while the worker was busy
   char last_failure[160] = {0};  ///< why the last job made no element (one line)
 };
 
@@ -131,6 +132,16 @@ class NpeScheduler {
     Eigen::VectorXd refs;
     Eigen::VectorXd u_init;               // the NLP's start (4N)
     ControllerTable::ElementPtr to_free;  // an evicted element, freed by the worker
+    Vector4 u_hold = Vector4::Zero();     // the command held while the element is made
+    double lead_s = 0.0;                  // > 0: solve at the state this much later
+  };
+  // The latest tick the table missed while the worker was busy (table.backfill_misses).
+  struct Missed {
+    bool pending = false;
+    Vector12 x0;
+    Vector6 d;
+    Eigen::VectorXd refs;    // 12 N
+    Eigen::VectorXd u_init;  // the intermediate's plan at that tick (4 N)
   };
   struct Result {
     std::unique_ptr<TableElement> element;  // nullptr: the job failed
@@ -144,8 +155,12 @@ class NpeScheduler {
   void takeResult(StepResult& out, double t_s);
   bool workerIdle(double t_s) const;  // no job running and not backing off
   bool referenceHolds(const Eigen::Ref<const Eigen::VectorXd>& refs) const;
-  void postJob(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
-               const Eigen::Ref<const Eigen::VectorXd>& u_init);
+  void postJob(double t_s, const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
+               const Vector6& d, const Eigen::Ref<const Eigen::VectorXd>& u_init,
+               const Vector4& u_hold = Vector4::Zero(), double lead_s = 0.0);
+  void solveAhead();
+  void rememberMiss(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
+                    const Vector6& d);  // worker side: job_'s x0 and refs moved on by job_.lead_s
 
   NpeSettings settings_;
   SchedulerOptions options_;
@@ -162,6 +177,7 @@ class NpeScheduler {
   // side ever waits for the other (single-slot mailboxes).
   Job job_;
   Result result_;
+  Missed missed_;  // query thread only
   std::atomic<bool> job_ready_{false}, result_ready_{false}, job_running_{false};
   std::atomic<bool> stop_{false};
   std::mutex wake_mutex_;  // only the worker holds it (condition-variable wait)
@@ -173,6 +189,8 @@ class NpeScheduler {
   double inline_job_ms_ = 0.0;  // deterministic mode: job time inside this step()
   long tick_ = 0;
   double retry_at_s_ = -1e300;
+  double posted_at_s_ = 0.0;  // when the running job was posted
+  double delivery_s_ = -1.0;  // recent post-to-delivery time [s] (< 0: none measured yet)
   ControllerTable::ElementPtr graveyard_;  // evicted, handed to the worker with the next job
 
   SchedulerCounters counters_;

@@ -87,6 +87,15 @@ struct ValiditySettings {
 /// The learned table (Alg. 1, 2).
 struct TableSettings {
   int max_size = 100;  ///< elements kept (LRU eviction), [1, 10000]
+  /// A tick the table missed while the worker was busy is remembered (the latest one); if
+  /// the element that arrives next does not cover it either, the worker solves it when next
+  /// idle, so that the table also covers the states a flight passed while it was learning.
+  bool backfill_misses = true;
+  /// A job started on a miss solves the NLP at the state predicted for when its element
+  /// arrives (the model, the tick's command held over the worker's recent delivery time,
+  /// the references moved on as far), not at the state it was posted at, which the vehicle
+  /// has left by then.
+  bool solve_ahead = false;
 };
 
 /// Intermediate controller (paper eqs. 12-13) and the linear MPC baseline.
