@@ -13,6 +13,9 @@ odometry_timeout: 0.1    # [s] odometry older than this (by receipt, or by its h
                          # is stale: safe command. > 0
 hover_hold_time: 2.0     # [s] after the last valid odometry, the safe command is hover thrust
                          # with zero moments for this long, then zero thrust. >= 0
+compensate_odometry_delay: true  # the controller gets the state predicted from the odometry's
+                         # header stamp to the tick (the model and the commands sent since),
+                         # not the state as measured (late by the estimator's transport delay)
 max_reference_jump: 5.0  # [m] a reference or setpoint that asks for a step larger than this
                          # (between its samples, or from the reference in effect / the
                          # vehicle's position at its receipt) is refused: the last valid

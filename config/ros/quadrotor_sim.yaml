@@ -9,5 +9,8 @@ marker_rate: 10.0        # [Hz] vehicle/markers (body and rotors for rviz), (0, 
 seed: 0                  # odometry noise seed, >= 0
 world_frame: world       # odometry header.frame_id, tf parent
 body_frame: base_link    # odometry child_frame_id (its twist is in this frame), tf child
+odometry_delay: -1.0     # [s] transport delay of the odometry (published this long after its
+                         # measurement, stamped with the measurement time), [0, 0.1];
+                         # -1 = the scenario's sim.odometry_delay_s
 # Global /use_sim_time: true makes the node publish /clock (sim time = 1 s + plant time).
 realtime_priority: 0     # SCHED_FIFO priority of the stepping loop, [0, 99]; 0 = normal scheduling

@@ -1,5 +1,6 @@
 #include "npe_control/node/inputs.h"
 
+#include <algorithm>
 #include <limits>
 
 namespace npe {
@@ -35,6 +36,9 @@ OdometryCheck InputGate::offerOdometry(const nav_msgs::Odometry& msg, double now
     odometry.last_was_bad = true;
   } else {
     odometry.x = x;
+    // Its age on arrival (a zero stamp means "now"; a stamp ahead of the clock counts as 0).
+    odometry.delay_s =
+        msg.header.stamp.isZero() ? 0.0 : std::max(0.0, now_s - msg.header.stamp.toSec());
     odometry_cb_.good_received = received;
     odometry.have_good = true;
     odometry.last_was_bad = false;

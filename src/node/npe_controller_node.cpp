@@ -127,6 +127,7 @@ bool NpeControllerNode::init() {
   params.read("rate", rate_hz_, Range::closed(1.0, 2000.0), "Hz");
   params.read("odometry_timeout", supervision_.odometry_timeout_s, Range::above(0.0), "s");
   params.read("hover_hold_time", supervision_.hover_hold_time_s, Range::atLeast(0.0), "s");
+  params.read("compensate_odometry_delay", supervision_.compensate_odometry_delay);
   params.read("max_reference_jump", max_reference_jump_m_, Range::above(0.0), "m");
   params.read("marker_rate", marker_rate_hz_, Range::aboveUpTo(0.0, 100.0), "Hz");
   params.read("path_length", path_length_, Range::closed(2, 1000000));
@@ -326,9 +327,9 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   fillStatus(*supervisor_, r, odometry.x, inputs_->refused(), loop_.stats(), elapsedMs(now),
              status_msg_);
   status_pub_.publish(status_msg_);
-  // The estimate this tick's controller used: force world frame, torque BODY frame.
+  // The whole wrench the observer explains (force world frame, torque BODY frame).
   disturbance_msg_.header.stamp = stamp;
-  disturbanceWrench(r.d, disturbance_msg_.wrench);
+  disturbanceWrench(r.explained, disturbance_msg_.wrench);
   disturbance_pub_.publish(disturbance_msg_);
 }
 

@@ -8,6 +8,7 @@
 #include "npe_control/node/conversions.h"
 #include "npe_control/node/params.h"
 #include "npe_control/node/realtime_buffer.h"
+#include "npe_control/sim/odometry_delay.h"
 #include "npe_control/sim/quadrotor_plant.h"
 #include "npe_control/sim/scenario.h"
 
@@ -62,6 +63,8 @@ class QuadrotorSimNode {
   long steps_ = 0, misses_logged_ = 0;
   bool timed_out_logged_ = false;
 
+  double odometry_delay_s_ = -1.0;  // [s] < 0: the scenario's sim.odometry_delay_s
+  std::unique_ptr<OdometryDelayLine> delay_line_;
   ros::Publisher odom_pub_, clock_pub_, marker_pub_;
   ros::Subscriber wrench_sub_;
   std::unique_ptr<tf2_ros::TransformBroadcaster> tf_;
@@ -88,6 +91,7 @@ bool QuadrotorSimNode::init() {
   params.read("realtime_priority", realtime_priority_, Range::closed(0, 99));
   params.read("world_frame", world_frame_);
   params.read("body_frame", body_frame_);
+  params.read("odometry_delay", odometry_delay_s_, Range::closed(-1.0, 0.1), "s");
   if (!params.ok()) {
     ROS_FATAL("%s", params.error().c_str());
     return false;
@@ -102,6 +106,8 @@ bool QuadrotorSimNode::init() {
     plant_ = std::make_unique<QuadrotorPlant>(vehicle_, scenario_.sim,
                                               static_cast<std::uint64_t>(seed_));
     plant_->reset(scenario_.start_position_m, scenario_.start_yaw_rad);
+    if (odometry_delay_s_ < 0.0) odometry_delay_s_ = scenario_.sim.odometry_delay_s;
+    delay_line_ = std::make_unique<OdometryDelayLine>(odometry_delay_s_, 1.0 / rate_hz_);
   } catch (const std::exception& e) {
     ROS_FATAL("quadrotor_sim: %s", e.what());
     return false;
@@ -206,10 +212,15 @@ void QuadrotorSimNode::step(SteadyClock::time_point now) {
     clock_msg_.clock = stamp;
     clock_pub_.publish(clock_msg_);
   }
-  const QuadrotorPlant::State x = plant_->odometry();
-  odom_msg_.header.stamp = stamp;
-  odometryFromState(x, TwistFrame::kChild, odom_msg_);  // as nav_msgs/Odometry defines
-  odom_pub_.publish(odom_msg_);
+  // Published odometry_delay after its measurement, stamped with the measurement time.
+  delay_line_->push(stamp.toSec(), plant_->odometry());
+  double measured_s = 0.0;
+  QuadrotorPlant::State x;
+  if (delay_line_->output(stamp.toSec(), &measured_s, &x)) {
+    odom_msg_.header.stamp = ros::Time(measured_s);
+    odometryFromState(x, TwistFrame::kChild, odom_msg_);  // as nav_msgs/Odometry defines
+    odom_pub_.publish(odom_msg_);
+  }
   tf_msg_.header.stamp = stamp;
   tf_msg_.transform.translation.x = odom_msg_.pose.pose.position.x;
   tf_msg_.transform.translation.y = odom_msg_.pose.pose.position.y;

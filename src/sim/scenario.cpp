@@ -56,6 +56,7 @@ void SimSettings::validate() const {
   checkRange("sim.odometry_noise.velocity", odometry_noise.velocity_mps, 0.0, 10.0);
   checkRange("sim.odometry_noise.attitude", odometry_noise.attitude_rad, 0.0, 1.0);
   checkRange("sim.odometry_noise.rate", odometry_noise.rate_radps, 0.0, 10.0);
+  checkRange("sim.odometry_delay_s", odometry_delay_s, 0.0, 0.1);
   checkRange("sim.gravity", gravity_mps2, 0.0, 20.0);
   yaml::checkPositive("sim.integrator_step", integrator_step_s);
   checkRange("sim.integrator_step", integrator_step_s, 1e-6, 0.02);
@@ -319,8 +320,8 @@ SimSettings parseSim(const YAML::Node& node) {
   yaml::requireKnownKeys(
       node, path,
       {"mass_scale", "inertia_scale", "motor_time_constant", "drag", "wind", "external_force",
-       "external_torque", "odometry_noise", "gravity", "integrator_step", "ground_stiffness",
-       "ground_damping_ratio", "ground_friction"});
+       "external_torque", "odometry_noise", "odometry_delay_s", "gravity", "integrator_step",
+       "ground_stiffness", "ground_damping_ratio", "ground_friction"});
   yaml::readDouble(node, path, "mass_scale", s.mass_scale);
   yaml::readDouble(node, path, "inertia_scale", s.inertia_scale);
   yaml::readDouble(node, path, "motor_time_constant", s.motor_time_constant_s);
@@ -336,6 +337,7 @@ SimSettings parseSim(const YAML::Node& node) {
     yaml::readDouble(noise, p, "attitude", s.odometry_noise.attitude_rad);
     yaml::readDouble(noise, p, "rate", s.odometry_noise.rate_radps);
   }
+  yaml::readDouble(node, path, "odometry_delay_s", s.odometry_delay_s);
   yaml::readDouble(node, path, "gravity", s.gravity_mps2);
   yaml::readDouble(node, path, "integrator_step", s.integrator_step_s);
   yaml::readDouble(node, path, "ground_stiffness", s.ground_stiffness_npm);

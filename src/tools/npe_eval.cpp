@@ -9,6 +9,7 @@
 #include "npe_control/core/supervisor.h"
 #include "npe_control/core/timing.h"
 #include "npe_control/sim/flight_metrics.h"
+#include "npe_control/sim/odometry_delay.h"
 #include "npe_control/sim/quadrotor_plant.h"
 #include "npe_control/sim/scenario.h"
 
@@ -35,6 +36,7 @@ struct Args {
   int latency_ticks = -1;
   double duration = -1.0;
   bool quiet = false;
+  bool compensate_delay = true;
 };
 
 [[noreturn]] void usage(const std::string& error) {
@@ -43,7 +45,7 @@ struct Args {
                "usage: npe_eval --scenario FILE.yaml --controller npe|lmpc|pd|nmpc\n"
                "                [--config FILE.yaml] [--table-in FILE] [--table-out FILE]\n"
                "                [--seed N] [--csv FILE] [--json FILE] [--quiet]\n"
-               "                [--duration S] [--latency-ticks N]\n");
+               "                [--duration S] [--latency-ticks N] [--no-delay-compensation]\n");
   std::exit(error.empty() ? 0 : 2);
 }
 
@@ -77,6 +79,8 @@ Args parseArgs(int argc, char** argv) {
       a.json = value();
     else if (k == "--quiet")
       a.quiet = true;
+    else if (k == "--no-delay-compensation")
+      a.compensate_delay = false;
     else if (k == "--seed") {
       const double d = number(value());
       if (d < 0 || d != std::floor(d)) usage("--seed must be a non-negative integer");
@@ -139,8 +143,9 @@ int run(const Args& args) {
   opt.mode = WorkerMode::kDeterministic;
   opt.control_dt_s = kControlDt;
   opt.deliver_after_ticks = args.latency_ticks;
-  Supervisor supervisor(makeController(args.controller, settings, opt), settings,
-                        SupervisorSettings());
+  SupervisorSettings supervision;
+  supervision.compensate_odometry_delay = args.compensate_delay;
+  Supervisor supervisor(makeController(args.controller, settings, opt), settings, supervision);
   NpeScheduler* npe = supervisor.controller().scheduler();
   if (npe && !args.table_in.empty()) {
     std::string error;
@@ -152,6 +157,7 @@ int run(const Args& args) {
   TimingStats control_step, nlp_times;
 
   QuadrotorPlant plant(settings.vehicle, scenario.sim, static_cast<std::uint64_t>(args.seed));
+  OdometryDelayLine delay_line(scenario.sim.odometry_delay_s, kControlDt);
   plant.resetToStart(scenario);
 
   std::ofstream csv;
@@ -181,10 +187,13 @@ int run(const Args& args) {
   int progress_step = 1;
   for (long i = 0; i < ticks; ++i) {
     const double t = i * kControlDt;
-    OdometryInput odometry;  // fresh every tick: the supervisor is always in control mode
-    odometry.x = plant.odometry();
+    // Measured every tick, received sim.odometry_delay_s later (none before the first).
+    OdometryInput odometry;
+    delay_line.push(t, plant.odometry());
+    double measured_s = 0.0;
+    odometry.have_good = delay_line.output(t, &measured_s, &odometry.x);
     odometry.received_s = t;
-    odometry.have_good = true;
+    odometry.delay_s = t - measured_s;
     const TickResult& tick = supervisor.tick(t, t, odometry, &scenario.reference);
     const ControlReport& r = tick.control;
     const Vector4 u = tick.u;

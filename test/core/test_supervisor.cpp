@@ -210,22 +210,24 @@ TEST(Supervisor, TheObserverRunsInFrontOfTheControllerOnFreshStatesOnly) {
   Vector6 push;
   push << 0.8, -0.4, 1.0, 0.02, 0.0, -0.01;  // the plant's external wrench
   Vector12 x = test::hoverState({0, 0, 1}, 0.0);
-  Vector4 u_sent = Vector4::Zero();
+  // The command sent at the tick of the last measurement the twin took: it acted from then on.
+  Vector4 u_at_measurement = Vector4::Zero();
   OdometryInput odometry;
   for (long i = 0; i < 800; ++i) {
     const double t = i * kTick;
-    const bool stale = i >= 300 && i < 340;  // 40 ticks without odometry
+    const bool stale = i >= 300 && i < 340;  // 40 ticks without new odometry
     if (!stale) odometry = fresh(x, t);
     const Vector6 before = sup.observer().estimate();
     const TickResult& r = sup.tick(t, t, odometry, nullptr);
-    if (r.mode == ControlMode::kControl) {
-      twin.update(t, odometry.x, u_sent);
+    const bool taken = r.mode == ControlMode::kControl && !stale;
+    if (taken) {
+      twin.update(t, odometry.x, u_at_measurement);
       ASSERT_EQ(rig.fake->d, twin.estimate()) << i;
+      u_at_measurement = r.u;
     } else {
       ASSERT_EQ(sup.observer().estimate(), before) << i;  // not updated on an old state
     }
     ASSERT_EQ(r.d, twin.estimate()) << i;
-    u_sent = r.u;
     x = plant.step(x, r.u, push);
   }
   EXPECT_GT(sup.observer().force().norm(), 0.1);  // it did learn something
@@ -251,10 +253,71 @@ TEST(Supervisor, SendsTheControllersThrustDividedByTheEffectiveness) {
     x = plant.step(x, achieved, Vector6::Zero());
   }
   EXPECT_NEAR(sup.observer().thrustEffectiveness(), 0.8, 2e-3);
-  EXPECT_NEAR(0.8 * sup.tick(20.0, 20.0, fresh(x, 20.0), nullptr).u(0), hoverThrust(), 0.02);
+  const TickResult& r = sup.tick(20.0, 20.0, fresh(x, 20.0), nullptr);
+  EXPECT_NEAR(0.8 * r.u(0), hoverThrust(), 0.02);
+  // What the vehicle lacks against the model at the thrust sent: 0.2 of it, downwards.
+  EXPECT_NEAR(r.explained(2), -0.2 * r.u(0), 0.02);
+  EXPECT_NEAR(r.explained.head<2>().norm(), 0.0, 0.01);
   rig.fake->report.u(0) = 2.0 * hoverThrust();  // the bound: thrust_max_weight = 2
   EXPECT_DOUBLE_EQ(sup.tick(20.01, 20.01, fresh(x, 20.01), nullptr).u(0),
                    s.bounds.thrust_max_weight * hoverThrust());
+}
+// Odometry 4 ticks late (stamped with its measurement time), commands that change every
+// tick, model = plant: the controller gets the state at the tick, predicted from the late
+// measurement with the commands sent since (ground truth: the plant's state at the tick,
+// integrated finely), not the late state; without compensation it gets the late state.
+// The observer takes each measurement once, at its own time: nothing is refused when a tick
+// sees the same message again.
+TEST(Supervisor, LateOdometryIsPredictedToTheTick) {
+  const NpeSettings& s = test::shipped();
+  const QuadrotorModel plant(s.vehicle, s.model.gravity_mps2, kTick / 20, 1, s.model.drag_nspm);
+  for (bool compensate : {true, false}) {
+    SupervisorSettings supervision;
+    supervision.compensate_odometry_delay = compensate;
+    NpeSettings settings = s;
+    settings.observer.enabled = false;  // model = plant: nothing to estimate
+    Rig rig(supervision, settings);
+    Supervisor& sup = *rig.supervisor;
+    constexpr int kLate = 4;
+    std::vector<Vector12, Eigen::aligned_allocator<Vector12>> truth;
+    Vector12 x = test::hoverState({0, 0, 1}, 0.3);
+    x[kVx] = 0.5;
+    double worst_predicted = 0.0, worst_late = 0.0;
+    for (int i = 0; i < 200; ++i) {
+      truth.push_back(x);
+      // A command that changes every tick: thrust and all three moments.
+      rig.fake->report.u << hoverThrust() * (1.0 + 0.2 * std::sin(0.3 * i)),
+          0.01 * std::cos(0.2 * i), -0.01 * std::sin(0.25 * i), 0.002;
+      OdometryInput o;
+      if (i >= kLate) {
+        const int m = (i / 2) * 2 - kLate;  // odometry at 128 Hz: ticks see it 1-2 times
+        o = fresh(truth[std::max(m, 0)], i * kTick);
+        o.delay_s = (i - std::max(m, 0)) * kTick;
+      }
+      const TickResult& r = sup.tick(i * kTick, i * kTick, o, nullptr);
+      if (i >= kLate + 2) {
+        ASSERT_EQ(r.mode, ControlMode::kControl);
+        const double err = (rig.fake->x - x).cwiseAbs().maxCoeff();
+        if (compensate) {
+          EXPECT_DOUBLE_EQ(r.predicted_s, o.delay_s);
+          worst_predicted = std::max(worst_predicted, err);
+          worst_late = std::max(worst_late, (o.x - x).cwiseAbs().maxCoeff());
+        } else {
+          EXPECT_EQ(rig.fake->x, o.x);
+          EXPECT_EQ(r.predicted_s, 0.0);
+        }
+        EXPECT_DOUBLE_EQ(r.odometry_age_s, o.delay_s);
+      }
+      for (int k = 0; k < 20; ++k) x = plant.step(x, r.u);
+    }
+    if (compensate) {
+      std::printf("[ measured ] late odometry: predicted state off by %.2e, the late one by %.2e\n",
+                  worst_predicted, worst_late);
+      EXPECT_LE(worst_predicted, 1e-6);
+      EXPECT_GE(worst_late, 1e-3);
+    }
+    EXPECT_EQ(sup.observer().rejectionsTotal(), 0u);
+  }
 }
 
 TEST(Supervisor, CountsTicksByControllerAndTracksTheWorkersJobs) {

@@ -355,8 +355,13 @@ class FlightChecks(unittest.TestCase):
                         % (mean_err, max_err))
         self.assertTrue(fz_lo <= f_mean[2] <= fz_hi, "force.z %.3f N not in [%.2f, %.2f] N"
                         % (f_mean[2], fz_lo, fz_hi))
-        # npe/status carries the same estimate.
-        self.assertAlmostEqual(last.disturbance_force[2], f_mean[2], delta=0.3)
+        # npe/status carries its two parts: the force estimate and the thrust effectiveness
+        # (whose share of the thrust, level at the hold, is the rest of the vertical force).
+        explained_z = (last.disturbance_force[2]
+                       + (last.thrust_effectiveness - 1.0) * last.command[0])
+        print("OBSERVER: status force.z %.3f N, thrust effectiveness %.4f, explained %.3f N"
+              % (last.disturbance_force[2], last.thrust_effectiveness, explained_z))
+        self.assertAlmostEqual(explained_z, f_mean[2], delta=0.3)
 
         # Reset: success, and the messages published after the reply start from zero.
         before = math.sqrt(sum(v * v for v in win[-1][1]))

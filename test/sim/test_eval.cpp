@@ -158,6 +158,30 @@ TEST(Eval, NpeHoldsYawTurnsAsTheIdealNmpcDoes) {
       << npe.out << nmpc.out;
 }
 
+// Odometry 20 ms late (sim.odometry_delay_s): predicted to the tick, NPE flies figure8_fast
+// within 1.1 x its rms without the delay; without the prediction clearly worse.
+TEST(Eval, LateOdometryIsCompensated) {
+  std::string text = readFile(scenario("figure8_fast"));
+  text.replace(text.find("sim:"), 4, "sim:\n  odometry_delay_s: 0.02");
+  const std::string late = ::testing::TempDir() + "npe_figure8_late.yaml";
+  std::ofstream(late) << text;
+  const std::string args = " --controller npe --quiet --latency-ticks 2 --duration 20";
+  const ToolRun on_time = run("--scenario " + scenario("figure8_fast") + args);
+  const ToolRun compensated = run("--scenario " + late + args);
+  const ToolRun uncompensated = run("--scenario " + late + args + " --no-delay-compensation");
+  for (const ToolRun* r : {&on_time, &compensated, &uncompensated}) ASSERT_EQ(r->exit_code, 0);
+  const double rms0 = jsonNumber(on_time.out, "rms_position_m");
+  const double rms1 = jsonNumber(compensated.out, "rms_position_m");
+  const double rms2 = jsonNumber(uncompensated.out, "rms_position_m");
+  std::printf(
+      "[ measured ] figure8_fast 20 s, rms: on time %.4f, 20 ms late %.4f "
+      "(compensated) / %.4f (not) m\n",
+      rms0, rms1, rms2);
+  EXPECT_LE(rms1, 1.1 * rms0);
+  EXPECT_GE(rms2, 1.3 * rms1);
+  std::remove(late.c_str());
+}
+
 TEST(Eval, BadInputExitsNonZeroNamingTheProblem) {
   const std::string bad = ::testing::TempDir() + "bad_scenario.yaml";
   {

@@ -3,6 +3,7 @@
 #include "npe_control/core/model.h"
 #include "npe_control/core/vehicle.h"
 #include "npe_control/core/yaml_util.h"
+#include "npe_control/sim/odometry_delay.h"
 #include "npe_control/sim/quadrotor_plant.h"
 #include "npe_control/sim/scenario.h"
 
@@ -350,7 +351,11 @@ TEST(Plant, ObserverFindsTheInjectedWrenchAtHover) {
   plant.resetState(hoverAt(2.0), Eigen::Vector4d::Constant(hover / 4.0));
   Eigen::Vector4d u(hover, 0, 0, 0);
   u.tail<3>() = -torque;
-  DisturbanceObserver observer(settings);
+  // The force channel alone: with the thrust effectiveness estimated, the vertical force
+  // would move into the effectiveness (test_disturbance_observer tests that on its own).
+  NpeSettings force_only = settings;
+  force_only.observer.thrust_effectiveness_bandwidth_radps = 0.0;
+  DisturbanceObserver observer(force_only);
   Vector6 truth;
   truth << force, torque;
   double settled_s = 0.0;           // last time the estimate was off by more than 5 % in any entry
@@ -489,6 +494,45 @@ TEST(Scenario, ExternalWrenchKeysAreReadAndLimited) {
   SimSettings s;
   s.external_torque_nm.y() = 6.0;
   EXPECT_THROW(s.validate(), ConfigError);
+}
+
+TEST(Scenario, OdometryDelayIsReadAndLimited) {
+  const std::string good = kGood;
+  EXPECT_EQ(loadScenario(writeTemp("no_delay", good)).sim.odometry_delay_s, 0.0);
+  EXPECT_EQ(loadScenario(writeTemp("delay", good + "sim: { odometry_delay_s: 0.02 }\n"))
+                .sim.odometry_delay_s,
+            0.02);
+  EXPECT_NE(errorOf("delay_big", good + "sim: { odometry_delay_s: 0.2 }\n")
+                .find("sim.odometry_delay_s: must be in"),
+            std::string::npos);
+  EXPECT_NE(errorOf("delay_neg", good + "sim: { odometry_delay_s: -0.01 }\n")
+                .find("sim.odometry_delay_s"),
+            std::string::npos);
+}
+
+// States come out `delay` after they went in, stamped with their measurement time; nothing
+// before the first has aged enough; a delay of 0 passes each state through at once.
+TEST(OdometryDelay, StatesComeOutDelayLaterWithTheirOwnTime) {
+  constexpr double kPeriod = 0.005;
+  OdometryDelayLine line(0.02, kPeriod);
+  double t_out = -1.0;
+  Vector12 x_out;
+  for (int i = 0; i < 40; ++i) {
+    const double t = i * kPeriod;
+    line.push(t, Vector12::Constant(t));
+    const bool got = line.output(t, &t_out, &x_out);
+    ASSERT_EQ(got, i >= 4) << i;
+    if (got) {
+      EXPECT_NEAR(t_out, t - 0.02, 1e-12) << i;
+      EXPECT_EQ(x_out, Vector12::Constant(t_out));
+    }
+  }
+  OdometryDelayLine none(0.0, kPeriod);
+  none.push(1.0, Vector12::Ones());
+  ASSERT_TRUE(none.output(1.0, &t_out, &x_out));
+  EXPECT_EQ(t_out, 1.0);
+  EXPECT_THROW(OdometryDelayLine(-0.01, kPeriod), std::invalid_argument);
+  EXPECT_THROW(OdometryDelayLine(0.01, 0.0), std::invalid_argument);
 }
 
 TEST(Scenario, FilesThatAreNotRegularAreRefusedAtOnce) {

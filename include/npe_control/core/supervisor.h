@@ -14,6 +14,7 @@
 
 #include <Eigen/Core>
 
+#include <array>
 #include <cstdint>
 #include <memory>
 
@@ -34,21 +35,29 @@ struct SupervisorSettings {
   /// [s] >= 0: how long after the last valid odometry hover thrust (zero moments) is held
   /// before the thrust is cut.
   double hover_hold_time_s = 2.0;
+  /// The controller gets the state predicted from the odometry's measurement time to the
+  /// tick (the model, the commands sent since, the disturbance estimate), not the state as
+  /// measured: every estimator's output is late by its transport delay.
+  bool compensate_odometry_delay = true;
 };
 
 /// The odometry as the tick finds it: the newest message the node's callbacks checked.
 struct OdometryInput {
   Vector12 x = Vector12::Zero();  ///< the last VALID state
   double received_s = 0.0;        ///< [s] when that state arrived, on the tick's clock
-  bool have_good = false;         ///< some valid message has arrived
-  bool last_was_bad = false;      ///< the newest message was refused
+  /// [s] >= 0: how old that state already was when it arrived (arrival minus its stamp):
+  /// it was measured at received_s - delay_s.
+  double delay_s = 0.0;
+  bool have_good = false;     ///< some valid message has arrived
+  bool last_was_bad = false;  ///< the newest message was refused
 };
 
 /// Age of the odometry without any valid message [s] (older than any setting).
 constexpr double kNoOdometryAge = 1e9;
 
 /// The mode at time now_s [s]: kNoOdometry before any valid message; kControl while the
-/// newest message was valid and its state is at most odometry_timeout_s old; otherwise
+/// newest message was valid and its state is at most odometry_timeout_s old (since its
+/// measurement: now_s - received_s + delay_s); otherwise
 /// (refused newest message, or older) kStaleHover up to hover_hold_time_s after the last
 /// valid state, kStaleZero after. *age_s (optional) gets the state's age [s]
 /// (kNoOdometryAge without one).
@@ -58,11 +67,17 @@ ControlMode decideMode(const OdometryInput& odometry, double now_s,
 /// What one Supervisor::tick() did.
 struct TickResult {
   ControlMode mode = ControlMode::kNoOdometry;
-  double odometry_age_s = kNoOdometryAge;  ///< [s]
-  Vector4 u = Vector4::Zero();             ///< the command to send [F tau_x tau_y tau_z]
-  Vector6 d = Vector6::Zero();             ///< the disturbance estimate given to the controller
+  double odometry_age_s = kNoOdometryAge;  ///< [s] since the state's measurement
+  /// [s] how far the controller's state was predicted beyond the measured one (0: none).
+  double predicted_s = 0.0;
+  Vector4 u = Vector4::Zero();  ///< the command to send [F tau_x tau_y tau_z]
+  Vector6 d = Vector6::Zero();  ///< the disturbance estimate given to the controller
   /// The observer's thrust effectiveness s_hat: u's thrust is the controller's divided by it.
   double thrust_effectiveness = 1.0;
+  /// The whole wrench the observer explains beyond the model at this tick: d with the
+  /// effectiveness's share of the thrust sent, (s_hat - 1) F R e3, added to the force
+  /// (world [N]; torque body [N m]). What a user reads as "the disturbance".
+  Vector6 explained = Vector6::Zero();
   ControlReport control;  ///< the controller's report; in a safe mode nothing ran (id -1)
 };
 
@@ -105,9 +120,11 @@ class Supervisor {
   /// @param reference the reference in effect, nullptr while none was received: then the
   ///        first valid pose is held (zero velocity)
   /// The controller runs only in kControl, on references sampled at reference_time_s +
-  /// k dt and the observer's estimate, updated first with this state and the command of
-  /// the previous tick (not in the safe modes: the state is old). A safe tick commands
-  /// hover thrust with zero moments (kStaleHover) or nothing (kNoOdometry, kStaleZero).
+  /// k dt and the observer's estimate, updated first with each new measurement (at its
+  /// measurement time, with the command that acted since the previous one; not in the
+  /// safe modes: the state is old), and on the state predicted to t_s
+  /// (compensate_odometry_delay; the measured state if off or not older than t_s). A safe tick
+  /// commands hover thrust with zero moments (kStaleHover) or nothing (kNoOdometry, kStaleZero).
   /// Every controller plans with the model's thrust; the command sent asks for that thrust
   /// divided by the observer's thrust effectiveness (so the vehicle achieves it), at most the
   /// thrust bound bounds.thrust_max_weight m g. The hover thrust is divided likewise.
@@ -129,14 +146,29 @@ class Supervisor {
   std::unique_ptr<Controller> controller_;
   SupervisorSettings supervision_;
   DisturbanceObserver observer_;
+  QuadrotorModel model_;  // the prediction over the odometry's age
   int horizon_;
   double dt_s_;
   Vector4 u_hover_;
   double thrust_max_n_;  // [N] the sent thrust's bound
   Eigen::VectorXd refs_;
-  ReferenceSamples hold_;  // the first valid pose (count 0 until there is one)
+  Vector12 x_ = Vector12::Zero();  // the predicted state of this tick
+  ReferenceSamples hold_;          // the first valid pose (count 0 until there is one)
   double job_posted_s_ = 0.0;
   TickResult result_;  // this tick's, and the command sent in the previous one
+  // The commands sent, newest last (a ring; 64 ticks = 0.32 s at 200 Hz, longer than any
+  // odometry age the controller flies on).
+  struct Sent {
+    double t_s;
+    Vector4 u;
+  };
+  static constexpr int kSentCapacity = 64;
+  std::array<Sent, kSentCapacity> sent_{};
+  int sent_count_ = 0, sent_head_ = 0;   // head: the next slot to write
+  double measured_s_ = -kNoOdometryAge;  // measurement time of the last observer update
+  Vector4 commandAt(double t_s) const;   // the command in effect at t_s (zero before any)
+  void explain(const Vector12& x);       // result_.explained at the attitude of x
+  Vector12 predict(const Vector12& x, double from_s, double to_s, const Vector6& d) const;
   SupervisorCounters counters_;
   JobRecord jobs_;
 };

@@ -45,6 +45,9 @@ struct SimSettings {
   Eigen::Vector3d external_torque_nm = Eigen::Vector3d::Zero();
   /// Odometry noise standard deviations (default: none).
   OdometryNoise odometry_noise;
+  /// [s] transport delay of the odometry: the controller receives at t the state measured
+  /// at t - delay, stamped with its measurement time. Range [0, 0.1], default 0.
+  double odometry_delay_s = 0.0;
   /// [m/s^2] gravity, acting along world -z. Range [0, 20], default 9.81 (doc/formulation.md
   /// "Model").
   double gravity_mps2 = 9.81;
