@@ -7,8 +7,63 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
 
 namespace npe {
+namespace {
+
+// The smallest float >= x (x >= 0 a norm computed in double; 1e-6 covers its rounding).
+float roundUp(double x) {
+  float f = static_cast<float>(x * (1.0 + 1e-6));
+  if (static_cast<double>(f) < x) f = std::nextafter(f, std::numeric_limits<float>::infinity());
+  return f;
+}
+
+// float(x), with magnitudes below the smallest normal float flushed to 0: a subnormal
+// operand slows the checks' float-to-double conversions by orders of magnitude (the
+// deviation bounds are computed from the stored values, so they include the flush).
+float toFloat(double x) {
+  const float f = static_cast<float>(x);
+  return std::fabs(f) < std::numeric_limits<float>::min() ? 0.0f : f;
+}
+
+// The largest float <= x (x > 0).
+float roundDown(double x) {
+  float f = static_cast<float>(x);
+  if (static_cast<double>(f) > x) f = std::nextafter(f, 0.0f);
+  return f;
+}
+
+// TableElement::lin of one step from its A, B (12 x 12, 12 x 4; layout in local_law.h).
+// (A double is stored as it is, a float by toFloat().)
+double store(double x, double*) { return x; }
+float store(double x, float*) { return toFloat(x); }
+template <typename T>
+void packLinearisation(const Matrix12& A, const Matrix12x4& B, T* out) {
+  for (int i = 0; i < 3; ++i, out += 10) {  // v rows
+    for (int j = 0; j < 6; ++j) out[j] = store(A(kVx + i, kRoll + j), out);
+    for (int j = 0; j < kNu; ++j) out[6 + j] = store(B(kVx + i, j), out);
+  }
+  for (int i = 0; i < 3; ++i, out += 9) {  // euler rows
+    for (int j = 0; j < 6; ++j) out[j] = store(A(kRoll + i, kRoll + j), out);
+    for (int j = 0; j < 3; ++j) out[6 + j] = store(B(kRoll + i, 1 + j), out);
+  }
+  for (int i = 0; i < 3; ++i, out += 6) {  // w rows
+    for (int j = 0; j < 3; ++j) out[j] = store(A(kWx + i, kWx + j), out);
+    for (int j = 0; j < 3; ++j) out[3 + j] = store(B(kWx + i, 1 + j), out);
+  }
+}
+
+// Whether A, B on the 9 entries are exactly what TableElement::lin keeps: dv+/dv = I and the
+// blocks it leaves out zero.
+bool hasLinStructure(const Matrix12& A, const Matrix12x4& B) {
+  return A.block<3, 3>(kVx, kVx).isIdentity(0.0) && A.block<6, 3>(kRoll, kVx).isZero(0.0) &&
+         A.block<3, 3>(kWx, kRoll).isZero(0.0) && B.block<6, 1>(kRoll, 0).isZero(0.0);
+}
+
+}  // namespace
 
 const char* toString(BuildStatus s) {
   switch (s) {
@@ -22,6 +77,8 @@ const char* toString(BuildStatus s) {
       return "singular_kkt";
     case BuildStatus::kNonFinite:
       return "non_finite_law";
+    case BuildStatus::kModelStructure:
+      return "model_reads_position";
   }
   return "unknown";
 }
@@ -31,18 +88,19 @@ void computeTheta(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& r
                   const Eigen::Ref<const Eigen::VectorXd>& refs_nominal, const Vector6& d_nominal,
                   Eigen::Ref<Eigen::VectorXd> theta) {
   theta.head<kNx>() = MpcProblem::stateError(x0, x0_nominal);
-  const int n = static_cast<int>(refs_nominal.size()) / kNx;
+  const int n = static_cast<int>(refs_nominal.size()) / kRefPerStep;
   for (int k = 0; k < n; ++k)
     for (int j = 0; j < kRefPerStep; ++j) {
-      const int i = kNx * k + kRefIndex[j];
-      const double dr = refs[i] - refs_nominal[i];
-      theta[kNx + kRefPerStep * k + j] = kRefIndex[j] == kYaw ? wrapAngle(dr) : dr;
+      const int i = kRefPerStep * k + j;
+      const double dr = refs[kNx * k + kRefIndex[j]] - refs_nominal[i];
+      theta[kNx + i] = kRefIndex[j] == kYaw ? wrapAngle(dr) : dr;
     }
   theta.segment<kNd>(thetaDisturbanceOffset(n)) = d - d_nominal;
 }
 
 ElementBuilder::ElementBuilder(const MpcProblem& problem)
     : problem_(problem),
+      layout_(problem),
       qp_(problem.numInputs(), problem.numStateRows() + 2 * problem.numInputs(),
           QpSettings{problem.settings().qp.max_iterations, problem.settings().qp.tolerance}) {
   qp_data_.resize(problem);
@@ -55,7 +113,8 @@ void ElementBuilder::setQpMaxIterations(int iterations) {
 }
 
 bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, const Vector6& d,
-                           const Eigen::VectorXd& U, TableElement& e, BuildInfo& info) {
+                           const Eigen::VectorXd& U, TableElement& e, BuildInfo& info,
+                           DenseLaw* dense) {
   info = BuildInfo();
   auto start = std::chrono::steady_clock::now();
   const int N = problem_.horizon(), n = problem_.numInputs();
@@ -179,30 +238,140 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   }
   llt_.matrixU().solveInPlace(y_);
   u_all_ = -y_.colwise().reverse();
+  if (!allFiniteFast(u_all_) || !allFiniteFast(lam_)) {
+    info.status = BuildStatus::kNonFinite;
+    return false;
+  }
+  // The state rows' recursion (TableElement::lin) skips the position: the rows of v,
+  // attitude and rates of every A[k] must not read it (true of any model without a
+  // position-dependent force).
+  for (int k = 0; k < N; ++k)
+    if (!q.nominal.A[k].block<kLinStates, 3>(kLinFirst, kPx).isZero(0.0)) {
+      info.status = BuildStatus::kModelStructure;
+      return false;
+    }
 
   e.x0 = x0;
-  e.refs = refs;
+  e.refs.resize(kRefPerStep * N);
+  for (int k = 0; k < N; ++k)
+    for (int j = 0; j < kRefPerStep; ++j)
+      e.refs[kRefPerStep * k + j] = refs[kNx * k + kRefIndex[j]];
   e.d = d;
   e.U = U;
-  e.K = u_all_.leftCols(nt);
-  e.k = u_all_.col(nt);
   e.active = active;
-  e.L = lam_.leftCols(nt);
+  e.k = u_all_.col(nt);
   e.l = lam_.col(nt);
-  e.inactive.clear();
+  // Float law. Pinned inputs (an active bound row) have Ubar_j = k_j: their rows of K are
+  // zero but for rounding and are not stored (the deviation bound covers that rounding).
+  std::vector<char>& pinned = pinned_;
+  pinnedInputs(e, problem_.numStateRows(), pinned);
+  const int free_inputs = static_cast<int>(std::count(pinned.begin(), pinned.end(), 0));
+  e.K.resize(free_inputs, nt);
+  e.dev_u.resize(n);
+  for (int j = 0, row = 0; j < n; ++j) {
+    if (pinned[j]) {
+      e.dev_u[j] = roundUp(u_all_.row(j).head(nt).norm());
+      continue;
+    }
+    for (int c = 0; c < nt; ++c) e.K(row, c) = toFloat(u_all_(j, c));
+    e.dev_u[j] = roundUp((u_all_.row(j).head(nt) - e.K.row(row).cast<double>()).norm());
+    ++row;
+  }
+  e.L.resize(na, nt);
+  for (int i = 0; i < na; ++i)
+    for (int c = 0; c < nt; ++c) e.L(i, c) = toFloat(lam_(i, c));
+  e.dev_l.resize(na);
+  for (int i = 0; i < na; ++i)
+    e.dev_l[i] = roundUp((lam_.row(i).head(nt) - e.L.row(i).cast<double>()).norm());
+  // The linearisation on the 9 entries kLinFirst.. (kLinFloatsPerStep per step).
+  const int ne = layout_.entries();
+  e.lin.resize(kLinFloatsPerStep * N);
+  e.x_nom.resize(ne * N);
+  for (int k = 0; k < N; ++k) {
+    packLinearisation(q.nominal.A[k], q.nominal.B[k], e.lin.data() + kLinFloatsPerStep * k);
+    for (int i = 0; i < ne; ++i)
+      e.x_nom[ne * k + i] = toFloat(q.nominal.x[k + 1][layout_.entry_state[i]]);
+  }
+  e.diag_h.resize(n);
+  for (int j = 0; j < n; ++j) e.diag_h[j] = roundDown(q.H(j, j));
+  // The entry values' maps of the double law (the exact A[k], B[k] on the 9 entries, K, k, x*)
+  // and of the float law; their difference bounds the float law's error per entry. The
+  // exact A[k], B[k] have the zero blocks and dv+/dv = I that TableElement::lin leaves out
+  // (checked bit for bit), so both maps take the same recursion; else the double law's
+  // takes the dense one.
+  const double fg = problem_.model().dt() / problem_.model().mass();
+  lin_exact_.resize(kLinFloatsPerStep * N);
+  bool structured = true;
+  for (int k = 0; k < N; ++k) {
+    packLinearisation(q.nominal.A[k], q.nominal.B[k], lin_exact_.data() + kLinFloatsPerStep * k);
+    structured = structured && hasLinStructure(q.nominal.A[k], q.nominal.B[k]);
+  }
+  x_nom_.resize(ne * N);
+  for (int k = 0; k < N; ++k)
+    for (int i = 0; i < ne; ++i) x_nom_[ne * k + i] = q.nominal.x[k + 1][layout_.entry_state[i]];
+  w_rec_ = u_all_;
+  if (structured) {
+    linEntryMap(lin_exact_.data(), N, w_rec_, x_nom_, fg, layout_, t_, z_rec_, z_next_);
+  } else {
+    a9_.resize(N);
+    b9_.resize(N);
+    for (int k = 0; k < N; ++k) {
+      a9_[k] = q.nominal.A[k].block<kLinStates, kLinStates>(kLinFirst, kLinFirst);
+      b9_[k] = q.nominal.B[k].middleRows<kLinStates>(kLinFirst);
+    }
+    entryMap(a9_, b9_, w_rec_, x_nom_, fg, layout_, t_, z_rec_, z_next_);
+  }
+  floatEntryMap(e, layout_, fg, t_float_, z_rec_, z_next_, w_rec_, lin_exact_, x_nom_);
+  e.dev_x.resize(ne * N);
+  for (int i = 0; i < ne * N; ++i) e.dev_x[i] = roundUp((t_float_.row(i) - t_.row(i)).norm());
+
+  e.screen = TableElement::Screening();
+  e.screen.lnorm.resize(na);
+  for (int i = 0; i < na; ++i) e.screen.lnorm[i] = roundUp(e.L.row(i).cast<double>().norm());
+  e.screen.unorm.setZero(n);
+  for (int j = 0, row = 0; j < n; ++j)
+    if (!pinned[j]) e.screen.unorm[j] = roundUp(e.K.row(row++).cast<double>().norm());
+  e.screen.xnorm.resize(ne * N);
+  for (int i = 0; i < ne * N; ++i) e.screen.xnorm[i] = roundUp(t_float_.row(i).head(nt).norm());
+  e.screen.theta.setZero(nt);
+  e.screen.lam.setZero(na);
+  e.screen.ubar.setZero(n);
+  e.screen.z.setZero(ne * N);
+  info.law_ms = elapsedMs(start);
+  if (!allFiniteFast(e.K) || !allFiniteFast(e.L) || !allFiniteFast(e.lin) ||
+      !allFiniteFast(e.x_nom) || !allFiniteFast(e.dev_u) || !allFiniteFast(e.dev_l) ||
+      !allFiniteFast(e.dev_x) || !allFiniteFast(e.screen.xnorm) || !allFiniteFast(e.screen.unorm) ||
+      !allFiniteFast(e.screen.lnorm) || !(e.diag_h.minCoeff() > 0.0f)) {
+    info.status = BuildStatus::kNonFinite;
+    return false;
+  }
+  if (dense) denseLaw(active, *dense);
+  return true;
+}
+
+void ElementBuilder::denseLaw(const std::vector<int>& active, DenseLaw& out) {
+  // The law in double precision with the slacks of the inactive state rows as the dense map
+  // s = S theta + s0: s_r(theta) = gamma_r(theta) - Gamma_r (K theta + k), Gamma_r = sign *
+  // BB row (12 k + index): the state rows come in +- pairs on the same state entry, and block
+  // row k of BB is zero beyond 4 (k + 1) columns, so BB u_all is formed once per (step,
+  // state entry) over the nonzero columns only.
+  const LocalQp& q = qp_data_;
+  const int N = problem_.horizon(), nt = thetaSize(N), nd0 = thetaDisturbanceOffset(N);
+  out.K = u_all_.leftCols(nt);
+  out.k = u_all_.col(nt);
+  out.L = lam_.leftCols(nt);
+  out.l = lam_.col(nt);
+  out.active = active;
+  out.inactive.clear();
   std::vector<char> is_active(q.numRows(), 0);
   for (int r : active) is_active[r] = 1;
   for (int r = 0; r < q.numRows(); ++r)
-    if (!is_active[r]) e.inactive.push_back(r);
+    if (!is_active[r]) out.inactive.push_back(r);
   const int ns = problem_.numStateRows(), per = problem_.rowsPerStep();
-  const int ni_state = static_cast<int>(std::lower_bound(e.inactive.begin(), e.inactive.end(), ns) -
-                                        e.inactive.begin());
-  e.S.resize(ni_state, nt);
-  e.s0.resize(ni_state);
-  // s_r(theta) = gamma_r(theta) - Gamma_r (K theta + k), Gamma_r = sign * BB row
-  // (12 k + index): the state rows come in +- pairs on the same state entry, and block row
-  // k of BB is zero beyond 4 (k + 1) columns, so BB u_all is formed once per (step, state
-  // entry) over the nonzero columns only.
+  const int ni_state = static_cast<int>(
+      std::lower_bound(out.inactive.begin(), out.inactive.end(), ns) - out.inactive.begin());
+  out.S.resize(ni_state, nt);
+  out.s0.resize(ni_state);
   bbu_.resize(kNx * N, nt + 1);
   std::vector<char> needed(kNx, 0);
   for (const StateRow& row : problem_.stateRows()) needed[row.index] = 1;
@@ -213,33 +382,175 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
         bbu_.row(kNx * k + idx).noalias() = q.BB.row(kNx * k + idx).head(c) * u_all_.topRows(c);
   }
   for (int i = 0; i < ni_state; ++i) {
-    const int r = e.inactive[i];
+    const int r = out.inactive[i];
     const StateRow& row = problem_.stateRows()[r % per];
     const auto gk = bbu_.row(kNx * (r / per) + row.index);
-    e.S.row(i).head<kNx>() = q.Gx0.row(r) - row.sign * gk.head<kNx>();
-    e.S.row(i).segment(kNx, nd0 - kNx) = -row.sign * gk.segment(kNx, nd0 - kNx);
-    e.S.row(i).segment<kNd>(nd0) = q.Gd0.row(r) - row.sign * gk.segment<kNd>(nd0);
-    e.s0[i] = q.gamma0[r] - row.sign * gk(nt);
+    out.S.row(i).head<kNx>() = q.Gx0.row(r) - row.sign * gk.head<kNx>();
+    out.S.row(i).segment(kNx, nd0 - kNx) = -row.sign * gk.segment(kNx, nd0 - kNx);
+    out.S.row(i).segment<kNd>(nd0) = q.Gd0.row(r) - row.sign * gk.segment<kNd>(nd0);
+    out.s0[i] = q.gamma0[r] - row.sign * gk(nt);
   }
-  e.diag_h = q.H.diagonal();
-  info.law_ms = elapsedMs(start);
-  if (!allFiniteFast(e.K) || !allFiniteFast(e.k) || !allFiniteFast(e.L) || !allFiniteFast(e.l) ||
-      !allFiniteFast(e.S) || !allFiniteFast(e.s0)) {
-    info.status = BuildStatus::kNonFinite;
-    return false;
-  }
-  e.prepareScreening();
-  return true;
+  out.diag_h = q.H.diagonal();
 }
 
-void TableElement::prepareScreening() {
-  screen.lnorm = L.rowwise().norm();
-  screen.snorm = S.rowwise().norm();
-  screen.theta.setZero(K.cols());
-  screen.lam.setZero(L.rows());
-  screen.slack.setZero(S.rows());
-  screen.theta_norm = 0.0;
-  screen.anchored = false;
+void pinnedInputs(const TableElement& e, int num_state_rows, std::vector<char>& pinned) {
+  const int n = static_cast<int>(e.U.size());
+  pinned.assign(n, 0);
+  for (int r : e.active) {
+    const int j = r - num_state_rows;
+    if (j >= 0) pinned[j < n ? j : j - n] = 1;
+  }
+}
+
+void floatEntryMap(const TableElement& e, const StateRowLayout& layout, double force_gain,
+                   TableElement::RowMatrix& map, TableElement::RowMatrix& z,
+                   TableElement::RowMatrix& z_next, TableElement::RowMatrix& w,
+                   Eigen::VectorXd& lin, Eigen::VectorXd& x_nom) {
+  const int n = static_cast<int>(e.U.size()), nt = e.thetaSize();
+  // The stored law's inputs [K k] (pinned inputs: [0 k]) and linearisation, in double.
+  w.resize(n, nt + 1);
+  int pinned_before = 0;
+  for (int j = 0; j < n; ++j) {
+    bool pinned = false;
+    for (int r : e.active)
+      pinned = pinned || r == layout.num_state_rows + j || r == layout.num_state_rows + n + j;
+    if (pinned) {
+      w.row(j).head(nt).setZero();
+      ++pinned_before;
+    } else {
+      w.row(j).head(nt) = e.K.row(j - pinned_before).cast<double>();
+    }
+    w(j, nt) = e.k[j];
+  }
+  lin = e.lin.cast<double>();
+  x_nom = e.x_nom.cast<double>();
+  linEntryMap(lin.data(), e.horizon(), w, x_nom, force_gain, layout, map, z, z_next);
+}
+
+namespace {
+// z[0] = theta's entries kLinFirst.. of x0 (columns: theta, then the constant).
+void startRecursion(int nt, TableElement::RowMatrix& z) {
+  z.setZero(kLinStates, nt + 1);
+  for (int i = 0; i < kLinStates; ++i) z(i, kLinFirst + i) = 1.0;
+}
+
+void storeEntries(const TableElement::RowMatrix& z, int k, const Eigen::VectorXd& x_nom,
+                  const StateRowLayout& layout, TableElement::RowMatrix& map) {
+  const int ne = layout.entries(), nt = static_cast<int>(z.cols()) - 1;
+  for (int i = 0; i < ne; ++i) {
+    map.row(ne * k + i) = z.row(layout.entry_state[i] - kLinFirst);
+    map(ne * k + i, nt) += x_nom[ne * k + i];
+  }
+}
+}  // namespace
+
+void linEntryMap(const double* lin, int N, const TableElement::RowMatrix& w,
+                 const Eigen::VectorXd& x_nom, double force_gain, const StateRowLayout& layout,
+                 TableElement::RowMatrix& map, TableElement::RowMatrix& z,
+                 TableElement::RowMatrix& z_next) {
+  const int nt = static_cast<int>(w.cols()) - 1, nd0 = thetaDisturbanceOffset(N);
+  startRecursion(nt, z);
+  z_next.resize(kLinStates, nt + 1);
+  map.resize(layout.entries() * N, nt + 1);
+  for (int k = 0; k < N; ++k) {
+    // Step k's inputs: its rows of w = [K k], plus tau_d (theta's last three entries), which
+    // acts as the torque inputs do.
+    const auto u0 = w.row(kNu * k), u1 = w.row(kNu * k + 1), u2 = w.row(kNu * k + 2),
+               u3 = w.row(kNu * k + 3);
+    const double* a = lin + kLinFloatsPerStep * k;
+    // Rows of z: v 0-2, euler 3-5, w 6-8 (the layout of TableElement::lin).
+    for (int i = 0; i < 3; ++i, a += 10) {
+      z_next.row(i) = z.row(i) + a[0] * z.row(3) + a[1] * z.row(4) + a[2] * z.row(5) +
+                      a[3] * z.row(6) + a[4] * z.row(7) + a[5] * z.row(8);
+      z_next.row(i) += a[6] * u0 + a[7] * u1 + a[8] * u2 + a[9] * u3;
+      for (int j = 0; j < 3; ++j) z_next(i, nd0 + 3 + j) += a[7 + j];
+      z_next(i, nd0 + i) += force_gain;  // f_d
+    }
+    for (int i = 0; i < 3; ++i, a += 9) {
+      z_next.row(3 + i) = a[0] * z.row(3) + a[1] * z.row(4) + a[2] * z.row(5) + a[3] * z.row(6) +
+                          a[4] * z.row(7) + a[5] * z.row(8);
+      z_next.row(3 + i) += a[6] * u1 + a[7] * u2 + a[8] * u3;
+      for (int j = 0; j < 3; ++j) z_next(3 + i, nd0 + 3 + j) += a[6 + j];
+    }
+    for (int i = 0; i < 3; ++i, a += 6) {
+      z_next.row(6 + i) =
+          a[0] * z.row(6) + a[1] * z.row(7) + a[2] * z.row(8) + a[3] * u1 + a[4] * u2 + a[5] * u3;
+      for (int j = 0; j < 3; ++j) z_next(6 + i, nd0 + 3 + j) += a[3 + j];
+    }
+    z.swap(z_next);
+    storeEntries(z, k, x_nom, layout, map);
+  }
+}
+
+void entryMap(const std::vector<Matrix9, Eigen::aligned_allocator<Matrix9>>& a,
+              const std::vector<Matrix9x4, Eigen::aligned_allocator<Matrix9x4>>& b,
+              const TableElement::RowMatrix& w, const Eigen::VectorXd& x_nom, double force_gain,
+              const StateRowLayout& layout, TableElement::RowMatrix& map,
+              TableElement::RowMatrix& z, TableElement::RowMatrix& z_next) {
+  const int N = static_cast<int>(a.size()), nt = static_cast<int>(w.cols()) - 1;
+  const int nd0 = thetaDisturbanceOffset(N);
+  startRecursion(nt, z);
+  map.resize(layout.entries() * N, nt + 1);
+  for (int k = 0; k < N; ++k) {
+    z_next.noalias() = a[k] * z;
+    z_next.noalias() += b[k] * w.middleRows<kNu>(kNu * k);
+    z_next.middleCols<3>(nd0 + 3) += b[k].rightCols<3>();  // tau_d acts as the torques do
+    for (int i = 0; i < 3; ++i) z_next(kVx - kLinFirst + i, nd0 + i) += force_gain;  // f_d
+    z.swap(z_next);
+    storeEntries(z, k, x_nom, layout, map);
+  }
+}
+
+StateRowLayout::StateRowLayout(const MpcProblem& p) : num_state_rows(p.numStateRows()) {
+  for (const StateRow& row : p.stateRows()) {
+    if (row.index < kLinFirst || row.index >= kNx)
+      throw std::invalid_argument("state rows on entries below kLinFirst are not supported");
+    auto it = std::find(entry_state.begin(), entry_state.end(), row.index);
+    if (it == entry_state.end()) {
+      entry_state.push_back(row.index);
+      it = entry_state.end() - 1;
+    }
+    row_entry.push_back(static_cast<int>(it - entry_state.begin()));
+  }
+}
+
+void TableElement::prepareScreening(const MpcProblem& p) {
+  const StateRowLayout layout(p);
+  const int na = static_cast<int>(L.rows()), n = static_cast<int>(k.size()), nt = thetaSize();
+  screen = Screening();
+  screen.lnorm.resize(na);
+  for (int i = 0; i < na; ++i) screen.lnorm[i] = roundUp(L.row(i).cast<double>().norm());
+  std::vector<char> pinned;
+  pinnedInputs(*this, layout.num_state_rows, pinned);
+  screen.unorm.setZero(n);
+  for (int j = 0, row = 0; j < n && row < K.rows(); ++j)
+    if (!pinned[j]) screen.unorm[j] = roundUp(K.row(row++).cast<double>().norm());
+  TableElement::RowMatrix map, z, z_next, w;
+  Eigen::VectorXd lin_d, x_nom_d;
+  floatEntryMap(*this, layout, p.model().dt() / p.model().mass(), map, z, z_next, w, lin_d,
+                x_nom_d);
+  screen.xnorm.resize(map.rows());
+  for (int i = 0; i < map.rows(); ++i) screen.xnorm[i] = roundUp(map.row(i).head(nt).norm());
+  screen.theta.setZero(nt);
+  screen.lam.setZero(na);
+  screen.ubar.setZero(n);
+  screen.z.setZero(map.rows());
+}
+
+Eigen::VectorXd TableElement::nominalRefs() const {
+  const int N = static_cast<int>(refs.size()) / kRefPerStep;
+  Eigen::VectorXd full = Eigen::VectorXd::Zero(kNx * N);
+  for (int k = 0; k < N; ++k)
+    for (int j = 0; j < kRefPerStep; ++j) full[kNx * k + kRefIndex[j]] = refs[kRefPerStep * k + j];
+  return full;
+}
+
+std::size_t TableElement::bytes() const {
+  auto f = [](const auto& m) { return static_cast<std::size_t>(m.size()) * sizeof(m.data()[0]); };
+  return sizeof(*this) + f(refs) + f(U) + active.capacity() * sizeof(int) + f(K) + f(k) + f(L) +
+         f(l) + f(lin) + f(x_nom) + f(diag_h) + f(dev_l) + f(dev_u) + f(dev_x) + f(screen.lnorm) +
+         f(screen.unorm) + f(screen.xnorm) + f(screen.theta) + f(screen.lam) + f(screen.ubar) +
+         f(screen.z);
 }
 
 }  // namespace npe

@@ -33,9 +33,10 @@ class Writer {
   void put(const T& v) {
     buf_.append(reinterpret_cast<const char*>(&v), sizeof(T));
   }
-  void putDoubles(const double* d, std::size_t n) {
-    if (n == 0) return;  // empty L or S: data() may be null (see Reader::getDoubles)
-    buf_.append(reinterpret_cast<const char*>(d), n * sizeof(double));
+  template <typename T>
+  void putArray(const T* d, std::size_t n) {
+    if (n == 0) return;  // empty L or K: data() may be null (see Reader::getArray)
+    buf_.append(reinterpret_cast<const char*>(d), n * sizeof(T));
   }
   void putInts(const std::vector<int>& v) {
     for (int i : v) put<std::int32_t>(i);
@@ -56,13 +57,14 @@ class Reader {
     pos_ += sizeof(T);
     return true;
   }
-  bool getDoubles(double* d, std::size_t n) {
-    if (n > (end_ - pos_) / sizeof(double)) return false;
-    // An element with no active (or no inactive) rows has an empty L (S) whose data() is
+  template <typename T>
+  bool getArray(T* d, std::size_t n) {
+    if (n > (end_ - pos_) / sizeof(T)) return false;
+    // An element with no active rows (or no free inputs) has an empty L (K) whose data() is
     // null, and memcpy(nullptr, ..., 0) is UB (UBSan).
     if (n == 0) return true;
-    std::memcpy(d, data_.data() + pos_, n * sizeof(double));
-    pos_ += n * sizeof(double);
+    std::memcpy(d, data_.data() + pos_, n * sizeof(T));
+    pos_ += n * sizeof(T);
     return true;
   }
   std::size_t remaining() const { return end_ - pos_; }
@@ -83,12 +85,13 @@ constexpr std::size_t kMaxElements = 10000;  // the top of table.max_size's rang
 
 // The largest file loadTable() can accept for `p`: kMaxElements elements (a file may hold
 // more than this configuration's max_size, see loadTableInto) of the largest size, where
-// every one of the m rows stores a row of L or S plus its index and offset.
+// every input has a row of K and every one of the m rows a row of L.
 std::size_t maxTableFileBytes(const MpcProblem& p) {
   const std::size_t N = p.horizon(), n = p.numInputs(), nt = thetaSize(p.horizon());
-  const std::size_t m = p.numStateRows() + 2 * n;
-  const std::size_t element =
-      4 + 8 + 8 * (kNx + kNx * N + kNd + 3 * n + n * nt) + 4 + 4 + m * (4 + 8 * (nt + 1));
+  const std::size_t m = p.numStateRows() + 2 * n, ne = StateRowLayout(p).entries() * N;
+  const std::size_t element = 4 + 8 + 8 * (kNx + kRefPerStep * N + kNd + 2 * n) + 4 +
+                              m * (4 + 4 * nt + 8 + 4) + 4 * n * (nt + 2) +
+                              4 * kLinFloatsPerStep * N + 4 * 2 * ne;
   return kHeaderBytes + kMaxElements * element + 8;
 }
 
@@ -151,7 +154,7 @@ std::uint64_t tableSignature(const MpcProblem& p) {
 bool saveElements(const std::string& path, const std::vector<const TableElement*>& elements,
                   std::uint32_t next_id, const MpcProblem& p, std::string* error) {
   const int N = p.horizon(), n = p.numInputs(), nt = thetaSize(N);
-  const int m = p.numStateRows() + 2 * n;
+  const int m = p.numStateRows() + 2 * n, ne = StateRowLayout(p).entries();
   Writer w;
   w.buffer().append(kMagic, sizeof(kMagic));
   w.put<std::uint32_t>(kTableFileVersion);
@@ -162,26 +165,30 @@ bool saveElements(const std::string& path, const std::vector<const TableElement*
   w.put<std::uint32_t>(static_cast<std::uint32_t>(elements.size()));
   w.put<std::uint32_t>(next_id);
   for (const TableElement* e : elements) {
-    if (e->horizon() != N || e->thetaSize() != nt)
+    if (e->horizon() != N || e->thetaSize() != nt || e->k.size() != n ||
+        e->refs.size() != kRefPerStep * N || e->lin.size() != kLinFloatsPerStep * N ||
+        e->x_nom.size() != ne * N || e->dev_x.size() != ne * N || e->dev_u.size() != n ||
+        e->diag_h.size() != n || e->dev_l.size() != e->L.rows())
       return setError(error, path + ": element " + std::to_string(e->id) +
                                  " does not match the problem's sizes");
     w.put<std::uint32_t>(e->id);
     w.put<double>(e->last_used_s);
-    w.putDoubles(e->x0.data(), kNx);
-    w.putDoubles(e->refs.data(), kNx * N);
-    w.putDoubles(e->d.data(), kNd);
-    w.putDoubles(e->U.data(), n);
-    w.putDoubles(e->k.data(), n);
-    w.putDoubles(e->diag_h.data(), n);
-    w.putDoubles(e->K.data(), static_cast<std::size_t>(n) * nt);
+    w.putArray(e->x0.data(), kNx);
+    w.putArray(e->refs.data(), kRefPerStep * N);
+    w.putArray(e->d.data(), kNd);
+    w.putArray(e->U.data(), n);
+    w.putArray(e->k.data(), n);
     w.put<std::uint32_t>(static_cast<std::uint32_t>(e->active.size()));
     w.putInts(e->active);
-    w.putDoubles(e->L.data(), e->L.size());
-    w.putDoubles(e->l.data(), e->l.size());
-    w.put<std::uint32_t>(static_cast<std::uint32_t>(e->inactive.size()));
-    w.putInts(e->inactive);
-    w.putDoubles(e->S.data(), e->S.size());
-    w.putDoubles(e->s0.data(), e->s0.size());
+    w.putArray(e->L.data(), e->L.size());
+    w.putArray(e->l.data(), e->l.size());
+    w.putArray(e->dev_l.data(), e->dev_l.size());
+    w.putArray(e->K.data(), e->K.size());
+    w.putArray(e->dev_u.data(), n);
+    w.putArray(e->lin.data(), e->lin.size());
+    w.putArray(e->x_nom.data(), e->x_nom.size());
+    w.putArray(e->dev_x.data(), e->dev_x.size());
+    w.putArray(e->diag_h.data(), n);
   }
   w.put<std::uint64_t>(fnv1a(w.buffer().data(), w.buffer().size()));
 
@@ -268,53 +275,61 @@ bool loadTable(const std::string& path, const MpcProblem& p,
   if (static_cast<int>(N) != p.horizon() || static_cast<int>(nt) != thetaSize(p.horizon()) ||
       m != m_expected)
     return setError(error, path + ": sizes do not match the configuration");
+  const StateRowLayout layout(p);
+  const int ne = layout.entries() * static_cast<int>(N), ns = p.numStateRows();
   std::vector<ControllerTable::ElementPtr> elements;
+  std::vector<char> pinned;
   for (std::uint32_t c = 0; c < count; ++c) {
     const std::string where = path + ": element " + std::to_string(c) + ": ";
     auto e = std::make_unique<TableElement>();
-    e->refs.resize(kNx * N);
+    e->refs.resize(kRefPerStep * N);
     e->U.resize(n);
     e->k.resize(n);
-    e->diag_h.resize(n);
-    e->K.resize(n, nt);
-    std::uint32_t na = 0, ni = 0;
-    bool ok = r.get(e->id) && r.get(e->last_used_s) && r.getDoubles(e->x0.data(), kNx) &&
-              r.getDoubles(e->refs.data(), kNx * N) && r.getDoubles(e->d.data(), kNd) &&
-              r.getDoubles(e->U.data(), n) && r.getDoubles(e->k.data(), n) &&
-              r.getDoubles(e->diag_h.data(), n) &&
-              r.getDoubles(e->K.data(), static_cast<std::size_t>(n) * nt) && r.get(na);
+    std::uint32_t na = 0;
+    bool ok = r.get(e->id) && r.get(e->last_used_s) && r.getArray(e->x0.data(), kNx) &&
+              r.getArray(e->refs.data(), kRefPerStep * N) && r.getArray(e->d.data(), kNd) &&
+              r.getArray(e->U.data(), n) && r.getArray(e->k.data(), n) && r.get(na);
     if (!ok || na > m) return setError(error, where + "truncated or bad active-row count");
     std::vector<char> seen(m, 0);
-    auto readRows = [&](std::vector<int>& rows, std::uint32_t cnt) {
-      rows.resize(cnt);
-      for (std::uint32_t i = 0; i < cnt; ++i) {
-        std::int32_t v = -1;
-        if (!r.get(v) || v < 0 || static_cast<std::uint32_t>(v) >= m || seen[v]) return false;
-        seen[v] = 1;
-        rows[i] = v;
-      }
-      return true;
-    };
-    if (!readRows(e->active, na)) return setError(error, where + "bad active row indices");
+    e->active.resize(na);
+    for (std::uint32_t i = 0; i < na; ++i) {
+      std::int32_t v = -1;
+      if (!r.get(v) || v < 0 || static_cast<std::uint32_t>(v) >= m || seen[v])
+        return setError(error, where + "bad active row indices");
+      seen[v] = 1;
+      e->active[i] = v;
+    }
+    // No input may have both bounds active (they cannot hold at once).
+    for (int j = 0; j < n; ++j)
+      if (seen[ns + j] && seen[ns + n + j])
+        return setError(error, where + "both bounds of an input active");
+    pinnedInputs(*e, ns, pinned);
+    const int free_inputs = static_cast<int>(std::count(pinned.begin(), pinned.end(), 0));
     e->L.resize(na, nt);
     e->l.resize(na);
-    ok = r.getDoubles(e->L.data(), e->L.size()) && r.getDoubles(e->l.data(), na) && r.get(ni);
-    if (!ok || na + ni != m) return setError(error, where + "truncated or bad inactive-row count");
-    if (!readRows(e->inactive, ni)) return setError(error, where + "bad inactive row indices");
-    // S holds the inactive state rows only (the leading entries of the ascending list).
-    if (!std::is_sorted(e->inactive.begin(), e->inactive.end()))
-      return setError(error, where + "inactive rows not ascending");
-    const int ni_state = static_cast<int>(
-        std::lower_bound(e->inactive.begin(), e->inactive.end(), p.numStateRows()) -
-        e->inactive.begin());
-    e->S.resize(ni_state, nt);
-    e->s0.resize(ni_state);
-    ok = r.getDoubles(e->S.data(), e->S.size()) && r.getDoubles(e->s0.data(), ni_state);
+    e->dev_l.resize(na);
+    e->K.resize(free_inputs, nt);
+    e->dev_u.resize(n);
+    e->lin.resize(kLinFloatsPerStep * N);
+    e->x_nom.resize(ne);
+    e->dev_x.resize(ne);
+    e->diag_h.resize(n);
+    ok = r.getArray(e->L.data(), e->L.size()) && r.getArray(e->l.data(), na) &&
+         r.getArray(e->dev_l.data(), na) && r.getArray(e->K.data(), e->K.size()) &&
+         r.getArray(e->dev_u.data(), n) && r.getArray(e->lin.data(), e->lin.size()) &&
+         r.getArray(e->x_nom.data(), ne) && r.getArray(e->dev_x.data(), ne) &&
+         r.getArray(e->diag_h.data(), n);
     if (!ok) return setError(error, where + "truncated");
+    // Deviation bounds are >= 0 (NaN fails the comparisons).
+    auto nonNegative = [](const Eigen::VectorXf& v) {
+      return v.size() == 0 || v.minCoeff() >= 0.0f;
+    };
     if (!e->x0.allFinite() || !e->refs.allFinite() || !e->d.allFinite() || !e->U.allFinite() ||
-        !e->k.allFinite() || !e->diag_h.allFinite() || !e->K.allFinite() || !e->L.allFinite() ||
-        !e->l.allFinite() || !e->S.allFinite() || !e->s0.allFinite() ||
-        !std::isfinite(e->last_used_s) || !(e->diag_h.minCoeff() > 0.0) || e->id == 0)
+        !e->k.allFinite() || !e->K.allFinite() || !e->L.allFinite() || !e->l.allFinite() ||
+        !e->lin.allFinite() || !e->x_nom.allFinite() || !e->diag_h.allFinite() ||
+        !e->dev_l.allFinite() || !e->dev_u.allFinite() || !e->dev_x.allFinite() ||
+        !nonNegative(e->dev_l) || !nonNegative(e->dev_u) || !nonNegative(e->dev_x) ||
+        !std::isfinite(e->last_used_s) || !(e->diag_h.minCoeff() > 0.0f) || e->id == 0)
       return setError(error, where + "non-finite or invalid values");
     // saveTable() never writes a duplicate id or an id >= next_id (the table assigns ids from
     // next_id), so such a file is corrupt; accepted, the next learned element would reuse a
@@ -322,7 +337,10 @@ bool loadTable(const std::string& path, const MpcProblem& p,
     if (e->id >= next_id) return setError(error, where + "id not below the file's next id");
     for (const auto& other : elements)
       if (other->id == e->id) return setError(error, where + "duplicate element id");
-    e->prepareScreening();
+    e->prepareScreening(p);
+    if (!e->screen.xnorm.allFinite() || !e->screen.unorm.allFinite() ||
+        !e->screen.lnorm.allFinite())
+      return setError(error, where + "non-finite or invalid values");
     elements.push_back(std::move(e));
   }
   if (r.remaining() != 0) return setError(error, path + ": trailing bytes after the elements");

@@ -1,9 +1,24 @@
 #include "npe_control/core/validity.h"
 
+#include "npe_control/core/float_dot.h"
+
+#include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <limits>
 
 namespace npe {
+namespace {
+
+// float(x) with subnormal results flushed to 0 (a subnormal operand makes the float-to-double
+// conversions of later checks orders of magnitude slower). The anchor's margins cover the
+// 1e-38 this loses.
+float anchorFloat(double x) {
+  const float f = static_cast<float>(x);
+  return std::fabs(f) < std::numeric_limits<float>::min() ? 0.0f : f;
+}
+
+}  // namespace
 
 const char* toString(CheckResult r) {
   switch (r) {
@@ -28,13 +43,22 @@ const char* toString(CheckResult r) {
 }
 
 ValidityChecker::ValidityChecker(const MpcProblem& p)
-    : problem_(p), xs_(p.horizon() + 1), stages_(4 * p.model().substeps() * p.horizon()) {
+    : problem_(p),
+      layout_(p),
+      force_gain_(p.model().dt() / p.model().mass()),
+      xs_(p.horizon() + 1),
+      stages_(4 * p.model().substeps() * p.horizon()) {
   const int n = p.numInputs(), m = p.numStateRows() + 2 * n;
   theta_.setZero(thetaSize(p.horizon()));
   lam_.setZero(m);
   ubar_.setZero(n);
   U_.setZero(n);
   lam_rows_.setZero(m);
+  diag_.setZero(n);
+  kv_.setZero(n);
+  z_.setZero(layout_.entries() * p.horizon());
+  pinned_.assign(n, 0);
+  row_active_.assign(m, 0);
   g_.setZero(p.numStateRows());
   refs_cached_.setZero(kNx * p.horizon());
   x_target_.setZero(kNx * p.horizon());
@@ -61,10 +85,27 @@ void ValidityChecker::theta(const TableElement& e, const Vector12& x0,
   ubar_valid_ = false;
 }
 
+void ValidityChecker::computeUbar(const TableElement& e) {
+  // Free inputs from K's rows (in input order), pinned ones k_j.
+  const int n = static_cast<int>(e.k.size()), nt = static_cast<int>(theta_.size());
+  floatRowsDot(e.K.data(), static_cast<int>(e.K.rows()), nt, theta_.data(), nt, kv_.data());
+  for (int j = 0, row = 0; j < n; ++j) ubar_[j] = (pinned_[j] ? 0.0 : kv_[row++]) + e.k[j];
+  ubar_valid_ = true;
+}
+
+const Eigen::VectorXd& ValidityChecker::inputDeviation(const TableElement& e) {
+  if (!ubar_valid_) {
+    pinnedInputs(e, problem_.numStateRows(), pinned_);
+    computeUbar(e);
+  }
+  return ubar_;
+}
+
 bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   const ValiditySettings& v = problem_.settings().validity;
   report = KktReport();
-  if (e.thetaSize() != theta_.size() || e.horizon() != problem_.horizon()) {
+  if (e.thetaSize() != theta_.size() || e.horizon() != problem_.horizon() ||
+      !e.screeningPrepared() || e.x_nom.size() != z_.size()) {
     report.result = CheckResult::kMismatch;
     return false;
   }
@@ -72,94 +113,232 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     report.result = CheckResult::kNonFinite;
     return false;
   }
-  // Bound screening (TableElement::Screening): with the anchor's values a_i and row norms
-  // n_i, a_i - n_i |theta - theta_a| bounds row i's value from below; a row whose bound clears
-  // its tolerance (with a margin for the rounding of a_i, n_i and the distance) passes
-  // unevaluated, any other row is evaluated exactly. So every decision, and the row a
-  // rejection reports, is the full evaluation's.
-  TableElement::Screening& sc = e.screen;
-  const bool screened = e.screeningPrepared() && sc.anchored;
-  double dist = 0.0, rounding = 0.0;
-  if (screened) {
-    dist = (theta_ - sc.theta).norm();
-    rounding = 1e-12 * (1.0 + theta_.norm() + sc.theta_norm);
-  }
-  rows_evaluated_ = 0;
-  // First row i of M theta + c below `bound` (its value in `value`), or -1; rows that the
-  // bound clears are skipped.
-  auto firstBelowScreened = [&](const TableElement::RowMatrix& M, const Eigen::VectorXd& c,
-                                const Eigen::VectorXd& anchor, const Eigen::VectorXd& norms,
-                                double bound, double& value) {
-    const int rows = static_cast<int>(M.rows());
-    for (int i = 0; i < rows; ++i) {
-      if (screened &&
-          anchor[i] - norms[i] * (dist + rounding) - 1e-12 * (1.0 + std::fabs(anchor[i])) >= bound)
-        continue;
-      ++rows_evaluated_;
-      value = M.row(i).dot(theta_) + c[i];
-      if (value < bound) return i;
+  const int N = problem_.horizon(), n = problem_.numInputs(), ns = problem_.numStateRows();
+  const int per = problem_.rowsPerStep(), ne = layout_.entries(), nt = e.thetaSize();
+  const int na = static_cast<int>(e.active.size()), nd0 = thetaDisturbanceOffset(N);
+  const Eigen::VectorXd& u_min = problem_.UMin();
+  const Eigen::VectorXd& u_max = problem_.UMax();
+  pinnedInputs(e, ns, pinned_);
+  for (int r : e.active) row_active_[r] = 1;
+  struct ClearRows {  // row_active_ back to all zero on every return
+    std::vector<char>& rows;
+    const std::vector<int>& active;
+    ~ClearRows() {
+      for (int r : active) rows[r] = 0;
     }
-    return -1;
+  } clear_rows{row_active_, e.active};
+
+  // Each quantity (multiplier, input, state entry) of the float law is within dev |(theta,
+  // 1)| of the double law's (TableElement::dev_*): it passes only with that much to spare,
+  // plus a margin for the rounding of both evaluations (norm: the quantity's gradient norm).
+  const double tn = theta_.norm(), rho = std::sqrt(tn * tn + 1.0);
+  auto guard = [&](double magnitude, double norm, float dev) {
+    return static_cast<double>(dev) * rho + 1e-10 * (1.0 + magnitude + norm * tn);
   };
-  // Multipliers first: few rows, and a negative one rejects most elements early.
-  double value = 0.0;
-  const int neg_lam = firstBelowScreened(e.L, e.l, sc.lam, sc.lnorm, -v.tol_dual, value);
-  if (neg_lam >= 0) {
-    report.result = CheckResult::kNegativeMultiplier;
-    report.row = e.active[neg_lam];
-    report.value = value;
-    return false;
+  // Bound screening (TableElement::Screening): from the anchor's value a (a float, hence the
+  // 2^-23 |a|) and the gradient norm g, a - g reach bounds the value from below and
+  // a + g reach from above, reach >= |theta - theta at anchoring|. A quantity whose bounds
+  // pass (less the guard) passes unevaluated; every decision is the full evaluation's.
+  TableElement::Screening& sc = e.screen;
+  const bool screened = sc.anchored;
+  double reach = 0.0;
+  if (screened) {
+    double s = 0.0;
+    for (int j = 0; j < nt; ++j) {
+      const double dj = theta_[j] - static_cast<double>(sc.theta[j]);
+      s += dj * dj;
+    }
+    reach = std::sqrt(s) * (1.0 + 1e-12) + sc.theta_offset + 1e-12 * (1.0 + tn + sc.theta_norm);
   }
-  // Input rows: U* + Ubar(theta) within the bounds (active input rows sit on them).
-  ubar_.noalias() = e.K * theta_;
-  ubar_ += e.k;
-  ubar_valid_ = true;
-  const int n = problem_.numInputs(), ns = problem_.numStateRows();
-  for (int j = 0; j < n; ++j) {
-    const double u = e.U[j] + ubar_[j];
-    const double s_up = problem_.UMax()[j] - u, s_lo = u - problem_.UMin()[j];
-    if (s_up < -v.tol_primal || s_lo < -v.tol_primal) {
-      report.result = CheckResult::kNegativeSlack;
-      report.row = s_up < s_lo ? ns + j : ns + n + j;
-      report.value = std::min(s_up, s_lo);
+  auto low = [&](float a, float g) {
+    return static_cast<double>(a) - 1.2e-7 * std::fabs(a) - static_cast<double>(g) * reach;
+  };
+  auto high = [&](float a, float g) {
+    return static_cast<double>(a) + 1.2e-7 * std::fabs(a) + static_cast<double>(g) * reach;
+  };
+  rows_evaluated_ = 0;
+
+  // Multipliers first: few rows, and a negative one rejects most elements early.
+  for (int i = 0; i < na; ++i) {
+    const double g = sc.lnorm[i];
+    if (screened) {
+      const double lo = low(sc.lam[i], sc.lnorm[i]), hi = high(sc.lam[i], sc.lnorm[i]);
+      if (lo - guard(std::max(std::fabs(lo), std::fabs(hi)), g, e.dev_l[i]) >= -v.tol_dual)
+        continue;
+    }
+    ++rows_evaluated_;
+    lam_[i] = floatDot(e.L.row(i).data(), theta_.data(), nt) + e.l[i];
+    if (lam_[i] - guard(std::fabs(lam_[i]), g, e.dev_l[i]) < -v.tol_dual) {
+      report.result = CheckResult::kNegativeMultiplier;
+      report.row = e.active[i];
+      report.value = lam_[i];
       return false;
     }
   }
-  // Inactive state rows.
-  const int neg_slack = firstBelowScreened(e.S, e.s0, sc.slack, sc.snorm, -v.tol_primal, value);
-  if (neg_slack >= 0) {
-    report.result = CheckResult::kNegativeSlack;
-    report.row = e.inactive[neg_slack];
-    report.value = value;
-    return false;
+
+  // The inactive state rows (b - s (x_nom + z) >= 0) by their bounds: if all pass, the
+  // inputs (U* + Ubar within the bounds; pinned inputs sit on them) are tested one by one,
+  // each by its bound or else evaluated, and Ubar is never formed as a whole. Else everything
+  // is evaluated below.
+  bool states_screened = screened;
+  for (int k = 0; k < N && states_screened; ++k)
+    for (int i = 0; i < per && states_screened; ++i) {
+      if (row_active_[k * per + i]) continue;
+      const StateRow& row = problem_.stateRows()[i];
+      const int q = ne * k + layout_.row_entry[i];
+      const double x_lo = e.x_nom[q] + low(sc.z[q], sc.xnorm[q]);
+      const double x_hi = e.x_nom[q] + high(sc.z[q], sc.xnorm[q]);
+      const double s = row.sign > 0.0 ? row.bound - x_hi : row.bound + x_lo;
+      states_screened =
+          s - guard(std::fabs(s) + x_hi - x_lo, sc.xnorm[q], e.dev_x[q]) >= -v.tol_primal;
+    }
+  if (states_screened) {
+    for (int j = 0, row = 0; j < n; ++j) {
+      double lo, hi;
+      if (pinned_[j]) {
+        lo = hi = e.k[j];
+      } else {
+        lo = low(sc.ubar[j], sc.unorm[j]);
+        hi = high(sc.ubar[j], sc.unorm[j]);
+        ++row;
+      }
+      double s_up = u_max[j] - (e.U[j] + hi), s_lo = (e.U[j] + lo) - u_min[j];
+      double gd =
+          guard(std::max(std::fabs(s_up), std::fabs(s_lo)) + hi - lo, sc.unorm[j], e.dev_u[j]);
+      if (s_up - gd >= -v.tol_primal && s_lo - gd >= -v.tol_primal) continue;
+      const double ubar =
+          (pinned_[j] ? 0.0 : floatDot(e.K.row(row - 1).data(), theta_.data(), nt)) + e.k[j];
+      const double u = e.U[j] + ubar;
+      s_up = u_max[j] - u;
+      s_lo = u - u_min[j];
+      gd = guard(std::max(std::fabs(s_up), std::fabs(s_lo)), sc.unorm[j], e.dev_u[j]);
+      if (s_up - gd < -v.tol_primal || s_lo - gd < -v.tol_primal) {
+        report.result = CheckResult::kNegativeSlack;
+        report.row = s_up < s_lo ? ns + j : ns + n + j;
+        report.value = std::min(s_up, s_lo);
+        return false;
+      }
+    }
+    return true;
   }
+
+  // Step by step: Ubar of step k (its rows of K), the inputs of step k, then the recursion
+  // to step k + 1 and its inactive state rows, so that a rejection at step k evaluates no
+  // later step.
+  double z[kLinStates];
+  for (int i = 0; i < kLinStates; ++i) z[i] = theta_[kLinFirst + i];
+  const double* fd = theta_.data() + nd0;  // f_d (3), tau_d (3)
+  int row = 0;                             // next row of K
+  for (int k = 0; k < N; ++k) {
+    int free_k = 0;
+    for (int j = kNu * k; j < kNu * (k + 1); ++j) free_k += !pinned_[j];
+    floatRowsDot(e.K.data() + static_cast<long>(row) * nt, free_k, nt, theta_.data(), nt,
+                 kv_.data() + row);
+    for (int j = kNu * k; j < kNu * (k + 1); ++j) {
+      ubar_[j] = (pinned_[j] ? 0.0 : kv_[row++]) + e.k[j];
+      const double u = e.U[j] + ubar_[j];
+      const double s_up = u_max[j] - u, s_lo = u - u_min[j];
+      const double gd = guard(std::max(std::fabs(s_up), std::fabs(s_lo)), sc.unorm[j], e.dev_u[j]);
+      if (s_up - gd < -v.tol_primal || s_lo - gd < -v.tol_primal) {
+        report.result = CheckResult::kNegativeSlack;
+        report.row = s_up < s_lo ? ns + j : ns + n + j;
+        report.value = std::min(s_up, s_lo);
+        return false;
+      }
+    }
+    // The state rows' recursion (TableElement::lin) on the entries kLinFirst.., in double.
+    const float* a = e.lin.data() + kLinFloatsPerStep * k;
+    const double u[kNu] = {ubar_[kNu * k], ubar_[kNu * k + 1] + fd[3], ubar_[kNu * k + 2] + fd[4],
+                           ubar_[kNu * k + 3] + fd[5]};
+    double zn[kLinStates];
+    for (int i = 0; i < 3; ++i, a += 10) {
+      double s = z[i];
+      for (int j = 0; j < 6; ++j) s += static_cast<double>(a[j]) * z[3 + j];
+      for (int j = 0; j < kNu; ++j) s += static_cast<double>(a[6 + j]) * u[j];
+      zn[i] = s + force_gain_ * fd[i];
+    }
+    for (int i = 0; i < 3; ++i, a += 9) {
+      double s = 0.0;
+      for (int j = 0; j < 6; ++j) s += static_cast<double>(a[j]) * z[3 + j];
+      for (int j = 0; j < 3; ++j) s += static_cast<double>(a[6 + j]) * u[1 + j];
+      zn[3 + i] = s;
+    }
+    for (int i = 0; i < 3; ++i, a += 6) {
+      double s = 0.0;
+      for (int j = 0; j < 3; ++j) s += static_cast<double>(a[j]) * z[6 + j];
+      for (int j = 0; j < 3; ++j) s += static_cast<double>(a[3 + j]) * u[1 + j];
+      zn[6 + i] = s;
+    }
+    std::copy(zn, zn + kLinStates, z);
+    for (int q = 0; q < ne; ++q) z_[ne * k + q] = z[layout_.entry_state[q] - kLinFirst];
+    for (int i = 0; i < per; ++i) {
+      if (row_active_[k * per + i]) continue;
+      ++rows_evaluated_;
+      const StateRow& sr = problem_.stateRows()[i];
+      const int q = ne * k + layout_.row_entry[i];
+      const double s = sr.bound - sr.sign * (static_cast<double>(e.x_nom[q]) + z_[q]);
+      if (s - guard(std::fabs(s), sc.xnorm[q], e.dev_x[q]) < -v.tol_primal) {
+        report.result = CheckResult::kNegativeSlack;
+        report.row = k * per + i;
+        report.value = s;
+        return false;
+      }
+    }
+  }
+  ubar_valid_ = true;
   // A passing element is likely checked again next tick near here: anchor it at this theta
-  // when it has none or when the old anchor no longer screened most rows (a full evaluation,
-  // the cost every check had without screening).
-  if (e.screeningPrepared() && (!sc.anchored || 4 * rows_evaluated_ > e.L.rows() + e.S.rows())) {
-    sc.theta = theta_;
-    sc.theta_norm = theta_.norm();
-    sc.lam.noalias() = e.L * theta_;
-    sc.lam += e.l;
-    sc.slack.noalias() = e.S * theta_;
-    sc.slack += e.s0;
-    sc.anchored = true;
+  // (rounded to float; the offset covers the rounding).
+  for (int i = 0; i < nt; ++i) sc.theta[i] = anchorFloat(theta_[i]);
+  double off = 0.0, an = 0.0;
+  for (int i = 0; i < nt; ++i) {
+    const double a = static_cast<double>(sc.theta[i]), dj = theta_[i] - a;
+    off += dj * dj;
+    an += a * a;
   }
+  sc.theta_offset = std::sqrt(off) * (1.0 + 1e-12) + 1e-300;
+  sc.theta_norm = std::sqrt(an);
+  for (int i = 0; i < na; ++i)
+    sc.lam[i] = anchorFloat(floatDot(e.L.row(i).data(), theta_.data(), nt) + e.l[i]);
+  for (int j = 0; j < n; ++j) sc.ubar[j] = anchorFloat(ubar_[j]);
+  for (int q = 0; q < ne * N; ++q) sc.z[q] = anchorFloat(z_[q]);
+  sc.anchored = true;
   return true;
 }
 
 bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
                                     const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
                                     KktReport& report) {
+  // U = U* + Ubar(theta) (Ubar from the linear test when it ran on this theta).
+  if (!ubar_valid_) {
+    pinnedInputs(e, problem_.numStateRows(), pinned_);
+    computeUbar(e);
+  }
+  U_ = e.U + ubar_;
+  // Multipliers of all rows: L theta + l on the active rows, 0 elsewhere.
+  lam_rows_.setZero();
+  const int na = static_cast<int>(e.active.size()), nt = e.thetaSize();
+  for (int i = 0; i < na; ++i)
+    lam_rows_[e.active[i]] = floatDot(e.L.row(i).data(), theta_.data(), nt) + e.l[i];
+  diag_ = e.diag_h.cast<double>();
+  return kktTest(x0, refs, d, report);
+}
+
+bool ValidityChecker::nonlinearTestAt(const Eigen::VectorXd& U, const Eigen::VectorXd& lam_rows,
+                                      const Eigen::VectorXd& diag_h, const Vector12& x0,
+                                      const Eigen::Ref<const Eigen::VectorXd>& refs,
+                                      const Vector6& d, KktReport& report) {
+  U_ = U;
+  lam_rows_ = lam_rows;
+  diag_ = diag_h;
+  return kktTest(x0, refs, d, report);
+}
+
+bool ValidityChecker::kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
+                              const Vector6& d, KktReport& report) {
+  report = KktReport();
   const ValiditySettings& v = problem_.settings().validity;
   const int N = problem_.horizon(), n = problem_.numInputs(), ns = problem_.numStateRows();
   const int per = problem_.rowsPerStep();
-  // U = U* + Ubar(theta) (Ubar from the linear test when it ran on this theta).
-  if (!ubar_valid_) {
-    ubar_.noalias() = e.K * theta_;
-    ubar_ += e.k;
-  }
-  U_ = e.U + ubar_;
   // The RK4 stages only (adjoint products below): far cheaper than forming A[k], B[k].
   const QuadrotorModel& model = problem_.model();
   const int stages = 4 * model.substeps();
@@ -171,11 +350,6 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
     report.result = CheckResult::kNonFinite;
     return false;
   }
-  // Multipliers of all rows: L theta + l on the active rows, 0 elsewhere.
-  lam_rows_.setZero();
-  const int na = static_cast<int>(e.active.size());
-  for (int i = 0; i < na; ++i) lam_rows_[e.active[i]] = e.L.row(i).dot(theta_) + e.l[i];
-
   report.max_g = g_.maxCoeff();
   for (int i = 0; i < n; ++i)
     report.max_g = std::max({report.max_g, U_[i] - problem_.UMax()[i], problem_.UMin()[i] - U_[i]});
@@ -219,7 +393,7 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
     for (int i = 0; i < kNu; ++i) {
       const int j = kNu * k + i;
       dl[i] += lam_rows_[ns + j] - lam_rows_[ns + n + j];
-      const double scale = e.diag_h[j] * (problem_.UMax()[j] - problem_.UMin()[j]);
+      const double scale = diag_[j] * (problem_.UMax()[j] - problem_.UMin()[j]);
       const double ratio = std::fabs(dl[i]) / scale;
       if (ratio > worst) worst = ratio, worst_i = j;
     }
@@ -255,8 +429,18 @@ bool ValidityChecker::check(const TableElement& e, const Vector12& x0,
 }
 
 Vector4 ValidityChecker::control(const TableElement& e) const {
-  Vector4 u = e.U.head<kNu>() + e.k.head<kNu>();
-  u.noalias() += e.K.topRows<kNu>() * theta_;
+  // The first input's rows as computeUbar() forms them (K's rows are the free inputs').
+  const int ns = problem_.numStateRows(), n = problem_.numInputs(), nt = e.thetaSize();
+  bool pinned[kNu] = {false, false, false, false};
+  for (int r : e.active) {
+    const int j = r - ns;
+    if (j >= 0 && (j < n ? j : j - n) < kNu) pinned[j < n ? j : j - n] = true;
+  }
+  Vector4 u;
+  for (int j = 0, row = 0; j < kNu; ++j) {
+    const double kv = pinned[j] ? 0.0 : floatDot(e.K.row(row++).data(), theta_.data(), nt);
+    u[j] = e.U[j] + (kv + e.k[j]);
+  }
   return u;
 }
 

@@ -11,7 +11,10 @@
 #include "../common/reference_checks.h"
 #include "../common/test_util.h"
 
+#include <algorithm>
+#include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <fstream>
 #include <random>
 
@@ -71,8 +74,8 @@ class LawTest : public ::testing::Test {
   // yaws by yaw_sigma, its velocities by velocity_sigma, the disturbance by force_sigma /
   // torque_sigma about e.d; a zero sigma draws nothing): wherever the re-solved local QP keeps the
   // element's active set, the linear test passes, theta carries the disturbance change and the law
-  // gives the QP's solution. Returns how many points were compared. Needs nominal_refs_ = e.refs
-  // and the builder's local QP of e.
+  // gives the QP's solution. Returns how many points were compared. Needs nominal_refs_ =
+  // e.nominalRefs() and the builder's local QP of e.
   int lawAgreesWithResolvedQp(const TableElement& e, const Vector12& x0, unsigned seed,
                               double yaw_sigma, double force_sigma = 0.0, double torque_sigma = 0.0,
                               double velocity_sigma = 0.0) {
@@ -83,7 +86,7 @@ class LawTest : public ::testing::Test {
     for (int trial = 0; trial < 40; ++trial) {
       Vector12 x = x0;
       for (int i = 0; i < 12; ++i) x[i] += 1e-3 * n01(rng);
-      Eigen::VectorXd refs = e.refs;
+      Eigen::VectorXd refs = e.nominalRefs();
       for (int k = 0; k < problem_.horizon(); ++k) {
         refs.segment<3>(12 * k) += 1e-3 * Eigen::Vector3d(n01(rng), n01(rng), n01(rng));
         if (yaw_sigma > 0.0) refs[12 * k + kYaw] += yaw_sigma * n01(rng);
@@ -107,8 +110,11 @@ class LawTest : public ::testing::Test {
       checker_.theta(e, x, refs, e.d + dbar);
       EXPECT_TRUE(checker_.linearTest(e, report)) << toString(report.result);
       EXPECT_LT((checker_.lastTheta().tail<kNd>() - dbar).cwiseAbs().maxCoeff(), 1e-15);
-      const Eigen::VectorXd ubar = e.K * checker_.lastTheta() + e.k;
-      EXPECT_LT((ubar - qp.solution()).cwiseAbs().maxCoeff(), 1e-8);
+      // The float law is within its deviation bound of the double law (TableElement::dev_u).
+      const Eigen::VectorXd ubar = checker_.inputDeviation(e);
+      const double rho = std::sqrt(checker_.lastTheta().squaredNorm() + 1.0);
+      for (int j = 0; j < ubar.size(); ++j)
+        EXPECT_LT(std::fabs(ubar[j] - qp.solution()[j]), 1e-8 + e.dev_u[j] * rho) << "input " << j;
       ++compared;
     }
     return compared;
@@ -148,7 +154,7 @@ TEST_F(LawTest, InsideTheLinearRegionTheLawEqualsTheResolvedQp) {
   const Vector12 x0 = at(0, 0);
   const Eigen::Vector3d target(0, 0, 1.5);
   auto e = makeElement(x0, target);
-  nominal_refs_ = e->refs;
+  nominal_refs_ = e->nominalRefs();
   EXPECT_GE(lawAgreesWithResolvedQp(*e, x0, 11, /*yaw_sigma=*/1e-3), 30);
 }
 
@@ -167,7 +173,7 @@ TEST_F(LawTest, TheLawIsAffineInTheDisturbanceAndEqualsTheResolvedQp) {
   BuildInfo info;
   ASSERT_TRUE(builder_.build(x0, refs0, d_nom, nlp_.solution(), *e, info)) << toString(info.status);
   EXPECT_EQ(e->d, d_nom);
-  nominal_refs_ = e->refs;
+  nominal_refs_ = e->nominalRefs();
 
   // The Gauss-Newton gradient's disturbance columns: Hd = BB' QQ dE/dd + RR d(U* - U_t)/dd,
   // with dE/dd (stacked errors x[k] - reference(k, d) of the nonlinear rollout under d) and
@@ -238,7 +244,7 @@ TEST_F(LawTest, OnAnAcceleratingReferenceTheLawFollowsTheStepTargets) {
   auto e = std::make_unique<TableElement>();
   BuildInfo info;
   ASSERT_TRUE(builder_.build(x0, refs0, d_nom, nlp_.solution(), *e, info)) << toString(info.status);
-  nominal_refs_ = e->refs;
+  nominal_refs_ = e->nominalRefs();
 
   const LocalQp q = builder_.localQp();
   Trajectory traj(N);
@@ -273,19 +279,31 @@ TEST_F(LawTest, OnAnAcceleratingReferenceTheLawFollowsTheStepTargets) {
 }
 
 // Screening skips rows by a bound from the last anchor; the decision, the reported row and
-// value must be those of the full evaluation at every theta of a random walk that moves in
-// small steps (as from tick to tick) and jumps now and then (a new reference, another
-// element's region), across the region's boundary many times.
+// value must be those of the full evaluation of the same (float) law at every theta of a
+// random walk that moves in small steps (as from tick to tick) and jumps now and then (a new
+// reference, another element's region), across the region's boundary many times. Against
+// the law in double precision (test::referenceLinearTest on the DenseLaw): never an accept
+// that the reference rejects, and few extra rejects (the deviation bounds' margin).
 TEST_F(LawTest, ScreenedLinearTestDecidesAsTheFullEvaluation) {
   const std::vector<Nominal> points = {{"takeoff", at(0, 0), {0, 0, 1.5}},
                                        {"lateral", at(0, 1.5), {2, 0, 1.5}}};
   int steps = 0, accepts = 0, rejects = 0, skipped_runs = 0;  // skipped_runs: checks with an anchor
   long rows_total = 0, rows_evaluated = 0;
+  test::Agreement agreement;
+  ValidityChecker unscreened_checker(problem_);
   for (const Nominal& pt : points) {
     SCOPED_TRACE(pt.name);
-    auto e = makeElement(pt.x0, pt.target);
-    ASSERT_TRUE(e->screeningPrepared());
     const Eigen::VectorXd refs0 = problem_.constantReference(pt.target, 0.0);
+    ASSERT_EQ(nlp_.solve(pt.x0, refs0, problem_.UHover()), NlpStatus::kSolved);
+    auto e = std::make_unique<TableElement>();
+    DenseLaw law;
+    BuildInfo info;
+    ASSERT_TRUE(builder_.build(pt.x0, refs0, Vector6::Zero(), nlp_.solution(), *e, info, &law));
+    ASSERT_TRUE(e->screeningPrepared());
+    TableElement unscreened = *e;
+    const int inactive_state_rows =
+        static_cast<int>(std::count_if(law.inactive.begin(), law.inactive.end(),
+                                       [&](int r) { return r < problem_.numStateRows(); }));
     std::mt19937_64 rng(17);
     std::normal_distribution<double> n01(0.0, 1.0);
     std::uniform_real_distribution<double> u01(0.0, 1.0);
@@ -302,24 +320,36 @@ TEST_F(LawTest, ScreenedLinearTestDecidesAsTheFullEvaluation) {
         refs = refs0;
       }
       checker_.theta(*e, x, refs, Vector6::Zero());
-      KktReport fast, full;
+      KktReport fast, plain, full;
       const int anchored_before = e->screen.anchored;
       const bool ok = checker_.linearTest(*e, fast);
-      const bool ref = test::referenceLinearTest(problem_, *e, checker_.lastTheta(), full);
-      ASSERT_EQ(ok, ref) << "step " << step;
-      ASSERT_EQ(fast.result, full.result) << "step " << step;
-      ASSERT_EQ(fast.row, full.row) << "step " << step;
-      ASSERT_NEAR(fast.value, full.value, 1e-12 * (1.0 + std::fabs(full.value))) << "step " << step;
+      unscreened.screen.anchored = false;
+      unscreened_checker.theta(unscreened, x, refs, Vector6::Zero());
+      const bool ok_plain = unscreened_checker.linearTest(unscreened, plain);
+      ASSERT_EQ(ok, ok_plain) << "step " << step;
+      ASSERT_EQ(fast.result, plain.result) << "step " << step;
+      ASSERT_EQ(fast.row, plain.row) << "step " << step;
+      ASSERT_EQ(fast.value, plain.value) << "step " << step;
+      const bool ref = test::referenceLinearTest(problem_, law, e->U, checker_.lastTheta(), full);
+      agreement.add(ok, fast, ref, full);
       ++steps;
       ok ? ++accepts : ++rejects;
       skipped_runs += anchored_before;
       if (ok) {
-        rows_total += static_cast<long>(e->L.rows() + e->S.rows());
+        rows_total += static_cast<long>(e->L.rows()) + inactive_state_rows;
         rows_evaluated += checker_.rowsEvaluated();
       }
     }
   }
-  // Of the accepted checks' rows, screening evaluated few (else it would test nothing).
+  std::printf(
+      "%d steps, %d accepted (reference %ld), %ld accepts the reference rejects, %ld extra "
+      "rejects, %ld rejects at another row; accepted checks evaluated %ld of %ld rows\n",
+      steps, accepts, agreement.reference_accepts, agreement.accept_disagreements,
+      agreement.extra_rejects, agreement.row_differences, rows_evaluated, rows_total);
+  EXPECT_EQ(agreement.accept_disagreements, 0);
+  EXPECT_LT(agreement.extra_rejects, agreement.reference_accepts / 100 + 1);
+  // Of the accepted checks' rows, screening evaluated few (else it would test nothing; a
+  // check evaluates every inactive state row once one of them is not cleared).
   EXPECT_LT(rows_evaluated, rows_total / 2);
   // The walk must exercise both outcomes and the screened path.
   EXPECT_GT(accepts, steps / 10);
@@ -332,7 +362,7 @@ TEST_F(LawTest, AThetaThatActivatesANewRowFailsTheLinearTest) {
   // its bound; the re-solved QP gains active rows exactly where the linear test fails.
   const Vector12 x0 = at(0, 1.5);
   auto e = makeElement(x0, {0, 0, 1.5});
-  nominal_refs_ = e->refs;
+  nominal_refs_ = e->nominalRefs();
   QpSolver qp(problem_.numInputs(), builder_.localQp().numRows());
   bool saw_change = false;
   for (double dz = 0.02; dz <= 3.0; dz += 0.02) {
@@ -527,6 +557,59 @@ TEST_F(TableFileTest, BadFilesAreRefusedWithAReason) {
   ControllerTable ok(problem_, 10);
   EXPECT_TRUE(loadTableInto(path_, problem_, ok, &error)) << error;
   EXPECT_EQ(ok.size(), 1);
+}
+
+// Issue 11's size target: an element <= 24 kB in memory (TableElement::bytes) and in the
+// table file, for elements with nothing active, with active state rows (the climb at the
+// velocity bound) and with active input rows.
+TEST_F(TableFileTest, ElementsAreCompact) {
+  ControllerTable table(problem_, 10);
+  const std::vector<Nominal> points = {{"takeoff", at(0, 0), {0, 0, 1.5}},
+                                       {"landing", at(0, 1.5), {0, 0, 0}},
+                                       {"lateral", at(0, 1.5), {2, 0, 1.5}},
+                                       {"hover", at(0, 1.0), {0, 0, 1.0}}};
+  std::size_t most = 0;
+  int most_active = 0;
+  for (const Nominal& pt : points) {
+    auto e = makeElement(pt.x0, pt.target);
+    std::printf("%s: %zu active rows, %zu bytes\n", pt.name, e->active.size(), e->bytes());
+    EXPECT_LE(e->bytes(), 24000u) << pt.name;
+    // At least the float law itself: K, L and the linearisation.
+    EXPECT_GE(e->bytes(), sizeof(float) * (e->K.size() + e->L.size() + e->lin.size()));
+    most = std::max(most, e->bytes());
+    most_active = std::max(most_active, static_cast<int>(e->active.size()));
+    table.insert(std::move(e), 1.0);
+  }
+  EXPECT_GT(most_active, 0);
+  std::string error;
+  ASSERT_TRUE(saveTable(path_, table, problem_, &error)) << error;
+  const std::size_t header = 40, trailer = 8;
+  const double per_element =
+      static_cast<double>(readAll().size() - header - trailer) / table.size();
+  std::printf("file: %zu bytes, %.0f bytes per element\n", readAll().size(), per_element);
+  EXPECT_LE(per_element, 24000.0);
+}
+
+// A file of the previous format (version 3) is refused with a one-line reason naming both
+// versions.
+TEST_F(TableFileTest, AnOlderFormatIsRefused) {
+  ControllerTable table(problem_, 10);
+  table.insert(makeElement(at(0, 0), {0, 0, 1.5}), 1.0);
+  std::string error;
+  ASSERT_TRUE(saveTable(path_, table, problem_, &error)) << error;
+  std::string bytes = readAll();
+  const std::uint32_t old_version = 3;
+  std::memcpy(&bytes[8], &old_version, 4);
+  // Re-seal the checksum, so that the version is what the loader refuses.
+  std::uint64_t h = 1469598103934665603ull;
+  for (std::size_t i = 0; i + 8 < bytes.size(); ++i) {
+    h ^= static_cast<unsigned char>(bytes[i]);
+    h *= 1099511628211ull;
+  }
+  std::memcpy(&bytes[bytes.size() - 8], &h, 8);
+  writeAll(bytes);
+  const std::string reason = refusal();
+  EXPECT_NE(reason.find("format version 3, this build reads 4"), std::string::npos) << reason;
 }
 
 }  // namespace

@@ -91,37 +91,34 @@ std::string readFile(const std::string& path) {
 
 void checkElement(const TableElement& e, const MpcProblem& p) {
   const int N = p.horizon(), n = p.numInputs(), nt = thetaSize(N);
-  const int m = p.numStateRows() + 2 * n;
+  const int m = p.numStateRows() + 2 * n, ne = StateRowLayout(p).entries() * N;
   FUZZ_CHECK(e.id != 0, "id 0 is reserved for the intermediate controller");
   FUZZ_CHECK(std::isfinite(e.last_used_s), "importance");
   FUZZ_CHECK(e.x0.allFinite(), "x0");
-  FUZZ_CHECK(e.refs.size() == kNx * N && e.refs.allFinite(), "refs");
+  FUZZ_CHECK(e.refs.size() == kRefPerStep * N && e.refs.allFinite(), "refs");
   FUZZ_CHECK(e.U.size() == n && e.U.allFinite(), "U");
   FUZZ_CHECK(e.k.size() == n && e.k.allFinite(), "k");
-  FUZZ_CHECK(e.diag_h.size() == n && e.diag_h.allFinite() && e.diag_h.minCoeff() > 0.0, "diag_h");
-  FUZZ_CHECK(e.K.rows() == n && e.K.cols() == nt && e.K.allFinite(), "K");
+  FUZZ_CHECK(e.diag_h.size() == n && e.diag_h.allFinite() && e.diag_h.minCoeff() > 0.0f, "diag_h");
   FUZZ_CHECK(e.horizon() == N && e.thetaSize() == nt, "sizes");
-  const int na = static_cast<int>(e.active.size()), ni = static_cast<int>(e.inactive.size());
-  FUZZ_CHECK(na + ni == m, "active + inactive rows must be all rows");
+  const int na = static_cast<int>(e.active.size());
   std::vector<char> seen(m, 0);
   for (int r : e.active) {
     FUZZ_CHECK(r >= 0 && r < m && !seen[r], "active row index");
     seen[r] = 1;
   }
-  for (int r : e.inactive) {
-    FUZZ_CHECK(r >= 0 && r < m && !seen[r], "inactive row index");
-    seen[r] = 1;
-  }
+  std::vector<char> pinned;
+  pinnedInputs(e, p.numStateRows(), pinned);
+  const int free_inputs = static_cast<int>(std::count(pinned.begin(), pinned.end(), 0));
+  FUZZ_CHECK(e.K.rows() == free_inputs && e.K.cols() == nt && e.K.allFinite(), "K");
   FUZZ_CHECK(e.L.rows() == na && e.L.cols() == nt && e.L.allFinite(), "L");
   FUZZ_CHECK(e.l.size() == na && e.l.allFinite(), "l");
-  // S maps the inactive state rows only: the leading entries of the ascending list.
-  FUZZ_CHECK(std::is_sorted(e.inactive.begin(), e.inactive.end()), "inactive not ascending");
-  const int ni_state =
-      static_cast<int>(std::lower_bound(e.inactive.begin(), e.inactive.end(), p.numStateRows()) -
-                       e.inactive.begin());
-  FUZZ_CHECK(ni_state <= ni, "state rows");
-  FUZZ_CHECK(e.S.rows() == ni_state && e.S.cols() == nt && e.S.allFinite(), "S");
-  FUZZ_CHECK(e.s0.size() == ni_state && e.s0.allFinite(), "s0");
+  FUZZ_CHECK(e.lin.size() == kLinFloatsPerStep * N && e.lin.allFinite(), "lin");
+  FUZZ_CHECK(e.x_nom.size() == ne && e.x_nom.allFinite(), "x_nom");
+  FUZZ_CHECK(e.dev_l.size() == na && e.dev_u.size() == n && e.dev_x.size() == ne, "dev sizes");
+  FUZZ_CHECK((na == 0 || e.dev_l.minCoeff() >= 0.0f) && e.dev_u.minCoeff() >= 0.0f &&
+                 e.dev_x.minCoeff() >= 0.0f,
+             "deviation bounds");
+  FUZZ_CHECK(e.screeningPrepared(), "screening not prepared");
 }
 
 // One load of `bytes` for problem `p`, and every check of an accepted file.
@@ -161,7 +158,8 @@ void loadAndCheck(const std::string& bytes, const MpcProblem& p) {
     FUZZ_CHECK(table.elements()[i]->id == elements[i]->id,
                "loadTableInto must keep the most recently used elements, in order");
   if (!elements.empty()) {
-    const QueryResult q = table.query(elements[0]->x0, elements[0]->refs, Vector6::Zero(), 1.0);
+    const QueryResult q =
+        table.query(elements[0]->x0, elements[0]->nominalRefs(), Vector6::Zero(), 1.0);
     FUZZ_CHECK(!q.found || q.u.allFinite(), "non-finite command from a loaded element");
   }
 }

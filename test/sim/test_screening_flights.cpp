@@ -1,10 +1,11 @@
-// The linear validity test's bound screening (TableElement::Screening) against the test as
-// defined (test::referenceLinearTest), on the theta sequences of real closed-loop flights:
-// NPE flies the first 12 s of every scenario in config/scenarios/ on the simulator, and at
-// every tick every element of the table (in its LRU order) is checked both ways at that
-// tick's state, references and disturbance estimate. Decision and reported row must agree
-// on every check (the bar: 100 % on accepts, extra rejects < 1 %; screening is exact,
-// so it must be 100 % on both).
+// The linear validity test as the table runs it (the float law with its deviation bounds,
+// bound screening, the slack recursion) against the test as defined on the law in double
+// precision (test::referenceLinearTest on the DenseLaw the builder computes), on the theta
+// sequences of real closed-loop flights: NPE flies the first 12 s of every scenario in
+// config/scenarios/ on the simulator, and at every tick every element of the table (in its
+// LRU order) is checked both ways at that tick's state, references and disturbance
+// estimate. The bar: 100 % agreement on accepts, extra rejects < 1 %. The nonlinear
+// test of the float law is compared with the double law's on every check both accept.
 #include "npe_control/core/disturbance_observer.h"
 #include "npe_control/core/npe_scheduler.h"
 #include "npe_control/core/validity.h"
@@ -20,6 +21,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <map>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -46,7 +49,8 @@ TEST(ScreeningFlights, ScreenedLinearTestDecidesAsTheFullEvaluationInEveryScenar
   const std::vector<std::string> files = scenarioFiles();
   ASSERT_GE(files.size(), 7u);
   const double dt = 0.005;
-  long checks = 0, accepts = 0, disagreements = 0, rows_total = 0, rows_evaluated = 0;
+  test::Agreement linear;
+  long rows_total = 0, rows_evaluated = 0, nonlinear_checks = 0, nonlinear_disagreements = 0;
   for (const std::string& file : files) {
     SCOPED_TRACE(file);
     const Scenario scenario = loadScenario(file);
@@ -56,7 +60,9 @@ TEST(ScreeningFlights, ScreenedLinearTestDecidesAsTheFullEvaluationInEveryScenar
     opt.deliver_after_ticks = 2;
     NpeScheduler npe(settings, opt);
     const MpcProblem& problem = npe.problem();
-    ValidityChecker checker(problem);
+    ValidityChecker checker(problem), reference_checker(problem);
+    ElementBuilder builder(problem);
+    std::map<std::uint32_t, std::unique_ptr<DenseLaw>> laws;  // by element id
     DisturbanceObserver observer(settings);
     QuadrotorPlant plant(settings.vehicle, scenario.sim, 0);
     plant.resetToStart(scenario);
@@ -71,16 +77,29 @@ TEST(ScreeningFlights, ScreenedLinearTestDecidesAsTheFullEvaluationInEveryScenar
       const Vector6 d = observer.estimate();
       scenario.reference.sampleHorizon(t, settings.model.dt_s, refs);
       for (const auto& e : npe.table().elements()) {
+        auto& law = laws[e->id];
+        if (!law) {
+          law = std::make_unique<DenseLaw>();
+          ASSERT_TRUE(test::rebuildDenseLaw(builder, *e, *law)) << "element " << e->id;
+        }
         checker.theta(*e, odom, refs, d);
         KktReport fast, full;
         const bool ok = checker.linearTest(*e, fast);
-        const bool ref = test::referenceLinearTest(problem, *e, checker.lastTheta(), full);
-        ++checks;
-        if (ok != ref || fast.row != full.row) ++disagreements;
+        const bool ref = test::referenceLinearTest(problem, *law, e->U, checker.lastTheta(), full);
+        linear.add(ok, fast, ref, full);
         if (ok) {
-          ++accepts;
-          rows_total += e->L.rows() + e->S.rows();
+          rows_total +=
+              e->L.rows() + std::count_if(law->inactive.begin(), law->inactive.end(),
+                                          [&](int r) { return r < problem.numStateRows(); });
           rows_evaluated += checker.rowsEvaluated();
+        }
+        if (ok && ref) {
+          KktReport nl_fast, nl_full;
+          const bool nl = checker.nonlinearTest(*e, odom, refs, d, nl_fast);
+          const bool nl_ref = test::referenceNonlinearTest(
+              problem, reference_checker, *law, e->U, checker.lastTheta(), odom, refs, d, nl_full);
+          ++nonlinear_checks;
+          nonlinear_disagreements += nl != nl_ref;
         }
       }
       const StepResult s = npe.step(odom, refs, t, d);
@@ -90,13 +109,18 @@ TEST(ScreeningFlights, ScreenedLinearTestDecidesAsTheFullEvaluationInEveryScenar
     }
   }
   std::printf(
-      "%ld checks on flight thetas, %ld accepted, %ld disagreements; accepted checks "
-      "evaluated %ld of %ld rows\n",
-      checks, accepts, disagreements, rows_evaluated, rows_total);
-  EXPECT_EQ(disagreements, 0);
-  EXPECT_GT(checks, 10000);
-  EXPECT_GT(accepts, 1000);
+      "%ld checks on flight thetas, %ld accepted (reference: %ld), %ld accepts the reference "
+      "rejects, %ld extra rejects, %ld rejects at another row; accepted checks evaluated %ld "
+      "of %ld rows; nonlinear test: %ld checks, %ld disagreements\n",
+      linear.checks, linear.accepts, linear.reference_accepts, linear.accept_disagreements,
+      linear.extra_rejects, linear.row_differences, rows_evaluated, rows_total, nonlinear_checks,
+      nonlinear_disagreements);
+  EXPECT_EQ(linear.accept_disagreements, 0);
+  EXPECT_LT(linear.extra_rejects, linear.reference_accepts / 100 + 1);
+  EXPECT_GT(linear.checks, 10000);
+  EXPECT_GT(linear.accepts, 1000);
   EXPECT_LT(rows_evaluated, rows_total);  // the screening did skip rows
+  EXPECT_LT(nonlinear_disagreements, nonlinear_checks / 100 + 1);
 }
 
 }  // namespace

@@ -12,7 +12,8 @@ namespace npe {
 template <typename Derived>
 bool allFiniteFast(const Eigen::DenseBase<Derived>& m) {
   // An empty m is finite (and Eigen's redux is not asked to read its null data()).
-  return m.size() == 0 || (m.derived().array() * 0.0).sum() == 0.0;
+  using Scalar = typename Derived::Scalar;
+  return m.size() == 0 || (m.derived().array() * Scalar(0)).sum() == Scalar(0);
 }
 
 }  // namespace npe

@@ -10,6 +10,7 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Core>
 
+#include <cstddef>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -29,64 +30,131 @@ inline int thetaDisturbanceOffset(int horizon) { return kNx + kRefPerStep * hori
 /// Number of theta entries for horizon N: 12 + 7 N + 6.
 inline int thetaSize(int horizon) { return thetaDisturbanceOffset(horizon) + kNd; }
 
-/// theta = [x0 - x0* ; reduced (r - r*) ; d - d*] with yaw differences wrapped. No allocation.
+/// theta = [x0 - x0* ; reduced (r - r*) ; d - d*] with yaw differences wrapped: refs are the
+/// full references (12 N), refs_nominal the reduced ones r* (7 N, TableElement::refs). No
+/// allocation.
 void computeTheta(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
                   const Vector6& d, const Vector12& x0_nominal,
                   const Eigen::Ref<const Eigen::VectorXd>& refs_nominal, const Vector6& d_nominal,
                   Eigen::Ref<Eigen::VectorXd> theta);
 
-/// One learned local controller. Row indices refer to the local QP's rows (LocalQp).
-/// Matrices are stored row-major where the query reads them row by row.
+/// The state rows (MpcProblem::stateRows) bound velocities, roll and pitch. With no position
+/// in the model's dynamics, those evolve with the 9 entries kVx..kWz alone (v, roll, pitch,
+/// yaw, w), and an element's slack map is a recursion over these (TableElement::lin).
+constexpr int kLinFirst = kVx;
+constexpr int kLinStates = kNx - kVx;
+/// Floats per step of TableElement::lin: the nonzero blocks of the step's A and B on the 9
+/// entries, row-major, with dv+/dv = I implied (no drag) and every other block zero:
+///   [0, 30)   v rows (3):     d/d[roll pitch yaw] (3), d/dw (3), d/du (4)
+///   [30, 57)  euler rows (3): d/d[roll pitch yaw] (3), d/dw (3), d/dtau (3)
+///   [57, 75)  w rows (3):     d/dw (3), d/dtau (3)
+/// (thrust moves neither attitude nor rates; v, p move nothing but p).
+constexpr int kLinFloatsPerStep = 75;
+
+/// Which state entries the state rows bound: `entries()` distinct entries (state indices in
+/// order of first appearance in MpcProblem::stateRows) and each row's entry. An element
+/// keeps one value per entry and step; the two rows of an entry (upper, lower bound) share it.
+/// Throws std::invalid_argument if a row bounds an entry below kLinFirst.
+struct StateRowLayout {
+  explicit StateRowLayout(const MpcProblem& problem);
+  int entries() const { return static_cast<int>(entry_state.size()); }
+  int num_state_rows = 0;        ///< MpcProblem::numStateRows
+  std::vector<int> entry_state;  ///< state index of each entry (each in [kLinFirst, kNx))
+  std::vector<int> row_entry;    ///< entry of each row of a step (size rowsPerStep)
+};
+
+using Matrix9 = Eigen::Matrix<double, kLinStates, kLinStates>;
+using Matrix9x4 = Eigen::Matrix<double, kLinStates, kNu>;
+
+/// One learned local controller, stored compactly (doc/formulation.md "Table": 20.6-24.4 kB
+/// at N = 10 instead of 104 kB). The law's matrices K, L and the state rows' linearisation
+/// are stored in float; the checks evaluate them in double. Each tested quantity (a
+/// multiplier, an input, a state entry) comes with a bound on how far its float law can be
+/// from the law in double precision that the builder computed (dev_*): the linear test
+/// takes a row as passed only when it passes by more than that bound, so it never accepts
+/// where the double law's test rejects (doc/formulation.md "Validity").
 struct TableElement {
   using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  using RowMatrixF = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
   std::uint32_t id = 0;         ///< 1, 2, ... (0 is the intermediate controller)
   double last_used_s = 0.0;     ///< importance: time of last use [s] (LRU)
   Vector12 x0;                  ///< nominal initial state x0*
-  Eigen::VectorXd refs;         ///< nominal references r* (12 N)
   Vector6 d = Vector6::Zero();  ///< nominal disturbance d* the NLP was solved for
-  Eigen::VectorXd U;            ///< NLP solution U* (4 N)
-  RowMatrix K;                  ///< Ubar = K theta + k (4N x ntheta)
-  Eigen::VectorXd k;            ///< (4N), the local QP's solution at theta = 0 (about 0)
-  std::vector<int> active;      ///< active rows a (independent), in the law's order
-  RowMatrix L;                  ///< lam_a = L theta + l (na x ntheta)
+  /// Nominal references r*, the entries theta reads (kRefIndex, 7 per step: 7 N); the others
+  /// (roll, pitch, rates) are 0 in every reference (nominalRefs()).
+  Eigen::VectorXd refs;
+  Eigen::VectorXd U;  ///< NLP solution U* (4 N)
+  /// Active rows a (independent), in the law's order. An input with an active bound row is
+  /// pinned: Ubar_j = k_j for every theta (its row of K is zero), so K has no row for it.
+  std::vector<int> active;
+  RowMatrixF K;       ///< Ubar = K theta + k on the free inputs, in input order (free x ntheta)
+  Eigen::VectorXd k;  ///< (4N), the local QP's solution at theta = 0 (about 0)
+  RowMatrixF L;       ///< lam_a = L theta + l (na x ntheta)
   Eigen::VectorXd l;
-  std::vector<int> inactive;  ///< all other rows, ascending (state rows come first)
-  /// Slacks of the inactive STATE rows s = S theta + s0 (the first S.rows() entries of
-  /// `inactive`). Input rows need no map: their slacks are the bounds minus U* + Ubar.
-  RowMatrix S;
-  Eigen::VectorXd s0;
-  Eigen::VectorXd diag_h;  ///< diag of the local QP's Hessian (4N), scales the KKT test
+  /// The state rows' slacks: with the linearisation A[k], B[k] along the NLP's trajectory
+  /// (kLinFloatsPerStep per step), z[0] = theta's x0 entries kLinFirst.., and
+  /// z[k+1] = A[k] z[k] + B[k] (Ubar[k] + (0, tau_d)) + (dt/m) (f_d, 0, 0) (the disturbance
+  /// entries of theta), entry e of step k + 1 is x_nom + z[k+1][e] and the slack of a row
+  /// with bound b and sign s is b - s (x_nom + z). Only the inactive rows are tested.
+  Eigen::VectorXf lin;     ///< kLinFloatsPerStep N
+  Eigen::VectorXf x_nom;   ///< the NLP trajectory's entries x*[k+1] (entries N, step-major)
+  Eigen::VectorXf diag_h;  ///< diag of the local QP's Hessian (4N), rounded down; KKT scale
+  /// |float law - double law| <= dev |(theta, 1)|_2 for: lam_i (dev_l, na), Ubar_j (dev_u,
+  /// 4N) and entry values x_nom + z (dev_x, entries N). Rounded up.
+  Eigen::VectorXf dev_l, dev_u, dev_x;
 
-  /// Bound screening of the linear test (ValidityChecker::linearTest): a row of L or S whose
-  /// value at an anchor theta_a, less its norm times |theta - theta_a|, clears its tolerance
+  /// Bound screening of the linear test (ValidityChecker::linearTest): a quantity whose value
+  /// at an anchor theta_a, less its gradient's norm times |theta - theta_a|, clears its test
   /// passes without being evaluated (Cauchy-Schwarz). A cache, not part of the law: sized by
   /// prepareScreening() (worker, or when a table file is loaded), updated by the query thread.
   struct Screening {
-    Eigen::VectorXd lnorm, snorm;  ///< |L_i|_2, |S_i|_2
-    Eigen::VectorXd theta;         ///< the anchor theta_a
-    Eigen::VectorXd lam, slack;    ///< L theta_a + l, S theta_a + s0
-    double theta_norm = 0.0;       ///< |theta_a|_2
-    bool anchored = false;         ///< lam, slack hold the values at theta
+    Eigen::VectorXf lnorm, unorm, xnorm;  ///< gradient norms of lam, Ubar, entries (rounded up)
+    Eigen::VectorXf theta;                ///< the anchor theta_a
+    double theta_offset = 0.0;            ///< >= |theta the values below belong to - theta_a|
+    double theta_norm = 0.0;              ///< |theta_a|_2
+    Eigen::VectorXf lam, ubar, z;         ///< lam, Ubar and z (entry values less x_nom) there
+    bool anchored = false;                ///< lam, ubar, z hold the values near theta
   };
   mutable Screening screen;
-  /// Computes the row norms and sizes the anchor (allocates; not on the query thread).
-  void prepareScreening();
+  /// Computes the gradient norms and sizes the anchor (allocates; not on the query thread).
+  void prepareScreening(const MpcProblem& problem);
   bool screeningPrepared() const {
-    return screen.lnorm.size() == L.rows() && screen.snorm.size() == S.rows() &&
-           screen.theta.size() == K.cols();
+    return screen.lnorm.size() == L.rows() && screen.unorm.size() == k.size() &&
+           screen.xnorm.size() == x_nom.size() && screen.theta.size() == K.cols();
   }
 
+  /// r* as full references (12 N, zeros but for the kRefIndex entries). Allocates.
+  Eigen::VectorXd nominalRefs() const;
   int horizon() const { return static_cast<int>(U.size()) / kNu; }
   int thetaSize() const { return static_cast<int>(K.cols()); }
+  /// Bytes this element occupies: the object and its heap arrays (without the allocator's
+  /// own overhead). 20.6 kB at N = 10, plus 376 per active state row and 24 per active input
+  /// row.
+  std::size_t bytes() const;
+};
+
+/// The law in double precision as ElementBuilder::build computes it, in today's dense form:
+/// the tests' reference for the checks (test/common/reference_checks.h). Slacks of the
+/// inactive state rows s = S theta + s0 (the first S.rows() entries of `inactive`).
+struct DenseLaw {
+  TableElement::RowMatrix K;  ///< 4N x ntheta
+  Eigen::VectorXd k;
+  TableElement::RowMatrix L;
+  Eigen::VectorXd l;
+  std::vector<int> active, inactive;  ///< inactive: all other rows, ascending
+  TableElement::RowMatrix S;
+  Eigen::VectorXd s0;
+  Eigen::VectorXd diag_h;
 };
 
 /// Outcome of building an element from an NLP solution.
 enum class BuildStatus {
   kOk,
-  kQpFailed,       ///< the local QP at theta = 0 was not solved
-  kNotStationary,  ///< |Ubar(0)|_inf > accept_max_ubar: the NLP point is not a KKT point
-  kSingular,       ///< the KKT system of the active rows could not be factorised
-  kNonFinite,      ///< NaN/Inf in the law
+  kQpFailed,        ///< the local QP at theta = 0 was not solved
+  kNotStationary,   ///< |Ubar(0)|_inf > accept_max_ubar: the NLP point is not a KKT point
+  kSingular,        ///< the KKT system of the active rows could not be factorised
+  kNonFinite,       ///< NaN/Inf in the law
+  kModelStructure,  ///< the model's v, attitude or rates depend on the position (unsupported)
 };
 const char* toString(BuildStatus status);
 
@@ -98,7 +166,7 @@ struct BuildInfo {
   int dropped_rows = 0;      ///< linearly dependent active rows dropped
   double ubar0_inf = 0.0;    ///< |Ubar(0)|_inf of the local QP
   double local_qp_ms = 0.0;  ///< building + solving the local QP [ms]
-  double law_ms = 0.0;       ///< computing K, k, L, l, S, s0 [ms]
+  double law_ms = 0.0;       ///< computing the law and its float form [ms]
 };
 
 /// Makes table elements (worker thread; allocates). Not thread-safe.
@@ -108,9 +176,11 @@ class ElementBuilder {
 
   /// From an NLP solution U at (x0, refs, d): the local QP, its solution at theta = 0 with our
   /// QP solver, and the affine maps of its active set. Returns false (with info.status) if
-  /// no element can be made. Never throws.
+  /// no element can be made. With `dense`, also the law in double precision (tests). Never
+  /// throws.
   bool build(const Vector12& x0, const Eigen::VectorXd& refs, const Vector6& d,
-             const Eigen::VectorXd& U, TableElement& element, BuildInfo& info);
+             const Eigen::VectorXd& U, TableElement& element, BuildInfo& info,
+             DenseLaw* dense = nullptr);
 
   /// Fault drills (tests only): an infeasible local QP (two contradicting input rows), or
   /// the QP's iteration limit (restored by setQpMaxIterations(settings value)).
@@ -122,6 +192,7 @@ class ElementBuilder {
 
  private:
   const MpcProblem& problem_;
+  StateRowLayout layout_;
   LocalQp qp_data_;
   QpSolver qp_;
   bool inject_infeasible_ = false;
@@ -134,7 +205,42 @@ class ElementBuilder {
   Eigen::LDLT<Eigen::MatrixXd> mf_;  // of m_
   Eigen::MatrixXd lam_;              // [L l]
   Eigen::MatrixXd u_all_;            // [K k]
-  Eigen::MatrixXd bbu_;              // BB [K k] on the constrained state entries
+  Eigen::MatrixXd bbu_;              // BB [K k] on the constrained state entries (denseLaw)
+  std::vector<char> pinned_;         // inputs with an active bound row
+  std::vector<Matrix9, Eigen::aligned_allocator<Matrix9>> a9_;      // A[k] on the 9 entries
+  std::vector<Matrix9x4, Eigen::aligned_allocator<Matrix9x4>> b9_;  // B[k] on the 9 entries
+  Eigen::VectorXd x_nom_, lin_exact_;       // x*[k+1] of the entries, A[k], B[k] as in lin
+  TableElement::RowMatrix t_, t_float_;     // entry values' maps [T c] of the double and float laws
+  TableElement::RowMatrix z_rec_, z_next_;  // recursion workspaces
+  TableElement::RowMatrix w_rec_;           // [K k] of the double or float law
+
+  void denseLaw(const std::vector<int>& active, DenseLaw& out);
 };
+
+/// The entry values' affine map [T c] (entries N x ntheta + 1, step-major) of the recursion
+/// of TableElement::lin, in double: steps `lin` (kLinFloatsPerStep N, the layout of
+/// TableElement::lin), input maps w = [K k] (4N x ntheta + 1), entry offsets x_nom. z,
+/// z_next: workspaces.
+void linEntryMap(const double* lin, int horizon, const TableElement::RowMatrix& w,
+                 const Eigen::VectorXd& x_nom, double force_gain, const StateRowLayout& layout,
+                 TableElement::RowMatrix& map, TableElement::RowMatrix& z,
+                 TableElement::RowMatrix& z_next);
+/// The same map with dense steps a[k], b[k] on the 9 entries (any A, B).
+void entryMap(const std::vector<Matrix9, Eigen::aligned_allocator<Matrix9>>& a,
+              const std::vector<Matrix9x4, Eigen::aligned_allocator<Matrix9x4>>& b,
+              const TableElement::RowMatrix& w, const Eigen::VectorXd& x_nom, double force_gain,
+              const StateRowLayout& layout, TableElement::RowMatrix& map,
+              TableElement::RowMatrix& z, TableElement::RowMatrix& z_next);
+/// linEntryMap() of an element's stored (float) law: what its checks compute, in exact
+/// arithmetic on the stored numbers. w, lin, x_nom: workspaces. Allocates on the first
+/// call (worker, file loading).
+void floatEntryMap(const TableElement& e, const StateRowLayout& layout, double force_gain,
+                   TableElement::RowMatrix& map, TableElement::RowMatrix& z,
+                   TableElement::RowMatrix& z_next, TableElement::RowMatrix& w,
+                   Eigen::VectorXd& lin, Eigen::VectorXd& x_nom);
+
+/// Whether input j of `e` is pinned (an active bound row), for every j: `pinned` (4N; no
+/// allocation once it has the capacity).
+void pinnedInputs(const TableElement& e, int num_state_rows, std::vector<char>& pinned);
 
 }  // namespace npe

@@ -12,9 +12,11 @@
 
 namespace npe {
 
-/// 3: theta holds the disturbance and each element its nominal d* (2: S maps only the
-/// inactive state rows; 1: all inactive rows).
-constexpr std::uint32_t kTableFileVersion = 3;
+/// 4: compact elements (K, L and the state rows' linearisation in float with deviation
+/// bounds, no rows of pinned inputs, no dense slack map; about 20 kB instead of 104 kB at
+/// N = 10). 3: theta holds the disturbance and each element its nominal d* (2: S maps only
+/// the inactive state rows; 1: all inactive rows).
+constexpr std::uint32_t kTableFileVersion = 4;
 
 /// FNV-1a signature over everything that shapes an element: horizon, dt, substeps,
 /// gravity, vehicle mass and inertia, weights, terminal cost, bounds. Two problems with

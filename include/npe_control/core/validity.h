@@ -21,7 +21,7 @@ enum class CheckResult {
   kComplementarity,     ///< nonlinear: |lam_j g_j| > delta
   kInfeasibleRollout,   ///< nonlinear: rollout max g > tol_g
   kNonFinite,           ///< NaN in theta or the rollout
-  kMismatch,            ///< element built for another horizon / theta size
+  kMismatch,            ///< element built for another horizon / theta size, or unprepared
 };
 const char* toString(CheckResult result);
 
@@ -44,13 +44,21 @@ class ValidityChecker {
   /// Computes theta for `e` at (x0, refs, d) (refs: 12 N; d: the disturbance estimate).
   void theta(const TableElement& e, const Vector12& x0,
              const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d);
-  /// Test 1 on the theta of the last theta() call. True if it passes.
+  /// Test 1 on the theta of the last theta() call. True if it passes. A quantity passes when
+  /// it passes by more than its float law's deviation bound (TableElement::dev_*) plus a
+  /// rounding margin: an accept is an accept of the double law's test.
   bool linearTest(const TableElement& e, KktReport& report);
   /// Test 2 on the theta of the last theta() call, from the actual x0 under the actual d.
   /// True if it passes.
   bool nonlinearTest(const TableElement& e, const Vector12& x0,
                      const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
                      KktReport& report);
+  /// Test 2 of any law: the input sequence U (4N), the multipliers of every row (18N) and
+  /// diag(H) (4N) given (tests: the double-precision law, DenseLaw). No allocation.
+  bool nonlinearTestAt(const Eigen::VectorXd& U, const Eigen::VectorXd& lam_rows,
+                       const Eigen::VectorXd& diag_h, const Vector12& x0,
+                       const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
+                       KktReport& report);
   /// theta, test 1, then test 2 if 1 passed. On success the command is control().
   bool check(const TableElement& e, const Vector12& x0,
              const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d, KktReport& report);
@@ -58,20 +66,31 @@ class ValidityChecker {
   /// u0 = u0* + K[0:4] theta + k[0:4] for the last theta() (paper eq. 10).
   Vector4 control(const TableElement& e) const;
   const Eigen::VectorXd& lastTheta() const { return theta_; }
-  /// Rows of L and S the last linearTest() evaluated (the others its screening cleared).
+  /// Ubar = K theta + k of `e` for the last theta() (4N; pinned inputs k_j). No allocation.
+  const Eigen::VectorXd& inputDeviation(const TableElement& e);
+  /// Multiplier and inactive state rows the last linearTest() evaluated (the others its
+  /// screening cleared).
   int rowsEvaluated() const { return rows_evaluated_; }
 
  private:
   void updateTargets(const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d);
+  // Ubar into ubar_ (ubar_valid_).
+  void computeUbar(const TableElement& e);
+  // The test on U_, lam_rows_ and diag_ (nonlinearTest, nonlinearTestAt).
+  bool kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
+               KktReport& report);
 
   const MpcProblem& problem_;
+  const StateRowLayout layout_;
+  const double force_gain_;  // dt / m: d v / d f_d per step
   // Step targets (MpcProblem::reference, inputTarget) of the (refs, d) they were made for.
   Eigen::VectorXd refs_cached_, x_target_, u_target_;
   Vector6 d_cached_ = Vector6::Zero();
   bool targets_valid_ = false;
-  Eigen::VectorXd theta_, lam_, ubar_, U_, lam_rows_;
-  bool ubar_valid_ = false;
-  int rows_evaluated_ = 0;  // ubar_ = K theta + k for the current theta_ and element
+  Eigen::VectorXd theta_, lam_, ubar_, U_, lam_rows_, diag_, kv_, z_;
+  bool ubar_valid_ = false;  // ubar_ = K theta + k for the current theta_ and element
+  int rows_evaluated_ = 0;
+  std::vector<char> pinned_, row_active_;                           // of the element being checked
   std::vector<Vector12, Eigen::aligned_allocator<Vector12>> xs_;    // rollout x[0..N]
   std::vector<RkStage, Eigen::aligned_allocator<RkStage>> stages_;  // RK4 stages of the rollout
   Eigen::VectorXd g_;

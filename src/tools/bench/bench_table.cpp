@@ -88,8 +88,8 @@ void BM_ElementCheckLinear(benchmark::State& state) {
 }
 BENCHMARK(BM_ElementCheckLinear);
 
-// The same check without screening (the anchor dropped before every check): every row of L
-// and S evaluated, the linear test as defined.
+// The same check without screening (the anchor dropped before every check): every
+// multiplier, input and state row evaluated (Ubar and the slack recursion formed).
 void BM_ElementCheckLinearUnscreened(benchmark::State& state) {
   const Fixture& f = fixture();
   ValidityChecker checker(f.problem);
