@@ -336,7 +336,7 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   e.screen.theta.setZero(nt);
   e.screen.lam.setZero(na);
   e.screen.ubar.setZero(n);
-  e.screen.z.setZero(ne * N);
+  e.screen.x.setZero(ne * N);
   info.law_ms = elapsedMs(start);
   if (!allFiniteFast(e.K) || !allFiniteFast(e.L) || !allFiniteFast(e.lin) ||
       !allFiniteFast(e.x_nom) || !allFiniteFast(e.dev_u) || !allFiniteFast(e.dev_l) ||
@@ -534,7 +534,7 @@ void TableElement::prepareScreening(const MpcProblem& p) {
   screen.theta.setZero(nt);
   screen.lam.setZero(na);
   screen.ubar.setZero(n);
-  screen.z.setZero(map.rows());
+  screen.x.setZero(map.rows());
 }
 
 Eigen::VectorXd TableElement::nominalRefs() const {
@@ -550,7 +550,7 @@ std::size_t TableElement::bytes() const {
   return sizeof(*this) + f(refs) + f(U) + active.capacity() * sizeof(int) + f(K) + f(k) + f(L) +
          f(l) + f(lin) + f(x_nom) + f(diag_h) + f(dev_l) + f(dev_u) + f(dev_x) + f(screen.lnorm) +
          f(screen.unorm) + f(screen.xnorm) + f(screen.theta) + f(screen.lam) + f(screen.ubar) +
-         f(screen.z);
+         f(screen.x);
 }
 
 }  // namespace npe

@@ -1,5 +1,6 @@
 #include "npe_control/core/validity.h"
 
+#include "npe_control/core/finite.h"
 #include "npe_control/core/float_dot.h"
 
 #include <algorithm>
@@ -16,6 +17,17 @@ namespace {
 float anchorFloat(double x) {
   const float f = static_cast<float>(x);
   return std::fabs(f) < std::numeric_limits<float>::min() ? 0.0f : f;
+}
+
+// A float <= m - allowance (1 + |m|): an anchor margin (TableElement::Screening), rounded
+// down and never subnormal.
+float anchorMargin(double m, double allowance) {
+  const double x = m - allowance * (1.0 + std::fabs(m));
+  float f = static_cast<float>(x);
+  if (static_cast<double>(f) > x) f = std::nextafter(f, -std::numeric_limits<float>::infinity());
+  if (std::fabs(f) < std::numeric_limits<float>::min())
+    f = f > 0.0f ? 0.0f : -std::numeric_limits<float>::min();
+  return f;
 }
 
 }  // namespace
@@ -58,6 +70,9 @@ ValidityChecker::ValidityChecker(const MpcProblem& p)
   kv_.setZero(n);
   z_.setZero(layout_.entries() * p.horizon());
   pinned_.assign(n, 0);
+  input_screened_.assign(n, 0);
+  margin_u_.setZero(n);
+  margin_x_.setZero(layout_.entries() * p.horizon());
   row_active_.assign(m, 0);
   g_.setZero(p.numStateRows());
   refs_cached_.setZero(kNx * p.horizon());
@@ -104,21 +119,69 @@ const Eigen::VectorXd& ValidityChecker::inputDeviation(const TableElement& e) {
 bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   const ValiditySettings& v = problem_.settings().validity;
   report = KktReport();
-  if (e.thetaSize() != theta_.size() || e.horizon() != problem_.horizon() ||
-      !e.screeningPrepared() || e.x_nom.size() != z_.size()) {
+  const int N = problem_.horizon(), n = problem_.numInputs(), ns = problem_.numStateRows();
+  const int na = static_cast<int>(e.active.size());
+  if (e.thetaSize() != theta_.size() || e.horizon() != N || !e.screeningPrepared() ||
+      e.x_nom.size() != z_.size() || e.k.size() != n || e.refs.size() != kRefPerStep * N ||
+      e.lin.size() != kLinFloatsPerStep * N || e.dev_l.size() != na || e.dev_u.size() != n ||
+      e.dev_x.size() != z_.size() || e.l.size() != na || e.diag_h.size() != n) {
     report.result = CheckResult::kMismatch;
     return false;
   }
-  if (!theta_.allFinite()) {
+  if (!allFiniteFast(theta_)) {
     report.result = CheckResult::kNonFinite;
     return false;
   }
-  const int N = problem_.horizon(), n = problem_.numInputs(), ns = problem_.numStateRows();
   const int per = problem_.rowsPerStep(), ne = layout_.entries(), nt = e.thetaSize();
-  const int na = static_cast<int>(e.active.size()), nd0 = thetaDisturbanceOffset(N);
+  const int nd0 = thetaDisturbanceOffset(N);
   const Eigen::VectorXd& u_min = problem_.UMin();
   const Eigen::VectorXd& u_max = problem_.UMax();
+
+  // Each quantity (multiplier, input, state entry) of the float law is within dev |(theta,
+  // 1)| of the double law's (TableElement::dev_*): it passes only with that much to spare,
+  // plus an allowance for the rounding of both evaluations (norm: its gradient's norm).
+  constexpr double kRounding = 1e-10;
+  const double tn = theta_.norm(), rho = std::sqrt(tn * tn + 1.0);
+  auto guard = [&](double magnitude, double norm, float dev) {
+    return static_cast<double>(dev) * rho + kRounding * (1.0 + magnitude + norm * tn);
+  };
+  // Bound screening (TableElement::Screening): the margin m at the anchor (less its own
+  // rounding allowance) bounds the quantity's margin here from below by m - g reach, g its
+  // gradient norm, reach >= |theta - theta at anchoring|; a quantity passes unevaluated if
+  // m - tol >= g reach' + dev rho, reach' = reach (1 + 2e-10) + 2e-10 |theta| covering the
+  // rounding allowance of the larger |theta|. Every decision is the full evaluation's.
+  TableElement::Screening& sc = e.screen;
+  const bool screened = sc.anchored;
+  double reach = 0.0;
+  if (screened) {
+    reach = std::sqrt(floatDistanceSquared(sc.theta.data(), theta_.data(), nt)) * (1.0 + 1e-12) +
+            sc.theta_offset + 1e-12 * (1.0 + tn + sc.theta_norm);
+    reach = reach * (1.0 + 2.0 * kRounding) + 2.0 * kRounding * tn;
+  }
+  auto clears = [&](float margin, float norm, float dev, double tol) {
+    return static_cast<double>(margin) + tol >=
+           static_cast<double>(norm) * reach + static_cast<double>(dev) * rho;
+  };
+  rows_evaluated_ = 0;
+
+  // Multipliers first: few rows, and a negative one rejects most elements early.
+  for (int i = 0; i < na; ++i) {
+    if (screened && clears(sc.lam[i], sc.lnorm[i], e.dev_l[i], v.tol_dual)) continue;
+    ++rows_evaluated_;
+    lam_[i] = floatDot(e.L.row(i).data(), theta_.data(), nt) + e.l[i];
+    if (lam_[i] - guard(std::fabs(lam_[i]), sc.lnorm[i], e.dev_l[i]) < -v.tol_dual) {
+      report.result = CheckResult::kNegativeMultiplier;
+      report.row = e.active[i];
+      report.value = lam_[i];
+      return false;
+    }
+  }
+
   pinnedInputs(e, ns, pinned_);
+  if (static_cast<int>(std::count(pinned_.begin(), pinned_.end(), 0)) != e.K.rows()) {
+    report.result = CheckResult::kMismatch;
+    return false;
+  }
   for (int r : e.active) row_active_[r] = 1;
   struct ClearRows {  // row_active_ back to all zero on every return
     std::vector<char>& rows;
@@ -128,103 +191,45 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     }
   } clear_rows{row_active_, e.active};
 
-  // Each quantity (multiplier, input, state entry) of the float law is within dev |(theta,
-  // 1)| of the double law's (TableElement::dev_*): it passes only with that much to spare,
-  // plus a margin for the rounding of both evaluations (norm: the quantity's gradient norm).
-  const double tn = theta_.norm(), rho = std::sqrt(tn * tn + 1.0);
-  auto guard = [&](double magnitude, double norm, float dev) {
-    return static_cast<double>(dev) * rho + 1e-10 * (1.0 + magnitude + norm * tn);
-  };
-  // Bound screening (TableElement::Screening): from the anchor's value a (a float, hence the
-  // 2^-23 |a|) and the gradient norm g, a - g reach bounds the value from below and
-  // a + g reach from above, reach >= |theta - theta at anchoring|. A quantity whose bounds
-  // pass (less the guard) passes unevaluated; every decision is the full evaluation's.
-  TableElement::Screening& sc = e.screen;
-  const bool screened = sc.anchored;
-  double reach = 0.0;
+  // The state entries by their bounds: if all pass, the inputs by theirs, and a few inputs
+  // that do not are evaluated row by row; Ubar is not formed as a whole. Else (or with more
+  // inputs to evaluate) everything is evaluated below, four rows of K at a time, and the
+  // element gets a new anchor.
   if (screened) {
-    double s = 0.0;
-    for (int j = 0; j < nt; ++j) {
-      const double dj = theta_[j] - static_cast<double>(sc.theta[j]);
-      s += dj * dj;
+    bool states_clear = true;
+    for (int q = 0; q < ne * N && states_clear; ++q)
+      states_clear = clears(sc.x[q], sc.xnorm[q], e.dev_x[q], v.tol_primal);
+    constexpr int kSingleRows = 4;
+    int unscreened = 0;
+    for (int j = 0; j < n && states_clear && unscreened <= kSingleRows; ++j) {
+      input_screened_[j] = clears(sc.ubar[j], sc.unorm[j], e.dev_u[j], v.tol_primal);
+      unscreened += !input_screened_[j];
     }
-    reach = std::sqrt(s) * (1.0 + 1e-12) + sc.theta_offset + 1e-12 * (1.0 + tn + sc.theta_norm);
-  }
-  auto low = [&](float a, float g) {
-    return static_cast<double>(a) - 1.2e-7 * std::fabs(a) - static_cast<double>(g) * reach;
-  };
-  auto high = [&](float a, float g) {
-    return static_cast<double>(a) + 1.2e-7 * std::fabs(a) + static_cast<double>(g) * reach;
-  };
-  rows_evaluated_ = 0;
-
-  // Multipliers first: few rows, and a negative one rejects most elements early.
-  for (int i = 0; i < na; ++i) {
-    const double g = sc.lnorm[i];
-    if (screened) {
-      const double lo = low(sc.lam[i], sc.lnorm[i]), hi = high(sc.lam[i], sc.lnorm[i]);
-      if (lo - guard(std::max(std::fabs(lo), std::fabs(hi)), g, e.dev_l[i]) >= -v.tol_dual)
-        continue;
-    }
-    ++rows_evaluated_;
-    lam_[i] = floatDot(e.L.row(i).data(), theta_.data(), nt) + e.l[i];
-    if (lam_[i] - guard(std::fabs(lam_[i]), g, e.dev_l[i]) < -v.tol_dual) {
-      report.result = CheckResult::kNegativeMultiplier;
-      report.row = e.active[i];
-      report.value = lam_[i];
-      return false;
-    }
-  }
-
-  // The inactive state rows (b - s (x_nom + z) >= 0) by their bounds: if all pass, the
-  // inputs (U* + Ubar within the bounds; pinned inputs sit on them) are tested one by one,
-  // each by its bound or else evaluated, and Ubar is never formed as a whole. Else everything
-  // is evaluated below.
-  bool states_screened = screened;
-  for (int k = 0; k < N && states_screened; ++k)
-    for (int i = 0; i < per && states_screened; ++i) {
-      if (row_active_[k * per + i]) continue;
-      const StateRow& row = problem_.stateRows()[i];
-      const int q = ne * k + layout_.row_entry[i];
-      const double x_lo = e.x_nom[q] + low(sc.z[q], sc.xnorm[q]);
-      const double x_hi = e.x_nom[q] + high(sc.z[q], sc.xnorm[q]);
-      const double s = row.sign > 0.0 ? row.bound - x_hi : row.bound + x_lo;
-      states_screened =
-          s - guard(std::fabs(s) + x_hi - x_lo, sc.xnorm[q], e.dev_x[q]) >= -v.tol_primal;
-    }
-  if (states_screened) {
-    for (int j = 0, row = 0; j < n; ++j) {
-      double lo, hi;
-      if (pinned_[j]) {
-        lo = hi = e.k[j];
-      } else {
-        lo = low(sc.ubar[j], sc.unorm[j]);
-        hi = high(sc.ubar[j], sc.unorm[j]);
-        ++row;
+    if (states_clear && unscreened <= kSingleRows) {
+      for (int j = 0, row = 0; j < n; ++j) {
+        row += !pinned_[j];
+        if (input_screened_[j]) continue;
+        const double ubar =
+            (pinned_[j] ? 0.0 : floatDot(e.K.row(row - 1).data(), theta_.data(), nt)) + e.k[j];
+        const double u = e.U[j] + ubar;
+        const double s_up = u_max[j] - u, s_lo = u - u_min[j];
+        const double gd =
+            guard(std::max(std::fabs(s_up), std::fabs(s_lo)), sc.unorm[j], e.dev_u[j]);
+        if (s_up - gd < -v.tol_primal || s_lo - gd < -v.tol_primal) {
+          report.result = CheckResult::kNegativeSlack;
+          report.row = s_up < s_lo ? ns + j : ns + n + j;
+          report.value = std::min(s_up, s_lo);
+          return false;
+        }
       }
-      double s_up = u_max[j] - (e.U[j] + hi), s_lo = (e.U[j] + lo) - u_min[j];
-      double gd =
-          guard(std::max(std::fabs(s_up), std::fabs(s_lo)) + hi - lo, sc.unorm[j], e.dev_u[j]);
-      if (s_up - gd >= -v.tol_primal && s_lo - gd >= -v.tol_primal) continue;
-      const double ubar =
-          (pinned_[j] ? 0.0 : floatDot(e.K.row(row - 1).data(), theta_.data(), nt)) + e.k[j];
-      const double u = e.U[j] + ubar;
-      s_up = u_max[j] - u;
-      s_lo = u - u_min[j];
-      gd = guard(std::max(std::fabs(s_up), std::fabs(s_lo)), sc.unorm[j], e.dev_u[j]);
-      if (s_up - gd < -v.tol_primal || s_lo - gd < -v.tol_primal) {
-        report.result = CheckResult::kNegativeSlack;
-        report.row = s_up < s_lo ? ns + j : ns + n + j;
-        report.value = std::min(s_up, s_lo);
-        return false;
-      }
+      return true;
     }
-    return true;
   }
 
   // Step by step: Ubar of step k (its rows of K), the inputs of step k, then the recursion
   // to step k + 1 and its inactive state rows, so that a rejection at step k evaluates no
-  // later step.
+  // later step. The margins go to the anchor (lowest margin of each quantity).
+  for (int q = 0; q < ne * N; ++q) margin_x_[q] = std::numeric_limits<float>::max();
   double z[kLinStates];
   for (int i = 0; i < kLinStates; ++i) z[i] = theta_[kLinFirst + i];
   const double* fd = theta_.data() + nd0;  // f_d (3), tau_d (3)
@@ -245,6 +250,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
         report.value = std::min(s_up, s_lo);
         return false;
       }
+      margin_u_[j] = anchorMargin(std::min(s_up, s_lo), kRounding);
     }
     // The state rows' recursion (TableElement::lin) on the entries kLinFirst.., in double.
     const float* a = e.lin.data() + kLinFloatsPerStep * k;
@@ -252,22 +258,29 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
                            ubar_[kNu * k + 3] + fd[5]};
     double zn[kLinStates];
     for (int i = 0; i < 3; ++i, a += 10) {
-      double s = z[i];
-      for (int j = 0; j < 6; ++j) s += static_cast<double>(a[j]) * z[3 + j];
-      for (int j = 0; j < kNu; ++j) s += static_cast<double>(a[6 + j]) * u[j];
-      zn[i] = s + force_gain_ * fd[i];
+      const double s1 = z[i] + static_cast<double>(a[0]) * z[3] + static_cast<double>(a[1]) * z[4] +
+                        static_cast<double>(a[2]) * z[5];
+      const double s2 = static_cast<double>(a[3]) * z[6] + static_cast<double>(a[4]) * z[7] +
+                        static_cast<double>(a[5]) * z[8];
+      const double s3 = static_cast<double>(a[6]) * u[0] + static_cast<double>(a[7]) * u[1] +
+                        static_cast<double>(a[8]) * u[2] + static_cast<double>(a[9]) * u[3];
+      zn[i] = (s1 + s2) + (s3 + force_gain_ * fd[i]);
     }
     for (int i = 0; i < 3; ++i, a += 9) {
-      double s = 0.0;
-      for (int j = 0; j < 6; ++j) s += static_cast<double>(a[j]) * z[3 + j];
-      for (int j = 0; j < 3; ++j) s += static_cast<double>(a[6 + j]) * u[1 + j];
-      zn[3 + i] = s;
+      const double s1 = static_cast<double>(a[0]) * z[3] + static_cast<double>(a[1]) * z[4] +
+                        static_cast<double>(a[2]) * z[5];
+      const double s2 = static_cast<double>(a[3]) * z[6] + static_cast<double>(a[4]) * z[7] +
+                        static_cast<double>(a[5]) * z[8];
+      const double s3 = static_cast<double>(a[6]) * u[1] + static_cast<double>(a[7]) * u[2] +
+                        static_cast<double>(a[8]) * u[3];
+      zn[3 + i] = (s1 + s2) + s3;
     }
     for (int i = 0; i < 3; ++i, a += 6) {
-      double s = 0.0;
-      for (int j = 0; j < 3; ++j) s += static_cast<double>(a[j]) * z[6 + j];
-      for (int j = 0; j < 3; ++j) s += static_cast<double>(a[3 + j]) * u[1 + j];
-      zn[6 + i] = s;
+      const double s1 = static_cast<double>(a[0]) * z[6] + static_cast<double>(a[1]) * z[7] +
+                        static_cast<double>(a[2]) * z[8];
+      const double s2 = static_cast<double>(a[3]) * u[1] + static_cast<double>(a[4]) * u[2] +
+                        static_cast<double>(a[5]) * u[3];
+      zn[6 + i] = s1 + s2;
     }
     std::copy(zn, zn + kLinStates, z);
     for (int q = 0; q < ne; ++q) z_[ne * k + q] = z[layout_.entry_state[q] - kLinFirst];
@@ -283,24 +296,20 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
         report.value = s;
         return false;
       }
+      margin_x_[q] = std::min(margin_x_[q], anchorMargin(s, kRounding));
     }
   }
   ubar_valid_ = true;
   // A passing element is likely checked again next tick near here: anchor it at this theta
   // (rounded to float; the offset covers the rounding).
   for (int i = 0; i < nt; ++i) sc.theta[i] = anchorFloat(theta_[i]);
-  double off = 0.0, an = 0.0;
-  for (int i = 0; i < nt; ++i) {
-    const double a = static_cast<double>(sc.theta[i]), dj = theta_[i] - a;
-    off += dj * dj;
-    an += a * a;
-  }
-  sc.theta_offset = std::sqrt(off) * (1.0 + 1e-12) + 1e-300;
-  sc.theta_norm = std::sqrt(an);
+  sc.theta_offset =
+      std::sqrt(floatDistanceSquared(sc.theta.data(), theta_.data(), nt)) * (1.0 + 1e-12) + 1e-300;
+  sc.theta_norm = sc.theta.cast<double>().norm();
+  sc.ubar = margin_u_;
+  sc.x = margin_x_;
   for (int i = 0; i < na; ++i)
-    sc.lam[i] = anchorFloat(floatDot(e.L.row(i).data(), theta_.data(), nt) + e.l[i]);
-  for (int j = 0; j < n; ++j) sc.ubar[j] = anchorFloat(ubar_[j]);
-  for (int q = 0; q < ne * N; ++q) sc.z[q] = anchorFloat(z_[q]);
+    sc.lam[i] = anchorMargin(floatDot(e.L.row(i).data(), theta_.data(), nt) + e.l[i], kRounding);
   sc.anchored = true;
   return true;
 }

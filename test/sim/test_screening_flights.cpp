@@ -51,6 +51,8 @@ TEST(ScreeningFlights, ScreenedLinearTestDecidesAsTheFullEvaluationInEveryScenar
   const double dt = 0.005;
   test::Agreement linear;
   long rows_total = 0, rows_evaluated = 0, nonlinear_checks = 0, nonlinear_disagreements = 0;
+  std::size_t element_bytes = 0, most_bytes = 0;
+  long elements = 0;
   for (const std::string& file : files) {
     SCOPED_TRACE(file);
     const Scenario scenario = loadScenario(file);
@@ -107,6 +109,11 @@ TEST(ScreeningFlights, ScreenedLinearTestDecidesAsTheFullEvaluationInEveryScenar
       u_applied = s.u;
       ASSERT_TRUE(plant.state().allFinite());
     }
+    for (const auto& e : npe.table().elements()) {
+      element_bytes += e->bytes();
+      most_bytes = std::max(most_bytes, e->bytes());
+      ++elements;
+    }
   }
   std::printf(
       "%ld checks on flight thetas, %ld accepted (reference: %ld), %ld accepts the reference "
@@ -115,6 +122,9 @@ TEST(ScreeningFlights, ScreenedLinearTestDecidesAsTheFullEvaluationInEveryScenar
       linear.checks, linear.accepts, linear.reference_accepts, linear.accept_disagreements,
       linear.extra_rejects, linear.row_differences, rows_evaluated, rows_total, nonlinear_checks,
       nonlinear_disagreements);
+  std::printf("table elements at the flights' ends: %ld, %.0f bytes each on average, at most %zu\n",
+              elements, static_cast<double>(element_bytes) / elements, most_bytes);
+  EXPECT_LE(most_bytes, 24u * 1024u);  // issue 11: <= 24 kB
   EXPECT_EQ(linear.accept_disagreements, 0);
   EXPECT_LT(linear.extra_rejects, linear.reference_accepts / 100 + 1);
   EXPECT_GT(linear.checks, 10000);

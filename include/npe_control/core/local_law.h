@@ -103,17 +103,21 @@ struct TableElement {
   /// 4N) and entry values x_nom + z (dev_x, entries N). Rounded up.
   Eigen::VectorXf dev_l, dev_u, dev_x;
 
-  /// Bound screening of the linear test (ValidityChecker::linearTest): a quantity whose value
-  /// at an anchor theta_a, less its gradient's norm times |theta - theta_a|, clears its test
+  /// Bound screening of the linear test (ValidityChecker::linearTest): a tested quantity
+  /// (multiplier, input, state entry) whose margin at an anchor theta_a, less its gradient's
+  /// norm times |theta - theta_a| (and its deviation bound), still clears its tolerance
   /// passes without being evaluated (Cauchy-Schwarz). A cache, not part of the law: sized by
   /// prepareScreening() (worker, or when a table file is loaded), updated by the query thread.
   struct Screening {
     Eigen::VectorXf lnorm, unorm, xnorm;  ///< gradient norms of lam, Ubar, entries (rounded up)
     Eigen::VectorXf theta;                ///< the anchor theta_a
-    double theta_offset = 0.0;            ///< >= |theta the values below belong to - theta_a|
+    double theta_offset = 0.0;            ///< >= |theta the margins below belong to - theta_a|
     double theta_norm = 0.0;              ///< |theta_a|_2
-    Eigen::VectorXf lam, ubar, z;         ///< lam, Ubar and z (entry values less x_nom) there
-    bool anchored = false;                ///< lam, ubar, z hold the values near theta
+    /// Margins there, each less a rounding allowance and rounded down: lam (na); the smaller
+    /// slack of each input's bounds (4N); of each entry's inactive rows (entries N; the
+    /// largest float if both rows are active).
+    Eigen::VectorXf lam, ubar, x;
+    bool anchored = false;  ///< the margins belong to a theta near theta_a
   };
   mutable Screening screen;
   /// Computes the gradient norms and sizes the anchor (allocates; not on the query thread).

@@ -88,9 +88,10 @@ class ValidityChecker {
   Vector6 d_cached_ = Vector6::Zero();
   bool targets_valid_ = false;
   Eigen::VectorXd theta_, lam_, ubar_, U_, lam_rows_, diag_, kv_, z_;
-  bool ubar_valid_ = false;  // ubar_ = K theta + k for the current theta_ and element
+  Eigen::VectorXf margin_u_, margin_x_;  // the anchor's margins, kept if the element passes
+  bool ubar_valid_ = false;              // ubar_ = K theta + k for the current theta_ and element
   int rows_evaluated_ = 0;
-  std::vector<char> pinned_, row_active_;                           // of the element being checked
+  std::vector<char> pinned_, row_active_, input_screened_;          // of the element being checked
   std::vector<Vector12, Eigen::aligned_allocator<Vector12>> xs_;    // rollout x[0..N]
   std::vector<RkStage, Eigen::aligned_allocator<RkStage>> stages_;  // RK4 stages of the rollout
   Eigen::VectorXd g_;
