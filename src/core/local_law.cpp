@@ -409,17 +409,13 @@ void floatEntryMap(const TableElement& e, const StateRowLayout& layout, double f
   const int n = static_cast<int>(e.U.size()), nt = e.thetaSize();
   // The stored law's inputs [K k] (pinned inputs: [0 k]) and linearisation, in double.
   w.resize(n, nt + 1);
-  int pinned_before = 0;
-  for (int j = 0; j < n; ++j) {
-    bool pinned = false;
-    for (int r : e.active)
-      pinned = pinned || r == layout.num_state_rows + j || r == layout.num_state_rows + n + j;
-    if (pinned) {
+  std::vector<char> pinned;
+  pinnedInputs(e, layout.num_state_rows, pinned);
+  for (int j = 0, row = 0; j < n; ++j) {
+    if (pinned[j])
       w.row(j).head(nt).setZero();
-      ++pinned_before;
-    } else {
-      w.row(j).head(nt) = e.K.row(j - pinned_before).cast<double>();
-    }
+    else
+      w.row(j).head(nt) = e.K.row(row++).cast<double>();
     w(j, nt) = e.k[j];
   }
   lin = e.lin.cast<double>();

@@ -158,6 +158,11 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
             sc.theta_offset + 1e-12 * (1.0 + tn + sc.theta_norm);
     reach = reach * (1.0 + 2.0 * kRounding) + 2.0 * kRounding * tn;
   }
+  // Input j's slacks to its upper and lower bound.
+  auto inputFails = [&](double s_up, double s_lo, int j) {
+    return s_up - guard(std::fabs(s_up), sc.unorm[j], e.dev_u[j]) < -v.tol_primal ||
+           s_lo - guard(std::fabs(s_lo), sc.unorm[j], e.dev_u[j]) < -v.tol_primal;
+  };
   auto clears = [&](float margin, float norm, float dev, double tol) {
     return static_cast<double>(margin) + tol >=
            static_cast<double>(norm) * reach + static_cast<double>(dev) * rho;
@@ -213,9 +218,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
             (pinned_[j] ? 0.0 : floatDot(e.K.row(row - 1).data(), theta_.data(), nt)) + e.k[j];
         const double u = e.U[j] + ubar;
         const double s_up = u_max[j] - u, s_lo = u - u_min[j];
-        const double gd =
-            guard(std::max(std::fabs(s_up), std::fabs(s_lo)), sc.unorm[j], e.dev_u[j]);
-        if (s_up - gd < -v.tol_primal || s_lo - gd < -v.tol_primal) {
+        if (inputFails(s_up, s_lo, j)) {
           report.result = CheckResult::kNegativeSlack;
           report.row = s_up < s_lo ? ns + j : ns + n + j;
           report.value = std::min(s_up, s_lo);
@@ -243,14 +246,13 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
       ubar_[j] = (pinned_[j] ? 0.0 : kv_[row++]) + e.k[j];
       const double u = e.U[j] + ubar_[j];
       const double s_up = u_max[j] - u, s_lo = u - u_min[j];
-      const double gd = guard(std::max(std::fabs(s_up), std::fabs(s_lo)), sc.unorm[j], e.dev_u[j]);
-      if (s_up - gd < -v.tol_primal || s_lo - gd < -v.tol_primal) {
+      if (inputFails(s_up, s_lo, j)) {
         report.result = CheckResult::kNegativeSlack;
         report.row = s_up < s_lo ? ns + j : ns + n + j;
         report.value = std::min(s_up, s_lo);
         return false;
       }
-      margin_u_[j] = anchorMargin(std::min(s_up, s_lo), kRounding);
+      margin_u_[j] = std::min(anchorMargin(s_up, kRounding), anchorMargin(s_lo, kRounding));
     }
     // The state rows' recursion (TableElement::lin) on the entries kLinFirst.., in double.
     const float* a = e.lin.data() + kLinFloatsPerStep * k;
