@@ -124,7 +124,9 @@ struct TableElement {
   void prepareScreening(const MpcProblem& problem);
   bool screeningPrepared() const {
     return screen.lnorm.size() == L.rows() && screen.unorm.size() == k.size() &&
-           screen.xnorm.size() == x_nom.size() && screen.theta.size() == K.cols();
+           screen.xnorm.size() == x_nom.size() && screen.theta.size() == K.cols() &&
+           screen.lam.size() == L.rows() && screen.ubar.size() == k.size() &&
+           screen.x.size() == x_nom.size();
   }
 
   /// r* as full references (12 N, zeros but for the kRefIndex entries). Allocates.
@@ -137,8 +139,9 @@ struct TableElement {
   std::size_t bytes() const;
 };
 
-/// The law in double precision as ElementBuilder::build computes it, in today's dense form:
-/// the tests' reference for the checks (test/common/reference_checks.h). Slacks of the
+/// The law in double precision as ElementBuilder::build computes it, in the dense form
+/// elements had up to table file version 3: the tests' reference for the checks
+/// (test/common/reference_checks.h). Slacks of the
 /// inactive state rows s = S theta + s0 (the first S.rows() entries of `inactive`).
 struct DenseLaw {
   TableElement::RowMatrix K;  ///< 4N x ntheta
