@@ -1,6 +1,5 @@
 #include "npe_control/core/validity.h"
 
-#include "npe_control/core/finite.h"
 #include "npe_control/core/float_dot.h"
 
 #include <algorithm>
@@ -128,7 +127,9 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     report.result = CheckResult::kMismatch;
     return false;
   }
-  if (!allFiniteFast(theta_)) {
+  // |theta|^2 is finite iff every entry is (and none is beyond 1e154, refused as well).
+  const double tn2 = theta_.squaredNorm();
+  if (!std::isfinite(tn2)) {
     report.result = CheckResult::kNonFinite;
     return false;
   }
@@ -141,7 +142,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   // 1)| of the double law's (TableElement::dev_*): it passes only with that much to spare,
   // plus an allowance for the rounding of both evaluations (norm: its gradient's norm).
   constexpr double kRounding = 1e-10;
-  const double tn = theta_.norm(), rho = std::sqrt(tn * tn + 1.0);
+  const double tn = std::sqrt(tn2), rho = std::sqrt(tn2 + 1.0);
   auto guard = [&](double magnitude, double norm, float dev) {
     return static_cast<double>(dev) * rho + kRounding * (1.0 + magnitude + norm * tn);
   };
