@@ -374,6 +374,47 @@ TEST_F(LawTest, ScreenedLinearTestDecidesAsTheFullEvaluation) {
   EXPECT_GT(skipped_runs, steps / 2);
 }
 
+// The state rows' slacks of the stored element (its float linearisation, with the drag's
+// dv+/dv, the force disturbance's gain and the float law) equal the double law's dense map
+// S theta + s0 within the element's deviation bounds, which are of float rounding size, at
+// random theta: the recursion is the condensed linearisation (doc/formulation.md "Affine
+// law"). The shipped configuration has drag (model.drag_nspm).
+TEST_F(LawTest, TheStoredSlackRecursionIsTheDenseSlackMap) {
+  ASSERT_GT(problem_.model().drag().minCoeff(), 0.0);
+  const std::vector<Nominal> points = {{"takeoff", at(0, 0), {0, 0, 1.5}},
+                                       {"lateral", at(0, 1.5), {2, 0, 1.5}}};
+  const StateRowLayout layout(problem_);
+  const int N = problem_.horizon(), per = problem_.rowsPerStep(), ne = layout.entries();
+  std::mt19937_64 rng(3);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  for (const Nominal& pt : points) {
+    SCOPED_TRACE(pt.name);
+    DenseLaw law;
+    auto e = makeElement(pt.x0, pt.target, 0.0, &law);
+    ASSERT_GT(law.S.rows(), 0);
+    EXPECT_LT(e->dev_x.maxCoeff(), 1e-5f);  // float rounding, not a model mismatch
+    TableElement::RowMatrix map, z, z_next, w;
+    Eigen::VectorXd lin, x_nom;
+    floatEntryMap(*e, layout, forceGain(problem_.model()), map, z, z_next, w, lin, x_nom);
+    ASSERT_EQ(map.rows(), ne * N);
+    for (int trial = 0; trial < 20; ++trial) {
+      Eigen::VectorXd theta1(e->thetaSize() + 1);
+      for (int c = 0; c < e->thetaSize(); ++c) theta1[c] = 0.1 * n01(rng);
+      theta1[e->thetaSize()] = 1.0;
+      const double rho = theta1.norm();
+      for (int i = 0; i < law.S.rows(); ++i) {
+        const int r = law.inactive[i], k = r / per;
+        const StateRow& row = problem_.stateRows()[r % per];
+        const int q = ne * k + layout.row_entry[r % per];
+        const double dense = law.S.row(i).dot(theta1.head(e->thetaSize())) + law.s0[i];
+        const double stored = row.bound - row.sign * map.row(q).dot(theta1);
+        ASSERT_LE(std::fabs(stored - dense), e->dev_x[q] * rho + 1e-9)
+            << "row " << r << " trial " << trial;
+      }
+    }
+  }
+}
+
 TEST_F(LawTest, AThetaThatActivatesANewRowFailsTheLinearTest) {
   // Hover element at 1.5 m: nothing active. Pushing the reference down pulls vz towards
   // its bound; the re-solved QP gains active rows exactly where the linear test fails.
