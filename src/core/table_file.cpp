@@ -85,12 +85,13 @@ constexpr std::size_t kMaxElements = 10000;  // the top of table.max_size's rang
 
 // The largest file loadTable() can accept for `p`: kMaxElements elements (a file may hold
 // more than this configuration's max_size, see loadTableInto) of the largest size, where
-// every input has a row of K and every one of the m rows a row of L.
+// every input has a row of K and every one of the m rows a row of L (K, dev_u, diag_h and
+// the Newton rows: n (nt + 2 + kNu) floats).
 std::size_t maxTableFileBytes(const MpcProblem& p) {
   const std::size_t N = p.horizon(), n = p.numInputs(), nt = thetaSize(p.horizon());
   const std::size_t m = p.numStateRows() + 2 * n, ne = StateRowLayout(p).entries() * N;
   const std::size_t element = 4 + 8 + 8 * (kNx + kRefPerStep * N + kNd + 2 * n) + 4 +
-                              m * (4 + 4 * nt + 8 + 4) + 4 * n * (nt + 2) +
+                              m * (4 + 4 * nt + 8 + 4) + 4 * n * (nt + 2 + kNu) +
                               4 * kLinFloatsPerStep * N + 4 * 2 * ne;
   return kHeaderBytes + kMaxElements * element + 8;
 }
