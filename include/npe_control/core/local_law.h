@@ -72,8 +72,8 @@ struct StateRowLayout {
 using Matrix9 = Eigen::Matrix<double, kLinStates, kLinStates>;
 using Matrix9x4 = Eigen::Matrix<double, kLinStates, kNu>;
 
-/// One learned local controller, stored compactly (doc/formulation.md "Table": 20.6-24.4 kB
-/// at N = 10 instead of 104 kB). The law's matrices K, L and the state rows' linearisation
+/// One learned local controller, stored compactly (doc/formulation.md "Table": 21.4-25.2 kB
+/// at N = 10 instead of 106 kB). The law's matrices K, L and the state rows' linearisation
 /// are stored in float; the checks evaluate them in double. Each tested quantity (a
 /// multiplier, an input, a state entry) comes with a bound on how far its float law can be
 /// from the law in double precision that the builder computed (dev_*): the linear test
@@ -147,7 +147,7 @@ struct TableElement {
   int horizon() const { return static_cast<int>(U.size()) / kNu; }
   int thetaSize() const { return static_cast<int>(K.cols()); }
   /// Bytes this element occupies: the object and its heap arrays (without the allocator's
-  /// own overhead). 20.6 kB at N = 10, plus 376 per active state row and 24 per active input
+  /// own overhead). 21.4 kB at N = 10, plus 376 per active state row and 24 per active input
   /// row.
   std::size_t bytes() const;
 };
