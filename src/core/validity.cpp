@@ -1,9 +1,35 @@
 #include "npe_control/core/validity.h"
 
+#include "npe_control/core/float_dot.h"
+
+#include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <limits>
 
 namespace npe {
+namespace {
+
+// float(x) with subnormal results flushed to 0 (a subnormal operand makes the float-to-double
+// conversions of later checks orders of magnitude slower). The anchor's margins cover the
+// 1e-38 this loses.
+float anchorFloat(double x) {
+  const float f = static_cast<float>(x);
+  return std::fabs(f) < std::numeric_limits<float>::min() ? 0.0f : f;
+}
+
+// A float <= m - allowance (1 + |m|): an anchor margin (TableElement::Screening), rounded
+// down and never subnormal.
+float anchorMargin(double m, double allowance) {
+  const double x = m - allowance * (1.0 + std::fabs(m));
+  float f = static_cast<float>(x);
+  if (static_cast<double>(f) > x) f = std::nextafter(f, -std::numeric_limits<float>::infinity());
+  if (std::fabs(f) < std::numeric_limits<float>::min())
+    f = f > 0.0f ? 0.0f : -std::numeric_limits<float>::min();
+  return f;
+}
+
+}  // namespace
 
 const char* toString(CheckResult r) {
   switch (r) {
@@ -28,7 +54,11 @@ const char* toString(CheckResult r) {
 }
 
 ValidityChecker::ValidityChecker(const MpcProblem& p)
-    : problem_(p), xs_(p.horizon() + 1), stages_(4 * p.model().substeps() * p.horizon()) {
+    : problem_(p),
+      layout_(p),
+      force_gain_(forceGain(p.model())),
+      xs_(p.horizon() + 1),
+      stages_(4 * p.model().substeps() * p.horizon()) {
   const int n = p.numInputs(), m = p.numStateRows() + 2 * n;
   theta_.setZero(thetaSize(p.horizon()));
   lam_.setZero(m);
@@ -36,6 +66,14 @@ ValidityChecker::ValidityChecker(const MpcProblem& p)
   U_.setZero(n);
   grad_.setZero(n);
   lam_rows_.setZero(m);
+  diag_.setZero(n);
+  kv_.setZero(n);
+  z_.setZero(layout_.entries() * p.horizon());
+  pinned_.assign(n, 0);
+  input_screened_.assign(n, 0);
+  margin_u_.setZero(n);
+  margin_x_.setZero(layout_.entries() * p.horizon());
+  row_active_.assign(m, 0);
   g_.setZero(p.numStateRows());
   refs_cached_.setZero(kNx * p.horizon());
   x_target_.setZero(kNx * p.horizon());
@@ -63,105 +101,261 @@ void ValidityChecker::theta(const TableElement& e, const Vector12& x0,
   grad_of_ = nullptr;
 }
 
+void ValidityChecker::computeUbar(const TableElement& e) {
+  // Free inputs from K's rows (in input order), pinned ones k_j.
+  const int n = static_cast<int>(e.k.size()), nt = static_cast<int>(theta_.size());
+  floatRowsDot(e.K.data(), static_cast<int>(e.K.rows()), nt, theta_.data(), nt, kv_.data());
+  for (int j = 0, row = 0; j < n; ++j) ubar_[j] = (pinned_[j] ? 0.0 : kv_[row++]) + e.k[j];
+  ubar_valid_ = true;
+}
+
+const Eigen::VectorXd& ValidityChecker::inputDeviation(const TableElement& e) {
+  if (!ubar_valid_) {
+    pinnedInputs(e, problem_.numStateRows(), pinned_);
+    computeUbar(e);
+  }
+  return ubar_;
+}
+
 bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   const ValiditySettings& v = problem_.settings().validity;
   report = KktReport();
-  if (e.thetaSize() != theta_.size() || e.horizon() != problem_.horizon()) {
+  const int N = problem_.horizon(), n = problem_.numInputs(), ns = problem_.numStateRows();
+  const int na = static_cast<int>(e.active.size());
+  if (e.thetaSize() != theta_.size() || e.horizon() != N || !e.screeningPrepared() ||
+      e.x_nom.size() != z_.size() || e.k.size() != n || e.refs.size() != kRefPerStep * N ||
+      e.lin.size() != kLinFloatsPerStep * N || e.dev_l.size() != na || e.dev_u.size() != n ||
+      e.dev_x.size() != z_.size() || e.l.size() != na || e.diag_h.size() != n) {
     report.result = CheckResult::kMismatch;
     return false;
   }
-  if (!theta_.allFinite()) {
+  // |theta|^2 is finite iff every entry is (and none is beyond 1e154, refused as well).
+  const double tn2 = theta_.squaredNorm();
+  if (!std::isfinite(tn2)) {
     report.result = CheckResult::kNonFinite;
     return false;
   }
-  // Bound screening (TableElement::Screening): with the anchor's values a_i and row norms
-  // n_i, a_i - n_i |theta - theta_a| bounds row i's value from below; a row whose bound clears
-  // its tolerance (with a margin for the rounding of a_i, n_i and the distance) passes
-  // unevaluated, any other row is evaluated exactly. So every decision, and the row a
-  // rejection reports, is the full evaluation's.
-  TableElement::Screening& sc = e.screen;
-  const bool screened = e.screeningPrepared() && sc.anchored;
-  double dist = 0.0, rounding = 0.0;
-  if (screened) {
-    dist = (theta_ - sc.theta).norm();
-    rounding = 1e-12 * (1.0 + theta_.norm() + sc.theta_norm);
-  }
-  rows_evaluated_ = 0;
-  // First row i of M theta + c below `bound` (its value in `value`), or -1; rows that the
-  // bound clears are skipped.
-  auto firstBelowScreened = [&](const TableElement::RowMatrix& M, const Eigen::VectorXd& c,
-                                const Eigen::VectorXd& anchor, const Eigen::VectorXd& norms,
-                                double bound, double& value) {
-    const int rows = static_cast<int>(M.rows());
-    for (int i = 0; i < rows; ++i) {
-      if (screened &&
-          anchor[i] - norms[i] * (dist + rounding) - 1e-12 * (1.0 + std::fabs(anchor[i])) >= bound)
-        continue;
-      ++rows_evaluated_;
-      value = M.row(i).dot(theta_) + c[i];
-      if (value < bound) return i;
-    }
-    return -1;
+  const int per = problem_.rowsPerStep(), ne = layout_.entries(), nt = e.thetaSize();
+  const int nd0 = thetaDisturbanceOffset(N);
+  const Eigen::VectorXd& u_min = problem_.UMin();
+  const Eigen::VectorXd& u_max = problem_.UMax();
+
+  // Each quantity (multiplier, input, state entry) of the float law is within dev |(theta,
+  // 1)| of the double law's (TableElement::dev_*): it passes only with that much to spare,
+  // plus an allowance for the rounding of both evaluations (norm: its gradient's norm).
+  constexpr double kRounding = 1e-10;
+  const double tn = std::sqrt(tn2), rho = std::sqrt(tn2 + 1.0);
+  auto guard = [&](double magnitude, double norm, float dev) {
+    return static_cast<double>(dev) * rho + kRounding * (1.0 + magnitude + norm * tn);
   };
-  // Multipliers first: few rows, and a negative one rejects most elements early.
-  double value = 0.0;
-  const int neg_lam = firstBelowScreened(e.L, e.l, sc.lam, sc.lnorm, -v.tol_dual, value);
-  if (neg_lam >= 0) {
-    report.result = CheckResult::kNegativeMultiplier;
-    report.row = e.active[neg_lam];
-    report.value = value;
-    return false;
+  // Bound screening (TableElement::Screening): the margin m at the anchor (less its own
+  // rounding allowance) bounds the quantity's margin here from below by m - g reach, g its
+  // gradient norm, reach >= |theta - theta at anchoring|; a quantity passes unevaluated if
+  // m - tol >= g reach' + dev rho, reach' = reach (1 + 2e-10) + 2e-10 |theta| covering the
+  // rounding allowance of the larger |theta|. Every decision is the full evaluation's.
+  TableElement::Screening& sc = e.screen;
+  const bool screened = sc.anchored;
+  double reach = 0.0;
+  if (screened) {
+    reach = std::sqrt(floatDistanceSquared(sc.theta.data(), theta_.data(), nt)) * (1.0 + 1e-12) +
+            sc.theta_offset + 1e-12 * (1.0 + tn + sc.theta_norm);
+    reach = reach * (1.0 + 2.0 * kRounding) + 2.0 * kRounding * tn;
   }
-  // Input rows: U* + Ubar(theta) within the bounds (active input rows sit on them).
-  ubar_.noalias() = e.K * theta_;
-  ubar_ += e.k;
-  ubar_valid_ = true;
-  const int n = problem_.numInputs(), ns = problem_.numStateRows();
-  for (int j = 0; j < n; ++j) {
-    const double u = e.U[j] + ubar_[j];
-    const double s_up = problem_.UMax()[j] - u, s_lo = u - problem_.UMin()[j];
-    if (s_up < -v.tol_primal || s_lo < -v.tol_primal) {
-      report.result = CheckResult::kNegativeSlack;
-      report.row = s_up < s_lo ? ns + j : ns + n + j;
-      report.value = std::min(s_up, s_lo);
+  // Input j's slacks to its upper and lower bound.
+  auto inputFails = [&](double s_up, double s_lo, int j) {
+    return s_up - guard(std::fabs(s_up), sc.unorm[j], e.dev_u[j]) < -v.tol_primal ||
+           s_lo - guard(std::fabs(s_lo), sc.unorm[j], e.dev_u[j]) < -v.tol_primal;
+  };
+  auto clears = [&](float margin, float norm, float dev, double tol) {
+    return static_cast<double>(margin) + tol >=
+           static_cast<double>(norm) * reach + static_cast<double>(dev) * rho;
+  };
+  rows_evaluated_ = 0;
+
+  // Multipliers first: few rows, and a negative one rejects most elements early.
+  for (int i = 0; i < na; ++i) {
+    if (screened && clears(sc.lam[i], sc.lnorm[i], e.dev_l[i], v.tol_dual)) continue;
+    ++rows_evaluated_;
+    lam_[i] = floatDot(e.L.row(i).data(), theta_.data(), nt) + e.l[i];
+    if (lam_[i] - guard(std::fabs(lam_[i]), sc.lnorm[i], e.dev_l[i]) < -v.tol_dual) {
+      report.result = CheckResult::kNegativeMultiplier;
+      report.row = e.active[i];
+      report.value = lam_[i];
       return false;
     }
   }
-  // Inactive state rows.
-  const int neg_slack = firstBelowScreened(e.S, e.s0, sc.slack, sc.snorm, -v.tol_primal, value);
-  if (neg_slack >= 0) {
-    report.result = CheckResult::kNegativeSlack;
-    report.row = e.inactive[neg_slack];
-    report.value = value;
+
+  pinnedInputs(e, ns, pinned_);
+  if (static_cast<int>(std::count(pinned_.begin(), pinned_.end(), 0)) != e.K.rows()) {
+    report.result = CheckResult::kMismatch;
     return false;
   }
-  // A passing element is likely checked again next tick near here: anchor it at this theta
-  // when it has none or when the old anchor no longer screened most rows (a full evaluation,
-  // the cost every check had without screening).
-  if (e.screeningPrepared() && (!sc.anchored || 4 * rows_evaluated_ > e.L.rows() + e.S.rows())) {
-    sc.theta = theta_;
-    sc.theta_norm = theta_.norm();
-    sc.lam.noalias() = e.L * theta_;
-    sc.lam += e.l;
-    sc.slack.noalias() = e.S * theta_;
-    sc.slack += e.s0;
-    sc.anchored = true;
+  for (int r : e.active) row_active_[r] = 1;
+  struct ClearRows {  // row_active_ back to all zero on every return
+    std::vector<char>& rows;
+    const std::vector<int>& active;
+    ~ClearRows() {
+      for (int r : active) rows[r] = 0;
+    }
+  } clear_rows{row_active_, e.active};
+
+  // The state entries by their bounds: if all pass, the inputs by theirs, and a few inputs
+  // that do not are evaluated row by row; Ubar is not formed as a whole. Else (or with more
+  // inputs to evaluate) everything is evaluated below, four rows of K at a time, and the
+  // element gets a new anchor.
+  if (screened) {
+    bool states_clear = true;
+    for (int q = 0; q < ne * N && states_clear; ++q)
+      states_clear = clears(sc.x[q], sc.xnorm[q], e.dev_x[q], v.tol_primal);
+    constexpr int kSingleRows = 4;
+    int unscreened = 0;
+    for (int j = 0; j < n && states_clear && unscreened <= kSingleRows; ++j) {
+      input_screened_[j] = clears(sc.ubar[j], sc.unorm[j], e.dev_u[j], v.tol_primal);
+      unscreened += !input_screened_[j];
+    }
+    if (states_clear && unscreened <= kSingleRows) {
+      for (int j = 0, row = 0; j < n; ++j) {
+        row += !pinned_[j];
+        if (input_screened_[j]) continue;
+        const double ubar =
+            (pinned_[j] ? 0.0 : floatDot(e.K.row(row - 1).data(), theta_.data(), nt)) + e.k[j];
+        const double u = e.U[j] + ubar;
+        const double s_up = u_max[j] - u, s_lo = u - u_min[j];
+        if (inputFails(s_up, s_lo, j)) {
+          report.result = CheckResult::kNegativeSlack;
+          report.row = s_up < s_lo ? ns + j : ns + n + j;
+          report.value = std::min(s_up, s_lo);
+          return false;
+        }
+      }
+      return true;
+    }
   }
+
+  // Step by step: Ubar of step k (its rows of K), the inputs of step k, then the recursion
+  // to step k + 1 and its inactive state rows, so that a rejection at step k evaluates no
+  // later step. The margins go to the anchor (lowest margin of each quantity).
+  for (int q = 0; q < ne * N; ++q) margin_x_[q] = std::numeric_limits<float>::max();
+  double z[kLinStates];
+  for (int i = 0; i < kLinStates; ++i) z[i] = theta_[kLinFirst + i];
+  const double* fd = theta_.data() + nd0;  // f_d (3), tau_d (3)
+  int row = 0;                             // next row of K
+  for (int k = 0; k < N; ++k) {
+    int free_k = 0;
+    for (int j = kNu * k; j < kNu * (k + 1); ++j) free_k += !pinned_[j];
+    floatRowsDot(e.K.data() + static_cast<long>(row) * nt, free_k, nt, theta_.data(), nt,
+                 kv_.data() + row);
+    for (int j = kNu * k; j < kNu * (k + 1); ++j) {
+      ubar_[j] = (pinned_[j] ? 0.0 : kv_[row++]) + e.k[j];
+      const double u = e.U[j] + ubar_[j];
+      const double s_up = u_max[j] - u, s_lo = u - u_min[j];
+      if (inputFails(s_up, s_lo, j)) {
+        report.result = CheckResult::kNegativeSlack;
+        report.row = s_up < s_lo ? ns + j : ns + n + j;
+        report.value = std::min(s_up, s_lo);
+        return false;
+      }
+      margin_u_[j] = std::min(anchorMargin(s_up, kRounding), anchorMargin(s_lo, kRounding));
+    }
+    // The state rows' recursion (TableElement::lin) on the entries kLinFirst.., in double.
+    const float* a = e.lin.data() + kLinFloatsPerStep * k;
+    const double u[kNu] = {ubar_[kNu * k], ubar_[kNu * k + 1] + fd[3], ubar_[kNu * k + 2] + fd[4],
+                           ubar_[kNu * k + 3] + fd[5]};
+    double zn[kLinStates];
+    for (int i = 0; i < 3; ++i, a += 11) {
+      const double s1 = static_cast<double>(a[0]) * z[i] + static_cast<double>(a[1]) * z[3] +
+                        static_cast<double>(a[2]) * z[4] + static_cast<double>(a[3]) * z[5];
+      const double s2 = static_cast<double>(a[4]) * z[6] + static_cast<double>(a[5]) * z[7] +
+                        static_cast<double>(a[6]) * z[8];
+      const double s3 = static_cast<double>(a[7]) * u[0] + static_cast<double>(a[8]) * u[1] +
+                        static_cast<double>(a[9]) * u[2] + static_cast<double>(a[10]) * u[3];
+      zn[i] = (s1 + s2) + (s3 + force_gain_[i] * fd[i]);
+    }
+    for (int i = 0; i < 3; ++i, a += 9) {
+      const double s1 = static_cast<double>(a[0]) * z[3] + static_cast<double>(a[1]) * z[4] +
+                        static_cast<double>(a[2]) * z[5];
+      const double s2 = static_cast<double>(a[3]) * z[6] + static_cast<double>(a[4]) * z[7] +
+                        static_cast<double>(a[5]) * z[8];
+      const double s3 = static_cast<double>(a[6]) * u[1] + static_cast<double>(a[7]) * u[2] +
+                        static_cast<double>(a[8]) * u[3];
+      zn[3 + i] = (s1 + s2) + s3;
+    }
+    for (int i = 0; i < 3; ++i, a += 6) {
+      const double s1 = static_cast<double>(a[0]) * z[6] + static_cast<double>(a[1]) * z[7] +
+                        static_cast<double>(a[2]) * z[8];
+      const double s2 = static_cast<double>(a[3]) * u[1] + static_cast<double>(a[4]) * u[2] +
+                        static_cast<double>(a[5]) * u[3];
+      zn[6 + i] = s1 + s2;
+    }
+    std::copy(zn, zn + kLinStates, z);
+    for (int q = 0; q < ne; ++q) z_[ne * k + q] = z[layout_.entry_state[q] - kLinFirst];
+    for (int i = 0; i < per; ++i) {
+      if (row_active_[k * per + i]) continue;
+      ++rows_evaluated_;
+      const StateRow& sr = problem_.stateRows()[i];
+      const int q = ne * k + layout_.row_entry[i];
+      const double s = sr.bound - sr.sign * (static_cast<double>(e.x_nom[q]) + z_[q]);
+      if (s - guard(std::fabs(s), sc.xnorm[q], e.dev_x[q]) < -v.tol_primal) {
+        report.result = CheckResult::kNegativeSlack;
+        report.row = k * per + i;
+        report.value = s;
+        return false;
+      }
+      margin_x_[q] = std::min(margin_x_[q], anchorMargin(s, kRounding));
+    }
+  }
+  ubar_valid_ = true;
+  // A passing element is likely checked again next tick near here: anchor it at this theta
+  // (rounded to float; the offset covers the rounding).
+  for (int i = 0; i < nt; ++i) sc.theta[i] = anchorFloat(theta_[i]);
+  sc.theta_offset =
+      std::sqrt(floatDistanceSquared(sc.theta.data(), theta_.data(), nt)) * (1.0 + 1e-12) + 1e-300;
+  sc.theta_norm = sc.theta.cast<double>().norm();
+  sc.ubar = margin_u_;
+  sc.x = margin_x_;
+  for (int i = 0; i < na; ++i)
+    sc.lam[i] = anchorMargin(floatDot(e.L.row(i).data(), theta_.data(), nt) + e.l[i], kRounding);
+  sc.anchored = true;
   return true;
 }
 
 bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
                                     const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
                                     KktReport& report) {
+  // U = U* + Ubar(theta) (Ubar from the linear test when it ran on this theta).
+  if (!ubar_valid_) {
+    pinnedInputs(e, problem_.numStateRows(), pinned_);
+    computeUbar(e);
+  }
+  U_ = e.U + ubar_;
+  // Multipliers of all rows: L theta + l on the active rows, 0 elsewhere.
+  lam_rows_.setZero();
+  const int na = static_cast<int>(e.active.size()), nt = e.thetaSize();
+  for (int i = 0; i < na; ++i)
+    lam_rows_[e.active[i]] = floatDot(e.L.row(i).data(), theta_.data(), nt) + e.l[i];
+  diag_ = e.diag_h.cast<double>();
+  const bool valid = kktTest(x0, refs, d, report);
+  grad_of_ = valid ? &e : nullptr;
+  return valid;
+}
+
+bool ValidityChecker::nonlinearTestAt(const Eigen::VectorXd& U, const Eigen::VectorXd& lam_rows,
+                                      const Eigen::VectorXd& diag_h, const Vector12& x0,
+                                      const Eigen::Ref<const Eigen::VectorXd>& refs,
+                                      const Vector6& d, KktReport& report) {
+  U_ = U;
+  lam_rows_ = lam_rows;
+  diag_ = diag_h;
+  grad_of_ = nullptr;
+  return kktTest(x0, refs, d, report);
+}
+
+bool ValidityChecker::kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
+                              const Vector6& d, KktReport& report) {
+  report = KktReport();
   const ValiditySettings& v = problem_.settings().validity;
   const int N = problem_.horizon(), n = problem_.numInputs(), ns = problem_.numStateRows();
   const int per = problem_.rowsPerStep();
-  // U = U* + Ubar(theta) (Ubar from the linear test when it ran on this theta).
-  if (!ubar_valid_) {
-    ubar_.noalias() = e.K * theta_;
-    ubar_ += e.k;
-  }
-  U_ = e.U + ubar_;
   // The RK4 stages only (adjoint products below): far cheaper than forming A[k], B[k].
   const QuadrotorModel& model = problem_.model();
   const int stages = 4 * model.substeps();
@@ -173,11 +367,6 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
     report.result = CheckResult::kNonFinite;
     return false;
   }
-  // Multipliers of all rows: L theta + l on the active rows, 0 elsewhere.
-  lam_rows_.setZero();
-  const int na = static_cast<int>(e.active.size());
-  for (int i = 0; i < na; ++i) lam_rows_[e.active[i]] = e.L.row(i).dot(theta_) + e.l[i];
-
   report.max_g = g_.maxCoeff();
   for (int i = 0; i < n; ++i)
     report.max_g = std::max({report.max_g, U_[i] - problem_.UMax()[i], problem_.UMin()[i] - U_[i]});
@@ -222,7 +411,7 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
       const int j = kNu * k + i;
       dl[i] += lam_rows_[ns + j] - lam_rows_[ns + n + j];
       grad_[j] = dl[i];
-      const double scale = e.diag_h[j] * (problem_.UMax()[j] - problem_.UMin()[j]);
+      const double scale = diag_[j] * (problem_.UMax()[j] - problem_.UMin()[j]);
       const double ratio = std::fabs(dl[i]) / scale;
       if (ratio > worst) worst = ratio, worst_i = j;
     }
@@ -246,7 +435,6 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
     return false;
   }
   report.result = CheckResult::kValid;
-  grad_of_ = &e;
   return true;
 }
 
@@ -259,16 +447,29 @@ bool ValidityChecker::check(const TableElement& e, const Vector12& x0,
 }
 
 Vector4 ValidityChecker::control(const TableElement& e) const {
-  Vector4 u = e.U.head<kNu>() + e.k.head<kNu>();
-  u.noalias() += e.K.topRows<kNu>() * theta_;
+  // The first input's rows as computeUbar() forms them (K's rows are the free inputs').
+  const int ns = problem_.numStateRows(), n = problem_.numInputs(), nt = e.thetaSize();
+  bool pinned[kNu] = {false, false, false, false};
+  for (int r : e.active) {
+    const int j = r - ns;
+    if (j >= 0 && (j < n ? j : j - n) < kNu) pinned[j < n ? j : j - n] = true;
+  }
+  Vector4 u;
+  for (int j = 0, row = 0; j < kNu; ++j) {
+    const double kv = pinned[j] ? 0.0 : floatDot(e.K.row(row++).data(), theta_.data(), nt);
+    u[j] = e.U[j] + (kv + e.k[j]);
+  }
   // The law is the first-order expansion of the NLP's solution about theta = 0; away from 0
   // its input leaves a Lagrangian gradient (the one the stationarity test bounds), and its
   // error is systematic where the solution curves (the thrust that holds altitude at a tilt
   // grows like 1 / cos). The element's reduced inverse Hessian turns that gradient into the
-  // Newton correction, for the cost of one 4 x 4N product.
-  if (grad_of_ == &e && problem_.settings().validity.newton_step &&
+  // Newton correction, for the cost of one 4 x 4N product (float rows, double sums).
+  if (grad_of_ == &e && problem_.settings().validity.newton_step && e.newton.rows() == kNu &&
       e.newton.cols() == grad_.size()) {
-    u.noalias() -= e.newton * grad_;
+    double step[kNu];
+    floatRowsDot(e.newton.data(), kNu, static_cast<int>(e.newton.cols()), grad_.data(),
+                 static_cast<int>(grad_.size()), step);
+    for (int j = 0; j < kNu; ++j) u[j] -= step[j];
     u = u.cwiseMax(problem_.UMin().head<kNu>()).cwiseMin(problem_.UMax().head<kNu>());
   }
   return u;
