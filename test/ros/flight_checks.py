@@ -437,7 +437,10 @@ class FlightChecks(unittest.TestCase):
                        and -1e-9 <= x[2] <= max_thrust + 1e-9 for x in w)
 
         def hovering(w):
-            return all(abs(x[2] - hover) < 1e-6 and x[3] == (0.0, 0.0, 0.0) for x in w)
+            # The hover thrust as sent: divided by the thrust effectiveness the observer had
+            # learnt (it is not updated while the odometry is refused, so it stays constant).
+            sent = hover / self.rec.latest().thrust_effectiveness
+            return all(abs(x[2] - sent) < 1e-6 and x[3] == (0.0, 0.0, 0.0) for x in w)
 
         def expect_refused(w, field, mode=ControllerStatus.MODE_STALE_HOVER):
             s = self.rec.latest()
