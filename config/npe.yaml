@@ -69,6 +69,12 @@ validity:                  # when a table element may be used (doc/formulation.m
 
 table:
   max_size: 100            # elements kept, least recently used evicted [1, 10000]
+  backfill_misses: true    # a tick missed while the worker was busy (the latest) is solved
+                           # when the worker is next idle, unless the element that arrived
+                           # covers it: a reused table then covers what the first flight
+                           # flew on the intermediate controller
+  solve_ahead: false       # a miss's NLP is solved at the state predicted for when its
+                           # element arrives (the worker's recent delivery time ahead)
 
 intermediate:              # soft-constrained linear MPC about hover (paper eqs. 12-13)
   horizon: 10              # Nt [1, model.horizon]. 10 = N: with our QP the intermediate costs what
@@ -98,3 +104,10 @@ observer:                  # disturbance observer of the external force and torq
                                    # torque bounds so that control authority remains
   max_gap_s: 0.05          # [s] (0, 1]: a longer gap between updates re-initialises the
                            # observer (a prediction across it is meaningless); estimate kept
+  thrust_effectiveness_bandwidth_radps: 0.5  # [rad/s] [0, 5]: the vertical force estimate
+                           # moves into the thrust effectiveness s (achieved / commanded
+                           # thrust: a heavier vehicle, weaker motors) at this rate, and the
+                           # command's thrust is divided by s; 0: s stays 1. A constant force
+                           # lags a mass error (it grows with every thrust change):
+                           # lissajous (5 % heavier) npe rms after t = 8 s 0.024 -> 0.005 m
+  thrust_effectiveness_range: [0.5, 1.5]     # [min, max] of s, 0 < min <= 1 <= max <= 2

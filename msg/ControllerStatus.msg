@@ -74,8 +74,12 @@ float64 worst_wakeup_late_ms
 # [N] in the WORLD frame, external torque [N m] in the BODY frame
 float64[3] disturbance_force
 float64[3] disturbance_torque
+# thrust effectiveness the observer estimated (achieved / commanded thrust; 1 until
+# estimated): command/wrench's thrust is the controller's divided by it
+float64 thrust_effectiveness
 uint64 observer_rejections   # observer updates refused since start (non-finite, time, gap)
 uint64 refinements           # worker jobs posted to refine a hold served by an inexact law
+uint64 backfills             # worker jobs posted for a tick missed while the worker was busy
 # header stamps of the messages this tick flew on (0 before any, or when the message had
 # none): the odometry whose state it used, and the reference or setpoint in effect. A replay
 # (npe_replay) feeds exactly these.

@@ -40,6 +40,7 @@ void fillStatus(const Supervisor& supervisor, const TickResult& tick, const Odom
   s.elements_added = npe ? npe->counters().elements_added : 0;
   s.nlp_failures = npe ? npe->counters().nlp_failures + npe->counters().build_failures : 0;
   s.refinements = npe ? static_cast<std::uint64_t>(npe->counters().refinements) : 0;
+  s.backfills = npe ? static_cast<std::uint64_t>(npe->counters().backfills) : 0;
   s.bad_odometry = refused.odometryTotal();
   s.bad_reference = refused.referenceTotal();
   s.odometry_non_finite = refused.odometry(OdometryCheck::kNonFinite);
@@ -67,6 +68,7 @@ void fillStatus(const Supervisor& supervisor, const TickResult& tick, const Odom
     s.disturbance_force[i] = tick.d(i);
     s.disturbance_torque[i] = tick.d(3 + i);
   }
+  s.thrust_effectiveness = tick.thrust_effectiveness;
   s.observer_rejections = supervisor.observer().rejectionsTotal();
   const Eigen::VectorXd& refs = supervisor.references();
   for (int i = 0; i < 3; ++i) {

@@ -9,6 +9,7 @@
 #include "npe_control/core/supervisor.h"
 #include "npe_control/core/timing.h"
 #include "npe_control/sim/flight_metrics.h"
+#include "npe_control/sim/odometry_delay.h"
 #include "npe_control/sim/quadrotor_plant.h"
 #include "npe_control/sim/scenario.h"
 
@@ -35,6 +36,7 @@ struct Args {
   int latency_ticks = -1;
   double duration = -1.0;
   bool quiet = false;
+  bool compensate_delay = true;
 };
 
 [[noreturn]] void usage(const std::string& error) {
@@ -43,7 +45,7 @@ struct Args {
                "usage: npe_eval --scenario FILE.yaml --controller npe|lmpc|pd|nmpc\n"
                "                [--config FILE.yaml] [--table-in FILE] [--table-out FILE]\n"
                "                [--seed N] [--csv FILE] [--json FILE] [--quiet]\n"
-               "                [--duration S] [--latency-ticks N]\n");
+               "                [--duration S] [--latency-ticks N] [--no-delay-compensation]\n");
   std::exit(error.empty() ? 0 : 2);
 }
 
@@ -77,6 +79,8 @@ Args parseArgs(int argc, char** argv) {
       a.json = value();
     else if (k == "--quiet")
       a.quiet = true;
+    else if (k == "--no-delay-compensation")
+      a.compensate_delay = false;
     else if (k == "--seed") {
       const double d = number(value());
       if (d < 0 || d != std::floor(d)) usage("--seed must be a non-negative integer");
@@ -139,8 +143,9 @@ int run(const Args& args) {
   opt.mode = WorkerMode::kDeterministic;
   opt.control_dt_s = kControlDt;
   opt.deliver_after_ticks = args.latency_ticks;
-  Supervisor supervisor(makeController(args.controller, settings, opt), settings,
-                        SupervisorSettings());
+  SupervisorSettings supervision;
+  supervision.compensate_odometry_delay = args.compensate_delay;
+  Supervisor supervisor(makeController(args.controller, settings, opt), settings, supervision);
   NpeScheduler* npe = supervisor.controller().scheduler();
   if (npe && !args.table_in.empty()) {
     std::string error;
@@ -152,6 +157,7 @@ int run(const Args& args) {
   TimingStats control_step, nlp_times;
 
   QuadrotorPlant plant(settings.vehicle, scenario.sim, static_cast<std::uint64_t>(args.seed));
+  OdometryDelayLine delay_line(scenario.sim.odometry_delay_s, kControlDt);
   plant.resetToStart(scenario);
 
   std::ofstream csv;
@@ -163,7 +169,7 @@ int run(const Args& args) {
     }
     csv << "t,px,py,pz,vx,vy,vz,roll,pitch,yaw,wx,wy,wz,ref_px,ref_py,ref_pz,ref_vx,ref_vy,"
            "ref_vz,ref_yaw,F,tau_x,tau_y,tau_z,controller_id,query_ms,intermediate_ms,"
-           "control_step_ms,d_fx,d_fy,d_fz,d_tx,d_ty,d_tz\n";
+           "control_step_ms,d_fx,d_fy,d_fz,d_tx,d_ty,d_tz,thrust_effectiveness\n";
     csv.precision(9);
   }
 
@@ -181,10 +187,13 @@ int run(const Args& args) {
   int progress_step = 1;
   for (long i = 0; i < ticks; ++i) {
     const double t = i * kControlDt;
-    OdometryInput odometry;  // fresh every tick: the supervisor is always in control mode
-    odometry.x = plant.odometry();
+    // Measured every tick, received sim.odometry_delay_s later (none before the first).
+    OdometryInput odometry;
+    delay_line.push(t, plant.odometry());
+    double measured_s = 0.0;
+    odometry.have_good = delay_line.output(t, &measured_s, &odometry.x);
     odometry.received_s = t;
-    odometry.have_good = true;
+    odometry.delay_s = t - measured_s;
     const TickResult& tick = supervisor.tick(t, t, odometry, &scenario.reference);
     const ControlReport& r = tick.control;
     const Vector4 u = tick.u;
@@ -229,7 +238,7 @@ int run(const Args& args) {
       csv << ',' << std::max(r.controller_id, 0) << ',' << r.query_ms << ',' << r.intermediate_ms
           << ',' << r.control_step_ms;
       for (int j = 0; j < kNd; ++j) csv << ',' << d[j];
-      csv << '\n';
+      csv << ',' << tick.thrust_effectiveness << '\n';
     }
     if (e > kDivergedErrorM) {
       diverged = true;
@@ -273,7 +282,8 @@ int run(const Args& args) {
     << ", \"force_n\": [" << num(observer.force().x()) << ", " << num(observer.force().y()) << ", "
     << num(observer.force().z()) << "], \"torque_nm\": [" << num(observer.torque().x()) << ", "
     << num(observer.torque().y()) << ", " << num(observer.torque().z())
-    << "], \"rejections\": " << observer.rejectionsTotal() << "},\n"
+    << "], \"thrust_effectiveness\": " << num(observer.thrustEffectiveness())
+    << ", \"rejections\": " << observer.rejectionsTotal() << "},\n"
     << " \"attitude\": {\"max_roll_rad\": " << num(max_roll)
     << ", \"max_pitch_rad\": " << num(max_pitch) << "},\n"
     << " \"constraints\": {\"max_violation\": {\"velocity\": " << num(std::max(0.0, viol_v))
@@ -294,7 +304,8 @@ int run(const Args& args) {
       << ", \"intermediate_ticks\": " << c.intermediate_ticks
       << ", \"intermediate_fraction\": " << num(static_cast<double>(c.intermediate_ticks) / n)
       << ", \"nlp_failures\": " << c.nlp_failures << ", \"build_failures\": " << c.build_failures
-      << ", \"refinements\": " << c.refinements << "},\n \"usage_s\": {";
+      << ", \"refinements\": " << c.refinements << ", \"backfills\": " << c.backfills
+      << "},\n \"usage_s\": {";
     bool first = true;
     for (const auto& kv : usage) {
       j << (first ? "" : ", ") << "\"" << kv.first << "\": " << num(kv.second * kControlDt);
@@ -306,7 +317,7 @@ int run(const Args& args) {
       << (args.controller == "nmpc" ? std::to_string(nlp_times.count()) : std::string("null"))
       << ", \"elements_added\": null, \"evictions\": null, \"table_ticks\": null, "
          "\"intermediate_ticks\": null, \"intermediate_fraction\": null, \"nlp_failures\": null, "
-         "\"build_failures\": null, \"refinements\": null},\n"
+         "\"build_failures\": null, \"refinements\": null, \"backfills\": null},\n"
       << " \"usage_s\": null}\n";
   }
   if (!args.json.empty()) {

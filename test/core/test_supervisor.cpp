@@ -112,7 +112,8 @@ TEST(Supervisor, SafeCommandsWhenTheOdometryStops) {
     odometry = fresh(x, i * kTick);
     const TickResult& r = sup.tick(i * kTick, 0.0, odometry, nullptr);
     ASSERT_EQ(r.mode, ControlMode::kControl);
-    ASSERT_EQ(r.u, rig.fake->report.u);
+    ASSERT_EQ(r.u.tail<3>(), rig.fake->report.u.tail<3>());
+    ASSERT_DOUBLE_EQ(r.u(0), rig.fake->report.u(0) / r.thrust_effectiveness);
     ASSERT_EQ(rig.fake->t, i * kTick);
   }
   const long last = i - 1;  // the last state, received at last * kTick
@@ -124,7 +125,7 @@ TEST(Supervisor, SafeCommandsWhenTheOdometryStops) {
       ASSERT_EQ(r.mode, ControlMode::kControl) << k;
     } else if (k <= 512) {
       ASSERT_EQ(r.mode, ControlMode::kStaleHover) << k;
-      ASSERT_NEAR(r.u(0), hoverThrust(), 1e-12);
+      ASSERT_NEAR(r.u(0), hoverThrust() / r.thrust_effectiveness, 1e-12);
       ASSERT_EQ(r.u.tail<3>(), Eigen::Vector3d::Zero());
     } else {
       ASSERT_EQ(r.mode, ControlMode::kStaleZero) << k;
@@ -146,7 +147,7 @@ TEST(Supervisor, ARefusedMessageStopsTheControllerAtOnce) {
   odometry.last_was_bad = true;
   const TickResult& r = rig.supervisor->tick(kTick, 0.0, odometry, nullptr);
   EXPECT_EQ(r.mode, ControlMode::kStaleHover);
-  EXPECT_NEAR(r.u(0), hoverThrust(), 1e-12);
+  EXPECT_NEAR(r.u(0), hoverThrust() / r.thrust_effectiveness, 1e-12);
   EXPECT_EQ(rig.fake->calls, 1);
   odometry = fresh(Vector12::Zero(), 2 * kTick);  // a good one again
   EXPECT_EQ(rig.supervisor->tick(2 * kTick, 0.0, odometry, nullptr).mode, ControlMode::kControl);
@@ -209,26 +210,114 @@ TEST(Supervisor, TheObserverRunsInFrontOfTheControllerOnFreshStatesOnly) {
   Vector6 push;
   push << 0.8, -0.4, 1.0, 0.02, 0.0, -0.01;  // the plant's external wrench
   Vector12 x = test::hoverState({0, 0, 1}, 0.0);
-  Vector4 u_sent = Vector4::Zero();
+  // The command sent at the tick of the last measurement the twin took: it acted from then on.
+  Vector4 u_at_measurement = Vector4::Zero();
   OdometryInput odometry;
   for (long i = 0; i < 800; ++i) {
     const double t = i * kTick;
-    const bool stale = i >= 300 && i < 340;  // 40 ticks without odometry
+    const bool stale = i >= 300 && i < 340;  // 40 ticks without new odometry
     if (!stale) odometry = fresh(x, t);
     const Vector6 before = sup.observer().estimate();
     const TickResult& r = sup.tick(t, t, odometry, nullptr);
-    if (r.mode == ControlMode::kControl) {
-      twin.update(t, odometry.x, u_sent);
+    const bool taken = r.mode == ControlMode::kControl && !stale;
+    if (taken) {
+      twin.update(t, odometry.x, u_at_measurement);
       ASSERT_EQ(rig.fake->d, twin.estimate()) << i;
+      u_at_measurement = r.u;
     } else {
       ASSERT_EQ(sup.observer().estimate(), before) << i;  // not updated on an old state
     }
     ASSERT_EQ(r.d, twin.estimate()) << i;
-    u_sent = r.u;
     x = plant.step(x, r.u, push);
   }
   EXPECT_GT(sup.observer().force().norm(), 0.1);  // it did learn something
   EXPECT_EQ(sup.observer().rejectionsTotal(), twin.rejectionsTotal());
+}
+
+// A vehicle that achieves 0.8 of the thrust it is asked for: the sent thrust is the
+// controller's divided by the observer's effectiveness, which learns the 0.8, so the thrust
+// achieved becomes the controller's; a thrust that would exceed the bound is clamped to it.
+TEST(Supervisor, SendsTheControllersThrustDividedByTheEffectiveness) {
+  const NpeSettings& s = test::shipped();
+  Rig rig;
+  rig.fake->report.u << hoverThrust(), 0.0, 0.0, 0.0;
+  Supervisor& sup = *rig.supervisor;
+  const QuadrotorModel plant(s.vehicle, s.model.gravity_mps2, kTick, 1, s.model.drag_nspm);
+  Vector12 x = test::hoverState({0, 0, 1}, 0.0);
+  for (long i = 0; i < 256 * 20; ++i) {
+    const TickResult& r = sup.tick(i * kTick, i * kTick, fresh(x, i * kTick), nullptr);
+    ASSERT_EQ(r.thrust_effectiveness, sup.observer().thrustEffectiveness());
+    ASSERT_DOUBLE_EQ(r.u(0), hoverThrust() / r.thrust_effectiveness) << i;
+    Vector4 achieved = r.u;
+    achieved(0) *= 0.8;
+    x = plant.step(x, achieved, Vector6::Zero());
+  }
+  EXPECT_NEAR(sup.observer().thrustEffectiveness(), 0.8, 2e-3);
+  const TickResult& r = sup.tick(20.0, 20.0, fresh(x, 20.0), nullptr);
+  EXPECT_NEAR(0.8 * r.u(0), hoverThrust(), 0.02);
+  // What the vehicle lacks against the model at the thrust sent: 0.2 of it, downwards.
+  EXPECT_NEAR(r.explained(2), -0.2 * r.u(0), 0.02);
+  EXPECT_NEAR(r.explained.head<2>().norm(), 0.0, 0.01);
+  rig.fake->report.u(0) = 2.0 * hoverThrust();  // the bound: thrust_max_weight = 2
+  EXPECT_DOUBLE_EQ(sup.tick(20.01, 20.01, fresh(x, 20.01), nullptr).u(0),
+                   s.bounds.thrust_max_weight * hoverThrust());
+}
+// Odometry 4 ticks late (stamped with its measurement time), commands that change every
+// tick, model = plant: the controller gets the state at the tick, predicted from the late
+// measurement with the commands sent since (ground truth: the plant's state at the tick,
+// integrated finely), not the late state; without compensation it gets the late state.
+// The observer takes each measurement once, at its own time: nothing is refused when a tick
+// sees the same message again.
+TEST(Supervisor, LateOdometryIsPredictedToTheTick) {
+  const NpeSettings& s = test::shipped();
+  const QuadrotorModel plant(s.vehicle, s.model.gravity_mps2, kTick / 20, 1, s.model.drag_nspm);
+  for (bool compensate : {true, false}) {
+    SupervisorSettings supervision;
+    supervision.compensate_odometry_delay = compensate;
+    NpeSettings settings = s;
+    settings.observer.enabled = false;  // model = plant: nothing to estimate
+    Rig rig(supervision, settings);
+    Supervisor& sup = *rig.supervisor;
+    constexpr int kLate = 4;
+    std::vector<Vector12, Eigen::aligned_allocator<Vector12>> truth;
+    Vector12 x = test::hoverState({0, 0, 1}, 0.3);
+    x[kVx] = 0.5;
+    double worst_predicted = 0.0, worst_late = 0.0;
+    for (int i = 0; i < 200; ++i) {
+      truth.push_back(x);
+      // A command that changes every tick: thrust and all three moments.
+      rig.fake->report.u << hoverThrust() * (1.0 + 0.2 * std::sin(0.3 * i)),
+          0.01 * std::cos(0.2 * i), -0.01 * std::sin(0.25 * i), 0.002;
+      OdometryInput o;
+      if (i >= kLate) {
+        const int m = (i / 2) * 2 - kLate;  // odometry at 128 Hz: ticks see it 1-2 times
+        o = fresh(truth[std::max(m, 0)], i * kTick);
+        o.delay_s = (i - std::max(m, 0)) * kTick;
+      }
+      const TickResult& r = sup.tick(i * kTick, i * kTick, o, nullptr);
+      if (i >= kLate + 2) {
+        ASSERT_EQ(r.mode, ControlMode::kControl);
+        const double err = (rig.fake->x - x).cwiseAbs().maxCoeff();
+        if (compensate) {
+          EXPECT_DOUBLE_EQ(r.predicted_s, o.delay_s);
+          worst_predicted = std::max(worst_predicted, err);
+          worst_late = std::max(worst_late, (o.x - x).cwiseAbs().maxCoeff());
+        } else {
+          EXPECT_EQ(rig.fake->x, o.x);
+          EXPECT_EQ(r.predicted_s, 0.0);
+        }
+        EXPECT_DOUBLE_EQ(r.odometry_age_s, o.delay_s);
+      }
+      for (int k = 0; k < 20; ++k) x = plant.step(x, r.u);
+    }
+    if (compensate) {
+      std::printf("[ measured ] late odometry: predicted state off by %.2e, the late one by %.2e\n",
+                  worst_predicted, worst_late);
+      EXPECT_LE(worst_predicted, 1e-6);
+      EXPECT_GE(worst_late, 1e-3);
+    }
+    EXPECT_EQ(sup.observer().rejectionsTotal(), 0u);
+  }
 }
 
 TEST(Supervisor, CountsTicksByControllerAndTracksTheWorkersJobs) {

@@ -365,8 +365,13 @@ class FlightChecks(unittest.TestCase):
                         % (mean_err, max_err))
         self.assertTrue(fz_lo <= f_mean[2] <= fz_hi, "force.z %.3f N not in [%.2f, %.2f] N"
                         % (f_mean[2], fz_lo, fz_hi))
-        # npe/status carries the same estimate.
-        self.assertAlmostEqual(last.disturbance_force[2], f_mean[2], delta=0.3)
+        # npe/status carries its two parts: the force estimate and the thrust effectiveness
+        # (whose share of the thrust, level at the hold, is the rest of the vertical force).
+        explained_z = (last.disturbance_force[2]
+                       + (last.thrust_effectiveness - 1.0) * last.command[0])
+        print("OBSERVER: status force.z %.3f N, thrust effectiveness %.4f, explained %.3f N"
+              % (last.disturbance_force[2], last.thrust_effectiveness, explained_z))
+        self.assertAlmostEqual(explained_z, f_mean[2], delta=0.3)
 
         # Reset: success, and the messages published after the reply start from zero.
         before = math.sqrt(sum(v * v for v in win[-1][1]))
@@ -442,7 +447,10 @@ class FlightChecks(unittest.TestCase):
                        and -1e-9 <= x[2] <= max_thrust + 1e-9 for x in w)
 
         def hovering(w):
-            return all(abs(x[2] - hover) < 1e-6 and x[3] == (0.0, 0.0, 0.0) for x in w)
+            # The hover thrust as sent: divided by the thrust effectiveness the observer had
+            # learnt (it is not updated while the odometry is refused, so it stays constant).
+            sent = hover / self.rec.latest().thrust_effectiveness
+            return all(abs(x[2] - sent) < 1e-6 and x[3] == (0.0, 0.0, 0.0) for x in w)
 
         def expect_refused(w, field, mode=ControllerStatus.MODE_STALE_HOVER):
             s = self.rec.latest()

@@ -87,6 +87,15 @@ struct ValiditySettings {
 /// The learned table (Alg. 1, 2).
 struct TableSettings {
   int max_size = 100;  ///< elements kept (LRU eviction), [1, 10000]
+  /// A tick the table missed while the worker was busy is remembered (the latest one); if
+  /// the element that arrives next does not cover it either, the worker solves it when next
+  /// idle, so that the table also covers the states a flight passed while it was learning.
+  bool backfill_misses = true;
+  /// A job started on a miss solves the NLP at the state predicted for when its element
+  /// arrives (the model, the tick's command held over the worker's recent delivery time,
+  /// the references moved on as far), not at the state it was posted at, which the vehicle
+  /// has left by then.
+  bool solve_ahead = false;
 };
 
 /// Intermediate controller (paper eqs. 12-13) and the linear MPC baseline.
@@ -121,6 +130,11 @@ struct ObserverSettings {
   Eigen::Vector3d force_max_n{3.0, 3.0, 5.0};     ///< |f_i| <= this [N] (world axes), > 0
   Eigen::Vector3d torque_max_nm{0.1, 0.1, 0.05};  ///< |tau_i| <= this [N m] (body axes), > 0
   double max_gap_s = 0.05;  ///< [s] (0, 1]: a longer gap between updates re-initialises
+  /// [rad/s] [0, 5]: how fast the thrust-direction part of the force estimate is moved into
+  /// the thrust effectiveness (achieved / commanded thrust); 0 keeps the effectiveness at 1.
+  double thrust_effectiveness_bandwidth_radps = 0.5;
+  /// [min, max] of the thrust effectiveness, 0 < min <= 1 <= max <= 2.
+  Eigen::Vector2d thrust_effectiveness_range{0.5, 1.5};
 };
 
 /// All controller settings, as in config/npe.yaml.
