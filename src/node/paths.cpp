@@ -44,8 +44,11 @@ void PathFeed::addTick(const Supervisor& supervisor, const TickResult& tick,
   // The command in use: the controller's plan, or its command (pd, a safe mode) held.
   const bool planned =
       tick.mode == ControlMode::kControl && supervisor.controller().plannedInputs(rt_.U);
-  if (!planned)
-    for (int k = 0; k < horizon_; ++k) rt_.U.segment<kNu>(kNu * k) = tick.u;
+  if (!planned) {  // in the model's thrust: the one sent is divided by the thrust effectiveness
+    Vector4 u = tick.u;
+    u(0) *= tick.thrust_effectiveness;
+    for (int k = 0; k < horizon_; ++k) rt_.U.segment<kNu>(kNu * k) = u;
+  }
   if (out_->tryWriteFromRT(rt_)) pending_ = false;  // else again next tick
 }
 

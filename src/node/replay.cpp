@@ -208,17 +208,22 @@ RecordedFlight readFlight(const std::string& path, const ReplayTopics& topics) {
                               (first.mode == static_cast<int>(ControlMode::kControl) ? 1 : 0);
     f.starts_mid_flight = flown_before > 0;
     // Job latencies: from the tick that posted a job to the one that took its result (an
-    // element arrived, or nlp_running fell), which may post the next job at once.
-    long posted = -1;
+    // element arrived, or nlp_running fell), which may post the next job at once; counted
+    // in controlled ticks, the only ones that step the scheduler (and take a result).
+    long posted = -1, controlled = 0, posted_controlled = 0;
     bool running = false;
     for (std::size_t k = 0; k < f.ticks.size(); ++k) {
       const RecordedTick& t = f.ticks[k];
+      if (t.mode == static_cast<int>(ControlMode::kControl)) ++controlled;
       if (posted >= 0 && (t.element_added || (running && !t.nlp_running))) {
         f.job_posted_at.push_back(posted);
-        f.job_latency_ticks.push_back(static_cast<int>(k - posted));
+        f.job_latency_ticks.push_back(static_cast<int>(controlled - 1 - posted_controlled));
         posted = -1;
       }
-      if (t.job_posted) posted = static_cast<long>(k);
+      if (t.job_posted) {
+        posted = static_cast<long>(k);
+        posted_controlled = controlled - 1;
+      }
       running = t.nlp_running;
     }
   } else if (!commands.empty()) {
@@ -258,7 +263,10 @@ ReplayResult replayFlight(const RecordedFlight& flight, const NpeSettings& setti
   // count from the first one.
   const auto start_of = [](const RecordedTick& k) { return k.stamp_s - 1e-3 * k.elapsed_ms; };
   const double t_first = start_of(flight.ticks.front());
-  const SteadyClock::time_point t0 = steadyAt(t_first);
+  // The gate's receipt times on the Supervisor's clock (below): what the node's steady
+  // clock said, as far as the bag knows; the odometry's age and its measurement time
+  // (receipt less its delay) are then on the clock the ticks run on.
+  const SteadyClock::time_point t0 = steadyAt(0.0);
   // The Supervisor's clock, which NPE's back-off after a failed job, its table ages and the
   // observer's steps run on: the node's deadlines, start + m period, and how late each tick
   // woke (the status's wakeup_late_ms). Every use of it is a difference, so the node's own
@@ -324,7 +332,7 @@ ReplayResult replayFlight(const RecordedFlight& flight, const NpeSettings& setti
   const auto feedOdometry = [&](std::size_t i, double tick_start) {
     const RecordedFlight::Odometry& o = flight.odometry[i];
     const double received = std::min(o.received_s, tick_start);  // before the tick used it
-    gate.offerOdometry(o.msg, received, steadyAt(received));
+    gate.offerOdometry(o.msg, received, steadyAt(clock[tick_index] - (tick_start - received)));
     last_fed = static_cast<long>(i);
   };
   const auto flownOn = [&](std::size_t i, const RecordedTick& k) {
@@ -385,7 +393,7 @@ ReplayResult replayFlight(const RecordedFlight& flight, const NpeSettings& setti
       msg.header.stamp = ros::Time(k.odometry_stamp_s);
       msg.header.frame_id = options.convention.world_frame;
       msg.child_frame_id = options.convention.body_frame;
-      gate.offerOdometry(msg, tick_start, steadyAt(tick_start));
+      gate.offerOdometry(msg, tick_start, steadyAt(clock[tick_index]));
       made = true;
       ++out.odometry_made;
     }

@@ -478,7 +478,8 @@ TEST(Paths, TheCommandInUseRolledOut) {
           reference.poses[N - 1].pose.orientation.y, reference.poses[N - 1].pose.orientation.z)),
       0.4, 1e-12);
 
-  // Stale odometry: hover thrust held from the last valid state.
+  // Stale odometry: hover thrust held from the last valid state (the model's, which the
+  // Supervisor sends divided by the thrust effectiveness).
   o.last_was_bad = true;
   for (int i = 41; i <= 60; ++i) tick(i);  // copied: 60
   ASSERT_TRUE(feed.build("world", ros::Time(6.0), predicted, reference));
