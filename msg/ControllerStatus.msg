@@ -85,3 +85,6 @@ uint64 backfills             # worker jobs posted for a tick missed while the wo
 # (npe_replay) feeds exactly these.
 time odometry_stamp
 time reference_stamp
+# [ms] age of that odometry's measurement at this tick (from its stamp, on the tick's clock),
+# over which the controller's state is predicted; -1 before any valid odometry
+float64 odometry_age_ms

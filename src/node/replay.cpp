@@ -112,15 +112,16 @@ OdometryInput recordedMode(OdometryInput in, const RecordedTick& k, double t_s,
   switch (static_cast<ControlMode>(k.mode)) {
     case ControlMode::kControl:
       in.last_was_bad = false;
-      in.received_s = std::max(in.received_s, t_s - supervision.odometry_timeout_s);
+      in.received_s = std::max(in.received_s, t_s - supervision.odometry_timeout_s + in.delay_s);
       break;
     case ControlMode::kStaleHover:
       in.last_was_bad = true;
-      in.received_s = std::max(in.received_s, t_s - supervision.hover_hold_time_s);
+      in.received_s = std::max(in.received_s, t_s - supervision.hover_hold_time_s + in.delay_s);
       break;
     case ControlMode::kStaleZero:
       in.last_was_bad = true;
-      in.received_s = std::min(in.received_s, t_s - supervision.hover_hold_time_s - 1e-3);
+      in.received_s =
+          std::min(in.received_s, t_s - supervision.hover_hold_time_s - 1e-3 + in.delay_s);
       break;
     case ControlMode::kNoOdometry:
       break;
@@ -185,6 +186,7 @@ RecordedFlight readFlight(const std::string& path, const ReplayTopics& topics) {
         k.reference_yaw = s->reference_yaw;
         k.odometry_stamp_s = s->odometry_stamp.toSec();
         k.reference_stamp_s = s->reference_stamp.toSec();
+        k.odometry_age_ms = s->odometry_age_ms;
         k.number = static_cast<long>(s->ticks);
         k.safe_ticks = static_cast<long>(s->safe_ticks);
         status_ticks.push_back(k);
@@ -328,7 +330,8 @@ ReplayResult replayFlight(const RecordedFlight& flight, const NpeSettings& setti
   const double settings_dt = supervisor.stepSeconds();
 
   std::size_t next_odometry = 0, next_reference = 0;
-  long last_fed = -1;  // the odometry message last given to the gate
+  long last_fed = -1;                                 // the odometry message last given to the gate
+  double last_stamp_s = -1.0, last_measured_s = 0.0;  // of the previous tick's odometry
   const auto feedOdometry = [&](std::size_t i, double tick_start) {
     const RecordedFlight::Odometry& o = flight.odometry[i];
     const double received = std::min(o.received_s, tick_start);  // before the tick used it
@@ -484,8 +487,19 @@ ReplayResult replayFlight(const RecordedFlight& flight, const NpeSettings& setti
     }
     out.reference_matched += reference_matched ? 1 : 0;
 
-    const OdometryInput odometry =
-        recordedMode(gate.odometry(t0), k, clock[tick_index], options.supervision);
+    OdometryInput odometry = gate.odometry(t0);
+    // The measurement's age as the node had it (its receipt times are not in the bag): the
+    // age decides the mode and is what the state is predicted over, and the measurement
+    // time steps the observer. The same message as in the previous tick keeps its time
+    // exactly (a new one is a new observer update).
+    if (k.has_status && k.odometry_age_ms >= 0.0 && odometry.have_good) {
+      if (!(odometry.stamp_s == last_stamp_s && odometry.stamp_s > 0.0))
+        last_measured_s = clock[tick_index] - 1e-3 * k.odometry_age_ms;
+      last_stamp_s = odometry.stamp_s;
+      odometry.received_s = last_measured_s;
+      odometry.delay_s = 0.0;
+    }
+    odometry = recordedMode(odometry, k, clock[tick_index], options.supervision);
     const TickResult& r =
         supervisor.tick(clock[tick_index], tick_start, odometry, gate.reference());
     ReplayedTick t;

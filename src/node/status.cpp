@@ -81,6 +81,7 @@ void fillStatus(const Supervisor& supervisor, const TickResult& tick, const Odom
   for (int i = 0; i < 4; ++i) s.command[i] = tick.u(i);
   s.odometry_stamp = ros::Time(odometry.stamp_s);
   s.reference_stamp = ros::Time(reference ? reference->stamp_s : 0.0);
+  s.odometry_age_ms = tick.mode == ControlMode::kNoOdometry ? -1.0 : tick.odometry_age_s * 1e3;
 }
 
 void disturbanceWrench(const Vector6& d, geometry_msgs::Wrench& w) {

@@ -67,8 +67,9 @@ struct RecordedTick {
   double reference_yaw = 0.0;                           ///< status: r1's yaw [rad]
   /// status: header stamps [s] of the odometry and the reference the tick flew on (0: none)
   double odometry_stamp_s = 0.0, reference_stamp_s = 0.0;
-  long number = 0;      ///< status: `ticks`, the node's tick count (1 = its first tick)
-  long safe_ticks = 0;  ///< status: `safe_ticks` up to this tick
+  double odometry_age_ms = -1.0;  ///< status: the measurement's age at the tick (-1: none)
+  long number = 0;                ///< status: `ticks`, the node's tick count (1 = its first tick)
+  long safe_ticks = 0;            ///< status: `safe_ticks` up to this tick
 };
 
 /// A bag's messages in receipt order (the bag's record times), and its ticks.
