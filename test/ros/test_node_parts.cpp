@@ -166,6 +166,7 @@ TEST(Status, OneTickFillsTheMessage) {
   fillStatus(sup, r, o, &ref, gate.refused(), loop, 9.0, s);
   EXPECT_EQ(s.odometry_stamp, ros::Time(12.5));  // the messages the tick flew on
   EXPECT_EQ(s.reference_stamp, ros::Time(7.25));
+  EXPECT_EQ(s.odometry_age_ms, 0.0);  // measured at the tick
   EXPECT_EQ(s.mode, npe_control::ControllerStatus::MODE_CONTROL);
   EXPECT_EQ(s.active_id, 0);
   EXPECT_EQ(s.table_size, 0u);  // no table
@@ -196,6 +197,7 @@ TEST(Status, OneTickFillsTheMessage) {
   o.last_was_bad = true;
   fillStatus(sup, sup.tick(0.005, 0.005, o, nullptr), o, nullptr, gate.refused(), loop, 9.0, s);
   EXPECT_EQ(s.reference_stamp, ros::Time(0.0));  // no reference
+  EXPECT_NEAR(s.odometry_age_ms, 5.0, 1e-9);
   EXPECT_EQ(s.mode, npe_control::ControllerStatus::MODE_STALE_HOVER);
   EXPECT_EQ(s.active_id, -1);
   EXPECT_EQ(s.control_step_ms, 9.0);
