@@ -1,35 +1,196 @@
 #include "npe_control/core/controller_table.h"
 
+#include "npe_control/core/float_dot.h"
+
 #include <algorithm>
+#include <cmath>
+#include <limits>
 
 namespace npe {
 
 ControllerTable::ControllerTable(const MpcProblem& problem, int max_size)
-    : problem_(problem), max_size_(std::max(1, max_size)), checker_(problem) {
+    : problem_(problem),
+      max_size_(std::max(1, max_size)),
+      last_refs_(Eigen::VectorXd::Zero(kRefPerStep * problem.horizon())),
+      step_(Eigen::VectorXd::Zero(thetaSize(problem.horizon()))),
+      checker_(problem) {
   order_.reserve(max_size_ + 1);
+  reject_until_.reserve(max_size_ + 1);
+  slot_.reserve(max_size_ + 1);
+  const int slots = max_size_ + 1, nt = thetaSize(problem.horizon());
+  for (int s = slots - 1; s >= 0; --s) free_slots_.push_back(s);
+  pool_g_.assign(static_cast<std::size_t>(slots) * nt, 0.0f);
+  pool_yaw_.assign(static_cast<std::size_t>(slots) * (problem.horizon() + 1), 0.0f);
+  pool_b_.assign(slots, 0.0);
+  pool_tol_.assign(slots, 0.0);
+  pool_norm_.assign(slots, 0.0);
+  pool_armed_.assign(slots, 0);
+  pinned_.assign(problem.numInputs(), 0);
+  point_ = Eigen::VectorXd::Zero(nt);
+}
+
+bool ControllerTable::retest(int s, double& q, double& allowance) const {
+  if (!pool_armed_[s] || !point_valid_) return false;
+  const int N = problem_.horizon(), nt = static_cast<int>(point_.size());
+  // theta = p - p* entry by entry unless a yaw entry wraps: then the affine form is off by
+  // 2 pi times its coefficient, and the full test decides.
+  const float* yaw = pool_yaw_.data() + static_cast<std::size_t>(s) * (N + 1);
+  if (std::fabs(point_[kYaw] - yaw[0]) >= M_PI - 1e-4) return false;
+  for (int k = 0; k < N; ++k)
+    if (std::fabs(point_[kNx + kRefPerStep * k + 6] - yaw[k + 1]) >= M_PI - 1e-4) return false;
+  q = floatDot(pool_g_.data() + static_cast<std::size_t>(s) * nt, point_.data(), nt) + pool_b_[s];
+  allowance = 1e-9 * (1.0 + std::fabs(q) + pool_norm_[s] * point_norm_);
+  return true;
+}
+
+void ControllerTable::arm(int s, const TableElement& e, const KktReport& report) {
+  pool_armed_[s] = 0;
+  if (!point_valid_ || report.result == CheckResult::kNonFinite ||
+      report.result == CheckResult::kMismatch)
+    return;
+  const ValiditySettings& v = problem_.settings().validity;
+  const int ns = problem_.numStateRows(), n = problem_.numInputs(), nt = e.thetaSize();
+  if (nt != point_.size()) return;
+  float* g = pool_g_.data() + static_cast<std::size_t>(s) * nt;
+  double sign = 1.0;
+  if (report.result == CheckResult::kNegativeMultiplier) {
+    const auto it = std::find(e.active.begin(), e.active.end(), report.row);
+    if (it == e.active.end()) return;
+    const auto i = static_cast<Eigen::Index>(it - e.active.begin());
+    std::copy(e.L.row(i).data(), e.L.row(i).data() + nt, g);
+    pool_tol_[s] = v.tol_dual;
+  } else if (report.result == CheckResult::kNegativeSlack && report.row >= ns &&
+             report.row < ns + 2 * n) {
+    // Input j's slack to its upper bound (u_max - U - Ubar: -K's row) or lower (+K's row).
+    const bool upper = report.row < ns + n;
+    const int j = upper ? report.row - ns : report.row - ns - n;
+    pinnedInputs(e, ns, pinned_);
+    if (pinned_[j]) return;  // constant: its reach is infinite already
+    int row = 0;
+    for (int i = 0; i < j; ++i) row += !pinned_[i];
+    std::copy(e.K.row(row).data(), e.K.row(row).data() + nt, g);
+    sign = upper ? -1.0 : 1.0;
+    pool_tol_[s] = v.tol_primal;
+  } else {
+    return;  // a state row: its quantity needs the recursion; the full test runs again
+  }
+  if (sign < 0.0)
+    for (int i = 0; i < nt; ++i) g[i] = -g[i];
+  // q = g' theta + c = g' p + b with theta = p - p* (no yaw wraps at p): b = q - g' p.
+  const int N = problem_.horizon();
+  float* yaw = pool_yaw_.data() + static_cast<std::size_t>(s) * (N + 1);
+  yaw[0] = static_cast<float>(point_[kYaw] - wrapAngle(point_[kYaw] - e.x0[kYaw]));
+  for (int k = 0; k < N; ++k) {
+    const double py = point_[kNx + kRefPerStep * k + 6];
+    yaw[k + 1] = static_cast<float>(py - wrapAngle(py - e.refs[kRefPerStep * k + 6]));
+  }
+  double norm2 = 0.0;
+  for (int i = 0; i < nt; ++i) norm2 += static_cast<double>(g[i]) * g[i];
+  pool_norm_[s] = std::sqrt(norm2) * (1.0 + 1e-6);
+  pool_b_[s] = report.value - floatDot(g, point_.data(), nt);
+  pool_armed_[s] = 1;
+}
+
+void ControllerTable::advancePath(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
+                                  const Vector6& d) {
+  const int n = static_cast<int>(last_refs_.size()) / kRefPerStep;
+  double step = std::numeric_limits<double>::infinity();
+  const bool sized = refs.size() >= static_cast<Eigen::Index>(kNx) * n;
+  if (has_last_point_ && sized) {
+    computeTheta(x0, refs, d, last_x0_, last_refs_, last_d_, step_);
+    // No tested quantity changes when x0's position and every reference position move by
+    // the same vector (no position rows; the cost sees p - r only; mpc_problem.h): that part
+    // of the step, the positions' mean per axis, is left out of its length.
+    for (int a = 0; a < 3; ++a) {
+      double mean = step_[kPx + a];
+      for (int k = 0; k < n; ++k) mean += step_[kNx + kRefPerStep * k + a];
+      mean /= n + 1;
+      step_[kPx + a] -= mean;
+      for (int k = 0; k < n; ++k) step_[kNx + kRefPerStep * k + a] -= mean;
+    }
+    // Rounded up: the bound must not be shorter than the true distance.
+    step = step_.norm() * (1.0 + 1e-12) + 1e-300;
+  }
+  if (std::isfinite(step)) {
+    path_ += step;
+  } else {
+    std::fill(reject_until_.begin(), reject_until_.end(), -1.0);
+    path_ = 0.0;
+  }
+  has_last_point_ = sized && x0.allFinite() && refs.allFinite() && d.allFinite();
+  point_valid_ = has_last_point_;
+  if (!has_last_point_) return;
+  last_x0_ = x0;
+  last_d_ = d;
+  for (int k = 0; k < n; ++k)
+    for (int j = 0; j < kRefPerStep; ++j)
+      last_refs_[kRefPerStep * k + j] = refs[kNx * k + kRefIndex[j]];
+  point_.head<kNx>() = x0;
+  point_.segment(kNx, last_refs_.size()) = last_refs_;
+  point_.tail<kNd>() = d;
+  point_norm_ = point_.norm();
 }
 
 QueryResult ControllerTable::query(const Vector12& x0,
                                    const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
-                                   double now_s) {
+                                   double now_s, double exact_stationarity) {
   QueryResult res;
+  advancePath(x0, refs, d);
   const int n = size();
+  KktReport first_report;  // the first valid element's, while the scan goes on
   for (int i = 0; i < n; ++i) {
+    if (path_ < reject_until_[i]) {
+      ++res.skipped;
+      continue;
+    }
+    const int s = slot_[i];
+    double q, allowance;
+    if (retest(s, q, allowance)) {
+      const double deficit = -pool_tol_[s] - q - allowance;
+      if (deficit > 0.0) {  // still fails: a reject the full test makes too
+        ++res.retested;
+        reject_until_[i] = path_ + deficit / (pool_norm_[s] + 1e-300) * (1.0 - 1e-6);
+        continue;
+      }
+    }
     TableElement& e = *order_[i];
     ++res.checked;
     checker_.theta(e, x0, refs, d);
-    if (!checker_.linearTest(e, res.last_report)) continue;
+    if (!checker_.linearTest(e, res.last_report)) {
+      reject_until_[i] = path_ + res.last_report.reject_reach;
+      arm(s, e, res.last_report);
+      continue;
+    }
+    pool_armed_[s] = 0;
     ++res.nonlinear_checked;
     if (!checker_.nonlinearTest(e, x0, refs, d, res.last_report)) continue;
-    res.found = true;
+    const bool inexact =
+        exact_stationarity > 0.0 && res.last_report.stationarity > exact_stationarity;
+    if (res.found && inexact) continue;  // not better than the first valid one
     res.id = e.id;
     res.position = i;
     res.u = checker_.control(e);
-    e.last_used_s = now_s;
-    // Move to the front, keeping the others' order (pointer moves only).
-    std::rotate(order_.begin(), order_.begin() + i, order_.begin() + i + 1);
-    return res;
+    if (!res.found && inexact) {
+      // Valid but inexact: serves unless a later element is valid and exact.
+      res.found = true;
+      res.exact_search = true;
+      first_report = res.last_report;
+      continue;
+    }
+    res.found = true;
+    return use(res, now_s);
   }
+  if (res.found) res.last_report = first_report;
+  return res.found ? use(res, now_s) : res;
+}
+
+QueryResult ControllerTable::use(QueryResult& res, double now_s) {
+  const int i = res.position;
+  order_[i]->last_used_s = now_s;
+  // Move to the front, keeping the others' order (pointer moves only).
+  std::rotate(order_.begin(), order_.begin() + i, order_.begin() + i + 1);
+  std::rotate(reject_until_.begin(), reject_until_.begin() + i, reject_until_.begin() + i + 1);
+  std::rotate(slot_.begin(), slot_.begin() + i, slot_.begin() + i + 1);
   return res;
 }
 
@@ -45,24 +206,38 @@ ControllerTable::ElementPtr ControllerTable::insert(ElementPtr element, double n
   if (size() >= max_size_) {
     evicted = std::move(order_.back());
     order_.pop_back();
+    reject_until_.pop_back();
+    free_slots_.push_back(slot_.back());
+    slot_.pop_back();
     ++evictions_;
   }
   if (element->id == 0) element->id = next_id_;
   next_id_ = std::max(next_id_, element->id + 1);
   element->last_used_s = now_s;
   order_.insert(order_.begin(), std::move(element));
+  reject_until_.insert(reject_until_.begin(), -1.0);
+  const int s = free_slots_.back();
+  free_slots_.pop_back();
+  pool_armed_[s] = 0;
+  slot_.insert(slot_.begin(), s);
   return evicted;
 }
 
 void ControllerTable::moveToBack(int position) {
   if (position < 0 || position >= size()) return;
   std::rotate(order_.begin() + position, order_.begin() + position + 1, order_.end());
+  std::rotate(reject_until_.begin() + position, reject_until_.begin() + position + 1,
+              reject_until_.end());
+  std::rotate(slot_.begin() + position, slot_.begin() + position + 1, slot_.end());
 }
 
 std::vector<ControllerTable::ElementPtr> ControllerTable::clear() {
   std::vector<ElementPtr> out;
   out.swap(order_);
   order_.reserve(max_size_ + 1);
+  reject_until_.clear();
+  for (int s : slot_) free_slots_.push_back(s);
+  slot_.clear();
   return out;
 }
 

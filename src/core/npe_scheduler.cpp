@@ -279,10 +279,19 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
   ++counters_.ticks;
 
   const auto q_start = std::chrono::steady_clock::now();
-  const QueryResult q = table_.query(x0, refs, d, t_s);
+  // While the reference holds, an exact element serves before an inexact one that is met
+  // first (refinement below), so that a hold learnt on an earlier flight is not solved again.
+  const double refine_eps = settings_.validity.refine_eps;
+  const bool holds = refine_eps > 0.0 && referenceHolds(refs);
+  const QueryResult q = table_.query(x0, refs, d, t_s, holds ? refine_eps : 0.0);
   out.query_ms = elapsedMs(q_start);
   timings_.query.record(out.query_ms);
   out.report = q.last_report;
+  counters_.examined += q.checked + q.skipped;
+  counters_.linear_checks += q.checked;
+  counters_.nonlinear_checks += q.nonlinear_checked;
+  counters_.max_nonlinear_checks =
+      std::max<long>(counters_.max_nonlinear_checks, q.nonlinear_checked);
   if (q.found && q.u.allFinite()) {
     out.u = q.u;
     out.controller_id = q.id;
@@ -291,7 +300,6 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
     // optimal, and during a hold it stays valid forever, leaving a steady offset. The worker
     // is idle then, so it solves the NLP here; the new element, exact at this point, goes to
     // the front of the table and serves from the next tick on.
-    const double refine_eps = settings_.validity.refine_eps;
     if (missed_.pending && workerIdle(t_s)) {
       // Backfill: the worker is free and this tick needs nothing, so it learns the tick the
       // table missed while it was busy (not covered by what arrived since).
@@ -299,8 +307,8 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
       postJob(t_s, missed_.x0, missed_.refs, missed_.d, missed_.u_init);
       out.job_posted = true;
       ++counters_.backfills;
-    } else if (refine_eps > 0.0 && q.last_report.stationarity > refine_eps && workerIdle(t_s) &&
-               referenceHolds(refs) && x0.allFinite() && d.allFinite()) {
+    } else if (holds && q.last_report.stationarity > refine_eps && workerIdle(t_s) &&
+               x0.allFinite() && d.allFinite()) {
       // The serving element (now at the front) solved a neighbouring NLP: its U* is a start
       // close to this one's solution.
       postJob(t_s, x0, refs, d, table_.elements().front()->U);

@@ -166,24 +166,39 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     return s_up - guard(std::fabs(s_up), sc.unorm[j], e.dev_u[j]) < -v.tol_primal ||
            s_lo - guard(std::fabs(s_lo), sc.unorm[j], e.dev_u[j]) < -v.tol_primal;
   };
+  // A quantity q that fails (q < -tol) fails at every theta' with |theta' - theta| <= reach
+  // = (-tol - q) / g (q affine in theta, g >= its gradient's norm): the deficit less a
+  // rounding allowance, shrunk by 1e-6, so that no rounding makes a bound longer.
+  auto rejectReach = [&](double q, double norm, double tol) {
+    const double deficit = -tol - q - 1e-9 * (1.0 + std::fabs(q) + norm * tn);
+    if (!(deficit > 0.0)) return 0.0;
+    if (!(norm > 0.0)) return std::numeric_limits<double>::infinity();
+    return deficit / (norm * (1.0 + 1e-6) + 1e-300) * (1.0 - 1e-6);
+  };
   auto clears = [&](float margin, float norm, float dev, double tol) {
     return static_cast<double>(margin) + tol >=
            static_cast<double>(norm) * reach + static_cast<double>(dev) * rho;
   };
   rows_evaluated_ = 0;
 
-  // Multipliers first: few rows, and a negative one rejects most elements early.
+  // Multipliers first: few rows, and a negative one rejects most elements early. After the
+  // first negative one the others are evaluated too (a dot product each): the report names
+  // the one that stays negative over the longest reach (ControllerTable's bounds).
   for (int i = 0; i < na; ++i) {
     if (screened && clears(sc.lam[i], sc.lnorm[i], e.dev_l[i], v.tol_dual)) continue;
     ++rows_evaluated_;
     lam_[i] = floatDot(e.L.row(i).data(), theta_.data(), nt) + e.l[i];
     if (lam_[i] - guard(std::fabs(lam_[i]), sc.lnorm[i], e.dev_l[i]) < -v.tol_dual) {
-      report.result = CheckResult::kNegativeMultiplier;
-      report.row = e.active[i];
-      report.value = lam_[i];
-      return false;
+      const double reach = rejectReach(lam_[i], sc.lnorm[i], v.tol_dual);
+      if (report.result != CheckResult::kNegativeMultiplier || reach > report.reject_reach) {
+        report.result = CheckResult::kNegativeMultiplier;
+        report.row = e.active[i];
+        report.value = lam_[i];
+        report.reject_reach = reach;
+      }
     }
   }
+  if (report.result == CheckResult::kNegativeMultiplier) return false;
 
   pinnedInputs(e, ns, pinned_);
   if (static_cast<int>(std::count(pinned_.begin(), pinned_.end(), 0)) != e.K.rows()) {
@@ -225,6 +240,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
           report.result = CheckResult::kNegativeSlack;
           report.row = s_up < s_lo ? ns + j : ns + n + j;
           report.value = std::min(s_up, s_lo);
+          report.reject_reach = rejectReach(report.value, sc.unorm[j], v.tol_primal);
           return false;
         }
       }
@@ -253,6 +269,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
         report.result = CheckResult::kNegativeSlack;
         report.row = s_up < s_lo ? ns + j : ns + n + j;
         report.value = std::min(s_up, s_lo);
+        report.reject_reach = rejectReach(report.value, sc.unorm[j], v.tol_primal);
         return false;
       }
       margin_u_[j] = std::min(anchorMargin(s_up, kRounding), anchorMargin(s_lo, kRounding));
@@ -299,6 +316,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
         report.result = CheckResult::kNegativeSlack;
         report.row = k * per + i;
         report.value = s;
+        report.reject_reach = rejectReach(s, sc.xnorm[q], v.tol_primal);
         return false;
       }
       margin_x_[q] = std::min(margin_x_[q], anchorMargin(s, kRounding));

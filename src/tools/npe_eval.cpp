@@ -305,7 +305,11 @@ int run(const Args& args) {
       << ", \"intermediate_fraction\": " << num(static_cast<double>(c.intermediate_ticks) / n)
       << ", \"nlp_failures\": " << c.nlp_failures << ", \"build_failures\": " << c.build_failures
       << ", \"refinements\": " << c.refinements << ", \"backfills\": " << c.backfills
-      << "},\n \"usage_s\": {";
+      << ", \"examined_per_tick\": " << num(static_cast<double>(c.examined) / c.ticks)
+      << ", \"linear_checks_per_tick\": " << num(static_cast<double>(c.linear_checks) / c.ticks)
+      << ", \"nonlinear_checks_per_tick\": "
+      << num(static_cast<double>(c.nonlinear_checks) / c.ticks)
+      << ", \"max_nonlinear_checks\": " << c.max_nonlinear_checks << "},\n \"usage_s\": {";
     bool first = true;
     for (const auto& kv : usage) {
       j << (first ? "" : ", ") << "\"" << kv.first << "\": " << num(kv.second * kControlDt);

@@ -6,6 +6,7 @@
 // LRU order) is checked both ways at that tick's state, references and disturbance
 // estimate. The bar: 100 % agreement on accepts, extra rejects < 1 %. The nonlinear
 // test of the float law is compared with the double law's on every check both accept.
+#include "npe_control/core/controller_table.h"
 #include "npe_control/core/disturbance_observer.h"
 #include "npe_control/core/npe_scheduler.h"
 #include "npe_control/core/validity.h"
@@ -134,6 +135,97 @@ TEST(ScreeningFlights, ScreenedLinearTestDecidesAsTheFullEvaluationInEveryScenar
   EXPECT_GT(linear.accepts, 1000);
   EXPECT_LT(rows_evaluated, rows_total);  // the screening did skip rows
   EXPECT_LT(nonlinear_disagreements, nonlinear_checks / 100 + 1);
+}
+
+// ControllerTable::query() with its rejection bounds and retests against the full scan (every
+// element's linear and nonlinear test, unscreened, in LRU order, the exact-stationarity rule
+// while the reference holds), on the query points of real flights: NPE flies every scenario
+// (20 s), then its final table is queried at every recorded tick's point, and both must
+// serve the same element (or none) at every tick.
+TEST(ScreeningFlights, TableQueryServesWhatTheFullScanServesInEveryScenario) {
+  const NpeSettings settings = test::shipped();
+  const std::vector<std::string> files = scenarioFiles();
+  ASSERT_GE(files.size(), 7u);
+  const double dt = 0.005;
+  long queries = 0, hits = 0, skipped = 0, retested = 0, examined = 0;
+  for (const std::string& file : files) {
+    SCOPED_TRACE(file);
+    const Scenario scenario = loadScenario(file);
+    SchedulerOptions opt;
+    opt.mode = WorkerMode::kDeterministic;
+    opt.control_dt_s = dt;
+    opt.deliver_after_ticks = 2;
+    NpeScheduler npe(settings, opt);
+    const MpcProblem& problem = npe.problem();
+    DisturbanceObserver observer(settings);
+    QuadrotorPlant plant(settings.vehicle, scenario.sim, 0);
+    plant.resetToStart(scenario);
+    const int N = problem.horizon();
+    struct Point {
+      Vector12 x0;
+      Eigen::VectorXd refs;
+      Vector6 d;
+    };
+    std::vector<Point> points;
+    Eigen::VectorXd refs = Eigen::VectorXd::Zero(kNx * N);
+    Vector4 u_applied = problem.uHover();
+    const long ticks = std::lround(std::min(20.0, scenario.duration_s) / dt);
+    for (long i = 0; i < ticks; ++i) {
+      const double t = i * dt;
+      const Vector12 odom = plant.odometry();
+      observer.update(t, odom, u_applied);
+      const Vector6 d = observer.estimate();
+      sampleHorizon(scenario.reference, t, settings.model.dt_s, refs);
+      points.push_back({odom, refs, d});
+      const StepResult s = npe.step(odom, refs, t, d);
+      plant.step(s.u, dt);
+      u_applied = s.u;
+      ASSERT_TRUE(plant.state().allFinite());
+    }
+    ControllerTable table(problem, settings.table.max_size);
+    const auto& learnt = npe.table().elements();
+    for (auto it = learnt.rbegin(); it != learnt.rend(); ++it)
+      table.insert(std::make_unique<TableElement>(**it), 0.0);
+    ValidityChecker reference(problem);
+    const double refine = settings.validity.refine_eps;
+    for (std::size_t i = 0; i < points.size(); ++i) {
+      const Point& p = points[i];
+      bool holds = refine > 0.0;
+      for (int k = 0; k < N && holds; ++k)
+        holds = (p.refs.segment<kNx>(kNx * k) - p.refs.head<kNx>()).cwiseAbs().maxCoeff() <= 1e-9 &&
+                p.refs.segment<3>(kNx * k + kVx).cwiseAbs().maxCoeff() <= 1e-9;
+      std::uint32_t expected = 0;
+      bool expected_exact = false;
+      for (const auto& e : table.elements()) {
+        e->screen.anchored = false;  // every row evaluated
+        KktReport r;
+        if (!reference.check(*e, p.x0, p.refs, p.d, r)) continue;
+        const bool exact = !holds || r.stationarity <= refine;
+        if (expected == 0) expected = e->id, expected_exact = exact;
+        if (exact) {
+          if (!expected_exact) expected = e->id;
+          break;
+        }
+      }
+      const QueryResult q =
+          table.query(p.x0, p.refs, p.d, static_cast<double>(i) * dt, holds ? refine : 0.0);
+      ASSERT_EQ(q.found ? q.id : 0u, expected) << "tick " << i;
+      ++queries;
+      hits += q.found;
+      skipped += q.skipped;
+      retested += q.retested;
+      examined += q.skipped + q.checked;
+    }
+  }
+  std::printf(
+      "%ld queries on flight points, %ld served; %ld element visits, %ld passed over by their "
+      "rejection bound, %ld rejected again by one quantity\n",
+      queries, hits, examined, skipped, retested);
+  EXPECT_GT(queries, 20000);
+  EXPECT_GT(hits, queries / 2);
+  EXPECT_GT(queries - hits, 0);  // and misses
+  EXPECT_GT(skipped, 0);
+  EXPECT_GT(retested, 0);
 }
 
 }  // namespace

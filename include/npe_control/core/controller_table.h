@@ -1,6 +1,7 @@
 /// @file controller_table.h
 /// The table M of learned elements (Alg. 1, 2): queried in importance (last-used) order,
 /// the first valid element wins and moves to the front; bounded size with LRU eviction.
+/// Rejection bounds make a query's cost nearly independent of the table's size (see query()).
 #pragma once
 
 #include "npe_control/core/local_law.h"
@@ -16,8 +17,11 @@ struct QueryResult {
   bool found = false;
   std::uint32_t id = 0;       ///< id of the element used (0 if none)
   int position = -1;          ///< its position in LRU order before the query
-  int checked = 0;            ///< elements checked
+  int checked = 0;            ///< elements whose linear test ran
+  int skipped = 0;            ///< elements passed over by their rejection bound
+  int retested = 0;           ///< elements rejected again by their rejecting quantity alone
   int nonlinear_checked = 0;  ///< elements that reached the nonlinear test
+  bool exact_search = false;  ///< the scan went on past a valid element (exact_stationarity)
   Vector4 u = Vector4::Zero();
   KktReport last_report;  ///< report of the last element checked
 };
@@ -33,8 +37,29 @@ class ControllerTable {
 
   /// Alg. 1 lines 7-15 at time now_s under the disturbance estimate d. On success the
   /// element's importance becomes now_s and it moves to the front. Real-time safe.
+  ///
+  /// Rejection bounds (not in the paper): an element whose linear test rejected it at theta_a
+  /// on a quantity q (affine in theta) keeps failing while |theta - theta_a| < reach
+  /// (KktReport::reject_reach). theta - theta_a is the same vector for every element (the
+  /// query points' difference), and the path length P of the query points (sum of |theta|
+  /// steps from tick to tick, less the part that moves x0's and every reference's position
+  /// by one vector, which no tested quantity sees) bounds it: |theta - theta_a| <= P - P_a
+  /// in the quantity's terms. So each element keeps
+  /// one number, P_a + reach, and is passed over, unevaluated, while P is below it: a reject
+  /// the full test would also make (the decisions are the full scan's; a yaw step across
+  /// +-pi of an element's nominal yaw, where no element is valid, could only reject more).
+  /// When the bound runs out, the rejecting quantity alone is evaluated again if it was a
+  /// multiplier or an input (q = g' p + b in the query point's coordinates p, g and b kept in
+  /// a contiguous pool, one dot product): still failing, it renews the bound; else the full
+  /// tests run. Elements rejected by the nonlinear test, and passing ones, are evaluated
+  /// every query.
+  ///
+  /// With `exact_stationarity` > 0, a first valid element whose stationarity ratio is above
+  /// it serves only if no later element is valid with a ratio at or below it: that one serves
+  /// instead (both pass the tests; the later one is the better law here, e.g. an element
+  /// learnt at this hold point on an earlier flight, found without solving the NLP again).
   QueryResult query(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
-                    const Vector6& d, double now_s);
+                    const Vector6& d, double now_s, double exact_stationarity = 0.0);
 
   /// Whether `e` passes both validity tests at (x0, refs, d), without using it (no reordering,
   /// no importance change). Real-time safe.
@@ -58,6 +83,8 @@ class ControllerTable {
   /// The checker of the last query (its theta and the tested element's inputs).
   const ValidityChecker& checker() const { return checker_; }
   long evictions() const { return evictions_; }
+  /// Path length of the query points so far (|.|_2 in theta's coordinates).
+  double pathLength() const { return path_; }
   /// Elements in LRU order (front = most recently used).
   const std::vector<ElementPtr>& elements() const { return order_; }
   std::uint32_t nextId() const { return next_id_; }
@@ -66,7 +93,39 @@ class ControllerTable {
  private:
   const MpcProblem& problem_;
   int max_size_;
+  /// Makes the element at res.position the served one (importance, front). Returns res.
+  QueryResult use(QueryResult& res, double now_s);
+  /// Adds the step from the last query point to (x0, refs, d) to path_ (the first query,
+  /// or one after a non-finite point, drops every bound instead), and sets point_.
+  void advancePath(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
+                   const Vector6& d);
+  /// The rejecting quantity of slot s evaluated at point_ (false: not armed, or a yaw entry
+  /// of theta would wrap); q and its rounding allowance.
+  bool retest(int s, double& q, double& allowance) const;
+  /// Keeps the quantity that rejected `e` (in slot s) at point_ for retest().
+  void arm(int s, const TableElement& e, const KktReport& report);
+
   std::vector<ElementPtr> order_;
+  /// Per element, in order_'s order: the path length up to which it is known to be rejected,
+  /// and its slot in the retest pool.
+  std::vector<double> reject_until_;
+  std::vector<int> slot_;
+  std::vector<int> free_slots_;
+  /// Retest pool, per slot: the quantity's gradient g (theta-sized, float), q = g' p + b,
+  /// its tolerance and |g|, whether armed, the element's nominal yaws (x0 and r1..rN).
+  std::vector<float> pool_g_, pool_yaw_;
+  std::vector<double> pool_b_, pool_tol_, pool_norm_;
+  std::vector<char> pool_armed_;
+  std::vector<char> pinned_;
+  Eigen::VectorXd point_;  ///< the query point p in theta's coordinates (nominal 0)
+  double point_norm_ = 0.0;
+  bool point_valid_ = false;
+  double path_ = 0.0;
+  bool has_last_point_ = false;
+  Vector12 last_x0_;
+  Vector6 last_d_;
+  Eigen::VectorXd last_refs_;  ///< theta's reference entries of the last query point (7 N)
+  Eigen::VectorXd step_;       ///< theta-sized workspace
   ValidityChecker checker_;
   std::uint32_t next_id_ = 1;
   long evictions_ = 0;

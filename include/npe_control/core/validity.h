@@ -33,6 +33,10 @@ struct KktReport {
   double stationarity = 0.0;     ///< max_i |dL/du_i| / (H_ii range_i), when test 2 ran
   double complementarity = 0.0;  ///< max_j |lam_j g_j|, when test 2 ran
   double max_g = 0.0;            ///< max g of the rollout, when test 2 ran
+  /// Linear-test rejections: the distance |theta' - theta|_2 within which the rejecting
+  /// quantity (affine in theta) still fails its test, (its deficit below the tolerance) /
+  /// (its gradient's norm), shrunk for rounding; 0 if not known (ControllerTable's bounds).
+  double reject_reach = 0.0;
 };
 
 /// Runs the checks with preallocated workspaces. Real-time safe: no allocation, no throw.

@@ -8,6 +8,7 @@
 
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include <memory>
@@ -25,12 +26,14 @@ struct Fixture {
   std::vector<Eigen::VectorXd> refs;
   std::vector<std::unique_ptr<TableElement>> elements;
 
-  Fixture() {
+  // `count` elements: 100 for the small tables, spares for BM_QueryHitBack; 2060 for the
+  // large ones (building them takes a few seconds, so only the /2000 benchmarks do).
+  explicit Fixture(std::size_t count) {
     NlpSolver nlp(problem);
     ElementBuilder builder(problem);
     std::mt19937_64 rng(42);
     std::uniform_real_distribution<double> u(0.0, 1.0);
-    while (elements.size() < 160) {  // 100 for the tables, spares for BM_QueryHitBack
+    while (elements.size() < count) {
       Vector12 x = Vector12::Zero();
       x[kPx] = 4.0 * u(rng) - 2.0;
       x[kPy] = 4.0 * u(rng) - 2.0;
@@ -53,16 +56,39 @@ struct Fixture {
 
   // A table of the first n elements; element `hit` is inserted last (front) or first (back).
   std::unique_ptr<ControllerTable> table(int n) const {
-    auto t = std::make_unique<ControllerTable>(problem, 100);
+    auto t = std::make_unique<ControllerTable>(problem, std::max(n, 100));
     for (int i = n - 1; i >= 0; --i) t->insert(std::make_unique<TableElement>(*elements[i]), 0.0);
     return t;  // front = element 0
   }
 };
 
-const Fixture& fixture() {
-  static const Fixture f;
-  return f;
+const Fixture& fixture(int table_size = 100) {
+  static const Fixture small(160);
+  if (table_size <= 100) return small;
+  static const Fixture large(2060);
+  return large;
 }
+
+// The query point moves from tick to tick as in flight (the rejection bounds of
+// ControllerTable::query() hold only over the path the query points take): on a circle of
+// radius `radius_m` at `speed_mps`, the velocity along it, the references carried with it.
+struct MovingQuery {
+  Vector12 x0;
+  Eigen::VectorXd refs;
+  double radius_m, speed_mps;
+  long tick = 0;
+  void at(long t, Vector12& x, Eigen::VectorXd& r) const {
+    const double w = speed_mps / radius_m, phase = w * 0.005 * static_cast<double>(t);
+    const Eigen::Vector3d offset(radius_m * (std::cos(phase) - 1.0), radius_m * std::sin(phase),
+                                 0.0);
+    x = x0;
+    r = refs;
+    x.segment<3>(kPx) += offset;
+    x[kVx] += -speed_mps * std::sin(phase);
+    x[kVy] += speed_mps * (std::cos(phase) - 1.0);
+    for (int k = 0; k < r.size() / kNx; ++k) r.segment<3>(kNx * k + kPx) += offset;
+  }
+};
 
 // Near the nominal point, so that the whole linear test runs (no early exit), with the state
 // moving 2 mm and 2 mm/s per tick on a circle, as it does from tick to tick in flight: the
@@ -133,8 +159,8 @@ BENCHMARK(BM_QueryHitFront)->Arg(1)->Arg(10)->Arg(36)->Arg(100);
 // Query where only the back element is valid: the target is an element at whose nominal
 // point none of the n - 1 others is valid (found in set-up), put at the back.
 void BM_QueryHitBack(benchmark::State& state) {
-  const Fixture& f = fixture();
   const int n = static_cast<int>(state.range(0));
+  const Fixture& f = fixture(n);
   ValidityChecker checker(f.problem);
   int target = -1;
   std::vector<int> others;
@@ -151,36 +177,69 @@ void BM_QueryHitBack(benchmark::State& state) {
     state.SkipWithError("no element with n - 1 others invalid at its nominal point");
     return;
   }
-  ControllerTable table(f.problem, 100);
+  ControllerTable table(f.problem, std::max(n, 100));
   table.insert(std::make_unique<TableElement>(*f.elements[target]), 0.0);
   for (int i : others) table.insert(std::make_unique<TableElement>(*f.elements[i]), 0.0);
+  // Within 2 mm and 0.01 m/s of the target's nominal point (0.05 mm per tick), where
+  // it stays the only valid element.
+  const MovingQuery path{f.x0s[target], f.refs[target], 0.002, 0.01};
+  Vector12 x;
+  Eigen::VectorXd r;
   QueryResult q;
+  bool at_back = true;
+  long checked = 0, nonlinear = 0, ticks = 0;
   for (auto _ : state) {
-    q = table.query(f.x0s[target], f.refs[target], Vector6::Zero(), 1.0);
     state.PauseTiming();
+    path.at(ticks, x, r);
+    state.ResumeTiming();
+    q = table.query(x, r, Vector6::Zero(), 1.0);
+    state.PauseTiming();
+    at_back = at_back && q.found && q.position == n - 1;
+    checked += q.checked;
+    nonlinear += q.nonlinear_checked;
+    ++ticks;
     table.moveToBack(0);
     state.ResumeTiming();
   }
-  if (!q.found || q.position != n - 1) state.SkipWithError("the hit was not at the back");
-  state.counters["nonlinear_checked"] = q.nonlinear_checked;
+  if (!at_back) state.SkipWithError("the hit was not at the back");
+  state.counters["checked"] = static_cast<double>(checked) / std::max(1L, ticks);
+  state.counters["nonlinear_checked"] = static_cast<double>(nonlinear) / std::max(1L, ticks);
 }
-BENCHMARK(BM_QueryHitBack)->Arg(1)->Arg(10)->Arg(36)->Arg(100);
+BENCHMARK(BM_QueryHitBack)->Arg(1)->Arg(10)->Arg(36)->Arg(100)->Arg(2000);
 
 // Query that no element covers: every element is checked.
+// The query moves at 2 m/s on a 1 m circle (1 cm per tick, the references with it).
 void BM_QueryMiss(benchmark::State& state) {
-  const Fixture& f = fixture();
-  auto table = f.table(static_cast<int>(state.range(0)));
-  Vector12 x = Vector12::Zero();
-  x[kPz] = 1.0;
-  x[kVx] = 2.5;
-  x[kRoll] = 0.4;
-  const Eigen::VectorXd r = f.problem.constantReference({3.0, -2.0, 1.0}, 1.0);
+  const int n = static_cast<int>(state.range(0));
+  const Fixture& f = fixture(n);
+  auto table = f.table(n);
+  Vector12 x0 = Vector12::Zero();
+  x0[kPz] = 1.0;
+  x0[kVx] = 2.5;
+  x0[kRoll] = 0.4;
+  const MovingQuery path{x0, f.problem.constantReference({3.0, -2.0, 1.0}, 1.0), 1.0, 2.0};
+  Vector12 x;
+  Eigen::VectorXd r;
   QueryResult q;
-  for (auto _ : state) q = table->query(x, r, Vector6::Zero(), 1.0);
-  if (q.found) state.SkipWithError("unexpected hit");
-  state.counters["nonlinear_checked"] = q.nonlinear_checked;
+  bool missed = true;
+  long checked = 0, nonlinear = 0, ticks = 0;
+  for (auto _ : state) {
+    state.PauseTiming();
+    path.at(ticks, x, r);
+    state.ResumeTiming();
+    q = table->query(x, r, Vector6::Zero(), 1.0);
+    state.PauseTiming();
+    missed = missed && !q.found;
+    checked += q.checked;
+    nonlinear += q.nonlinear_checked;
+    ++ticks;
+    state.ResumeTiming();
+  }
+  if (!missed) state.SkipWithError("unexpected hit");
+  state.counters["checked"] = static_cast<double>(checked) / std::max(1L, ticks);
+  state.counters["nonlinear_checked"] = static_cast<double>(nonlinear) / std::max(1L, ticks);
 }
-BENCHMARK(BM_QueryMiss)->Arg(1)->Arg(10)->Arg(36)->Arg(100);
+BENCHMARK(BM_QueryMiss)->Arg(1)->Arg(10)->Arg(36)->Arg(100)->Arg(2000);
 
 // Alg. 2 line 3: local QP + affine law from an NLP solution.
 void BM_AddElement(benchmark::State& state) {

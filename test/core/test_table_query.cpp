@@ -1,0 +1,163 @@
+// ControllerTable::query()'s rejection bounds and its exact-stationarity rule. Ground truth:
+// the full linear test at the displaced theta, and the stationarity ratios the checks report.
+#include "npe_control/core/controller_table.h"
+#include "npe_control/core/local_law.h"
+#include "npe_control/core/nlp.h"
+#include "npe_control/core/validity.h"
+
+#include <gtest/gtest.h>
+
+#include "../common/test_util.h"
+
+#include <cmath>
+#include <memory>
+#include <random>
+
+namespace npe {
+namespace {
+
+class TableQueryTest : public ::testing::Test {
+ protected:
+  TableQueryTest()
+      : settings_(test::shipped()),
+        problem_(settings_, settings_.model.horizon),
+        nlp_(problem_),
+        builder_(problem_),
+        checker_(problem_) {}
+
+  std::unique_ptr<TableElement> makeElement(const Vector12& x0, const Eigen::VectorXd& refs) {
+    EXPECT_EQ(nlp_.solve(x0, refs, problem_.UHover()), NlpStatus::kSolved);
+    auto e = std::make_unique<TableElement>();
+    BuildInfo info;
+    EXPECT_TRUE(builder_.build(x0, refs, Vector6::Zero(), nlp_.solution(), *e, info));
+    return e;
+  }
+
+  NpeSettings settings_;
+  MpcProblem problem_;
+  NlpSolver nlp_;
+  ElementBuilder builder_;
+  ValidityChecker checker_;
+};
+
+// A linear-test rejection with reach R still rejects at theta + s g / |g| for s < R, g the
+// rejecting quantity's gradient direction (the direction it recovers fastest in), and at
+// random displacements of length < R: checked with the full, unscreened linear test.
+TEST_F(TableQueryTest, ARejectionHoldsWithinItsReach) {
+  Vector12 x0 = Vector12::Zero();
+  x0[kPz] = 1.0;
+  auto e = makeElement(x0, problem_.constantReference({1.0, 0.0, 1.0}, 0.0));
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> n01;
+  int rejections = 0, with_reach = 0, displaced = 0;
+  for (int trial = 0; trial < 300; ++trial) {
+    Vector12 x = x0;
+    x[kVx] = 3.0 * n01(rng);
+    x[kVz] = 1.0 * n01(rng);
+    x[kPitch] = 0.3 * n01(rng);
+    const Eigen::VectorXd refs =
+        problem_.constantReference({1.0 + n01(rng), n01(rng), 1.0 + 0.5 * n01(rng)}, 0.0);
+    e->screen.anchored = false;
+    checker_.theta(*e, x, refs, Vector6::Zero());
+    KktReport r;
+    if (checker_.linearTest(*e, r)) continue;
+    ++rejections;
+    if (!(r.reject_reach > 0.0) || !std::isfinite(r.reject_reach)) continue;
+    ++with_reach;
+    const Eigen::VectorXd theta = checker_.lastTheta();
+    // Random directions, and every coordinate direction, at 0.999 of the reach: the
+    // displaced point as a state and references (theta is linear in them).
+    for (int dir = 0; dir < 40; ++dir) {
+      Eigen::VectorXd step = Eigen::VectorXd::Zero(theta.size());
+      if (dir < 20) {
+        for (int i = 0; i < step.size(); ++i) step[i] = n01(rng);
+      } else {
+        step[(dir * 7) % step.size()] = 1.0;
+      }
+      step *= 0.999 * r.reject_reach / step.norm();
+      Vector12 xd = x;
+      xd += step.head<kNx>();
+      Eigen::VectorXd rd = refs;
+      for (int k = 0; k < problem_.horizon(); ++k)
+        for (int j = 0; j < kRefPerStep; ++j)
+          rd[kNx * k + kRefIndex[j]] += step[kNx + kRefPerStep * k + j];
+      const Vector6 dd = step.tail<kNd>();
+      e->screen.anchored = false;
+      checker_.theta(*e, xd, rd, dd);
+      KktReport rr;
+      EXPECT_FALSE(checker_.linearTest(*e, rr)) << "trial " << trial << " direction " << dir;
+      ++displaced;
+    }
+  }
+  EXPECT_GT(rejections, 50);
+  EXPECT_GT(with_reach, 20);
+  EXPECT_GT(displaced, 800);
+}
+
+// During a hold, a valid but inexact element met first gives way to a valid exact one further
+// back; without the rule (or when none is exact) the first valid one serves.
+TEST_F(TableQueryTest, AnExactElementServesAHoldBeforeAnInexactOneMetFirst) {
+  Vector12 hold = Vector12::Zero();
+  hold[kPz] = 1.0;
+  const Eigen::VectorXd refs = problem_.constantReference({0.0, 0.0, 1.0}, 0.0);
+  // Solved a little off the hold point: valid there, but not exact.
+  Vector12 off = hold;
+  off[kPx] = 0.15;
+  off[kVx] = -0.1;
+  ControllerTable table(problem_, 10);
+  table.insert(makeElement(hold, refs), 1.0);  // id 1, exact at the hold
+  table.insert(makeElement(off, problem_.constantReference({0.15, 0.0, 1.0}, 0.0)), 2.0);
+  ASSERT_EQ(table.elements()[0]->id, 2u);
+  KktReport exact, inexact;
+  ASSERT_TRUE(checker_.check(*table.elements()[1], hold, refs, Vector6::Zero(), exact));
+  ASSERT_TRUE(checker_.check(*table.elements()[0], hold, refs, Vector6::Zero(), inexact));
+  ASSERT_GT(inexact.stationarity, 10.0 * exact.stationarity);
+  const double threshold = 0.5 * inexact.stationarity;
+
+  QueryResult q = table.query(hold, refs, Vector6::Zero(), 3.0);  // no rule: the first
+  EXPECT_EQ(q.id, 2u);
+  q = table.query(hold, refs, Vector6::Zero(), 4.0, threshold);
+  EXPECT_EQ(q.id, 1u);
+  EXPECT_TRUE(q.exact_search);
+  EXPECT_LE(q.last_report.stationarity, threshold);  // the serving element's report
+  EXPECT_EQ(table.elements()[0]->id, 1u);
+  // The exact one is at the front now: it serves without a search.
+  q = table.query(hold, refs, Vector6::Zero(), 5.0, threshold);
+  EXPECT_EQ(q.id, 1u);
+  EXPECT_FALSE(q.exact_search);
+  EXPECT_EQ(q.checked, 1);
+  // None exact: the first valid one serves, with its own report.
+  ControllerTable only_inexact(problem_, 10);
+  only_inexact.insert(std::make_unique<TableElement>(*table.elements()[1]), 1.0);
+  q = only_inexact.query(hold, refs, Vector6::Zero(), 6.0, threshold);
+  EXPECT_TRUE(q.found);
+  EXPECT_EQ(q.id, 2u);
+  EXPECT_TRUE(q.exact_search);
+  EXPECT_DOUBLE_EQ(q.last_report.stationarity, inexact.stationarity);
+}
+
+// A non-finite query point drops every bound (nothing is known about the path), and the next
+// finite query decides as a fresh table would.
+TEST_F(TableQueryTest, ANonFinitePointDropsTheBounds) {
+  Vector12 x0 = Vector12::Zero();
+  x0[kPz] = 1.0;
+  const Eigen::VectorXd refs = problem_.constantReference({0.0, 0.0, 1.0}, 0.0);
+  ControllerTable table(problem_, 10);
+  table.insert(makeElement(x0, refs), 1.0);
+  Vector12 far = x0;
+  far[kVx] = 4.0;
+  far[kRoll] = 0.5;
+  EXPECT_FALSE(table.query(far, refs, Vector6::Zero(), 2.0).found);
+  QueryResult q = table.query(far, refs, Vector6::Zero(), 3.0);
+  EXPECT_FALSE(q.found);
+  EXPECT_EQ(q.skipped + q.retested, 1);  // the bound (or the one quantity) decided
+  Vector12 bad = far;
+  bad[kVy] = std::nan("");
+  EXPECT_FALSE(table.query(bad, refs, Vector6::Zero(), 4.0).found);
+  q = table.query(x0, refs, Vector6::Zero(), 5.0);
+  EXPECT_TRUE(q.found);
+  EXPECT_EQ(q.skipped, 0);
+}
+
+}  // namespace
+}  // namespace npe
