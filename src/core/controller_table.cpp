@@ -137,51 +137,84 @@ QueryResult ControllerTable::query(const Vector12& x0,
   QueryResult res;
   advancePath(x0, refs, d);
   const int n = size();
-  KktReport first_report;  // the first valid element's, while the scan goes on
-  for (int i = 0; i < n; ++i) {
-    if (path_ < reject_until_[i]) {
-      ++res.skipped;
-      continue;
-    }
-    const int s = slot_[i];
-    double q, allowance;
-    if (retest(s, q, allowance)) {
-      const double deficit = -pool_tol_[s] - q - allowance;
-      if (deficit > 0.0) {  // still fails: a reject the full test makes too
-        ++res.retested;
-        reject_until_[i] = path_ + deficit / (pool_norm_[s] + 1e-300) * (1.0 - 1e-6);
-        continue;
-      }
-    }
-    TableElement& e = *order_[i];
-    ++res.checked;
-    checker_.theta(e, x0, refs, d);
-    if (!checker_.linearTest(e, res.last_report)) {
-      reject_until_[i] = path_ + res.last_report.reject_reach;
-      arm(s, e, res.last_report);
-      continue;
-    }
-    pool_armed_[s] = 0;
-    ++res.nonlinear_checked;
-    if (!checker_.nonlinearTest(e, x0, refs, d, res.last_report)) continue;
-    const bool inexact =
-        exact_stationarity > 0.0 && res.last_report.stationarity > exact_stationarity;
-    if (res.found && inexact) continue;  // not better than the first valid one
-    res.id = e.id;
-    res.position = i;
-    res.u = checker_.control(e);
-    if (!res.found && inexact) {
-      // Valid but inexact: serves unless a later element is valid and exact.
-      res.found = true;
-      res.exact_search = true;
-      first_report = res.last_report;
-      continue;
-    }
-    res.found = true;
+  // Alg. 1 lines 7-15: the first valid element in LRU order.
+  int i = 0;
+  for (; i < n; ++i) {
+    const Visit v = visit(i, x0, refs, d, res);
+    if (v == Visit::kValid) break;
+  }
+  if (i == n) {
+    search_for_ = 0;
+    return res;
+  }
+  res.found = true;
+  res.id = order_[i]->id;
+  res.position = i;
+  res.u = checker_.control(*order_[i]);
+  const bool inexact =
+      exact_stationarity > 0.0 && res.last_report.stationarity > exact_stationarity;
+  if (!inexact) {
+    search_for_ = 0;
     return use(res, now_s);
   }
-  if (res.found) res.last_report = first_report;
-  return res.found ? use(res, now_s) : res;
+  // Valid but inexact while the reference holds: look further back for a valid exact one,
+  // at most kSearchBudget tests' worth per tick, resuming where the last tick stopped while
+  // the same element serves at the front and nothing else changed the order.
+  res.exact_search = true;
+  const KktReport first_report = res.last_report;
+  int from = i + 1;
+  if (i == 0 && search_for_ == res.id) from = std::max(from, search_from_);
+  int budget = kSearchBudget;
+  int j = from;
+  for (; j < n && budget > 0; ++j) {
+    const int checked = res.checked, nonlinear = res.nonlinear_checked;
+    const Visit v = visit(j, x0, refs, d, res);
+    budget -= (res.checked - checked) + kNonlinearCost * (res.nonlinear_checked - nonlinear);
+    if (v == Visit::kValid && res.last_report.stationarity <= exact_stationarity) {
+      res.id = order_[j]->id;
+      res.position = j;
+      res.u = checker_.control(*order_[j]);
+      search_for_ = 0;
+      return use(res, now_s);
+    }
+  }
+  res.last_report = first_report;
+  res.exact_search_done = j >= n;
+  // After use() the first valid element is at the front and positions after i are as they
+  // were: the search resumes at j.
+  search_for_ = res.id;
+  search_from_ = j;
+  return use(res, now_s);
+}
+
+ControllerTable::Visit ControllerTable::visit(int i, const Vector12& x0,
+                                              const Eigen::Ref<const Eigen::VectorXd>& refs,
+                                              const Vector6& d, QueryResult& res) {
+  if (path_ < reject_until_[i]) {
+    ++res.skipped;
+    return Visit::kRejected;
+  }
+  const int s = slot_[i];
+  double q, allowance;
+  if (retest(s, q, allowance)) {
+    const double deficit = -pool_tol_[s] - q - allowance;
+    if (deficit > 0.0) {  // still fails: a reject the full test makes too
+      ++res.retested;
+      reject_until_[i] = path_ + deficit / (pool_norm_[s] + 1e-300) * (1.0 - 1e-6);
+      return Visit::kRejected;
+    }
+  }
+  TableElement& e = *order_[i];
+  ++res.checked;
+  checker_.theta(e, x0, refs, d);
+  if (!checker_.linearTest(e, res.last_report)) {
+    reject_until_[i] = path_ + res.last_report.reject_reach;
+    arm(s, e, res.last_report);
+    return Visit::kRejected;
+  }
+  pool_armed_[s] = 0;
+  ++res.nonlinear_checked;
+  return checker_.nonlinearTest(e, x0, refs, d, res.last_report) ? Visit::kValid : Visit::kRejected;
 }
 
 QueryResult ControllerTable::use(QueryResult& res, double now_s) {
@@ -220,6 +253,7 @@ ControllerTable::ElementPtr ControllerTable::insert(ElementPtr element, double n
   free_slots_.pop_back();
   pool_armed_[s] = 0;
   slot_.insert(slot_.begin(), s);
+  search_for_ = 0;
   return evicted;
 }
 
@@ -229,6 +263,7 @@ void ControllerTable::moveToBack(int position) {
   std::rotate(reject_until_.begin() + position, reject_until_.begin() + position + 1,
               reject_until_.end());
   std::rotate(slot_.begin() + position, slot_.begin() + position + 1, slot_.end());
+  search_for_ = 0;
 }
 
 std::vector<ControllerTable::ElementPtr> ControllerTable::clear() {
@@ -238,6 +273,7 @@ std::vector<ControllerTable::ElementPtr> ControllerTable::clear() {
   reject_until_.clear();
   for (int s : slot_) free_slots_.push_back(s);
   slot_.clear();
+  search_for_ = 0;
   return out;
 }
 

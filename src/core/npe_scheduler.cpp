@@ -307,8 +307,8 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
       postJob(t_s, missed_.x0, missed_.refs, missed_.d, missed_.u_init);
       out.job_posted = true;
       ++counters_.backfills;
-    } else if (holds && q.last_report.stationarity > refine_eps && workerIdle(t_s) &&
-               x0.allFinite() && d.allFinite()) {
+    } else if (holds && q.exact_search_done && q.last_report.stationarity > refine_eps &&
+               workerIdle(t_s) && x0.allFinite() && d.allFinite()) {
       // The serving element (now at the front) solved a neighbouring NLP: its U* is a start
       // close to this one's solution.
       postJob(t_s, x0, refs, d, table_.elements().front()->U);

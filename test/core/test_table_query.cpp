@@ -9,6 +9,7 @@
 
 #include "../common/test_util.h"
 
+#include <algorithm>
 #include <cmath>
 #include <memory>
 #include <random>
@@ -133,7 +134,49 @@ TEST_F(TableQueryTest, AnExactElementServesAHoldBeforeAnInexactOneMetFirst) {
   EXPECT_TRUE(q.found);
   EXPECT_EQ(q.id, 2u);
   EXPECT_TRUE(q.exact_search);
+  EXPECT_TRUE(q.exact_search_done);
   EXPECT_DOUBLE_EQ(q.last_report.stationarity, inexact.stationarity);
+}
+
+// Behind many valid inexact elements the search for the exact one is spread over ticks: each
+// tick runs a bounded number of tests, the first valid element serves meanwhile, and the
+// search is reported done only when it reached the end.
+TEST_F(TableQueryTest, TheExactSearchIsSpreadOverTicks) {
+  Vector12 hold = Vector12::Zero();
+  hold[kPz] = 1.0;
+  const Eigen::VectorXd refs = problem_.constantReference({0.0, 0.0, 1.0}, 0.0);
+  ControllerTable table(problem_, 20);
+  table.insert(makeElement(hold, refs), 1.0);  // id 1: exact, at the back
+  const int inexact = 8;
+  for (int m = 0; m < inexact; ++m) {
+    Vector12 off = hold;
+    off[kPx] = 0.1 + 0.01 * m;
+    off[kVx] = -0.05;
+    table.insert(makeElement(off, problem_.constantReference({off[kPx], 0.0, 1.0}, 0.0)), 2.0);
+  }
+  // Every inexact one is valid at the hold: the worst case for the search.
+  double threshold = 1.0;
+  for (int m = 0; m < inexact; ++m) {
+    KktReport r;
+    ASSERT_TRUE(checker_.check(*table.elements()[m], hold, refs, Vector6::Zero(), r));
+    threshold = std::min(threshold, 0.5 * r.stationarity);
+  }
+  const std::uint32_t front = table.elements()[0]->id;
+  int ticks = 0;
+  QueryResult q;
+  do {
+    q = table.query(hold, refs, Vector6::Zero(), 3.0 + ticks, threshold);
+    ++ticks;
+    ASSERT_TRUE(q.found);
+    EXPECT_LE(q.checked + 4 * q.nonlinear_checked, 5 + 12 + 5);  // first valid, budget, overrun
+    if (q.id != 1u) {
+      EXPECT_EQ(q.id, front);  // the first valid one serves while the search goes on
+      EXPECT_FALSE(q.exact_search_done);
+    }
+  } while (q.id != 1u && ticks < 20);
+  EXPECT_EQ(q.id, 1u);
+  EXPECT_GT(ticks, 1);  // it did not fit in one tick
+  EXPECT_EQ(table.elements()[0]->id, 1u);
 }
 
 // A non-finite query point drops every bound (nothing is known about the path), and the next

@@ -138,10 +138,9 @@ TEST(ScreeningFlights, ScreenedLinearTestDecidesAsTheFullEvaluationInEveryScenar
 }
 
 // ControllerTable::query() with its rejection bounds and retests against the full scan (every
-// element's linear and nonlinear test, unscreened, in LRU order, the exact-stationarity rule
-// while the reference holds), on the query points of real flights: NPE flies every scenario
-// (20 s), then its final table is queried at every recorded tick's point, and both must
-// serve the same element (or none) at every tick.
+// element's linear and nonlinear test, unscreened, in LRU order), on the query points of real
+// flights: NPE flies every scenario (20 s), then its final table is queried at every
+// recorded tick's point, and both must serve the same element (or none) at every tick.
 TEST(ScreeningFlights, TableQueryServesWhatTheFullScanServesInEveryScenario) {
   const NpeSettings settings = test::shipped();
   const std::vector<std::string> files = scenarioFiles();
@@ -187,28 +186,18 @@ TEST(ScreeningFlights, TableQueryServesWhatTheFullScanServesInEveryScenario) {
     for (auto it = learnt.rbegin(); it != learnt.rend(); ++it)
       table.insert(std::make_unique<TableElement>(**it), 0.0);
     ValidityChecker reference(problem);
-    const double refine = settings.validity.refine_eps;
     for (std::size_t i = 0; i < points.size(); ++i) {
       const Point& p = points[i];
-      bool holds = refine > 0.0;
-      for (int k = 0; k < N && holds; ++k)
-        holds = (p.refs.segment<kNx>(kNx * k) - p.refs.head<kNx>()).cwiseAbs().maxCoeff() <= 1e-9 &&
-                p.refs.segment<3>(kNx * k + kVx).cwiseAbs().maxCoeff() <= 1e-9;
       std::uint32_t expected = 0;
-      bool expected_exact = false;
       for (const auto& e : table.elements()) {
         e->screen.anchored = false;  // every row evaluated
         KktReport r;
-        if (!reference.check(*e, p.x0, p.refs, p.d, r)) continue;
-        const bool exact = !holds || r.stationarity <= refine;
-        if (expected == 0) expected = e->id, expected_exact = exact;
-        if (exact) {
-          if (!expected_exact) expected = e->id;
+        if (reference.check(*e, p.x0, p.refs, p.d, r)) {
+          expected = e->id;
           break;
         }
       }
-      const QueryResult q =
-          table.query(p.x0, p.refs, p.d, static_cast<double>(i) * dt, holds ? refine : 0.0);
+      const QueryResult q = table.query(p.x0, p.refs, p.d, static_cast<double>(i) * dt);
       ASSERT_EQ(q.found ? q.id : 0u, expected) << "tick " << i;
       ++queries;
       hits += q.found;

@@ -22,6 +22,9 @@ struct QueryResult {
   int retested = 0;           ///< elements rejected again by their rejecting quantity alone
   int nonlinear_checked = 0;  ///< elements that reached the nonlinear test
   bool exact_search = false;  ///< the scan went on past a valid element (exact_stationarity)
+  /// The search for an exact element reached the table's end (this tick or, resumed, over
+  /// the last ticks) and found none: only then is a new NLP at this point worth solving.
+  bool exact_search_done = false;
   Vector4 u = Vector4::Zero();
   KktReport last_report;  ///< report of the last element checked
 };
@@ -55,9 +58,11 @@ class ControllerTable {
   /// every query.
   ///
   /// With `exact_stationarity` > 0, a first valid element whose stationarity ratio is above
-  /// it serves only if no later element is valid with a ratio at or below it: that one serves
-  /// instead (both pass the tests; the later one is the better law here, e.g. an element
-  /// learnt at this hold point on an earlier flight, found without solving the NLP again).
+  /// it serves only until a later element is found valid with a ratio at or below it: that
+  /// one serves instead (both pass the tests; the later one is the better law here, e.g. an
+  /// element learnt at this hold point on an earlier flight, found without solving the NLP
+  /// again). The search costs at most kSearchBudget linear tests' worth per tick and resumes
+  /// on the next tick while the same element serves (QueryResult::exact_search_done).
   QueryResult query(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
                     const Vector6& d, double now_s, double exact_stationarity = 0.0);
 
@@ -93,6 +98,14 @@ class ControllerTable {
  private:
   const MpcProblem& problem_;
   int max_size_;
+  /// The exact search's work per tick, in linear tests (a nonlinear test counts
+  /// kNonlinearCost: it costs about that many): about 10 us.
+  static constexpr int kSearchBudget = 12, kNonlinearCost = 4;
+  enum class Visit { kRejected, kValid };
+  /// The tests of the element at position i (its bound, its retest, then the linear and the
+  /// nonlinear test), counted in res; res.last_report is the last test's.
+  Visit visit(int i, const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
+              const Vector6& d, QueryResult& res);
   /// Makes the element at res.position the served one (importance, front). Returns res.
   QueryResult use(QueryResult& res, double now_s);
   /// Adds the step from the last query point to (x0, refs, d) to path_ (the first query,
@@ -121,6 +134,8 @@ class ControllerTable {
   double point_norm_ = 0.0;
   bool point_valid_ = false;
   double path_ = 0.0;
+  std::uint32_t search_for_ = 0;  ///< the front element an unfinished exact search serves
+  int search_from_ = 0;           ///< where that search resumes
   bool has_last_point_ = false;
   Vector12 last_x0_;
   Vector6 last_d_;
