@@ -68,7 +68,7 @@ validity:                  # when a table element may be used (doc/formulation.m
                            # gradient of the nonlinear test (doc/formulation.md "Newton step")
 
 table:
-  max_size: 100            # elements kept, least recently used evicted [1, 10000]
+  max_size: 2000           # elements kept, least recently used evicted [1, 10000]; ~23 kB each
   backfill_misses: true    # a tick missed while the worker was busy (the latest) is solved
                            # when the worker is next idle, unless the element that arrived
                            # covers it: a reused table then covers what the first flight

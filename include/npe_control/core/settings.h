@@ -86,7 +86,7 @@ struct ValiditySettings {
 
 /// The learned table (Alg. 1, 2).
 struct TableSettings {
-  int max_size = 100;  ///< elements kept (LRU eviction), [1, 10000]
+  int max_size = 2000;  ///< elements kept (LRU eviction), [1, 10000]
   /// A tick the table missed while the worker was busy is remembered (the latest one); if
   /// the element that arrives next does not cover it either, the worker solves it when next
   /// idle, so that the table also covers the states a flight passed while it was learning.
