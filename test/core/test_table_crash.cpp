@@ -267,7 +267,8 @@ TEST_F(TableCrashTest, LoadRefusesDevicesFoldersFifosAndOversizeFiles) {
   const std::string folder = dir_ + "/folder.bin", fifo = dir_ + "/fifo.bin";
   ASSERT_EQ(::mkdir(folder.c_str(), 0755), 0);
   ASSERT_EQ(::mkfifo(fifo.c_str(), 0644), 0);
-  // In a child (test::inChild): before the fix /dev/zero filled memory, the FIFO blocked.
+  // In a child (test::inChild): a loader that read /dev/zero would fill memory, one that
+  // opened the FIFO would block.
   auto refusal = [this](const std::string& path) {
     return test::inChild([&] {
       std::string error;

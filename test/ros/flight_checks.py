@@ -398,7 +398,7 @@ class FlightChecks(unittest.TestCase):
         self.assertLess(later_fz, 0.0, "the observer does not learn the extra weight again")
 
     def check_bad_input(self):
-        """Every bad-input class of issue 6 against the running controller (no simulator).
+        """Every bad-input class (README "Bad input and safe behaviour") against the controller.
 
         The safe action of refused odometry is hover thrust with zero moments (then zero
         thrust after hover_hold_time); of a refused reference, holding the last valid one.

@@ -71,7 +71,7 @@ TEST(Conversions, ChildFrameTwistAtYaw90) {
   EXPECT_NEAR(msg.twist.twist.linear.y, 0.0, 1e-15);
 }
 
-// Issue 14: a known attitude (roll, pitch and yaw all non-zero), world velocity and body
+// A known attitude (roll, pitch and yaw all non-zero), world velocity and body
 // rate; for each setting of odometry_twist_frame the simulator's writer produces the twist
 // computed by hand, the controller's reader recovers the state from a message built by hand
 // (to 1e-12), and writer -> reader round-trips. Reading with the other setting is wrong by
@@ -156,8 +156,8 @@ TEST(Conversions, OdometryRefusesGarbage) {
   EXPECT_EQ(y(kRoll), 0.0);
 }
 
-// One good message, then each bad class of issue 6 against it; the state and the last
-// accepted stamp are written for accepted messages only.
+// One good message, then each bad class (README "Bad input and safe behaviour") against
+// it; the state and the last accepted stamp are written for accepted messages only.
 TEST(InputChecks, OdometryFrameAndStampClasses) {
   nav_msgs::Odometry msg;
   msg.header.frame_id = "world";

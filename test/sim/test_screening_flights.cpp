@@ -4,7 +4,7 @@
 // sequences of real closed-loop flights: NPE flies the first 12 s of every scenario in
 // config/scenarios/ on the simulator, and at every tick every element of the table (in its
 // LRU order) is checked both ways at that tick's state, references and disturbance
-// estimate. The issue's bar: 100 % agreement on accepts, extra rejects < 1 %. The nonlinear
+// estimate. The bar: 100 % agreement on accepts, extra rejects < 1 %. The nonlinear
 // test of the float law is compared with the double law's on every check both accept.
 #include "npe_control/core/disturbance_observer.h"
 #include "npe_control/core/npe_scheduler.h"
@@ -124,9 +124,9 @@ TEST(ScreeningFlights, ScreenedLinearTestDecidesAsTheFullEvaluationInEveryScenar
       nonlinear_disagreements);
   std::printf("table elements at the flights' ends: %ld, %.0f bytes each on average, at most %zu\n",
               elements, static_cast<double>(element_bytes) / elements, most_bytes);
-  // Issue 11: <= 24 kB (24,392 bytes the largest, 10 active state rows), before the Newton
-  // rows (4 x 4N floats, 640 bytes) and the drag's dv+/dv in the linearisation (3N floats,
-  // 120 bytes) joined the element: 25,152 bytes now.
+  // The element size target, 24 kB for the law and its validity data (24,392 bytes the
+  // largest, 10 active state rows), plus the Newton rows (4 x 4N floats, 640 bytes) and the
+  // drag's dv+/dv in the linearisation (3N floats, 120 bytes): 25,152 bytes.
   EXPECT_LE(most_bytes, 25u * 1024u);
   EXPECT_EQ(linear.accept_disagreements, 0);
   EXPECT_LT(linear.extra_rejects, linear.reference_accepts / 100 + 1);

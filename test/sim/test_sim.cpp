@@ -548,7 +548,8 @@ TEST(Scenario, FilesThatAreNotRegularAreRefusedAtOnce) {
       {fifo, "not a regular file (FIFO)"},
       {big, "too large (16777217 bytes, limit 16777216)"}};
   for (const auto& [path, reason] : cases) {
-    // In a child (test::inChild): before the fix /dev/zero filled memory, the FIFO blocked.
+    // In a child (test::inChild): a loader that read /dev/zero would fill memory, one that
+    // opened the FIFO would block.
     const std::string msg = test::inChild([&] {
       try {
         loadScenario(path);
