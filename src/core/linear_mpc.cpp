@@ -35,9 +35,8 @@ LinearMpc::LinearMpc(const NpeSettings& settings, int horizon)
       u_max_(problem_.uMax()),
       u_hover_(problem_.uHover()),
       slots_small_(std::min(nc_, 2 * horizon)),
-      small_(nu_ + slots_small_, 2 * nu_ + 2 * slots_small_,
-             QpSettings{settings.qp.max_iterations, settings.qp.tolerance}),
-      full_(nz_, m_, QpSettings{settings.qp.max_iterations, settings.qp.tolerance}) {
+      small_(nu_ + slots_small_, 2 * nu_ + 2 * slots_small_, settings.qp),
+      full_(nz_, m_, settings.qp) {
   // The Hessian is built once in the yaw-0 frame; that is only the problem at every yaw if
   // the cost cannot tell the rotated frame from the world frame.
   const Vector12 q = settings.weights.q;

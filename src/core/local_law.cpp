@@ -105,7 +105,7 @@ ElementBuilder::ElementBuilder(const MpcProblem& problem)
     : problem_(problem),
       layout_(problem),
       qp_(problem.numInputs(), problem.numStateRows() + 2 * problem.numInputs(),
-          QpSettings{problem.settings().qp.max_iterations, problem.settings().qp.tolerance}) {
+          problem.settings().qp) {
   qp_data_.resize(problem);
 }
 

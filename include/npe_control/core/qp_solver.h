@@ -29,7 +29,8 @@ enum class QpStatus {
 /// Short lowercase name ("optimal", "infeasible", ...).
 const char* toString(QpStatus status);
 
-/// Tunables of the solver. Units: those of the problem data.
+/// Tunables of the solver, also NpeSettings::qp (config `qp:`, whose defaults differ: 500
+/// iterations). Units: those of the problem data.
 struct QpSettings {
   int max_iterations = 1000;  ///< upper bound on active-set changes, >= 1
   /// Relative feasibility / dual sign tolerance, > 0. Row i counts as violated when

@@ -3,6 +3,7 @@
 /// and the one loader that validates them. The nodes and tools all use loadSettings().
 #pragma once
 
+#include "npe_control/core/qp_solver.h"
 #include "npe_control/core/vehicle.h"
 #include "npe_control/core/yaml_util.h"
 
@@ -59,12 +60,6 @@ struct NlpSettings {
   double time_limit_s = 0.5;           ///< wall-time limit of one solve [s], > 0
   double accept_max_violation = 1e-6;  ///< accept only if max g <= this (rollout), >= 0
   double accept_max_ubar = 1e-3;       ///< accept only if |Ubar(0)|_inf of the local QP <= this
-};
-
-/// Our active-set QP solver.
-struct QpSolverSettings {
-  double tolerance = 1e-9;   ///< feasibility / dual tolerance, (0, 1e-3]
-  int max_iterations = 500;  ///< active-set changes per solve, >= 1
 };
 
 /// Validity of a table element (doc/formulation.md "Validity").
@@ -143,7 +138,9 @@ struct NpeSettings {
   WeightSettings weights;
   BoundSettings bounds;
   NlpSettings nlp;
-  QpSolverSettings qp;
+  /// Our active-set QP solver (QpSettings, qp_solver.h): tolerance in [1e-15, 1e-3],
+  /// max_iterations in [1, 1e6].
+  QpSettings qp = {500, 1e-9};
   ValiditySettings validity;
   TableSettings table;
   IntermediateSettings intermediate;
