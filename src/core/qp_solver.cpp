@@ -687,8 +687,10 @@ void QpSolver::finish(QpStatus status, int q, int iterations,
   const int m = m_used_;
   lambda_.head(m).setZero();
   active_.clear();
+  double dual = 0.0;  // the most negative active multiplier before the clip at 0
   for (int k = 0; k < q; ++k) {
     const int i = act_idx_[k];
+    dual = std::max(dual, -u_[k]);
     lambda_[i] = std::max(u_[k], 0.0);
     active_.push_back(i);
   }
@@ -712,7 +714,7 @@ void QpSolver::finish(QpStatus status, int q, int iterations,
     compl_ = std::max(compl_, std::abs(lambda_[i] * s_[i]));
   }
   info_.primal = primal;
-  info_.dual = 0.0;
+  info_.dual = dual;
   info_.complementarity = compl_;
 }
 

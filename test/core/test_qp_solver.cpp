@@ -137,6 +137,9 @@ void expectOptimal(QpSolver& solver, const Problem& p, double tol, const std::st
   EXPECT_LT(k.primal, tol) << what;
   EXPECT_LT(k.dual, tol) << what;
   EXPECT_LT(k.complementarity, tol) << what;
+  // The solver's own report: its multipliers before the clip at 0 were dual feasible too.
+  EXPECT_GE(solver.info().dual, 0.0) << what;
+  EXPECT_LT(solver.info().dual, tol) << what;
   // Multipliers are zero off the active set.
   std::vector<char> in_set(p.G.rows(), 0);
   for (int i : solver.activeSet()) {

@@ -44,10 +44,13 @@ struct QpInfo {
   /// Number of active-set changes (adds + drops). Rows of a warm start that are added
   /// before the iteration starts are not counted; drops they cause are.
   int iterations = 0;
-  double objective = 0.0;        ///< 1/2 z'Hz + h'z at the returned z
-  double stationarity = 0.0;     ///< |H z + h + G' lambda|_inf
-  double primal = 0.0;           ///< max(0, max_i (G z - g)_i)
-  double dual = 0.0;             ///< max(0, -min_i lambda_i)
+  double objective = 0.0;     ///< 1/2 z'Hz + h'z at the returned z
+  double stationarity = 0.0;  ///< |H z + h + G' lambda|_inf
+  double primal = 0.0;        ///< max(0, max_i (G z - g)_i)
+  /// max(0, -min_k u_k) over the active rows' multipliers u as the iteration computed them.
+  /// multipliers() clips them at 0, so this is the dual infeasibility the clip hid:
+  /// round-off (~1e-12 relative) at a solution, larger after kMaxIterations or a breakdown.
+  double dual = 0.0;
   double complementarity = 0.0;  ///< max_i |lambda_i (G z - g)_i|
   double solve_time_us = 0.0;    ///< wall time of solve(), steady clock
 };
