@@ -30,7 +30,11 @@ uint64 intermediate_ticks    # ticks served by the intermediate controller (id 0
 uint64 safe_ticks            # ticks with a safe command (mode != MODE_CONTROL)
 uint64 jobs_posted           # worker jobs started
 uint64 elements_added
-uint64 nlp_failures          # jobs whose NLP failed or whose element was refused
+uint64 nlp_failures          # = job_failures, under the name outside checks read: NOT the NLP
+                             # failures alone (those are nlp_rejections)
+uint64 job_failures          # worker jobs that made no element: nlp_rejections + build_failures
+uint64 nlp_rejections        # jobs whose NLP was not accepted (failed, or refused by the checks)
+uint64 build_failures        # jobs whose NLP was accepted but whose element was not made
 uint64 bad_odometry          # odometry messages refused (the sum of the odometry_* below)
 uint64 bad_reference         # reference/setpoint messages refused (the sum of reference_*)
 # refused messages by reason (README "Bad input and safe behaviour")

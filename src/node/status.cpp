@@ -36,9 +36,13 @@ void fillStatus(const Supervisor& supervisor, const TickResult& tick, const Odom
   s.intermediate_ticks = n.intermediate_ticks;
   s.safe_ticks = n.safe_ticks;
   s.jobs_posted = n.jobs_posted;
-  // The status's nlp_failures counts every job that made no element: NLP or build failures.
   s.elements_added = npe ? npe->counters().elements_added : 0;
-  s.nlp_failures = npe ? npe->counters().nlp_failures + npe->counters().build_failures : 0;
+  // The scheduler's nlp_failures are the NLPs not accepted; the message's field of that name
+  // is every job without an element (ControllerStatus.msg), as job_failures.
+  s.nlp_rejections = npe ? npe->counters().nlp_failures : 0;
+  s.build_failures = npe ? npe->counters().build_failures : 0;
+  s.job_failures = s.nlp_rejections + s.build_failures;
+  s.nlp_failures = s.job_failures;
   s.refinements = npe ? static_cast<std::uint64_t>(npe->counters().refinements) : 0;
   s.backfills = npe ? static_cast<std::uint64_t>(npe->counters().backfills) : 0;
   s.bad_odometry = refused.odometryTotal();

@@ -238,6 +238,12 @@ TEST(Status, TheTableOfNpeIsReported) {
   ASSERT_GT(added, 0);
   EXPECT_EQ(s.table_size, static_cast<std::uint32_t>(sup.controller().scheduler()->table().size()));
   EXPECT_EQ(s.elements_added, static_cast<std::uint64_t>(added));
+  const auto& c = sup.controller().scheduler()->counters();
+  EXPECT_EQ(s.nlp_rejections, static_cast<std::uint64_t>(c.nlp_failures));
+  EXPECT_EQ(s.build_failures, static_cast<std::uint64_t>(c.build_failures));
+  EXPECT_EQ(s.job_failures, s.nlp_rejections + s.build_failures);
+  // nlp_failures, the name outside checks read, is every job without an element.
+  EXPECT_EQ(s.nlp_failures, s.job_failures);
   EXPECT_GT(s.nlp_ms, 0.0);
   EXPECT_GT(s.job_ms, 0.0);
 }
