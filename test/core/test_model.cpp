@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Dense>
+#include "../common/numdiff.h"
 #include "../common/test_util.h"
 
 #include <random>
@@ -14,7 +15,9 @@
 namespace npe {
 namespace {
 
+using test::centralDifference;
 using test::kConfig;
+using test::numericalJacobian;
 
 Vector12 randomState(std::mt19937_64& rng) {
   std::uniform_real_distribution<double> u(-1.0, 1.0);
@@ -78,19 +81,15 @@ TEST(Model, ContinuousJacobiansMatchCentralDifferences) {
     model.derivativeJacobians(x, u, f, fx, fu);
     EXPECT_NEAR((f - model.derivative(x, u)).cwiseAbs().maxCoeff(), 0.0, 1e-12);
     const double h = 1e-6;
+    const auto of_x = [&](const Vector12& xx) { return model.derivative(xx, u); };
+    const auto of_u = [&](const Vector4& uu) { return model.derivative(x, uu); };
     for (int j = 0; j < 12; ++j) {
-      Vector12 xp = x, xm = x;
-      xp[j] += h;
-      xm[j] -= h;
-      const Vector12 fd = (model.derivative(xp, u) - model.derivative(xm, u)) / (2 * h);
+      const Vector12 fd = centralDifference(of_x, x, j, h);
       EXPECT_LT((fd - fx.col(j)).cwiseAbs().maxCoeff(), 1e-6 * (1 + fd.cwiseAbs().maxCoeff()))
           << "trial " << trial << " column " << j;
     }
     for (int j = 0; j < 4; ++j) {
-      Vector4 up = u, um = u;
-      up[j] += h;
-      um[j] -= h;
-      const Vector12 fd = (model.derivative(x, up) - model.derivative(x, um)) / (2 * h);
+      const Vector12 fd = centralDifference(of_u, u, j, h);
       EXPECT_LT((fd - fu.col(j)).cwiseAbs().maxCoeff(), 1e-6 * (1 + fd.cwiseAbs().maxCoeff()));
     }
   }
@@ -111,20 +110,10 @@ void checkStepJacobians(int substeps) {
     model.stepJacobians(x, u, xn, A, B);
     EXPECT_NEAR((xn - model.step(x, u)).cwiseAbs().maxCoeff(), 0.0, 1e-13);
     const double h = 1e-5;
-    for (int j = 0; j < 12; ++j) {
-      Vector12 xp = x, xm = x;
-      xp[j] += h;
-      xm[j] -= h;
-      const Vector12 fd = (model.step(xp, u) - model.step(xm, u)) / (2 * h);
-      worst = std::max(worst, (fd - A.col(j)).cwiseAbs().maxCoeff());
-    }
-    for (int j = 0; j < 4; ++j) {
-      Vector4 up = u, um = u;
-      up[j] += h;
-      um[j] -= h;
-      const Vector12 fd = (model.step(x, up) - model.step(x, um)) / (2 * h);
-      worst = std::max(worst, (fd - B.col(j)).cwiseAbs().maxCoeff());
-    }
+    const auto of_x = [&](const Vector12& xx) { return model.step(xx, u); };
+    const auto of_u = [&](const Vector4& uu) { return model.step(x, uu); };
+    worst = std::max(worst, (numericalJacobian(of_x, x, h) - A).cwiseAbs().maxCoeff());
+    worst = std::max(worst, (numericalJacobian(of_u, u, h) - B).cwiseAbs().maxCoeff());
   }
   EXPECT_LT(worst, 1e-8) << "substeps " << substeps;
 }
@@ -237,18 +226,14 @@ TEST(Condensing, BBIsTheJacobianOfTheRollout) {
     };
     const double h = 1e-5;
     double worst = 0.0;
+    const auto of_u = [&](const Eigen::VectorXd& uu) { return stacked(x0, uu); };
+    const auto of_x = [&](const Vector12& xx) { return stacked(xx, U); };
     for (int j = 0; j < n; ++j) {
-      Eigen::VectorXd up = U, um = U;
-      up[j] += h;
-      um[j] -= h;
-      const Eigen::VectorXd fd = (stacked(x0, up) - stacked(x0, um)) / (2 * h);
+      const Eigen::VectorXd fd = centralDifference(of_u, U, j, h);
       worst = std::max(worst, (fd - BB.col(j)).cwiseAbs().maxCoeff() / (1 + fd.norm()));
     }
     for (int j = 0; j < 12; ++j) {
-      Vector12 xp = x0, xm = x0;
-      xp[j] += h;
-      xm[j] -= h;
-      const Eigen::VectorXd fd = (stacked(xp, U) - stacked(xm, U)) / (2 * h);
+      const Eigen::VectorXd fd = centralDifference(of_x, x0, j, h);
       worst = std::max(worst, (fd - AA.col(j)).cwiseAbs().maxCoeff() / (1 + fd.norm()));
     }
     EXPECT_LT(worst, 1e-7) << "trial " << trial;
@@ -284,10 +269,7 @@ TEST(Condensing, DDIsTheJacobianOfTheRolloutInTheDisturbance) {
       };
       const double h = 1e-5;
       for (int j = 0; j < 6; ++j) {
-        Vector6 dp = d, dm = d;
-        dp[j] += h;
-        dm[j] -= h;
-        const Eigen::VectorXd fd = (stacked(dp) - stacked(dm)) / (2 * h);
+        const Eigen::VectorXd fd = centralDifference(stacked, d, j, h);
         worst = std::max(worst, (fd - DD.col(j)).cwiseAbs().maxCoeff() / (1 + fd.norm()));
       }
     }

@@ -7,6 +7,7 @@
 
 #include <gtest/gtest.h>
 
+#include "../common/numdiff.h"
 #include "../common/test_util.h"
 
 #include <random>
@@ -14,7 +15,9 @@
 namespace npe {
 namespace {
 
+using test::centralDifference;
 using test::kConfig;
+using test::numericalJacobian;
 
 struct Case {
   const char* name;
@@ -114,13 +117,9 @@ TEST_F(NlpTest, SolutionIsFeasibleAndSatisfiesKkt) {
     const double h = 1e-6;
     Eigen::VectorXd grad_j(n);
     Eigen::MatrixXd grad_g(ns, n);
-    for (int j = 0; j < n; ++j) {
-      Eigen::VectorXd up = U, um = U;
-      up[j] += h;
-      um[j] -= h;
-      grad_j[j] = (fn.cost(up) - fn.cost(um)) / (2 * h);
-      grad_g.col(j) = (fn.g(up) - fn.g(um)) / (2 * h);
-    }
+    const auto cost = [&](const Eigen::VectorXd& u) { return fn.cost(u); };
+    for (int j = 0; j < n; ++j) grad_j[j] = centralDifference(cost, U, j, h);
+    grad_g = numericalJacobian([&](const Eigen::VectorXd& u) { return fn.g(u); }, U, h);
     // Lagrangian gradient: dJ/dU + sum lam_i dg_i/dU + lam_u+ - lam_u-.
     const Eigen::VectorXd dl =
         grad_j + grad_g.transpose() * lam.head(ns) + lam.segment(ns, n) - lam.segment(ns + n, n);
@@ -278,14 +277,13 @@ TEST_F(NlpTest, StepTargetJacobianMatchesCentralDifferences) {
     problem_.stepTarget(refs, k, d, &jac);
     ASSERT_EQ(jac.hi, std::max(k, 2));
     ASSERT_EQ(jac.lo, jac.hi - 1);
+    const auto of_refs = [&](const Eigen::VectorXd& r) { return out(r, d, k); };
+    const auto of_d = [&](const Vector6& dd) { return out(refs, dd, k); };
     // Every velocity entry of the horizon: through a_k (steps lo, hi) and the drag (step k).
     for (int j = 1; j <= N; ++j) {
       for (int i = 0; i < 3; ++i) {
         const int col = 12 * (j - 1) + kVx + i;
-        Eigen::VectorXd rp = refs, rm = refs;
-        rp[col] += h;
-        rm[col] -= h;
-        const Eigen::Vector3d fd = (out(rp, d, k) - out(rm, d, k)) / (2 * h);
+        const Eigen::Vector3d fd = centralDifference(of_refs, refs, col, h);
         Eigen::Vector3d an = Eigen::Vector3d::Zero();
         if (j == jac.hi) an += jac.dv.col(i);
         if (j == jac.lo) an -= jac.dv.col(i);
@@ -294,16 +292,10 @@ TEST_F(NlpTest, StepTargetJacobianMatchesCentralDifferences) {
       }
     }
     EXPECT_GT(jac.dv_own.cwiseAbs().maxCoeff(), 1e-3);  // the drag column is exercised
-    Eigen::VectorXd rp = refs, rm = refs;
-    rp[12 * (k - 1) + kYaw] += h;
-    rm[12 * (k - 1) + kYaw] -= h;
-    const Eigen::Vector3d fy = (out(rp, d, k) - out(rm, d, k)) / (2 * h);
+    const Eigen::Vector3d fy = centralDifference(of_refs, refs, 12 * (k - 1) + kYaw, h);
     worst = std::max(worst, (fy - jac.dyaw).cwiseAbs().maxCoeff() / (1 + fy.norm()));
     for (int j = 0; j < kNd; ++j) {
-      Vector6 dp = d, dm = d;
-      dp[j] += h;
-      dm[j] -= h;
-      const Eigen::Vector3d fd = (out(refs, dp, k) - out(refs, dm, k)) / (2 * h);
+      const Eigen::Vector3d fd = centralDifference(of_d, d, j, h);
       worst = std::max(worst, (fd - jac.dd.col(j)).cwiseAbs().maxCoeff() / (1 + fd.norm()));
     }
   }

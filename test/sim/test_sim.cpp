@@ -12,6 +12,7 @@
 
 #include <gtest/gtest.h>
 
+#include "../common/numdiff.h"
 #include "../common/test_util.h"
 
 #include <Eigen/LU>
@@ -629,7 +630,7 @@ TEST(Reference, LissajousVelocityIsTheDerivative) {
   for (double t : {2.5, 4.0, 7.3, 11.0}) {
     const double e = 1e-6;
     const Eigen::Vector3d fd =
-        (r.sample(t + e).position_m - r.sample(t - e).position_m) / (2.0 * e);
+        test::centralDerivative([&](double s) { return r.sample(s).position_m; }, t, 1e-6);
     EXPECT_LT((fd - r.sample(t).velocity_mps).norm(), 1e-7) << t;
     EXPECT_DOUBLE_EQ(r.sample(t).yaw_rad, 0.4);
   }
