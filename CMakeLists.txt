@@ -109,9 +109,10 @@ find_package(benchmark QUIET)
 if(benchmark_FOUND)
   add_executable(npe_microbench src/tools/bench/bench_main.cpp src/tools/bench/bench_core.cpp
     src/tools/bench/bench_qp.cpp src/tools/bench/bench_controllers.cpp
-    src/tools/bench/bench_table.cpp)
-  target_link_libraries(npe_microbench npe_control_core benchmark::benchmark)
+    src/tools/bench/bench_table.cpp src/tools/bench/bench_sim.cpp)
+  target_link_libraries(npe_microbench npe_control_sim benchmark::benchmark)
   target_compile_definitions(npe_microbench PRIVATE
+    NPE_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}"
     NPE_QP_TESTSET_DIR="${CMAKE_CURRENT_SOURCE_DIR}/test/data/qp_testset")
 else()
   message(WARNING "Google Benchmark (libbenchmark-dev) not found: npe_microbench is not built")

@@ -17,7 +17,6 @@
 
 #include <Eigen/LU>
 
-#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -628,37 +627,11 @@ TEST(Reference, LissajousVelocityIsTheDerivative) {
   EXPECT_EQ(r.sample(1.0).velocity_mps, Eigen::Vector3d::Zero());
   EXPECT_EQ(r.sample(1.0).position_m, r.sample(2.0).position_m);
   for (double t : {2.5, 4.0, 7.3, 11.0}) {
-    const double e = 1e-6;
     const Eigen::Vector3d fd =
         test::centralDerivative([&](double s) { return r.sample(s).position_m; }, t, 1e-6);
     EXPECT_LT((fd - r.sample(t).velocity_mps).norm(), 1e-7) << t;
     EXPECT_DOUBLE_EQ(r.sample(t).yaw_rad, 0.4);
   }
-}
-
-// Not a pass/fail test: the wall time of the plant alone over a takeoff_land run.
-TEST(Timing, TakeoffLandPlantWallTime) {
-  const Scenario sc = loadScenario(kSourceDir + "/config/scenarios/takeoff_land.yaml");
-  const VehicleParams v = vehicle();
-  QuadrotorPlant plant(v, sc.sim, 0);
-  plant.reset(sc.start_position_m, sc.start_yaw_rad);
-  const int ticks = static_cast<int>(std::lround(sc.duration_s * 200.0));
-  const double hover = v.mass_kg * 9.81;
-  double step_s = 0.0;
-  for (int k = 0; k < ticks; ++k) {
-    // A crude altitude PD on the truth, only to move the vehicle up and down.
-    const State x = plant.state();
-    const double z_ref = sc.reference.sample(k * 0.005).position_m.z();
-    const double f = hover + v.mass_kg * (4.0 * (z_ref - x[2]) - 3.0 * x[5]);
-    const auto t0 = std::chrono::steady_clock::now();
-    plant.step(Eigen::Vector4d(f, 0, 0, 0), 0.005);
-    step_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  }
-  EXPECT_FALSE(plant.failed());
-  std::printf(
-      "[ timing ] %d ticks (%.1f s simulated), plant.step total %.3f s wall, %.1f us/tick, "
-      "internal step %.4f s\n",
-      ticks, sc.duration_s, step_s, 1e6 * step_s / ticks, plant.internalStep());
 }
 
 }  // namespace
