@@ -2,6 +2,10 @@
 
 #include "npe_control/core/float_dot.h"
 
+#if defined(__SSE2__)
+#include <xmmintrin.h>
+#endif
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -20,26 +24,61 @@ ControllerTable::ControllerTable(const MpcProblem& problem, int max_size)
   const int slots = max_size_ + 1, nt = thetaSize(problem.horizon());
   for (int s = slots - 1; s >= 0; --s) free_slots_.push_back(s);
   pool_g_.assign(static_cast<std::size_t>(slots) * nt, 0.0f);
-  pool_yaw_.assign(static_cast<std::size_t>(slots) * (problem.horizon() + 1), 0.0f);
+  pool_yaw_.assign(2 * static_cast<std::size_t>(slots), 0.0);
   pool_b_.assign(slots, 0.0);
   pool_tol_.assign(slots, 0.0);
   pool_norm_.assign(slots, 0.0);
+  pool_gt_.assign(3 * static_cast<std::size_t>(slots), 0.0);
+  point_f_.assign(nt, 0.0f);
   pool_armed_.assign(slots, 0);
   pinned_.assign(problem.numInputs(), 0);
   point_ = Eigen::VectorXd::Zero(nt);
 }
 
+namespace {
+
+// sum_j a[j] b[j] in float (four accumulators of four lanes): the retest's dot product, whose
+// rounding its allowance covers (|error| <= 2e-6 |a| |b| for n <= 128).
+float floatDotFloat(const float* a, const float* b, int n) {
+  int j = 0;
+#if defined(__SSE2__)
+  __m128 s0 = _mm_setzero_ps(), s1 = _mm_setzero_ps(), s2 = _mm_setzero_ps(), s3 = _mm_setzero_ps();
+  for (; j + 16 <= n; j += 16) {
+    s0 = _mm_add_ps(s0, _mm_mul_ps(_mm_loadu_ps(a + j), _mm_loadu_ps(b + j)));
+    s1 = _mm_add_ps(s1, _mm_mul_ps(_mm_loadu_ps(a + j + 4), _mm_loadu_ps(b + j + 4)));
+    s2 = _mm_add_ps(s2, _mm_mul_ps(_mm_loadu_ps(a + j + 8), _mm_loadu_ps(b + j + 8)));
+    s3 = _mm_add_ps(s3, _mm_mul_ps(_mm_loadu_ps(a + j + 12), _mm_loadu_ps(b + j + 12)));
+  }
+  for (; j + 4 <= n; j += 4)
+    s0 = _mm_add_ps(s0, _mm_mul_ps(_mm_loadu_ps(a + j), _mm_loadu_ps(b + j)));
+  alignas(16) float lanes[4];
+  _mm_store_ps(lanes, _mm_add_ps(_mm_add_ps(s0, s1), _mm_add_ps(s2, s3)));
+  float r = (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
+#else
+  float r = 0.0f;
+#endif
+  for (; j < n; ++j) r += a[j] * b[j];
+  return r;
+}
+
+}  // namespace
+
 bool ControllerTable::retest(int s, double& q, double& allowance) const {
   if (!pool_armed_[s] || !point_valid_) return false;
   const int N = problem_.horizon(), nt = static_cast<int>(point_.size());
   // theta = p - p* entry by entry unless a yaw entry wraps: then the affine form is off by
-  // 2 pi times its coefficient, and the full test decides.
-  const float* yaw = pool_yaw_.data() + static_cast<std::size_t>(s) * (N + 1);
-  if (std::fabs(point_[kYaw] - yaw[0]) >= M_PI - 1e-4) return false;
-  for (int k = 0; k < N; ++k)
-    if (std::fabs(point_[kNx + kRefPerStep * k + 6] - yaw[k + 1]) >= M_PI - 1e-4) return false;
-  q = floatDot(pool_g_.data() + static_cast<std::size_t>(s) * nt, point_.data(), nt) + pool_b_[s];
-  allowance = 1e-9 * (1.0 + std::fabs(q) + pool_norm_[s] * point_norm_);
+  // 2 pi times its coefficient, and the full test decides. |y_k - y*_k| <= |y_0 - y*_0| +
+  // (the point's yaw spread about y_0) + (the element's about y*_0) bounds every entry.
+  const double* yaw = pool_yaw_.data() + 2 * static_cast<std::size_t>(s);
+  if (std::fabs(point_[kYaw] - yaw[0]) + yaw_spread_ + yaw[1] >= M_PI - 1e-4) return false;
+  // g' p = g' p~ + g_T' t, p~ the point with x0's position t taken from every position
+  // entry (small entries, fine in float) and g_T the sums of g's position entries per axis.
+  const double* gt = pool_gt_.data() + 3 * static_cast<std::size_t>(s);
+  q = static_cast<double>(
+          floatDotFloat(pool_g_.data() + static_cast<std::size_t>(s) * nt, point_f_.data(), nt)) +
+      (gt[0] * point_[kPx] + gt[1] * point_[kPy] + gt[2] * point_[kPz]) + pool_b_[s];
+  allowance = 2e-6 * pool_norm_[s] * point_f_norm_ +
+              1e-9 * (1.0 + std::fabs(q) + pool_norm_[s] * point_norm_);
   return true;
 }
 
@@ -77,17 +116,25 @@ void ControllerTable::arm(int s, const TableElement& e, const KktReport& report)
   if (sign < 0.0)
     for (int i = 0; i < nt; ++i) g[i] = -g[i];
   // q = g' theta + c = g' p + b with theta = p - p* (no yaw wraps at p): b = q - g' p.
+  // The element's yaws on the branch theta has at this point: y*_k = y_k - theta_yaw_k.
   const int N = problem_.horizon();
-  float* yaw = pool_yaw_.data() + static_cast<std::size_t>(s) * (N + 1);
-  yaw[0] = static_cast<float>(point_[kYaw] - wrapAngle(point_[kYaw] - e.x0[kYaw]));
+  double* yaw = pool_yaw_.data() + 2 * static_cast<std::size_t>(s);
+  yaw[0] = point_[kYaw] - wrapAngle(point_[kYaw] - e.x0[kYaw]);
+  yaw[1] = 0.0;
   for (int k = 0; k < N; ++k) {
     const double py = point_[kNx + kRefPerStep * k + 6];
-    yaw[k + 1] = static_cast<float>(py - wrapAngle(py - e.refs[kRefPerStep * k + 6]));
+    yaw[1] = std::max(yaw[1], std::fabs(py - wrapAngle(py - e.refs[kRefPerStep * k + 6]) - yaw[0]));
   }
+  yaw[1] *= 1.0 + 1e-12;
   double norm2 = 0.0;
   for (int i = 0; i < nt; ++i) norm2 += static_cast<double>(g[i]) * g[i];
   pool_norm_[s] = std::sqrt(norm2) * (1.0 + 1e-6);
   pool_b_[s] = report.value - floatDot(g, point_.data(), nt);
+  double* gt = pool_gt_.data() + 3 * static_cast<std::size_t>(s);
+  for (int a = 0; a < 3; ++a) {
+    gt[a] = g[kPx + a];
+    for (int k = 0; k < N; ++k) gt[a] += g[kNx + kRefPerStep * k + a];
+  }
   pool_armed_[s] = 1;
 }
 
@@ -129,6 +176,19 @@ void ControllerTable::advancePath(const Vector12& x0, const Eigen::Ref<const Eig
   point_.segment(kNx, last_refs_.size()) = last_refs_;
   point_.tail<kNd>() = d;
   point_norm_ = point_.norm();
+  double norm2 = 0.0;
+  for (int i = 0; i < point_.size(); ++i) {
+    double v = point_[i];
+    const int a = i < kNx ? i - kPx : (i - kNx) % kRefPerStep;
+    if (a >= 0 && a < 3 && (i < kNx ? i < kPx + 3 : i < kNx + kRefPerStep * n)) v -= x0[kPx + a];
+    point_f_[i] = static_cast<float>(v);
+    norm2 += v * v;
+  }
+  point_f_norm_ = std::sqrt(norm2) * (1.0 + 1e-6);
+  yaw_spread_ = 0.0;
+  for (int k = 0; k < n; ++k)
+    yaw_spread_ = std::max(yaw_spread_, std::fabs(last_refs_[kRefPerStep * k + 6] - x0[kYaw]));
+  yaw_spread_ *= 1.0 + 1e-12;
 }
 
 QueryResult ControllerTable::query(const Vector12& x0,

@@ -125,13 +125,17 @@ class ControllerTable {
   std::vector<int> slot_;
   std::vector<int> free_slots_;
   /// Retest pool, per slot: the quantity's gradient g (theta-sized, float), q = g' p + b,
-  /// its tolerance and |g|, whether armed, the element's nominal yaws (x0 and r1..rN).
-  std::vector<float> pool_g_, pool_yaw_;
-  std::vector<double> pool_b_, pool_tol_, pool_norm_;
+  /// its tolerance and |g|, whether armed, the element's nominal yaws (pool_yaw_).
+  std::vector<float> pool_g_;
+  std::vector<double> pool_yaw_;  ///< per slot: y*_0 (x0's yaw) and max_k |y*_k - y*_0|
+  std::vector<double> pool_b_, pool_tol_, pool_norm_, pool_gt_;
   std::vector<char> pool_armed_;
   std::vector<char> pinned_;
   Eigen::VectorXd point_;  ///< the query point p in theta's coordinates (nominal 0)
   double point_norm_ = 0.0;
+  std::vector<float> point_f_;  ///< point_ less x0's position in every position entry, float
+  double point_f_norm_ = 0.0;
+  double yaw_spread_ = 0.0;  ///< max_k |reference yaw k - x0's yaw| of the point
   bool point_valid_ = false;
   double path_ = 0.0;
   std::uint32_t search_for_ = 0;  ///< the front element an unfinished exact search serves
