@@ -321,7 +321,9 @@ int run(const Args& args) {
       << (args.controller == "nmpc" ? std::to_string(nlp_times.count()) : std::string("null"))
       << ", \"elements_added\": null, \"evictions\": null, \"table_ticks\": null, "
          "\"intermediate_ticks\": null, \"intermediate_fraction\": null, \"nlp_failures\": null, "
-         "\"build_failures\": null, \"refinements\": null, \"backfills\": null},\n"
+         "\"build_failures\": null, \"refinements\": null, \"backfills\": null, "
+         "\"examined_per_tick\": null, \"linear_checks_per_tick\": null, "
+         "\"nonlinear_checks_per_tick\": null, \"max_nonlinear_checks\": null},\n"
       << " \"usage_s\": null}\n";
   }
   if (!args.json.empty()) {

@@ -14,6 +14,8 @@
 #include <memory>
 #include <random>
 
+#include "../common/alloc_counter.h"
+
 namespace npe {
 namespace {
 
@@ -164,6 +166,14 @@ TEST_F(TableQueryTest, TheExactSearchIsSpreadOverTicks) {
   const std::uint32_t front = table.elements()[0]->id;
   int ticks = 0;
   QueryResult q;
+  // A tick far away first: every element rejected, bounds and retests armed.
+  Vector12 far = hold;
+  far[kVx] = 3.0;
+  far[kRoll] = 0.5;
+  g_allocations = 0;
+  g_count_allocations = true;
+  table.query(far, refs, Vector6::Zero(), 2.5, threshold);
+  table.query(far, refs, Vector6::Zero(), 2.6, threshold);
   do {
     q = table.query(hold, refs, Vector6::Zero(), 3.0 + ticks, threshold);
     ++ticks;
@@ -174,6 +184,8 @@ TEST_F(TableQueryTest, TheExactSearchIsSpreadOverTicks) {
       EXPECT_FALSE(q.exact_search_done);
     }
   } while (q.id != 1u && ticks < 20);
+  g_count_allocations = false;
+  EXPECT_EQ(g_allocations.load(), 0) << "the query allocated";
   EXPECT_EQ(q.id, 1u);
   EXPECT_GT(ticks, 1);  // it did not fit in one tick
   EXPECT_EQ(table.elements()[0]->id, 1u);
