@@ -58,6 +58,7 @@ add_library(npe_control_core
   src/core/validity.cpp
   src/core/controller_table.cpp
   src/core/table_file.cpp
+  src/core/table_saver.cpp
   src/core/npe_scheduler.cpp
   src/core/controller.cpp
   src/core/supervisor.cpp
@@ -145,6 +146,7 @@ if(CATKIN_ENABLE_TESTING)
   npe_add_core_test(test_nlp test/core/test_nlp.cpp)
   npe_add_core_test(test_local_law test/core/test_local_law.cpp)
   npe_add_core_test(test_table_query test/core/test_table_query.cpp)
+  npe_add_core_test(test_table_saver test/core/test_table_saver.cpp)
   npe_add_core_test(test_scheduler test/core/test_scheduler.cpp)
   npe_add_core_test(test_linear_mpc test/core/test_linear_mpc.cpp)
   npe_add_core_test(test_pd_controller test/core/test_pd_controller.cpp)

@@ -42,6 +42,7 @@ NpeScheduler::NpeScheduler(const NpeSettings& settings, const SchedulerOptions& 
       options_(options),
       problem_(settings_, settings_.model.horizon),
       table_(problem_, settings_.table.max_size),
+      saver_(problem_, settings_.table.max_size),
       intermediate_(settings_, settings_.intermediate.horizon),
       nlp_(problem_),
       builder_(problem_) {
@@ -87,7 +88,6 @@ void NpeScheduler::workerLoop() {
 
 void NpeScheduler::runJob() {
   // Worker side (or inside step() in deterministic mode). Everything may allocate here.
-  job_.to_free.reset();
   result_.element.reset();
   result_.nlp_solved = false;
   result_.nlp_ms = result_.local_qp_ms = result_.law_ms = 0.0;
@@ -175,7 +175,6 @@ void NpeScheduler::postJob(double t_s, const Vector12& x0,
   job_.u_init = u_init;  // same size: no allocation
   job_.d = d;
   job_.refs = refs.head(job_.refs.size());  // same size: no allocation
-  job_.to_free = std::move(graveyard_);
   ++counters_.jobs;
   job_running_.store(true, std::memory_order_release);
   if (options_.mode == WorkerMode::kThreaded) {
@@ -238,7 +237,7 @@ void NpeScheduler::takeResult(StepResult& out, double t_s) {
     ControllerTable::ElementPtr evicted = table_.insert(std::move(result_.element), t_s);
     if (evicted) {
       ++counters_.evictions;
-      graveyard_ = std::move(evicted);  // freed by the worker with the next job
+      saver_.retire(std::move(evicted));  // freed on the saver thread
     }
     ++counters_.elements_added;
     out.element_added = true;
@@ -276,6 +275,7 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
   const auto start = std::chrono::steady_clock::now();
   StepResult out;
   takeResult(out, t_s);
+  saver_.poll();  // hands dropped elements to the saver thread to free
   ++counters_.ticks;
 
   const auto q_start = std::chrono::steady_clock::now();
@@ -358,9 +358,12 @@ bool NpeScheduler::loadTable(const std::string& path, std::string* error) {
 }
 
 bool NpeScheduler::saveTable(const std::string& path, std::string* error) const {
+  saver_.waitIdle();
   return ::npe::saveTable(path, table_, problem_, error);
 }
 
-void NpeScheduler::clearTable() { table_.clear(); }
+void NpeScheduler::clearTable() {
+  table_.clear([this](ControllerTable::ElementPtr e) { saver_.retire(std::move(e)); });
+}
 
 }  // namespace npe

@@ -154,7 +154,10 @@ std::uint64_t tableSignature(const MpcProblem& p) {
 }
 
 bool saveElements(const std::string& path, const std::vector<const TableElement*>& elements,
-                  std::uint32_t next_id, const MpcProblem& p, std::string* error) {
+                  std::uint32_t next_id, const MpcProblem& p, std::string* error,
+                  const std::vector<double>* importances) {
+  if (importances && importances->size() != elements.size())
+    return setError(error, path + ": one importance per element expected");
   const int N = p.horizon(), n = p.numInputs(), nt = thetaSize(N);
   const int m = p.numStateRows() + 2 * n, ne = StateRowLayout(p).entries();
   Writer w;
@@ -166,7 +169,8 @@ bool saveElements(const std::string& path, const std::vector<const TableElement*
   w.put<std::uint32_t>(m);
   w.put<std::uint32_t>(static_cast<std::uint32_t>(elements.size()));
   w.put<std::uint32_t>(next_id);
-  for (const TableElement* e : elements) {
+  for (std::size_t c = 0; c < elements.size(); ++c) {
+    const TableElement* e = elements[c];
     if (e->horizon() != N || e->thetaSize() != nt || e->k.size() != n ||
         e->refs.size() != kRefPerStep * N || e->lin.size() != kLinFloatsPerStep * N ||
         e->x_nom.size() != ne * N || e->dev_x.size() != ne * N || e->dev_u.size() != n ||
@@ -175,7 +179,7 @@ bool saveElements(const std::string& path, const std::vector<const TableElement*
       return setError(error, path + ": element " + std::to_string(e->id) +
                                  " does not match the problem's sizes");
     w.put<std::uint32_t>(e->id);
-    w.put<double>(e->last_used_s);
+    w.put<double>(importances ? (*importances)[c] : e->last_used_s);
     w.putArray(e->x0.data(), kNx);
     w.putArray(e->refs.data(), kRefPerStep * N);
     w.putArray(e->d.data(), kNd);

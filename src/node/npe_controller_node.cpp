@@ -95,6 +95,7 @@ class NpeControllerNode {
 
   std::unique_ptr<Supervisor> supervisor_;  // the query thread's after start()
   NpeScheduler* npe_ = nullptr;             // the controller's table, if it has one
+  bool save_running_ = false;               // query thread: a background save started
 
   std::unique_ptr<InputGate> inputs_;  // callbacks -> query thread
 
@@ -369,12 +370,24 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
 
 void NpeControllerNode::serveRequest() {
   const int request = requests_.pending();
+  // A background save answers the request that started it once it has finished; a
+  // request withdrawn meanwhile (the caller gave up) leaves the result unread until now.
+  char saved[256];
+  bool saved_ok = false;
+  const bool save_finished = save_running_ && npe_->takeSaveResult(saved_ok, saved, sizeof(saved));
+  if (save_finished) save_running_ = false;
   if (request == kNone) return;
   std::string why;
   bool ok = true;
   if (request == kSave) {
-    ok = npe_->saveTable(table_out_, &why);
-    if (ok) why = "saved " + std::to_string(npe_->table().size()) + " elements to " + table_out_;
+    if (save_finished) {
+      requests_.answer(saved_ok, saved);
+    } else if (!save_running_) {
+      // The snapshot is taken here; the file is written on the saver thread.
+      save_running_ = npe_->requestSave(table_out_.c_str());
+      if (!save_running_) requests_.answer(false, "a save or a free of elements is still running");
+    }
+    return;
   } else if (request == kClear) {
     const int n = npe_->table().size();
     npe_->clearTable();

@@ -82,6 +82,16 @@ class ControllerTable {
 
   /// Removes every element (returns them for freeing off the real-time path).
   std::vector<ElementPtr> clear();
+  /// Removes every element, handing each to sink(ElementPtr). No allocation.
+  template <class Sink>
+  void clear(Sink&& sink) {
+    for (auto& e : order_) sink(std::move(e));
+    order_.clear();
+    reject_until_.clear();
+    for (int s : slot_) free_slots_.push_back(s);
+    slot_.clear();
+    search_for_ = 0;
+  }
 
   int size() const { return static_cast<int>(order_.size()); }
   int maxSize() const { return max_size_; }

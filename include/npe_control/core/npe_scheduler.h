@@ -9,6 +9,7 @@
 #include "npe_control/core/mpc_problem.h"
 #include "npe_control/core/nlp.h"
 #include "npe_control/core/settings.h"
+#include "npe_control/core/table_saver.h"
 #include "npe_control/core/timing.h"
 
 #include <atomic>
@@ -121,10 +122,20 @@ class NpeScheduler {
   /// M_prior: load elements from a table file (false + one-line reason if refused; the
   /// table is then left empty). Call before the first step().
   bool loadTable(const std::string& path, std::string* error);
-  /// Atomic save of the current table. Not real-time safe (call between ticks).
+  /// Atomic save of the current table, here and now (waits for a background save first).
+  /// Not real-time safe: for shutdown and tools.
   bool saveTable(const std::string& path, std::string* error) const;
-  /// Removes every element. Not real-time safe (frees memory).
+  /// Starts a background save of the table to `path` (TableSaver: the query thread copies
+  /// pointers and importances, the saver thread writes). False if one is still running or
+  /// the path is unusable. Real-time safe.
+  bool requestSave(const char* path) { return saver_.startSave(table_, path); }
+  /// True once per finished background save, with its outcome. Real-time safe.
+  bool takeSaveResult(bool& ok, char* message, std::size_t size) {
+    return saver_.takeResult(ok, message, size);
+  }
+  /// Removes every element; they are freed on the saver thread. Real-time safe.
   void clearTable();
+  const TableSaver& saver() const { return saver_; }
 
   const ControllerTable& table() const { return table_; }
   const SchedulerCounters& counters() const { return counters_; }
@@ -142,10 +153,9 @@ class NpeScheduler {
     Vector12 x0;
     Vector6 d;
     Eigen::VectorXd refs;
-    Eigen::VectorXd u_init;               // the NLP's start (4N)
-    ControllerTable::ElementPtr to_free;  // an evicted element, freed by the worker
-    Vector4 u_hold = Vector4::Zero();     // the command held while the element is made
-    double lead_s = 0.0;                  // > 0: solve at the state this much later
+    Eigen::VectorXd u_init;            // the NLP's start (4N)
+    Vector4 u_hold = Vector4::Zero();  // the command held while the element is made
+    double lead_s = 0.0;               // > 0: solve at the state this much later
   };
   // The latest tick the table missed while the worker was busy (table.backfill_misses).
   struct Missed {
@@ -178,6 +188,7 @@ class NpeScheduler {
   SchedulerOptions options_;
   MpcProblem problem_;
   ControllerTable table_;
+  TableSaver saver_;  // background saves; frees what the table drops
   LinearMpc intermediate_;
   // Worker-owned solvers.
   NlpSolver nlp_;
@@ -205,7 +216,6 @@ class NpeScheduler {
   double retry_at_s_ = -1e300;
   double posted_at_s_ = 0.0;  // when the running job was posted
   double delivery_s_ = -1.0;  // recent post-to-delivery time [s] (< 0: none measured yet)
-  ControllerTable::ElementPtr graveyard_;  // evicted, handed to the worker with the next job
 
   SchedulerCounters counters_;
   SchedulerTimings timings_;

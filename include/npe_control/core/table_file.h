@@ -35,8 +35,11 @@ std::uint64_t tableSignature(const MpcProblem& problem);
 /// file may be removed, and its save then fails without touching the table file.)
 bool saveTable(const std::string& path, const ControllerTable& table, const MpcProblem& problem,
                std::string* error);
+/// The same for a list of elements; `importances`, if given (one per element), replaces
+/// their last_used_s (a snapshot's, while the query thread goes on updating them).
 bool saveElements(const std::string& path, const std::vector<const TableElement*>& elements,
-                  std::uint32_t next_id, const MpcProblem& problem, std::string* error);
+                  std::uint32_t next_id, const MpcProblem& problem, std::string* error,
+                  const std::vector<double>* importances = nullptr);
 
 /// Reads a table file built for `problem`. A missing, truncated, corrupt (checksum),
 /// wrong-version or mismatched (signature, sizes) file is refused: false, a one-line
