@@ -58,6 +58,7 @@ add_library(npe_control_core
   src/core/validity.cpp
   src/core/controller_table.cpp
   src/core/table_file.cpp
+  src/core/table_tools.cpp
   src/core/npe_scheduler.cpp
   src/core/controller.cpp
   src/core/supervisor.cpp
@@ -104,6 +105,8 @@ add_executable(npe_qp_solve src/tools/npe_qp_solve.cpp)
 target_link_libraries(npe_qp_solve npe_control_core)
 add_executable(npe_eval src/tools/npe_eval.cpp)
 target_link_libraries(npe_eval npe_control_sim)
+add_executable(npe_table src/tools/npe_table.cpp)
+target_link_libraries(npe_table npe_control_core)
 
 find_package(benchmark QUIET)
 if(benchmark_FOUND)
@@ -117,7 +120,7 @@ else()
   message(WARNING "Google Benchmark (libbenchmark-dev) not found: npe_microbench is not built")
 endif()
 
-install(TARGETS npe_control_core npe_control_sim npe_qp_solve npe_eval
+install(TARGETS npe_control_core npe_control_sim npe_qp_solve npe_eval npe_table
   ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
@@ -153,6 +156,11 @@ if(CATKIN_ENABLE_TESTING)
   npe_add_core_test(test_supervisor test/core/test_supervisor.cpp)
   npe_add_core_test(test_rate_loop test/core/test_rate_loop.cpp)
   npe_add_core_test(test_health test/core/test_health.cpp)
+  npe_add_core_test(test_table_tools test/core/test_table_tools.cpp)
+  if(TARGET test_table_tools)
+    add_dependencies(test_table_tools npe_table)
+    target_compile_definitions(test_table_tools PRIVATE NPE_TABLE_BIN="$<TARGET_FILE:npe_table>")
+  endif()
 
   catkin_add_gtest(test_sim test/sim/test_sim.cpp)
   if(TARGET test_sim)

@@ -5,14 +5,16 @@ usage: scripts/compare_controllers.py [--scenario NAME|FILE | --all]
                                       [--controllers npe,lmpc,pd,nmpc] [--eval PATH]
                                       [--out DIR] [--seed N] [--latency-ticks N] [--jobs J]
 
-For the takeoff_land scenario it also flies NPE a second time from the table saved by the
-first run (the paper's Fig. 5: the intermediate controller should then not be needed).
+For every scenario it also flies NPE a second time from the table saved by the first run
+("npe (saved table)"; the paper's Fig. 5: the intermediate controller should then not be
+needed).
 The JSON of every run is kept in --out (default build/compare).
 
 --all flies every scenario of config/scenarios/ (sorted by file name) with the selected
 controllers, keeps each scenario's JSON files in --out/<scenario>/, and prints one table
 with a row per (scenario, controller) and a compact table comparing NPE with the linear
-MPC and the ideal NMPC per scenario.
+MPC and the ideal NMPC per scenario, and a table of NPE's second flight against its first
+(NLP solves and their ratio, intermediate fraction, evictions).
 """
 import argparse
 import concurrent.futures
@@ -128,11 +130,11 @@ def scenario_name(path):
 
 def plan(scenario, controllers, out_dir):
     """The runs of one scenario: (label, controller, table flags) in table order; the second
-    list needs the first's NPE table (takeoff_land only)."""
+    list needs the first's NPE table."""
     table = os.path.join(out_dir, "table.bin")
     first = [(c, c, ["--table-out", table] if c == "npe" else []) for c in controllers]
     second = []
-    if scenario_name(scenario) == "takeoff_land" and "npe" in controllers:
+    if "npe" in controllers:
         second.append((SAVED, "npe", ["--table-in", table]))
     return first, second
 
@@ -246,6 +248,21 @@ def run_all(args, controllers):
             *(fmt(None if d is None else steady_max(d)) for d in (npe, lmpc, nmpc)),
             fmt(ratio(step(npe, "mean"), step(lmpc, "mean"))),
             fmt_wide(step(npe, "p99")), fmt_wide(step(lmpc, "p99"))))
+    print("\n### NPE's second flight, from the first flight's saved table\n")
+    print("| scenario | NLP solves first / second | second / first "
+          "| intermediate fraction first / second | evictions first / second |")
+    print("|" + " --- |" * 5)
+    def table(d, key):
+        return None if d is None else d["table"].get(key)
+
+    for name in names:
+        first, second = get(name, "npe"), get(name, SAVED)
+        print("| %s | %s / %s | %s | %s / %s | %s / %s |" % (
+            name, fmt(table(first, "nlp_solves")), fmt(table(second, "nlp_solves")),
+            fmt(ratio(table(second, "nlp_solves"), table(first, "nlp_solves"))),
+            fmt(table(first, "intermediate_fraction")),
+            fmt(table(second, "intermediate_fraction")),
+            fmt(table(first, "evictions")), fmt(table(second, "evictions"))))
     if args.jobs > 1:
         print("\n(--jobs %d: flights ran in parallel, the timing columns are not "
               "meaningful)" % args.jobs)

@@ -7,6 +7,7 @@
 #include "npe_control/core/mpc_problem.h"
 #include "npe_control/core/settings.h"
 #include "npe_control/core/supervisor.h"
+#include "npe_control/core/table_tools.h"
 #include "npe_control/core/timing.h"
 #include "npe_control/sim/flight_metrics.h"
 #include "npe_control/sim/odometry_delay.h"
@@ -31,7 +32,7 @@ constexpr double kControlDt = 0.005;      // 200 Hz
 constexpr double kDivergedErrorM = 10.0;  // position error that ends a run as diverged
 
 struct Args {
-  std::string scenario, controller, config, table_in, table_out, csv, json;
+  std::string scenario, controller, config, table_in, table_out, csv, json, record_queries;
   long seed = 0;
   int latency_ticks = -1;
   double duration = -1.0;
@@ -44,6 +45,7 @@ struct Args {
   std::fprintf(stderr,
                "usage: npe_eval --scenario FILE.yaml --controller npe|lmpc|pd|nmpc\n"
                "                [--config FILE.yaml] [--table-in FILE] [--table-out FILE]\n"
+               "                [--record-queries FILE]\n"
                "                [--seed N] [--csv FILE] [--json FILE] [--quiet]\n"
                "                [--duration S] [--latency-ticks N] [--no-delay-compensation]\n");
   std::exit(error.empty() ? 0 : 2);
@@ -73,6 +75,8 @@ Args parseArgs(int argc, char** argv) {
       a.table_in = value();
     else if (k == "--table-out")
       a.table_out = value();
+    else if (k == "--record-queries")
+      a.record_queries = value();
     else if (k == "--csv")
       a.csv = value();
     else if (k == "--json")
@@ -100,8 +104,9 @@ Args parseArgs(int argc, char** argv) {
   if (a.scenario.empty()) usage("--scenario is required");
   if (!isControllerName(a.controller))
     usage("--controller must be npe, lmpc, pd or nmpc (got '" + a.controller + "')");
-  if (a.controller != "npe" && (!a.table_in.empty() || !a.table_out.empty()))
-    usage("--table-in/--table-out only apply to --controller npe");
+  if (a.controller != "npe" &&
+      (!a.table_in.empty() || !a.table_out.empty() || !a.record_queries.empty()))
+    usage("--table-in/--table-out/--record-queries only apply to --controller npe");
   return a;
 }
 
@@ -131,6 +136,35 @@ std::string quote(const std::string& s) {
   return out + "\"";
 }
 
+// The controller with every query it makes to its table recorded (--record-queries): the
+// state, references and disturbance estimate of each step(), which NPE's scheduler queries
+// its table with.
+class RecordingController final : public Controller {
+ public:
+  RecordingController(std::unique_ptr<Controller> inner, std::vector<TableQuery>* log)
+      : inner_(std::move(inner)), log_(log) {
+    scheduler_ = inner_->scheduler();
+  }
+  const char* name() const override { return inner_->name(); }
+  void step(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs, double t_s,
+            const Vector6& d, ControlReport& out) override {
+    TableQuery q;
+    q.t_s = t_s;
+    q.x0 = x0;
+    q.refs = refs;
+    q.d = d;
+    log_->push_back(std::move(q));
+    inner_->step(x0, refs, t_s, d, out);
+  }
+  bool plannedInputs(Eigen::Ref<Eigen::VectorXd> U) const override {
+    return inner_->plannedInputs(U);
+  }
+
+ private:
+  std::unique_ptr<Controller> inner_;
+  std::vector<TableQuery>* log_;
+};
+
 int run(const Args& args) {
   const Scenario scenario = loadScenario(args.scenario);
   const NpeSettings settings =
@@ -145,7 +179,14 @@ int run(const Args& args) {
   opt.deliver_after_ticks = args.latency_ticks;
   SupervisorSettings supervision;
   supervision.compensate_odometry_delay = args.compensate_delay;
-  Supervisor supervisor(makeController(args.controller, settings, opt), settings, supervision);
+  std::vector<TableQuery> queries;
+  std::unique_ptr<Controller> controller = makeController(args.controller, settings, opt);
+  if (!args.record_queries.empty()) {
+    queries.reserve(static_cast<std::size_t>(
+        std::llround((args.duration > 0 ? args.duration : scenario.duration_s) / kControlDt) + 1));
+    controller = std::make_unique<RecordingController>(std::move(controller), &queries);
+  }
+  Supervisor supervisor(std::move(controller), settings, supervision);
   NpeScheduler* npe = supervisor.controller().scheduler();
   if (npe && !args.table_in.empty()) {
     std::string error;
@@ -262,6 +303,14 @@ int run(const Args& args) {
   if (npe && !args.table_out.empty()) {
     std::string error;
     if (!npe->saveTable(args.table_out, &error)) {
+      std::fprintf(stderr, "npe_eval: %s\n", error.c_str());
+      return 3;
+    }
+  }
+
+  if (!args.record_queries.empty()) {
+    std::string error;
+    if (!saveQueryLog(args.record_queries, queries, problem, &error)) {
       std::fprintf(stderr, "npe_eval: %s\n", error.c_str());
       return 3;
     }

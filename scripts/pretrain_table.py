@@ -1,0 +1,165 @@
+#!/usr/bin/python3
+"""Pre-trains an NPE table: flies NPE on several scenarios, merges the tables it learned.
+
+usage: scripts/pretrain_table.py [SCENARIO ...] [--out DIR] [--jobs J] [--config FILE]
+                                 [--max-size N] [--compact] [--seed N] [--latency-ticks N]
+                                 [--eval PATH] [--table-tool PATH]
+
+Each scenario (a name in config/scenarios/ or a file; default: every file there) is flown by
+its own `npe_eval --controller npe --table-out DIR/<scenario>.table` process (J at a time,
+default 2), with an empty table. The tables are then merged by `npe_table merge` into
+DIR/merged.table. With --compact the flights also record their table queries
+(`--record-queries DIR/<scenario>.queries`) and `npe_table compact` prunes the merged table
+against them into DIR/compacted.table.
+
+--max-size N flies with a copy of the configuration (DIR/config.yaml) whose table.max_size is
+N, so that a flight keeps every element it learned (the table signature does not cover
+max_size: the tables still load with the original configuration). The JSON of every flight
+is kept in DIR/<scenario>.json. Contract: doc/interfaces.md "pretrain_table.py".
+"""
+import argparse
+import concurrent.futures
+import glob
+import json
+import os
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCENARIO_DIR = os.path.join(ROOT, "config/scenarios")
+BIN = os.path.join(ROOT, "build/ws/devel/lib/npe_control")
+
+
+def die(msg):
+    sys.exit("pretrain_table: %s" % msg)
+
+
+def resolve(arg):
+    path = arg if os.path.isfile(arg) else os.path.join(SCENARIO_DIR, arg + ".yaml")
+    if not os.path.isfile(path):
+        die("no scenario %s" % arg)
+    return os.path.abspath(path)
+
+
+def name_of(path):
+    return os.path.splitext(os.path.basename(path))[0]
+
+
+def config_copy(config, max_size, out_dir):
+    """A copy of `config` with table.max_size = max_size and an absolute URDF path."""
+    import yaml
+    with open(config) as f:
+        data = yaml.safe_load(f) or {}
+    model = data.setdefault("model", {})
+    urdf = model.get("urdf", "quadrotor.urdf")
+    if not os.path.isabs(urdf):
+        model["urdf"] = os.path.join(os.path.dirname(os.path.abspath(config)), urdf)
+    data.setdefault("table", {})["max_size"] = max_size
+    path = os.path.join(out_dir, "config.yaml")
+    with open(path, "w") as f:
+        yaml.safe_dump(data, f, sort_keys=False)
+    return path
+
+
+def run(cmd):
+    print("running: " + " ".join(cmd), file=sys.stderr)
+    proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return proc.returncode, proc.stdout, proc.stderr.strip()
+
+
+def fly(args, scenario, config):
+    name = name_of(scenario)
+    base = os.path.join(args.out, name)
+    cmd = [args.eval, "--scenario", scenario, "--controller", "npe", "--quiet",
+           "--seed", str(args.seed), "--table-out", base + ".table", "--json", base + ".json"]
+    if config:
+        cmd += ["--config", config]
+    if args.latency_ticks is not None:
+        cmd += ["--latency-ticks", str(args.latency_ticks)]
+    if args.compact:
+        cmd += ["--record-queries", base + ".queries"]
+    code, _, err = run(cmd)
+    if code != 0:
+        raise RuntimeError("%s: npe_eval failed (%d): %s" % (name, code, err))
+    with open(base + ".json") as f:
+        return json.load(f)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scenarios", nargs="*", metavar="SCENARIO",
+                    help="scenario names in config/scenarios/ or files (default: all)")
+    ap.add_argument("--out", default=os.path.join(ROOT, "build/pretrain"), metavar="DIR")
+    ap.add_argument("--jobs", type=int, default=2, metavar="J",
+                    help="npe_eval processes run in parallel (default 2)")
+    ap.add_argument("--config", default=None, metavar="FILE",
+                    help="controller configuration (default config/npe.yaml)")
+    ap.add_argument("--max-size", type=int, default=None, metavar="N",
+                    help="fly with a copy of the configuration whose table.max_size is N")
+    ap.add_argument("--compact", action="store_true",
+                    help="record the flights' queries and compact the merged table")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--latency-ticks", type=int, default=None, metavar="N",
+                    help="passed to npe_eval (default: the measured worker latency)")
+    ap.add_argument("--eval", default=os.path.join(BIN, "npe_eval"))
+    ap.add_argument("--table-tool", default=os.path.join(BIN, "npe_table"))
+    args = ap.parse_args()
+    if args.jobs < 1:
+        ap.error("--jobs must be >= 1")
+    if args.max_size is not None and not 1 <= args.max_size <= 10000:
+        ap.error("--max-size must be in [1, 10000]")
+    for tool in (args.eval, args.table_tool):
+        if not os.access(tool, os.X_OK):
+            die("%s is not built (run scripts/build npe_eval npe_table)" % tool)
+    scenarios = [resolve(s) for s in args.scenarios] or sorted(
+        os.path.abspath(p) for p in glob.glob(os.path.join(SCENARIO_DIR, "*.yaml")))
+    if not scenarios:
+        die("no scenarios")
+    names = [name_of(s) for s in scenarios]
+    if len(set(names)) != len(names):
+        die("two scenarios share a name: %s" % ", ".join(names))
+    os.makedirs(args.out, exist_ok=True)
+    config = os.path.abspath(args.config) if args.config else None
+    if args.max_size is not None:
+        config = config_copy(config or os.path.join(ROOT, "config/npe.yaml"), args.max_size,
+                             args.out)
+
+    results, failed = {}, []
+    with concurrent.futures.ThreadPoolExecutor(max_workers=args.jobs) as pool:
+        futures = {name_of(s): pool.submit(fly, args, s, config) for s in scenarios}
+        for name in names:
+            try:
+                results[name] = futures[name].result()
+            except (RuntimeError, OSError, ValueError) as e:
+                failed.append(name)
+                print("pretrain_table: %s" % e, file=sys.stderr)
+    if failed:
+        die("%d flight(s) failed: %s" % (len(failed), ", ".join(failed)))
+
+    print("| scenario | diverged | elements | NLP solves | intermediate fraction | evictions |")
+    print("|" + " --- |" * 6)
+    for name in names:
+        t = results[name]["table"]
+        print("| %s | %s | %s | %s | %.4g | %s |" % (
+            name, "yes" if results[name]["diverged"] else "no", t["size_final"], t["nlp_solves"],
+            t["intermediate_fraction"], t["evictions"]))
+
+    tables = [os.path.join(args.out, n + ".table") for n in names]
+    merged = os.path.join(args.out, "merged.table")
+    cfg = ["--config", config] if config else []
+    code, out, err = run([args.table_tool, "merge"] + tables + ["--out", merged] + cfg)
+    if code != 0:
+        die(err)
+    print(out.strip())
+    if args.compact:
+        compacted = os.path.join(args.out, "compacted.table")
+        queries = [os.path.join(args.out, n + ".queries") for n in names]
+        code, out, err = run([args.table_tool, "compact", merged, "--flights"] + queries +
+                             ["--out", compacted] + cfg)
+        if code != 0:
+            die(err)
+        print(out.strip())
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,380 @@
+#include "npe_control/core/table_tools.h"
+
+#include "npe_control/core/file_util.h"
+#include "npe_control/core/table_file.h"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <map>
+#include <queue>
+
+namespace npe {
+namespace {
+
+bool setError(std::string* error, const std::string& msg) {
+  if (error) *error = msg;
+  return false;
+}
+
+std::uint64_t fnv1a(const void* data, std::size_t size, std::uint64_t h = 1469598103934665603ull) {
+  const auto* p = static_cast<const unsigned char*>(data);
+  for (std::size_t i = 0; i < size; ++i) {
+    h ^= p[i];
+    h *= 1099511628211ull;
+  }
+  return h;
+}
+
+template <typename T>
+void put(std::string& buf, const T& v) {
+  buf.append(reinterpret_cast<const char*>(&v), sizeof(T));
+}
+
+template <typename T>
+T get(const std::string& buf, std::size_t at) {
+  T v;
+  std::memcpy(&v, buf.data() + at, sizeof(T));
+  return v;
+}
+
+// Atomic replace: "<path>.tmp.<pid>", fsync, rename.
+bool writeAtomically(const std::string& path, const std::string& bytes, std::string* error) {
+  const std::string tmp = path + ".tmp." + std::to_string(::getpid());
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) return setError(error, tmp + ": cannot create (" + std::strerror(errno) + ")");
+  std::size_t done = 0;
+  while (done < bytes.size()) {
+    const ssize_t r = ::write(fd, bytes.data() + done, bytes.size() - done);
+    if (r < 0 && errno == EINTR) continue;
+    if (r <= 0) {
+      const std::string why = std::strerror(errno);
+      ::close(fd);
+      ::unlink(tmp.c_str());
+      return setError(error, tmp + ": write failed (" + why + ")");
+    }
+    done += static_cast<std::size_t>(r);
+  }
+  if (::fsync(fd) != 0 || ::close(fd) != 0) {
+    ::unlink(tmp.c_str());
+    return setError(error, tmp + ": fsync/close failed (" + std::strerror(errno) + ")");
+  }
+  if (::rename(tmp.c_str(), path.c_str()) != 0) {
+    const std::string why = std::strerror(errno);
+    ::unlink(tmp.c_str());
+    return setError(error, path + ": rename failed (" + why + ")");
+  }
+  return true;
+}
+
+// The table file's header (table_file.cpp): magic (8), version (4), signature (8),
+// N, ntheta, rows, count, next_id (5 x 4).
+constexpr char kTableMagic[8] = {'N', 'P', 'E', 'T', 'A', 'B', 'L', 'E'};
+constexpr std::size_t kTableHeaderBytes = 8 + 4 + 8 + 5 * 4;
+
+constexpr char kQueryMagic[8] = {'N', 'P', 'E', 'Q', 'U', 'E', 'R', 'Y'};
+constexpr std::size_t kQueryHeaderBytes = 8 + 4 + 8 + 4 * 4 + 8;
+constexpr std::size_t kMaxQueryLogBytes = std::size_t(1) << 32;  // 4 GiB
+
+TableInfo::Spread spreadOf(const std::vector<double>& v) {
+  TableInfo::Spread s;
+  if (v.empty()) return s;
+  s.min = *std::min_element(v.begin(), v.end());
+  s.max = *std::max_element(v.begin(), v.end());
+  double sum = 0.0;
+  for (double x : v) sum += x;
+  s.mean = sum / v.size();
+  double var = 0.0;
+  for (double x : v) var += (x - s.mean) * (x - s.mean);
+  s.std = std::sqrt(var / v.size());
+  return s;
+}
+
+std::vector<int> sortedActive(const TableElement& e) {
+  std::vector<int> a = e.active;
+  std::sort(a.begin(), a.end());
+  return a;
+}
+
+bool samePoint(const TableElement& a, const TableElement& b, double tol) {
+  return (a.x0 - b.x0).cwiseAbs().maxCoeff() <= tol && (a.d - b.d).cwiseAbs().maxCoeff() <= tol &&
+         a.refs.size() == b.refs.size() &&
+         (a.refs.size() == 0 || (a.refs - b.refs).cwiseAbs().maxCoeff() <= tol);
+}
+
+}  // namespace
+
+bool readTableHeader(const std::string& path, TableHeader* header, std::string* error) {
+  std::string data, why;
+  // Only the header is needed; any table file is larger than that, and a file is not
+  // read beyond the size limit of loadTable() (a large table is still read whole here).
+  if (!readRegularFile(path, std::size_t(1) << 34, &data, &why, "table file"))
+    return setError(error, path + ": " + why);
+  if (data.size() < kTableHeaderBytes + 8)
+    return setError(error, path + ": truncated (too short for a table file header)");
+  if (std::memcmp(data.data(), kTableMagic, sizeof(kTableMagic)) != 0)
+    return setError(error, path + ": not an npe_control table file (bad magic)");
+  TableHeader h;
+  std::size_t at = 8;
+  h.version = get<std::uint32_t>(data, at);
+  h.signature = get<std::uint64_t>(data, at + 4);
+  h.horizon = get<std::uint32_t>(data, at + 12);
+  h.theta_size = get<std::uint32_t>(data, at + 16);
+  h.rows = get<std::uint32_t>(data, at + 20);
+  h.count = get<std::uint32_t>(data, at + 24);
+  h.next_id = get<std::uint32_t>(data, at + 28);
+  *header = h;
+  return true;
+}
+
+std::string signatureHex(std::uint64_t signature) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "0x%016llx", static_cast<unsigned long long>(signature));
+  return buf;
+}
+
+bool saveQueryLog(const std::string& path, const std::vector<TableQuery>& queries,
+                  const MpcProblem& problem, std::string* error) {
+  const int N = problem.horizon();
+  const std::uint32_t nref = 12 * N;
+  std::string buf;
+  buf.reserve(kQueryHeaderBytes + queries.size() * (1 + kNx + nref + kNd) * 8 + 8);
+  buf.append(kQueryMagic, sizeof(kQueryMagic));
+  put<std::uint32_t>(buf, kQueryLogVersion);
+  put<std::uint64_t>(buf, tableSignature(problem));
+  put<std::uint32_t>(buf, N);
+  put<std::uint32_t>(buf, kNx);
+  put<std::uint32_t>(buf, nref);
+  put<std::uint32_t>(buf, kNd);
+  put<std::uint64_t>(buf, queries.size());
+  for (const TableQuery& q : queries) {
+    if (q.refs.size() != static_cast<Eigen::Index>(nref))
+      return setError(error, path + ": a query's references do not have 12 N entries");
+    put<double>(buf, q.t_s);
+    buf.append(reinterpret_cast<const char*>(q.x0.data()), kNx * 8);
+    buf.append(reinterpret_cast<const char*>(q.refs.data()), nref * 8);
+    buf.append(reinterpret_cast<const char*>(q.d.data()), kNd * 8);
+  }
+  put<std::uint64_t>(buf, fnv1a(buf.data(), buf.size()));
+  return writeAtomically(path, buf, error);
+}
+
+bool loadQueryLog(const std::string& path, const MpcProblem& problem,
+                  std::vector<TableQuery>& queries, std::string* error) {
+  queries.clear();
+  std::string data, why;
+  if (!readRegularFile(path, kMaxQueryLogBytes, &data, &why, "query log"))
+    return setError(error, path + ": " + why);
+  if (data.size() < kQueryHeaderBytes + 8)
+    return setError(error, path + ": truncated (too short for a query log header)");
+  if (std::memcmp(data.data(), kQueryMagic, sizeof(kQueryMagic)) != 0)
+    return setError(error, path + ": not an npe_control query log (bad magic)");
+  if (get<std::uint64_t>(data, data.size() - 8) != fnv1a(data.data(), data.size() - 8))
+    return setError(error, path + ": checksum mismatch (truncated or corrupt)");
+  const auto version = get<std::uint32_t>(data, 8);
+  if (version != kQueryLogVersion)
+    return setError(error, path + ": query log version " + std::to_string(version) +
+                               ", this build reads " + std::to_string(kQueryLogVersion));
+  const auto signature = get<std::uint64_t>(data, 12);
+  const auto N = get<std::uint32_t>(data, 20), nx = get<std::uint32_t>(data, 24);
+  const auto nref = get<std::uint32_t>(data, 28), nd = get<std::uint32_t>(data, 32);
+  const auto count = get<std::uint64_t>(data, 36);
+  const int horizon = problem.horizon();
+  if (static_cast<int>(N) != horizon || nx != kNx || nref != 12u * N || nd != kNd)
+    return setError(error, path + ": recorded for horizon " + std::to_string(N) + " (sizes " +
+                               std::to_string(nx) + ", " + std::to_string(nref) + ", " +
+                               std::to_string(nd) + "), the configuration has horizon " +
+                               std::to_string(horizon) + " (sizes 12, " +
+                               std::to_string(12 * horizon) + ", 6)");
+  if (signature != tableSignature(problem))
+    return setError(error, path + ": recorded with another configuration (signature " +
+                               signatureHex(signature) + ", the configuration's " +
+                               signatureHex(tableSignature(problem)) + ")");
+  const std::size_t record = (1 + nx + nref + nd) * 8;
+  const std::size_t body = data.size() - kQueryHeaderBytes - 8;
+  if (body % record != 0 || body / record != count)
+    return setError(error, path + ": record count " + std::to_string(count) +
+                               " does not match the file's size");
+  std::vector<TableQuery> out(count);
+  std::size_t at = kQueryHeaderBytes;
+  for (TableQuery& q : out) {
+    q.t_s = get<double>(data, at);
+    std::memcpy(q.x0.data(), data.data() + at + 8, kNx * 8);
+    q.refs.resize(nref);
+    std::memcpy(q.refs.data(), data.data() + at + 8 + kNx * 8, nref * 8);
+    std::memcpy(q.d.data(), data.data() + at + 8 + (kNx + nref) * 8, kNd * 8);
+    if (!std::isfinite(q.t_s) || !q.x0.allFinite() || !q.refs.allFinite() || !q.d.allFinite())
+      return setError(error,
+                      path + ": record " + std::to_string(&q - out.data()) + ": non-finite values");
+    at += record;
+  }
+  queries = std::move(out);
+  return true;
+}
+
+TableInfo tableInfo(const std::vector<ControllerTable::ElementPtr>& elements,
+                    const TableHeader& header, const MpcProblem& problem) {
+  TableInfo info;
+  info.header = header;
+  info.elements = static_cast<int>(elements.size());
+  const int ns = problem.numStateRows();
+  std::map<std::vector<int>, int> sets;
+  std::vector<std::vector<double>> x0(kNx), d(kNd), r1(kRefPerStep);
+  for (std::size_t i = 0; i < elements.size(); ++i) {
+    const TableElement& e = *elements[i];
+    const std::size_t b = e.bytes();
+    info.bytes_min = i == 0 ? b : std::min(info.bytes_min, b);
+    info.bytes_max = std::max(info.bytes_max, b);
+    info.bytes_total += b;
+    ++sets[sortedActive(e)];
+    const std::size_t na = e.active.size();
+    if (info.active_rows_histogram.size() <= na) info.active_rows_histogram.resize(na + 1, 0);
+    ++info.active_rows_histogram[na];
+    for (int row : e.active)
+      (row < ns ? info.active_state_rows_total : info.active_input_rows_total)++;
+    for (int j = 0; j < kNx; ++j) x0[j].push_back(e.x0[j]);
+    for (int j = 0; j < kNd; ++j) d[j].push_back(e.d[j]);
+    for (int j = 0; j < kRefPerStep && j < e.refs.size(); ++j) r1[j].push_back(e.refs[j]);
+  }
+  for (const auto& kv : sets) info.active_sets.push_back({kv.first, kv.second});
+  std::stable_sort(info.active_sets.begin(), info.active_sets.end(),
+                   [](const TableInfo::ActiveSet& a, const TableInfo::ActiveSet& b) {
+                     return a.elements > b.elements;
+                   });
+  for (const auto& v : x0) info.x0.push_back(spreadOf(v));
+  for (const auto& v : d) info.d.push_back(spreadOf(v));
+  for (const auto& v : r1) info.r1.push_back(spreadOf(v));
+  if (elements.size() >= 2) {
+    std::vector<double> nearest;
+    for (std::size_t i = 0; i < elements.size(); ++i) {
+      double best = INFINITY;
+      for (std::size_t j = 0; j < elements.size(); ++j)
+        if (j != i) best = std::min(best, (elements[i]->x0 - elements[j]->x0).squaredNorm());
+      nearest.push_back(std::sqrt(best));
+    }
+    std::sort(nearest.begin(), nearest.end());
+    info.nearest_median = nearest[nearest.size() / 2];
+    info.nearest_max = nearest.back();
+  }
+  return info;
+}
+
+std::vector<ControllerTable::ElementPtr> mergeElements(
+    std::vector<std::vector<ControllerTable::ElementPtr>>& sources, ControllerTable& table,
+    const MergeOptions& options, MergeStats* stats) {
+  MergeStats s;
+  std::vector<ControllerTable::ElementPtr> kept;
+  std::map<std::vector<int>, std::vector<const TableElement*>> by_set;
+  for (auto& source : sources) {
+    for (auto& e : source) {
+      ++s.input;
+      std::vector<const TableElement*>& same = by_set[sortedActive(*e)];
+      bool drop = false;
+      for (const TableElement* k : same)
+        if (samePoint(*k, *e, options.same_point_tol)) {
+          drop = true;
+          ++s.same_point;
+          break;
+        }
+      if (!drop && options.drop_served) {
+        const Eigen::VectorXd refs = e->nominalRefs();
+        for (const TableElement* k : same)
+          if (table.validAt(*k, e->x0, refs, e->d)) {
+            drop = true;
+            ++s.served;
+            break;
+          }
+      }
+      if (drop) {
+        e.reset();
+        continue;
+      }
+      same.push_back(e.get());
+      kept.push_back(std::move(e));
+    }
+    source.clear();
+  }
+  for (std::size_t i = 0; i < kept.size(); ++i) kept[i]->id = static_cast<std::uint32_t>(i + 1);
+  s.output = static_cast<int>(kept.size());
+  if (stats) *stats = s;
+  return kept;
+}
+
+std::vector<std::vector<int>> validSets(const std::vector<ControllerTable::ElementPtr>& elements,
+                                        const std::vector<TableQuery>& queries,
+                                        ControllerTable& table, long* checks) {
+  std::vector<std::vector<int>> sets(queries.size());
+  long n = 0;
+  for (std::size_t q = 0; q < queries.size(); ++q) {
+    const TableQuery& query = queries[q];
+    for (std::size_t i = 0; i < elements.size(); ++i) {
+      ++n;
+      if (table.validAt(*elements[i], query.x0, query.refs, query.d))
+        sets[q].push_back(static_cast<int>(i));
+    }
+  }
+  if (checks) *checks = n;
+  return sets;
+}
+
+std::vector<int> greedyCover(const std::vector<std::vector<int>>& valid_sets, int num_elements) {
+  // Queries each element serves.
+  std::vector<std::vector<int>> serves(num_elements);
+  for (std::size_t q = 0; q < valid_sets.size(); ++q)
+    for (int i : valid_sets[q]) serves[i].push_back(static_cast<int>(q));
+  std::vector<char> covered(valid_sets.size(), 0);
+  std::vector<int> gain(num_elements);
+  // Lazy greedy: a max-heap of (gain, -index); a popped entry whose gain is stale is pushed
+  // back with its current gain (gains only decrease).
+  std::priority_queue<std::pair<int, int>> heap;
+  for (int i = 0; i < num_elements; ++i) {
+    gain[i] = static_cast<int>(serves[i].size());
+    if (gain[i] > 0) heap.push({gain[i], -i});
+  }
+  std::vector<int> chosen;
+  while (!heap.empty()) {
+    const auto top = heap.top();
+    heap.pop();
+    const int i = -top.second;
+    int current = 0;
+    for (int q : serves[i]) current += !covered[q];
+    if (current == 0) continue;
+    if (current < top.first) {
+      heap.push({current, -i});
+      continue;
+    }
+    chosen.push_back(i);
+    for (int q : serves[i]) covered[q] = 1;
+  }
+  std::sort(chosen.begin(), chosen.end());
+  return chosen;
+}
+
+void compactElements(std::vector<ControllerTable::ElementPtr>& elements,
+                     const std::vector<TableQuery>& queries, ControllerTable& table,
+                     CompactStats* stats) {
+  CompactStats s;
+  s.queries = static_cast<long>(queries.size());
+  s.input = static_cast<int>(elements.size());
+  const std::vector<std::vector<int>> sets = validSets(elements, queries, table, &s.checks);
+  std::vector<char> serving(elements.size(), 0);
+  for (const auto& set : sets) {
+    s.served += !set.empty();
+    for (int i : set) serving[i] = 1;
+  }
+  s.serving = static_cast<int>(std::count(serving.begin(), serving.end(), 1));
+  const std::vector<int> keep = greedyCover(sets, static_cast<int>(elements.size()));
+  std::vector<ControllerTable::ElementPtr> out;
+  out.reserve(keep.size());
+  for (int i : keep) out.push_back(std::move(elements[i]));
+  elements = std::move(out);
+  s.output = static_cast<int>(elements.size());
+  if (stats) *stats = s;
+}
+
+}  // namespace npe
