@@ -4,7 +4,9 @@
 
 #include <sys/wait.h>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
+#include <cstring>
 #include <fstream>
 #include <regex>
 #include <sstream>
@@ -180,6 +182,36 @@ TEST(Eval, LateOdometryIsCompensated) {
   EXPECT_LE(rms1, 1.1 * rms0);
   EXPECT_GE(rms2, 1.3 * rms1);
   std::remove(late.c_str());
+}
+
+// --record-queries: one record per tick the controller ran (doc/interfaces.md "Query log"):
+// a 44-byte header naming horizon 10 and the sizes, 1112 bytes per record, a checksum.
+TEST(Eval, RecordQueriesWritesOneQueryPerTick) {
+  const std::string tmp = ::testing::TempDir();
+  const std::string log = tmp + "eval_queries.bin", json = tmp + "eval_queries.json";
+  ToolRun r = run("--scenario " + scenario("takeoff_land") +
+                  " --controller npe --quiet --duration 1 --latency-ticks 1 --record-queries " +
+                  log + " --json " + json);
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const std::string bytes = readFile(log);
+  ASSERT_GE(bytes.size(), 52u);
+  EXPECT_EQ(bytes.substr(0, 8), "NPEQUERY");
+  std::uint32_t horizon = 0, nref = 0;
+  std::uint64_t count = 0;
+  std::memcpy(&horizon, bytes.data() + 20, 4);
+  std::memcpy(&nref, bytes.data() + 28, 4);
+  std::memcpy(&count, bytes.data() + 36, 8);
+  EXPECT_EQ(horizon, 10u);
+  EXPECT_EQ(nref, 120u);
+  EXPECT_EQ(bytes.size(), 44 + count * 1112 + 8);
+  EXPECT_GE(count, 190u);  // 200 ticks, the controller runs once odometry has arrived
+  EXPECT_LE(count, 200u);
+  // Only NPE queries a table.
+  r = run("--scenario " + scenario("takeoff_land") + " --controller pd --record-queries " + log);
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.out.find("--record-queries"), std::string::npos) << r.out;
+  std::remove(log.c_str());
+  std::remove(json.c_str());
 }
 
 TEST(Eval, BadInputExitsNonZeroNamingTheProblem) {
