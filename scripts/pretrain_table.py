@@ -2,15 +2,19 @@
 """Pre-trains an NPE table: flies NPE on several scenarios, merges the tables it learned.
 
 usage: scripts/pretrain_table.py [SCENARIO ...] [--out DIR] [--jobs J] [--config FILE]
-                                 [--max-size N] [--compact] [--seed N] [--latency-ticks N]
-                                 [--eval PATH] [--table-tool PATH]
+                                 [--max-size N] [--compact] [--evaluate] [--seed N]
+                                 [--latency-ticks N] [--eval PATH] [--table-tool PATH]
 
 Each scenario (a name in config/scenarios/ or a file; default: every file there) is flown by
 its own `npe_eval --controller npe --table-out DIR/<scenario>.table` process (J at a time,
 default 2), with an empty table. The tables are then merged by `npe_table merge` into
 DIR/merged.table. With --compact the flights also record their table queries
 (`--record-queries DIR/<scenario>.queries`) and `npe_table compact` prunes the merged table
-against them into DIR/compacted.table.
+against them into DIR/compacted.table. With --evaluate each scenario is then flown again
+from DIR/merged.table (and from DIR/compacted.table with --compact), and a table compares
+their intermediate fractions and NLP solves (JSON in DIR/<scenario>.merged.json,
+DIR/<scenario>.compacted.json; with --compact their queries in DIR/<scenario>.merged.queries,
+DIR/<scenario>.compacted.queries).
 
 --max-size N flies with a copy of the configuration (DIR/config.yaml) whose table.max_size is
 N, so that a flight keeps every element it learned (the table signature does not cover
@@ -67,22 +71,47 @@ def run(cmd):
     return proc.returncode, proc.stdout, proc.stderr.strip()
 
 
-def fly(args, scenario, config):
+def fly(args, scenario, config, table_in=None, tag=""):
+    """One npe_eval flight: learning from an empty table (its table and queries kept), or
+    from `table_in` (JSON DIR/<scenario><tag>.json)."""
     name = name_of(scenario)
     base = os.path.join(args.out, name)
     cmd = [args.eval, "--scenario", scenario, "--controller", "npe", "--quiet",
-           "--seed", str(args.seed), "--table-out", base + ".table", "--json", base + ".json"]
+           "--seed", str(args.seed), "--json", base + tag + ".json"]
+    if table_in:
+        cmd += ["--table-in", table_in]
+        if args.compact:
+            cmd += ["--record-queries", base + tag + ".queries"]
+    else:
+        cmd += ["--table-out", base + ".table"]
+        if args.compact:
+            cmd += ["--record-queries", base + ".queries"]
     if config:
         cmd += ["--config", config]
     if args.latency_ticks is not None:
         cmd += ["--latency-ticks", str(args.latency_ticks)]
-    if args.compact:
-        cmd += ["--record-queries", base + ".queries"]
     code, _, err = run(cmd)
     if code != 0:
         raise RuntimeError("%s: npe_eval failed (%d): %s" % (name, code, err))
-    with open(base + ".json") as f:
+    with open(base + tag + ".json") as f:
         return json.load(f)
+
+
+def fly_all(args, scenarios, config, table_in=None, tag=""):
+    """Every scenario, args.jobs at a time: {name: JSON}; exits naming the failed ones."""
+    results, failed = {}, []
+    with concurrent.futures.ThreadPoolExecutor(max_workers=args.jobs) as pool:
+        futures = {name_of(s): pool.submit(fly, args, s, config, table_in, tag)
+                   for s in scenarios}
+        for s in scenarios:
+            try:
+                results[name_of(s)] = futures[name_of(s)].result()
+            except (RuntimeError, OSError, ValueError) as e:
+                failed.append(name_of(s))
+                print("pretrain_table: %s" % e, file=sys.stderr)
+    if failed:
+        die("%d flight(s) failed: %s" % (len(failed), ", ".join(failed)))
+    return results
 
 
 def main():
@@ -98,6 +127,8 @@ def main():
                     help="fly with a copy of the configuration whose table.max_size is N")
     ap.add_argument("--compact", action="store_true",
                     help="record the flights' queries and compact the merged table")
+    ap.add_argument("--evaluate", action="store_true",
+                    help="fly every scenario again from the merged (and compacted) table")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--latency-ticks", type=int, default=None, metavar="N",
                     help="passed to npe_eval (default: the measured worker latency)")
@@ -124,17 +155,7 @@ def main():
         config = config_copy(config or os.path.join(ROOT, "config/npe.yaml"), args.max_size,
                              args.out)
 
-    results, failed = {}, []
-    with concurrent.futures.ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        futures = {name_of(s): pool.submit(fly, args, s, config) for s in scenarios}
-        for name in names:
-            try:
-                results[name] = futures[name].result()
-            except (RuntimeError, OSError, ValueError) as e:
-                failed.append(name)
-                print("pretrain_table: %s" % e, file=sys.stderr)
-    if failed:
-        die("%d flight(s) failed: %s" % (len(failed), ", ".join(failed)))
+    results = fly_all(args, scenarios, config)
 
     print("| scenario | diverged | elements | NLP solves | intermediate fraction | evictions |")
     print("|" + " --- |" * 6)
@@ -159,6 +180,21 @@ def main():
         if code != 0:
             die(err)
         print(out.strip())
+    if args.evaluate:
+        tables = [("merged", merged)]
+        if args.compact:
+            tables.append(("compacted", compacted))
+        flown = [(label, fly_all(args, scenarios, config, path, "." + label))
+                 for label, path in tables]
+        labels = " / ".join(label for label, _ in flown)
+        print("\n| scenario | intermediate fraction learning / %s | NLP solves learning / %s |"
+              % (labels, labels))
+        print("|" + " --- |" * 3)
+        for name in names:
+            runs = [results[name]] + [r[name] for _, r in flown]
+            print("| %s | %s | %s |" % (
+                name, " / ".join("%.4g" % d["table"]["intermediate_fraction"] for d in runs),
+                " / ".join(str(d["table"]["nlp_solves"]) for d in runs)))
 
 
 if __name__ == "__main__":

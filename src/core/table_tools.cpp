@@ -4,6 +4,7 @@
 #include "npe_control/core/table_file.h"
 
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -110,24 +111,38 @@ bool samePoint(const TableElement& a, const TableElement& b, double tol) {
 }  // namespace
 
 bool readTableHeader(const std::string& path, TableHeader* header, std::string* error) {
-  std::string data, why;
-  // Only the header is needed; any table file is larger than that, and a file is not
-  // read beyond the size limit of loadTable() (a large table is still read whole here).
-  if (!readRegularFile(path, std::size_t(1) << 34, &data, &why, "table file"))
-    return setError(error, path + ": " + why);
-  if (data.size() < kTableHeaderBytes + 8)
+  // Only the header: opened without blocking (a FIFO), refused unless a regular file.
+  const int fd = ::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+  if (fd < 0)
+    return setError(error, path + ": cannot open table file (" + std::strerror(errno) + ")");
+  struct stat st;
+  if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+    ::close(fd);
+    return setError(error, path + ": not a regular file");
+  }
+  char data[kTableHeaderBytes];
+  std::size_t got = 0;
+  while (got < sizeof(data)) {
+    const ssize_t r = ::read(fd, data + got, sizeof(data) - got);
+    if (r < 0 && errno == EINTR) continue;
+    if (r <= 0) break;
+    got += static_cast<std::size_t>(r);
+  }
+  ::close(fd);
+  if (got < sizeof(data) || static_cast<std::size_t>(st.st_size) < kTableHeaderBytes + 8)
     return setError(error, path + ": truncated (too short for a table file header)");
-  if (std::memcmp(data.data(), kTableMagic, sizeof(kTableMagic)) != 0)
+  if (std::memcmp(data, kTableMagic, sizeof(kTableMagic)) != 0)
     return setError(error, path + ": not an npe_control table file (bad magic)");
   TableHeader h;
-  std::size_t at = 8;
-  h.version = get<std::uint32_t>(data, at);
-  h.signature = get<std::uint64_t>(data, at + 4);
-  h.horizon = get<std::uint32_t>(data, at + 12);
-  h.theta_size = get<std::uint32_t>(data, at + 16);
-  h.rows = get<std::uint32_t>(data, at + 20);
-  h.count = get<std::uint32_t>(data, at + 24);
-  h.next_id = get<std::uint32_t>(data, at + 28);
+  auto field = [&data](std::size_t at, auto& v) { std::memcpy(&v, data + at, sizeof(v)); };
+  field(8, h.version);
+  field(12, h.signature);
+  field(20, h.horizon);
+  field(24, h.theta_size);
+  field(28, h.rows);
+  field(32, h.count);
+  field(36, h.next_id);
+  h.file_bytes = static_cast<std::uint64_t>(st.st_size);
   *header = h;
   return true;
 }

@@ -249,7 +249,8 @@ int info(const Args& a, const NpeSettings& settings, const MpcProblem& problem) 
       << ", \"theta_size\": " << h.theta_size << ", \"rows\": " << h.rows
       << ", \"state_rows\": " << ns << ", \"input_rows\": " << 2 * n
       << ", \"elements\": " << t.elements << ", \"next_id\": " << h.next_id
-      << ",\n \"element_bytes\": {\"min\": " << t.bytes_min << ", \"max\": " << t.bytes_max
+      << ", \"file_bytes\": " << h.file_bytes << ",\n \"element_bytes\": {\"min\": " << t.bytes_min
+      << ", \"max\": " << t.bytes_max
       << ", \"mean\": " << num(t.elements ? double(t.bytes_total) / t.elements : 0.0)
       << ", \"total\": " << t.bytes_total
       << "},\n \"active_sets\": {\"distinct\": " << t.active_sets.size()
@@ -275,8 +276,11 @@ int info(const Args& a, const NpeSettings& settings, const MpcProblem& problem) 
               h.theta_size, h.rows, ns, 2 * n);
   std::printf("elements: %d (next id %u)\n", t.elements, h.next_id);
   if (t.elements > 0)
-    std::printf("element bytes: min %zu, mean %.0f, max %zu, total %zu\n", t.bytes_min,
-                double(t.bytes_total) / t.elements, t.bytes_max, t.bytes_total);
+    std::printf(
+        "element bytes (in memory): min %zu, mean %.0f, max %zu, total %zu; file %llu bytes "
+        "(%.0f per element)\n",
+        t.bytes_min, double(t.bytes_total) / t.elements, t.bytes_max, t.bytes_total,
+        static_cast<unsigned long long>(h.file_bytes), double(h.file_bytes - 48) / t.elements);
   std::printf("active sets: %zu distinct (%d active state rows, %d active input rows in all)\n",
               t.active_sets.size(), t.active_state_rows_total, t.active_input_rows_total);
   for (int i = 0; i < shown; ++i) {

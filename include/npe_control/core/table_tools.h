@@ -24,11 +24,13 @@ struct TableHeader {
   std::uint32_t version = 0;
   std::uint64_t signature = 0;
   std::uint32_t horizon = 0, theta_size = 0, rows = 0, count = 0, next_id = 0;
+  std::uint64_t file_bytes = 0;  ///< the file's size
 };
 
-/// Reads the header of the table file `path`. False with a one-line reason (naming the
-/// path) if the file cannot be read, is too short or is not a table file. The checksum and
-/// the elements are not checked (loadTable() does that).
+/// Reads the header of the table file `path` (its first 40 bytes). False with a one-line
+/// reason (naming the path) if the file cannot be opened, is not a regular file, is too
+/// short or is not a table file. The checksum and the elements are not checked (loadTable()
+/// does that).
 bool readTableHeader(const std::string& path, TableHeader* header, std::string* error);
 
 /// "0x" and 16 hex digits.
