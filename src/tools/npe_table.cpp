@@ -270,8 +270,9 @@ int info(const Args& a, const NpeSettings& settings, const MpcProblem& problem) 
   }
   std::printf("file: %s\n", path.c_str());
   std::printf("version: %u\n", h.version);
-  std::printf("signature: %s (matches %s:)\n%s", signatureHex(h.signature).c_str(),
-              a.config.c_str(), settingsText(settings, problem.horizon(), false).c_str());
+  std::printf("signature: %s, that of %s, whose signed settings are:\n%s",
+              signatureHex(h.signature).c_str(), a.config.c_str(),
+              settingsText(settings, problem.horizon(), false).c_str());
   std::printf("sizes: horizon %u, theta %u, rows %u (%d state, %d input)\n", h.horizon,
               h.theta_size, h.rows, ns, 2 * n);
   std::printf("elements: %d (next id %u)\n", t.elements, h.next_id);
