@@ -389,6 +389,23 @@ void compactElements(std::vector<ControllerTable::ElementPtr>& elements,
   for (int i : keep) out.push_back(std::move(elements[i]));
   elements = std::move(out);
   s.output = static_cast<int>(elements.size());
+  // Ground truth: the validity tests re-run on every served query against the kept
+  // elements (from the one that served the previous query: consecutive ticks share one).
+  int last = 0;
+  for (std::size_t q = 0; q < queries.size(); ++q) {
+    if (sets[q].empty() || elements.empty()) continue;
+    const TableQuery& query = queries[q];
+    bool found = false;
+    for (std::size_t k = 0; k < elements.size() && !found; ++k) {
+      const int i = static_cast<int>((last + k) % elements.size());
+      ++s.verify_checks;
+      if (table.validAt(*elements[i], query.x0, query.refs, query.d)) {
+        found = true;
+        last = i;
+      }
+    }
+    s.lost += !found;
+  }
   if (stats) *stats = s;
 }
 

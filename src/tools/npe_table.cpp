@@ -353,13 +353,17 @@ int compact(const Args& a, const MpcProblem& problem) {
   ControllerTable scratch(problem, 1);
   CompactStats stats;
   compactElements(elements, queries, scratch, &stats);
+  if (stats.lost > 0)
+    fail(path + ": " + std::to_string(stats.lost) +
+         " served queries have no valid kept element when re-checked (nothing written)");
   save(a.out, elements, next_id, problem);
   std::printf(
       "compact: %ld queries from %zu flights, %ld served by the table (%ld validity checks); "
-      "elements: %d before, %d serve some query, %d after (%.1f %% fewer), written to %s\n",
+      "elements: %d before, %d serve some query, %d after (%.1f %% fewer; re-checked: every "
+      "served query served, %ld checks), written to %s\n",
       stats.queries, a.flights.size(), stats.served, stats.checks, stats.input, stats.serving,
       stats.output, stats.input ? 100.0 * (stats.input - stats.output) / stats.input : 0.0,
-      a.out.c_str());
+      stats.verify_checks, a.out.c_str());
   return 0;
 }
 

@@ -285,6 +285,15 @@ TEST_F(TableToolsTest, CompactKeepsEveryServedQueryServedAndShrinks) {
   EXPECT_GT(served, 30);  // the test means something
   // Ids kept.
   for (const auto& e : after) EXPECT_LE(e->id, 4u);
+  // The library's own re-check agrees.
+  std::vector<ElementPtr> elements2 = loadAll(table);
+  ControllerTable scratch(problem_, 1);
+  CompactStats stats;
+  compactElements(elements2, queries, scratch, &stats);
+  EXPECT_EQ(stats.lost, 0);
+  EXPECT_EQ(stats.served, served);
+  EXPECT_EQ(stats.output, static_cast<int>(after.size()));
+  EXPECT_EQ(stats.input, 6);
 }
 
 TEST_F(TableToolsTest, GreedyCoverCoversEveryCoverableQuery) {

@@ -138,6 +138,9 @@ struct CompactStats {
   int input = 0;     ///< elements before
   int serving = 0;   ///< elements valid at some query
   int output = 0;    ///< elements kept
+  /// Served queries no kept element is valid at, the validity tests re-run after the cover
+  /// (0 unless the tests disagree with themselves), and the checks that took.
+  long lost = 0, verify_checks = 0;
 };
 
 /// For every query, the indices (into `elements`) of the elements valid there (validAt).
@@ -152,7 +155,9 @@ std::vector<std::vector<int>> validSets(const std::vector<ControllerTable::Eleme
 std::vector<int> greedyCover(const std::vector<std::vector<int>>& valid_sets, int num_elements);
 
 /// Keeps the elements of `elements` (in their order, ids kept) that the greedy cover of the
-/// queries chooses; the others are freed. `table` is a scratch table of the problem.
+/// queries chooses; the others are freed. Then re-runs the validity tests of the kept
+/// elements on every served query (CompactStats::lost). `table` is a scratch table of the
+/// problem.
 void compactElements(std::vector<ControllerTable::ElementPtr>& elements,
                      const std::vector<TableQuery>& queries, ControllerTable& table,
                      CompactStats* stats);
