@@ -372,40 +372,77 @@ std::vector<int> greedyCover(const std::vector<std::vector<int>>& valid_sets, in
 
 void compactElements(std::vector<ControllerTable::ElementPtr>& elements,
                      const std::vector<TableQuery>& queries, ControllerTable& table,
-                     CompactStats* stats) {
+                     CompactStats* stats, int sample) {
   CompactStats s;
   s.queries = static_cast<long>(queries.size());
   s.input = static_cast<int>(elements.size());
-  const std::vector<std::vector<int>> sets = validSets(elements, queries, table, &s.checks);
-  std::vector<char> serving(elements.size(), 0);
-  for (const auto& set : sets) {
-    s.served += !set.empty();
-    for (int i : set) serving[i] = 1;
-  }
-  s.serving = static_cast<int>(std::count(serving.begin(), serving.end(), 1));
-  const std::vector<int> keep = greedyCover(sets, static_cast<int>(elements.size()));
-  std::vector<ControllerTable::ElementPtr> out;
-  out.reserve(keep.size());
-  for (int i : keep) out.push_back(std::move(elements[i]));
-  elements = std::move(out);
-  s.output = static_cast<int>(elements.size());
-  // Ground truth: the validity tests re-run on every served query against the kept
-  // elements (from the one that served the previous query: consecutive ticks share one).
-  int last = 0;
+  sample = std::max(sample, 1);
+  const int n = static_cast<int>(elements.size());
+  // The valid sets of every sample-th query (all with sample 1), and their greedy cover.
+  std::vector<TableQuery> sampled;
+  for (std::size_t q = 0; q < queries.size(); q += sample) sampled.push_back(queries[q]);
+  const std::vector<std::vector<int>> sets = validSets(elements, sampled, table, &s.checks);
+  std::vector<char> serving(n, 0), kept(n, 0);
+  std::vector<int> coverage(n, 0);
+  for (const auto& set : sets)
+    for (int i : set) {
+      serving[i] = 1;
+      ++coverage[i];
+    }
+  for (int i : greedyCover(sets, n)) kept[i] = 1;
+  // Every query: a kept element valid there (from the one that served the previous query:
+  // consecutive ticks share one)? If none, and some other element is valid there, keep the
+  // one of those that serves the most sampled queries. With sample 1 the cover already
+  // serves every served query, and this re-runs the validity tests as ground truth.
+  std::vector<int> order;  // kept elements, by index
+  for (int i = 0; i < n; ++i)
+    if (kept[i]) order.push_back(i);
+  std::size_t last = 0;
   for (std::size_t q = 0; q < queries.size(); ++q) {
-    if (sets[q].empty() || elements.empty()) continue;
+    const bool is_sampled = q % sample == 0;
+    const std::vector<int>* set = is_sampled ? &sets[q / sample] : nullptr;
+    if (set && set->empty()) continue;  // served by no element
     const TableQuery& query = queries[q];
     bool found = false;
-    for (std::size_t k = 0; k < elements.size() && !found; ++k) {
-      const int i = static_cast<int>((last + k) % elements.size());
+    for (std::size_t k = 0; k < order.size() && !found; ++k) {
+      const std::size_t j = (last + k) % order.size();
       ++s.verify_checks;
-      if (table.validAt(*elements[i], query.x0, query.refs, query.d)) {
+      if (table.validAt(*elements[order[j]], query.x0, query.refs, query.d)) {
         found = true;
-        last = i;
+        last = j;
       }
     }
-    s.lost += !found;
+    if (found) {
+      ++s.served;
+      continue;
+    }
+    if (set) {  // the cover serves it: the tests disagree with themselves
+      ++s.served;
+      ++s.lost;
+      continue;
+    }
+    int best = -1;
+    for (int i = 0; i < n; ++i) {
+      if (kept[i]) continue;
+      ++s.checks;
+      if (table.validAt(*elements[i], query.x0, query.refs, query.d)) {
+        serving[i] = 1;
+        if (best < 0 || coverage[i] > coverage[best]) best = i;
+      }
+    }
+    if (best < 0) continue;
+    ++s.served;
+    kept[best] = 1;
+    order.insert(std::lower_bound(order.begin(), order.end(), best), best);
+    last = static_cast<std::size_t>(std::lower_bound(order.begin(), order.end(), best) -
+                                    order.begin());
   }
+  s.serving = static_cast<int>(std::count(serving.begin(), serving.end(), 1));
+  std::vector<ControllerTable::ElementPtr> out;
+  for (int i = 0; i < n; ++i)
+    if (kept[i]) out.push_back(std::move(elements[i]));
+  elements = std::move(out);
+  s.output = static_cast<int>(elements.size());
   if (stats) *stats = s;
 }
 

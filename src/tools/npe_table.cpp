@@ -22,7 +22,8 @@ namespace {
 const char* const kUsage =
     "usage: npe_table info FILE [--json] [--sets N] [--config FILE.yaml]\n"
     "       npe_table merge A B ... --out C [--tol T] [--keep-served] [--config FILE.yaml]\n"
-    "       npe_table compact FILE --flights Q1 [Q2 ...] --out C [--config FILE.yaml]\n"
+    "       npe_table compact FILE --flights Q1 [Q2 ...] --out C [--sample K]\n"
+    "                         [--config FILE.yaml]\n"
     "       npe_table --help\n"
     "\n"
     "info     element count, file version, signature, element sizes, active-set statistics,\n"
@@ -33,7 +34,8 @@ const char* const kUsage =
     "         entry, or whose nominal point a kept element with the same active set is valid\n"
     "         at (not with --keep-served), is dropped; ids are renumbered 1, 2, ...\n"
     "compact  keeps a greedy set cover of the recorded queries (npe_eval --record-queries):\n"
-    "         every query some element was valid at keeps one valid element.\n"
+    "         every query some element was valid at keeps one valid element (--sample K:\n"
+    "         the cover of every K-th query, then the elements the others still need).\n"
     "--config the configuration the tables were built with (default config/npe.yaml).\n"
     "Files are written atomically. Exit status: 0 ok, 1 refused input, 2 usage.\n";
 
@@ -58,7 +60,7 @@ struct Args {
   std::string command, config, out;
   std::vector<std::string> files, flights;
   bool json = false, keep_served = false;
-  int sets = 10;
+  int sets = 10, sample = 1;
   double tol = 1e-6;
 };
 
@@ -97,6 +99,10 @@ Args parseArgs(int argc, char** argv) {
     } else if (k == "--tol" && a.command == "merge") {
       a.tol = number(k, value());
       if (!(a.tol >= 0)) usage("--tol must be >= 0");
+    } else if (k == "--sample" && a.command == "compact") {
+      const double d = number(k, value());
+      if (d < 1 || d != std::floor(d)) usage("--sample must be an integer >= 1");
+      a.sample = static_cast<int>(d);
     } else if (k == "--keep-served" && a.command == "merge")
       a.keep_served = true;
     else if (k == "--flights" && a.command == "compact") {
@@ -352,14 +358,14 @@ int compact(const Args& a, const MpcProblem& problem) {
   }
   ControllerTable scratch(problem, 1);
   CompactStats stats;
-  compactElements(elements, queries, scratch, &stats);
+  compactElements(elements, queries, scratch, &stats, a.sample);
   if (stats.lost > 0)
     fail(path + ": " + std::to_string(stats.lost) +
          " served queries have no valid kept element when re-checked (nothing written)");
   save(a.out, elements, next_id, problem);
   std::printf(
       "compact: %ld queries from %zu flights, %ld served by the table (%ld validity checks); "
-      "elements: %d before, %d serve some query, %d after (%.1f %% fewer; re-checked: every "
+      "elements: %d before, %d serve some query, %d after (%.1f %% fewer; checked: every "
       "served query served, %ld checks), written to %s\n",
       stats.queries, a.flights.size(), stats.served, stats.checks, stats.input, stats.serving,
       stats.output, stats.input ? 100.0 * (stats.input - stats.output) / stats.input : 0.0,

@@ -294,6 +294,16 @@ TEST_F(TableToolsTest, CompactKeepsEveryServedQueryServedAndShrinks) {
   EXPECT_EQ(stats.served, served);
   EXPECT_EQ(stats.output, static_cast<int>(after.size()));
   EXPECT_EQ(stats.input, 6);
+  // Sampled (every 4th query's valid set): every served query is still served.
+  std::vector<ElementPtr> sampled = loadAll(table);
+  compactElements(sampled, queries, scratch, &stats, 4);
+  EXPECT_EQ(stats.lost, 0);
+  EXPECT_EQ(stats.served, served);
+  EXPECT_LT(sampled.size(), 4u);
+  for (const TableQuery& q : queries)
+    if (servedBy(before, q)) {
+      EXPECT_TRUE(servedBy(sampled, q)) << "query at t = " << q.t_s;
+    }
 }
 
 TEST_F(TableToolsTest, GreedyCoverCoversEveryCoverableQuery) {

@@ -139,7 +139,8 @@ struct CompactStats {
   int serving = 0;   ///< elements valid at some query
   int output = 0;    ///< elements kept
   /// Served queries no kept element is valid at, the validity tests re-run after the cover
-  /// (0 unless the tests disagree with themselves), and the checks that took.
+  /// (0 unless the tests disagree with themselves), and the checks of the kept elements
+  /// (checks: those of the valid sets and of the other elements).
   long lost = 0, verify_checks = 0;
 };
 
@@ -155,11 +156,15 @@ std::vector<std::vector<int>> validSets(const std::vector<ControllerTable::Eleme
 std::vector<int> greedyCover(const std::vector<std::vector<int>>& valid_sets, int num_elements);
 
 /// Keeps the elements of `elements` (in their order, ids kept) that the greedy cover of the
-/// queries chooses; the others are freed. Then re-runs the validity tests of the kept
-/// elements on every served query (CompactStats::lost). `table` is a scratch table of the
-/// problem.
+/// queries chooses; the others are freed. `table` is a scratch table of the problem.
+/// sample 1: the valid sets of every query (validSets) and their greedy cover, then the
+/// validity tests of the kept elements re-run on every served query (CompactStats::lost).
+/// sample K > 1 (faster, a larger table): the greedy cover of every K-th query's valid set,
+/// then every query is checked against the kept elements, and one none of them serves but
+/// another element does adds the one of those that serves the most sampled queries. Either
+/// way every query some element serves is served by a kept element.
 void compactElements(std::vector<ControllerTable::ElementPtr>& elements,
                      const std::vector<TableQuery>& queries, ControllerTable& table,
-                     CompactStats* stats);
+                     CompactStats* stats, int sample = 1);
 
 }  // namespace npe
