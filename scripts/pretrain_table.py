@@ -2,7 +2,7 @@
 """Pre-trains an NPE table: flies NPE on several scenarios, merges the tables it learned.
 
 usage: scripts/pretrain_table.py [SCENARIO ...] [--out DIR] [--jobs J] [--config FILE]
-                                 [--max-size N] [--compact] [--evaluate] [--seed N]
+                                 [--max-size N] [--compact] [--sample K] [--evaluate] [--seed N]
                                  [--latency-ticks N] [--eval PATH] [--table-tool PATH]
 
 Each scenario (a name in config/scenarios/ or a file; default: every file there) is flown by
@@ -10,7 +10,7 @@ its own `npe_eval --controller npe --table-out DIR/<scenario>.table` process (J 
 default 2), with an empty table. The tables are then merged by `npe_table merge` into
 DIR/merged.table. With --compact the flights also record their table queries
 (`--record-queries DIR/<scenario>.queries`) and `npe_table compact` prunes the merged table
-against them into DIR/compacted.table. With --evaluate each scenario is then flown again
+against them into DIR/compacted.table (--sample K passed to it). With --evaluate each scenario is then flown again
 from DIR/merged.table (and from DIR/compacted.table with --compact), and a table compares
 their intermediate fractions and NLP solves (JSON in DIR/<scenario>.merged.json,
 DIR/<scenario>.compacted.json; with --compact their queries in DIR/<scenario>.merged.queries,
@@ -127,6 +127,8 @@ def main():
                     help="fly with a copy of the configuration whose table.max_size is N")
     ap.add_argument("--compact", action="store_true",
                     help="record the flights' queries and compact the merged table")
+    ap.add_argument("--sample", type=int, default=1, metavar="K",
+                    help="npe_table compact --sample K (default 1: every query's valid set)")
     ap.add_argument("--evaluate", action="store_true",
                     help="fly every scenario again from the merged (and compacted) table")
     ap.add_argument("--seed", type=int, default=0)
@@ -137,6 +139,8 @@ def main():
     args = ap.parse_args()
     if args.jobs < 1:
         ap.error("--jobs must be >= 1")
+    if args.sample < 1:
+        ap.error("--sample must be >= 1")
     if args.max_size is not None and not 1 <= args.max_size <= 10000:
         ap.error("--max-size must be in [1, 10000]")
     for tool in (args.eval, args.table_tool):
@@ -176,7 +180,7 @@ def main():
         compacted = os.path.join(args.out, "compacted.table")
         queries = [os.path.join(args.out, n + ".queries") for n in names]
         code, out, err = run([args.table_tool, "compact", merged, "--flights"] + queries +
-                             ["--out", compacted] + cfg)
+                             ["--out", compacted, "--sample", str(args.sample)] + cfg)
         if code != 0:
             die(err)
         print(out.strip())
