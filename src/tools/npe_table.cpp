@@ -249,7 +249,12 @@ int info(const Args& a, const NpeSettings& settings, const MpcProblem& problem) 
   const int shown = std::min<int>(a.sets, static_cast<int>(t.active_sets.size()));
   if (a.json) {
     std::ostringstream o;
-    o << "{\"file\": \"" << path << "\", \"version\": " << h.version << ", \"signature\": \""
+    std::string quoted;
+    for (char c : path) {
+      if (c == '"' || c == '\\') quoted += '\\';
+      quoted += c;
+    }
+    o << "{\"file\": \"" << quoted << "\", \"version\": " << h.version << ", \"signature\": \""
       << signatureHex(h.signature) << "\", \"settings\": {"
       << settingsText(settings, problem.horizon(), true) << "}, \"horizon\": " << h.horizon
       << ", \"theta_size\": " << h.theta_size << ", \"rows\": " << h.rows
