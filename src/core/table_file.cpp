@@ -200,39 +200,8 @@ bool saveElements(const std::string& path, const std::vector<const TableElement*
   }
   w.put<std::uint64_t>(fnv1a(w.buffer().data(), w.buffer().size()));
 
-  // Atomic replace: temp file in the same folder, fsync, rename, fsync the folder.
   removeStaleTemporaries(path);
-  const std::string tmp = path + ".tmp." + std::to_string(::getpid());
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) return setError(error, tmp + ": cannot create (" + std::strerror(errno) + ")");
-  const std::string& buf = w.buffer();
-  std::size_t done = 0;
-  while (done < buf.size()) {
-    const ssize_t r = ::write(fd, buf.data() + done, buf.size() - done);
-    if (r < 0 && errno == EINTR) continue;
-    if (r <= 0) {
-      const std::string why = std::strerror(errno);
-      ::close(fd);
-      ::unlink(tmp.c_str());
-      return setError(error, tmp + ": write failed (" + why + ")");
-    }
-    done += static_cast<std::size_t>(r);
-  }
-  if (::fsync(fd) != 0 || ::close(fd) != 0) {
-    ::unlink(tmp.c_str());
-    return setError(error, tmp + ": fsync/close failed (" + std::strerror(errno) + ")");
-  }
-  if (::rename(tmp.c_str(), path.c_str()) != 0) {
-    const std::string why = std::strerror(errno);
-    ::unlink(tmp.c_str());
-    return setError(error, path + ": rename failed (" + why + ")");
-  }
-  const int dfd = ::open(dirOf(path).c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (dfd >= 0) {
-    ::fsync(dfd);
-    ::close(dfd);
-  }
-  return true;
+  return writeFileAtomically(path, w.buffer(), error);
 }
 
 bool saveTable(const std::string& path, const ControllerTable& table, const MpcProblem& p,

@@ -44,35 +44,6 @@ T get(const std::string& buf, std::size_t at) {
   return v;
 }
 
-// Atomic replace: "<path>.tmp.<pid>", fsync, rename.
-bool writeAtomically(const std::string& path, const std::string& bytes, std::string* error) {
-  const std::string tmp = path + ".tmp." + std::to_string(::getpid());
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) return setError(error, tmp + ": cannot create (" + std::strerror(errno) + ")");
-  std::size_t done = 0;
-  while (done < bytes.size()) {
-    const ssize_t r = ::write(fd, bytes.data() + done, bytes.size() - done);
-    if (r < 0 && errno == EINTR) continue;
-    if (r <= 0) {
-      const std::string why = std::strerror(errno);
-      ::close(fd);
-      ::unlink(tmp.c_str());
-      return setError(error, tmp + ": write failed (" + why + ")");
-    }
-    done += static_cast<std::size_t>(r);
-  }
-  if (::fsync(fd) != 0 || ::close(fd) != 0) {
-    ::unlink(tmp.c_str());
-    return setError(error, tmp + ": fsync/close failed (" + std::strerror(errno) + ")");
-  }
-  if (::rename(tmp.c_str(), path.c_str()) != 0) {
-    const std::string why = std::strerror(errno);
-    ::unlink(tmp.c_str());
-    return setError(error, path + ": rename failed (" + why + ")");
-  }
-  return true;
-}
-
 // The table file's header (table_file.cpp): magic (8), version (4), signature (8),
 // N, ntheta, rows, count, next_id (5 x 4).
 constexpr char kTableMagic[8] = {'N', 'P', 'E', 'T', 'A', 'B', 'L', 'E'};
@@ -176,7 +147,7 @@ bool saveQueryLog(const std::string& path, const std::vector<TableQuery>& querie
     buf.append(reinterpret_cast<const char*>(q.d.data()), kNd * 8);
   }
   put<std::uint64_t>(buf, fnv1a(buf.data(), buf.size()));
-  return writeAtomically(path, buf, error);
+  return writeFileAtomically(path, buf, error);
 }
 
 bool loadQueryLog(const std::string& path, const MpcProblem& problem,

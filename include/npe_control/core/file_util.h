@@ -22,4 +22,10 @@ constexpr std::size_t kMaxTextFileBytes = 16u << 20;  // 16 MiB
 bool readRegularFile(const std::string& path, std::size_t max_bytes, std::string* contents,
                      std::string* why, const char* kind = "file");
 
+/// Replaces `path` with `bytes` atomically: "<path>.tmp.<pid>" in the same folder, write,
+/// fsync, rename over `path`, fsync the folder. False with a one-line reason (naming the
+/// file) in *error; `path` is then untouched and the temporary file removed. Not real-time
+/// (blocking I/O); thread-safe for distinct paths.
+bool writeFileAtomically(const std::string& path, const std::string& bytes, std::string* error);
+
 }  // namespace npe
