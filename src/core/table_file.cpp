@@ -18,15 +18,6 @@ namespace {
 
 constexpr char kMagic[8] = {'N', 'P', 'E', 'T', 'A', 'B', 'L', 'E'};
 
-std::uint64_t fnv1a(const void* data, std::size_t size, std::uint64_t h = 1469598103934665603ull) {
-  const auto* p = static_cast<const unsigned char*>(data);
-  for (std::size_t i = 0; i < size; ++i) {
-    h ^= p[i];
-    h *= 1099511628211ull;
-  }
-  return h;
-}
-
 class Writer {
  public:
   template <typename T>

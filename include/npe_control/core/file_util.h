@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cstddef>
+#include <cstdint>
 #include <string>
 
 namespace npe {
@@ -27,5 +28,17 @@ bool readRegularFile(const std::string& path, std::size_t max_bytes, std::string
 /// file) in *error; `path` is then untouched and the temporary file removed. Not real-time
 /// (blocking I/O); thread-safe for distinct paths.
 bool writeFileAtomically(const std::string& path, const std::string& bytes, std::string* error);
+
+/// FNV-1a 64-bit hash of `size` bytes, continuing from `h`: the checksum of the binary
+/// files (table file, query log) and the table signature.
+inline std::uint64_t fnv1a(const void* data, std::size_t size,
+                           std::uint64_t h = 1469598103934665603ull) {
+  const auto* p = static_cast<const unsigned char*>(data);
+  for (std::size_t i = 0; i < size; ++i) {
+    h ^= p[i];
+    h *= 1099511628211ull;
+  }
+  return h;
+}
 
 }  // namespace npe
