@@ -7,8 +7,11 @@
 // Threads:
 //  - query thread: a RateLoop at `rate`; each tick reads the newest odometry and reference
 //    without waiting, runs one Supervisor tick (which owns the controller, hence the table,
-//    and the observer), publishes command/wrench, npe/status and npe/disturbance, then
-//    carries out a pending save/clear/reset-observer request.
+//    and the observer), fills the command/wrench, npe/status and npe/disturbance messages
+//    (RealtimePublisher: try-lock, never waits), then carries out a pending
+//    save/clear/reset-observer request.
+//  - one publisher thread per RealtimePublisher: publishes what the query thread filled
+//    (roscpp's publish() serialises, hence allocates, and locks).
 //  - the scheduler's worker thread (npe, threaded mode): NLP + local QP.
 //  - ROS spinner threads: the callbacks (through the InputGate), the marker, log,
 //    diagnostics and path timers.
@@ -25,6 +28,7 @@
 #include "npe_control/node/params.h"
 #include "npe_control/node/paths.h"
 #include "npe_control/node/realtime_buffer.h"
+#include "npe_control/node/realtime_publisher.h"
 #include "npe_control/node/request_mailbox.h"
 #include "npe_control/node/status.h"
 
@@ -42,6 +46,7 @@
 #include <atomic>
 #include <chrono>
 #include <csignal>
+#include <cstdint>
 #include <cstdio>
 #include <memory>
 #include <string>
@@ -83,6 +88,7 @@ class NpeControllerNode {
   void queryLoop();
   void tick(SteadyClock::time_point now);
   void serveRequest();
+  void logPublishing() const;
 
   ros::NodeHandle nh_, pnh_;
   std::string controller_name_ = "npe", config_path_, table_in_, table_out_;
@@ -105,9 +111,14 @@ class NpeControllerNode {
   bool stopped_ = false;
   SteadyClock::time_point t0_;
   RateLoop<> loop_{200.0};
+  // Prototypes of the RealtimePublishers' messages (frames, controller name).
   geometry_msgs::WrenchStamped wrench_msg_, disturbance_msg_;
   ControllerStatus status_msg_;
   ros::Publisher wrench_pub_, status_pub_, marker_pub_, disturbance_pub_;
+  // The query thread fills, their threads publish (start() to stop()).
+  std::unique_ptr<RealtimePublisher<geometry_msgs::WrenchStamped>> wrench_rt_, disturbance_rt_;
+  std::unique_ptr<RealtimePublisher<ControllerStatus>> status_rt_;
+  std::uint64_t dropped_logged_ = 0;  // log timer: skipped + replaced messages already warned of
   std::unique_ptr<MarkerFeed> markers_;
   std::unique_ptr<DiagnosticsFeed> diagnostics_;
   std::unique_ptr<PathFeed> paths_;
@@ -223,6 +234,19 @@ bool NpeControllerNode::init() {
   diagnostics_pub_ = nh_.advertise<diagnostic_msgs::DiagnosticArray>("/diagnostics", 10);
   predicted_pub_ = nh_.advertise<nav_msgs::Path>("npe/predicted_path", 2);
   reference_pub_ = nh_.advertise<nav_msgs::Path>("npe/reference_path", 2);
+  // The prototypes carry the frames and the controller's name: both copies of each message
+  // are preallocated. The message still pending at stop() is published only before shutdown.
+  const auto publisher = [](const ros::Publisher& pub) {
+    return [pub](const auto& msg) {
+      if (ros::ok()) pub.publish(msg);
+    };
+  };
+  wrench_rt_ = std::make_unique<RealtimePublisher<geometry_msgs::WrenchStamped>>(
+      publisher(wrench_pub_), wrench_msg_);
+  status_rt_ =
+      std::make_unique<RealtimePublisher<ControllerStatus>>(publisher(status_pub_), status_msg_);
+  disturbance_rt_ = std::make_unique<RealtimePublisher<geometry_msgs::WrenchStamped>>(
+      publisher(disturbance_pub_), disturbance_msg_);
   const auto hints = ros::TransportHints().tcpNoDelay();
   subs_.push_back(nh_.subscribe("odometry", 5, &NpeControllerNode::onOdometry, this, hints));
   subs_.push_back(nh_.subscribe("reference", 5, &NpeControllerNode::onReference, this, hints));
@@ -255,6 +279,9 @@ bool NpeControllerNode::init() {
 void NpeControllerNode::start() {
   t0_ = SteadyClock::now();
   running_.store(true);
+  wrench_rt_->start();
+  status_rt_->start();
+  disturbance_rt_->start();
   query_thread_ = std::thread(&NpeControllerNode::queryLoop, this);
   // After t0_ is set: the reports read it. Once a second, as diag_* thresholds count.
   diagnostics_timer_ =
@@ -268,6 +295,12 @@ void NpeControllerNode::stop() {
   stopped_ = true;
   running_.store(false);
   if (query_thread_.joinable()) query_thread_.join();
+  if (wrench_rt_) {  // init() succeeded
+    wrench_rt_->stop();
+    status_rt_->stop();
+    disturbance_rt_->stop();
+    logPublishing();
+  }
   if (npe_) npe_->stop();
   if (!npe_ || table_out_.empty()) return;
   std::string why;
@@ -354,18 +387,37 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   mode_.store(static_cast<int>(r.mode), std::memory_order_relaxed);
   odometry_age_s_.store(r.odometry_age_s, std::memory_order_relaxed);
 
+  // Filled in place under a try-lock; a busy lock skips this tick's message (counted).
   const ros::Time stamp = ros::Time::now();
-  wrench_msg_.header.stamp = stamp;
-  wrenchFromInput(r.u, wrench_msg_.wrench);
-  wrench_pub_.publish(wrench_msg_);
-  status_msg_.header.stamp = stamp;
-  fillStatus(*supervisor_, r, odometry, reference, inputs_->refused(), loop_.stats(),
-             elapsedMs(now), status_msg_);
-  status_pub_.publish(status_msg_);
+  wrench_rt_->tryPublish([&](geometry_msgs::WrenchStamped& m) {
+    m.header.stamp = stamp;
+    wrenchFromInput(r.u, m.wrench);
+  });
+  status_rt_->tryPublish([&](ControllerStatus& m) {
+    m.header.stamp = stamp;
+    fillStatus(*supervisor_, r, odometry, reference, inputs_->refused(), loop_.stats(),
+               elapsedMs(now), m);
+  });
   // The whole wrench the observer explains (force world frame, torque BODY frame).
-  disturbance_msg_.header.stamp = stamp;
-  disturbanceWrench(r.explained, disturbance_msg_.wrench);
-  disturbance_pub_.publish(disturbance_msg_);
+  disturbance_rt_->tryPublish([&](geometry_msgs::WrenchStamped& m) {
+    m.header.stamp = stamp;
+    disturbanceWrench(r.explained, m.wrench);
+  });
+}
+
+void NpeControllerNode::logPublishing() const {
+  const auto line = [](const char* topic, const auto& pub) {
+    const PublishDelayStats d = pub.delayStats();
+    ROS_INFO(
+        "npe_controller: %s: %llu published, fill-to-publish delay mean %.1f us, max %.1f "
+        "us; %llu skipped (lock busy), %llu replaced before publishing",
+        topic, static_cast<unsigned long long>(d.count), d.mean_us, d.max_us,
+        static_cast<unsigned long long>(pub.skipped()),
+        static_cast<unsigned long long>(pub.replaced()));
+  };
+  line("command/wrench", *wrench_rt_);
+  line("npe/status", *status_rt_);
+  line("npe/disturbance", *disturbance_rt_);
 }
 
 void NpeControllerNode::serveRequest() {
@@ -414,6 +466,16 @@ void NpeControllerNode::onMarkerTimer(const ros::WallTimerEvent&) {
 }
 
 void NpeControllerNode::onLogTimer(const ros::WallTimerEvent&) {
+  const std::uint64_t dropped = wrench_rt_->skipped() + wrench_rt_->replaced() +
+                                status_rt_->skipped() + status_rt_->replaced() +
+                                disturbance_rt_->skipped() + disturbance_rt_->replaced();
+  if (dropped > dropped_logged_) {
+    ROS_WARN_THROTTLE(5.0,
+                      "npe_controller: %llu command/wrench, npe/status or npe/disturbance "
+                      "messages not published so far (publisher thread busy or late)",
+                      static_cast<unsigned long long>(dropped));
+    dropped_logged_ = dropped;
+  }
   const auto mode = static_cast<ControlMode>(mode_.load());
   const double age = odometry_age_s_.load();
   if (mode == ControlMode::kNoOdometry) {
