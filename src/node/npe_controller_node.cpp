@@ -118,7 +118,8 @@ class NpeControllerNode {
   // The query thread fills, their threads publish (start() to stop()).
   std::unique_ptr<RealtimePublisher<geometry_msgs::WrenchStamped>> wrench_rt_, disturbance_rt_;
   std::unique_ptr<RealtimePublisher<ControllerStatus>> status_rt_;
-  std::uint64_t dropped_logged_ = 0;  // log timer: skipped + replaced messages already warned of
+  std::uint64_t dropped_logged_ = 0;  // log timer: skipped + replaced already warned of
+  std::uint64_t log_ticks_ = 0;       // log timer (2 Hz) calls
   std::unique_ptr<MarkerFeed> markers_;
   std::unique_ptr<DiagnosticsFeed> diagnostics_;
   std::unique_ptr<PathFeed> paths_;
@@ -406,18 +407,19 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
 }
 
 void NpeControllerNode::logPublishing() const {
-  const auto line = [](const char* topic, const auto& pub) {
+  char text[3][160];
+  const auto line = [](char* out, std::size_t size, const char* topic, const auto& pub) {
     const PublishDelayStats d = pub.delayStats();
-    ROS_INFO(
-        "npe_controller: %s: %llu published, fill-to-publish delay mean %.1f us, max %.1f "
-        "us; %llu skipped (lock busy), %llu replaced before publishing",
-        topic, static_cast<unsigned long long>(d.count), d.mean_us, d.max_us,
-        static_cast<unsigned long long>(pub.skipped()),
-        static_cast<unsigned long long>(pub.replaced()));
+    std::snprintf(out, size,
+                  "%s %llu published, delay mean %.0f us max %.0f us, %llu skipped, %llu replaced",
+                  topic, static_cast<unsigned long long>(d.count), d.mean_us, d.max_us,
+                  static_cast<unsigned long long>(pub.skipped()),
+                  static_cast<unsigned long long>(pub.replaced()));
   };
-  line("command/wrench", *wrench_rt_);
-  line("npe/status", *status_rt_);
-  line("npe/disturbance", *disturbance_rt_);
+  line(text[0], sizeof(text[0]), "command/wrench", *wrench_rt_);
+  line(text[1], sizeof(text[1]), "npe/status", *status_rt_);
+  line(text[2], sizeof(text[2]), "npe/disturbance", *disturbance_rt_);
+  ROS_INFO("npe_controller: fill-to-publish: %s; %s; %s", text[0], text[1], text[2]);
 }
 
 void NpeControllerNode::serveRequest() {
@@ -466,6 +468,8 @@ void NpeControllerNode::onMarkerTimer(const ros::WallTimerEvent&) {
 }
 
 void NpeControllerNode::onLogTimer(const ros::WallTimerEvent&) {
+  // The publishers' fill-to-publish delays and drops: 10 s after the start, then every 30 s.
+  if (++log_ticks_ % 60 == 20) logPublishing();
   const std::uint64_t dropped = wrench_rt_->skipped() + wrench_rt_->replaced() +
                                 status_rt_->skipped() + status_rt_->replaced() +
                                 disturbance_rt_->skipped() + disturbance_rt_->replaced();
