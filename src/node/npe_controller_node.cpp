@@ -280,9 +280,14 @@ bool NpeControllerNode::init() {
 void NpeControllerNode::start() {
   t0_ = SteadyClock::now();
   running_.store(true);
-  wrench_rt_->start();
-  status_rt_->start();
-  disturbance_rt_->start();
+  // The publisher threads one priority level below the query thread.
+  const int publisher_priority = realtime_priority_ > 1 ? realtime_priority_ - 1 : 0;
+  std::string refused = wrench_rt_->start(publisher_priority);
+  status_rt_->start(publisher_priority);
+  disturbance_rt_->start(publisher_priority);
+  if (!refused.empty())
+    ROS_WARN("npe_controller: SCHED_FIFO priority %d for the publisher threads refused (%s)",
+             publisher_priority, refused.c_str());
   query_thread_ = std::thread(&NpeControllerNode::queryLoop, this);
   // After t0_ is set: the reports read it. Once a second, as diag_* thresholds count.
   diagnostics_timer_ =

@@ -12,8 +12,11 @@
 #include <cstdint>
 #include <functional>
 #include <mutex>
+#include <string>
 #include <thread>
 #include <utility>
+
+#include "npe_control/node/realtime_buffer.h"  // setThisThreadFifoPriority
 
 namespace npe {
 
@@ -47,11 +50,19 @@ class RealtimePublisher {
   RealtimePublisher& operator=(const RealtimePublisher&) = delete;
   ~RealtimePublisher() { stop(); }
 
-  /// Starts the publisher thread (once).
-  void start() {
+  /// Starts the publisher thread (once), under SCHED_FIFO at `fifo_priority` if > 0 (e.g.
+  /// one below the real-time thread's, so that a busy machine does not delay the message
+  /// by a whole period). Returns "" or why the priority was refused (the thread then runs
+  /// with normal scheduling).
+  std::string start(int fifo_priority = 0) {
     std::lock_guard<std::mutex> lock(mutex_);
-    if (thread_.joinable() || stopping_) return;
+    if (thread_.joinable() || stopping_) return "";
     thread_ = std::thread(&RealtimePublisher::run, this);
+    if (fifo_priority <= 0) return "";
+    sched_param sp{};
+    sp.sched_priority = fifo_priority > 99 ? 99 : fifo_priority;
+    const int rc = pthread_setschedparam(thread_.native_handle(), SCHED_FIFO, &sp);
+    return rc == 0 ? "" : std::strerror(rc);
   }
 
   /// Publishes a message still pending, then joins the publisher thread. Idempotent.
