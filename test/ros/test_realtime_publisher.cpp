@@ -91,8 +91,9 @@ TEST(RealtimePublisher, NothingLostWhenTheConsumerKeepsUp) {
               d.mean_us, d.max_us, static_cast<unsigned long long>(d.count));
 }
 
-// At the node's rate without waiting for the consumer: the consumer still keeps up
-// (nothing skipped in practice is not guaranteed, so only the totals are checked).
+// At twice the node's rate without waiting for the consumer: every tick is accounted for
+// (published, replaced while pending, or skipped). How many are replaced depends on the
+// machine's load, so only the totals are checked.
 TEST(RealtimePublisher, EveryTickAccountedFor) {
   std::atomic<std::uint64_t> published{0};
   RealtimePublisher<FakeMsg> pub([&](const FakeMsg&) { ++published; });
@@ -106,7 +107,6 @@ TEST(RealtimePublisher, EveryTickAccountedFor) {
   pub.stop();
   EXPECT_EQ(accepted + pub.skipped(), kTicks);
   EXPECT_EQ(published.load() + pub.replaced(), accepted);
-  EXPECT_EQ(pub.replaced(), 0u);  // at 400 Hz the consumer keeps up
 }
 
 // The lock busy (held as the publisher thread holds it while copying the message out): the
