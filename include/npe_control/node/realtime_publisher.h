@@ -33,10 +33,12 @@ struct PublishDelayStats {
 ///   (it copies the message out) the message of this call is skipped and counted
 ///   (skipped()). A message still unpublished when the next one is filled is replaced and
 ///   counted (replaced()): with a consumer that keeps up neither happens.
-/// - The real-time side notifies without the mutex; the publisher thread waits with a timeout
-///   (`poll`), so a wake-up lost to that race costs at most one poll period.
-/// - Msg's copy assignment should not allocate when the sizes match (preallocated strings and
-///   vectors): the fill writes into the message the constructor copied from `prototype`.
+/// - The real-time side notifies after unlocking (it never blocks on the condition
+///   variable's mutex); the flag is set under the lock, and the publisher thread's wait is
+///   timed (`poll`) as well, so a missed notification costs at most one poll period.
+/// - The fill writes into the message copied from `prototype` at construction (strings and
+///   vectors keep their capacity: `fill` need not allocate); the copy out, which may
+///   allocate, is on the publisher thread.
 template <class Msg>
 class RealtimePublisher {
  public:
