@@ -7,9 +7,10 @@
 // Threads:
 //  - query thread: a RateLoop at `rate`; each tick reads the newest odometry and reference
 //    without waiting, runs one Supervisor tick (which owns the controller, hence the table,
-//    and the observer), fills the command/wrench, npe/status and npe/disturbance messages
-//    (RealtimePublisher: try-lock, never waits), then carries out a pending
-//    save/clear/reset-observer request.
+//    and the observer), publishes command/wrench itself (the control loop's latency: a
+//    hand-off delayed it by up to a period and dropped some under load), fills npe/status
+//    and npe/disturbance (RealtimePublisher: try-lock, never waits), then carries out a
+//    pending save/clear/reset-observer request.
 //  - one publisher thread per RealtimePublisher: publishes what the query thread filled
 //    (roscpp's publish() serialises, hence allocates, and locks).
 //  - the scheduler's worker thread (npe, threaded mode): NLP + local QP.
@@ -116,7 +117,7 @@ class NpeControllerNode {
   ControllerStatus status_msg_;
   ros::Publisher wrench_pub_, status_pub_, marker_pub_, disturbance_pub_;
   // The query thread fills, their threads publish (start() to stop()).
-  std::unique_ptr<RealtimePublisher<geometry_msgs::WrenchStamped>> wrench_rt_, disturbance_rt_;
+  std::unique_ptr<RealtimePublisher<geometry_msgs::WrenchStamped>> disturbance_rt_;
   std::unique_ptr<RealtimePublisher<ControllerStatus>> status_rt_;
   std::uint64_t dropped_logged_ = 0;  // log timer: skipped + replaced already warned of
   std::uint64_t log_ticks_ = 0;       // log timer (2 Hz) calls
@@ -242,8 +243,6 @@ bool NpeControllerNode::init() {
       if (ros::ok()) pub.publish(msg);
     };
   };
-  wrench_rt_ = std::make_unique<RealtimePublisher<geometry_msgs::WrenchStamped>>(
-      publisher(wrench_pub_), wrench_msg_);
   status_rt_ =
       std::make_unique<RealtimePublisher<ControllerStatus>>(publisher(status_pub_), status_msg_);
   disturbance_rt_ = std::make_unique<RealtimePublisher<geometry_msgs::WrenchStamped>>(
@@ -282,8 +281,7 @@ void NpeControllerNode::start() {
   running_.store(true);
   // The publisher threads one priority level below the query thread.
   const int publisher_priority = realtime_priority_ > 1 ? realtime_priority_ - 1 : 0;
-  std::string refused = wrench_rt_->start(publisher_priority);
-  status_rt_->start(publisher_priority);
+  std::string refused = status_rt_->start(publisher_priority);
   disturbance_rt_->start(publisher_priority);
   if (!refused.empty())
     ROS_WARN("npe_controller: SCHED_FIFO priority %d for the publisher threads refused (%s)",
@@ -301,8 +299,7 @@ void NpeControllerNode::stop() {
   stopped_ = true;
   running_.store(false);
   if (query_thread_.joinable()) query_thread_.join();
-  if (wrench_rt_) {  // init() succeeded
-    wrench_rt_->stop();
+  if (status_rt_) {  // init() succeeded
     status_rt_->stop();
     disturbance_rt_->stop();
     logPublishing();
@@ -393,12 +390,12 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
   mode_.store(static_cast<int>(r.mode), std::memory_order_relaxed);
   odometry_age_s_.store(r.odometry_age_s, std::memory_order_relaxed);
 
-  // Filled in place under a try-lock; a busy lock skips this tick's message (counted).
+  // The command at once; the others filled in place under a try-lock (a busy lock skips
+  // this tick's message, counted).
   const ros::Time stamp = ros::Time::now();
-  wrench_rt_->tryPublish([&](geometry_msgs::WrenchStamped& m) {
-    m.header.stamp = stamp;
-    wrenchFromInput(r.u, m.wrench);
-  });
+  wrench_msg_.header.stamp = stamp;
+  wrenchFromInput(r.u, wrench_msg_.wrench);
+  wrench_pub_.publish(wrench_msg_);
   status_rt_->tryPublish([&](ControllerStatus& m) {
     m.header.stamp = stamp;
     fillStatus(*supervisor_, r, odometry, reference, inputs_->refused(), loop_.stats(),
@@ -412,7 +409,7 @@ void NpeControllerNode::tick(SteadyClock::time_point now) {
 }
 
 void NpeControllerNode::logPublishing() const {
-  char text[3][160];
+  char text[2][160];
   const auto line = [](char* out, std::size_t size, const char* topic, const auto& pub) {
     const PublishDelayStats d = pub.delayStats();
     std::snprintf(out, size,
@@ -421,10 +418,9 @@ void NpeControllerNode::logPublishing() const {
                   static_cast<unsigned long long>(pub.skipped()),
                   static_cast<unsigned long long>(pub.replaced()));
   };
-  line(text[0], sizeof(text[0]), "command/wrench", *wrench_rt_);
-  line(text[1], sizeof(text[1]), "npe/status", *status_rt_);
-  line(text[2], sizeof(text[2]), "npe/disturbance", *disturbance_rt_);
-  ROS_INFO("npe_controller: fill-to-publish: %s; %s; %s", text[0], text[1], text[2]);
+  line(text[0], sizeof(text[0]), "npe/status", *status_rt_);
+  line(text[1], sizeof(text[1]), "npe/disturbance", *disturbance_rt_);
+  ROS_INFO("npe_controller: fill-to-publish: %s; %s", text[0], text[1]);
 }
 
 void NpeControllerNode::serveRequest() {
@@ -475,13 +471,12 @@ void NpeControllerNode::onMarkerTimer(const ros::WallTimerEvent&) {
 void NpeControllerNode::onLogTimer(const ros::WallTimerEvent&) {
   // The publishers' fill-to-publish delays and drops: 10 s after the start, then every 30 s.
   if (++log_ticks_ % 60 == 20) logPublishing();
-  const std::uint64_t dropped = wrench_rt_->skipped() + wrench_rt_->replaced() +
-                                status_rt_->skipped() + status_rt_->replaced() +
+  const std::uint64_t dropped = status_rt_->skipped() + status_rt_->replaced() +
                                 disturbance_rt_->skipped() + disturbance_rt_->replaced();
   if (dropped > dropped_logged_) {
     ROS_WARN_THROTTLE(5.0,
-                      "npe_controller: %llu command/wrench, npe/status or npe/disturbance "
-                      "messages not published so far (publisher thread busy or late)",
+                      "npe_controller: %llu npe/status or npe/disturbance messages not "
+                      "published so far (publisher thread busy or late)",
                       static_cast<unsigned long long>(dropped));
     dropped_logged_ = dropped;
   }
