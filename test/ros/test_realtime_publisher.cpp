@@ -54,7 +54,9 @@ bool waitFor(const std::function<bool()>& done, std::chrono::milliseconds timeou
 }
 
 // One message per 1 ms tick (5 times the node's 200 Hz): the consumer keeps up and every
-// message is published, in order, with its content.
+// message accepted is published, in order, with its content. A tick may meet the lock held
+// by the publisher thread's own timed wake-up (try_lock fails: skipped, by design); it then
+// tries again, and the skips are counted exactly.
 TEST(RealtimePublisher, NothingLostWhenTheConsumerKeepsUp) {
   Received received;
   std::atomic<bool> bad_content{false};
@@ -64,22 +66,28 @@ TEST(RealtimePublisher, NothingLostWhenTheConsumerKeepsUp) {
   });
   pub.start();
   constexpr std::uint64_t kMessages = 300;
-  std::uint64_t sent = 0;
+  std::uint64_t sent = 0, skips = 0;
   for (std::uint64_t seq = 1; seq <= kMessages; ++seq) {
     // A tick whose predecessor is still pending would replace it: give the consumer its turn,
     // as the node's 5 ms period does.
     ASSERT_TRUE(waitFor([&] { return received.size() == sent; }, std::chrono::seconds(2)));
-    ASSERT_TRUE(pub.tryPublish([seq](FakeMsg& m) {
+    int attempts = 0;
+    while (!pub.tryPublish([seq](FakeMsg& m) {
       m.seq = seq;
       for (double& v : m.values) v = static_cast<double>(seq);
-    }));
+    })) {
+      ++skips;
+      ASSERT_LT(++attempts, 1000) << "the lock stayed busy";
+      std::this_thread::sleep_for(std::chrono::microseconds(50));
+    }
     ++sent;
     std::this_thread::sleep_for(std::chrono::milliseconds(1));
   }
   ASSERT_TRUE(waitFor([&] { return received.size() == kMessages; }, std::chrono::seconds(2)));
   pub.stop();
   EXPECT_FALSE(bad_content);
-  EXPECT_EQ(pub.skipped(), 0u);
+  EXPECT_EQ(pub.skipped(), skips);
+  EXPECT_LT(skips, kMessages / 10);  // the wake-ups' lock is held briefly
   EXPECT_EQ(pub.replaced(), 0u);
   for (std::uint64_t i = 0; i < kMessages; ++i) EXPECT_EQ(received.seqs[i], i + 1);
   const PublishDelayStats d = pub.delayStats();
