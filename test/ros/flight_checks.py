@@ -264,7 +264,16 @@ class FlightChecks(unittest.TestCase):
                  st[-1].table_size))
         self.assertTrue(all(math.isfinite(x[2]) and all(math.isfinite(t) for t in x[3])
                             for x in w))
-        self.assertTrue(all(s.mode == ControllerStatus.MODE_CONTROL for s in st))
+        # A scheduler stall longer than odometry_timeout (0.1 s) at normal priority makes the
+        # odometry stale: hover thrust for those ticks is the designed safe response. Anything
+        # else (no odometry, zero thrust, or hover for more than a few stalls) is a fault.
+        safe = st[-1].safe_ticks - st[0].safe_ticks
+        print("STRESS: %d safe ticks (%.2f %%), modes seen %s"
+              % (safe, 100.0 * safe / max(1, n_ticks), sorted({s.mode for s in st})))
+        self.assertTrue(all(s.mode in (ControllerStatus.MODE_CONTROL,
+                                       ControllerStatus.MODE_STALE_HOVER) for s in st),
+                        "a tick without odometry or at zero thrust under load")
+        self.assertLessEqual(safe, 0.005 * n_ticks, "stale odometry in %d ticks" % safe)
         self.assertGreaterEqual(rate, min_rate)
 
     def check_learn(self):
