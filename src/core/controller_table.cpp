@@ -65,7 +65,7 @@ float floatDotFloat(const float* a, const float* b, int n) {
 
 bool ControllerTable::retest(int s, double& q, double& allowance) const {
   if (!pool_armed_[s] || !point_valid_) return false;
-  const int N = problem_.horizon(), nt = static_cast<int>(point_.size());
+  const int nt = static_cast<int>(point_.size());
   // theta = p - p* entry by entry unless a yaw entry wraps: then the affine form is off by
   // 2 pi times its coefficient, and the full test decides. |y_k - y*_k| <= |y_0 - y*_0| +
   // (the point's yaw spread about y_0) + (the element's about y*_0) bounds every entry.

@@ -38,6 +38,7 @@ QuadrotorModel::QuadrotorModel(double mass_kg, const Eigen::Matrix3d& inertia, d
   if (substeps < 1) throw std::invalid_argument("QuadrotorModel: substeps must be >= 1");
   if (!(drag_.array() >= 0.0).all() || !drag_.allFinite())
     throw std::invalid_argument("QuadrotorModel: drag must be finite and >= 0");
+  drag_over_mass_ = drag_ / mass_;
   inertia_inv_ = inertia_.inverse();
   if (!inertia_inv_.allFinite()) throw std::invalid_argument("QuadrotorModel: singular inertia");
   // The step's response to a unit force from p = v = 0: the RK4 stages of p' = v,
@@ -66,13 +67,18 @@ QuadrotorModel::QuadrotorModel(const VehicleParams& v, double gravity_mps2, doub
 Vector4 QuadrotorModel::hoverInput() const { return Vector4(mass_ * gravity_, 0.0, 0.0, 0.0); }
 
 void QuadrotorModel::stage(const Vector12& z, RkStage& st) const {
+  // The angles in locals: read through z after a store to st, the compiler could not pair
+  // each sin with its cos into one sincos call (same results, half the calls).
+  const double roll = z[kRoll], pitch = z[kPitch], yaw = z[kYaw];
   st.z = z;
-  st.cr = std::cos(z[kRoll]);
-  st.sr = std::sin(z[kRoll]);
-  st.cp = std::cos(z[kPitch]);
-  st.sp = std::sin(z[kPitch]);
-  st.cy = std::cos(z[kYaw]);
-  st.sy = std::sin(z[kYaw]);
+  st.cr = std::cos(roll);
+  st.sr = std::sin(roll);
+  st.cp = std::cos(pitch);
+  st.sp = std::sin(pitch);
+  st.cy = std::cos(yaw);
+  st.sy = std::sin(yaw);
+  st.tp = st.sp / st.cp;
+  st.sec = 1.0 / st.cp;
 }
 
 Vector12 QuadrotorModel::derivative(const Vector12& x, const Vector4& u, const Vector6& d) const {
@@ -83,7 +89,7 @@ Vector12 QuadrotorModel::derivative(const Vector12& x, const Vector4& u, const V
 
 Vector12 QuadrotorModel::derivative(const RkStage& st, const Vector4& u, const Vector6& d) const {
   const double cr = st.cr, sr = st.sr, cp = st.cp, sp = st.sp, cy = st.cy, sy = st.sy;
-  const double tp = sp / cp;
+  const double tp = st.tp;
   const Eigen::Vector3d w = st.z.segment<3>(kWx);
   Vector12 f;
   f.segment<3>(kPx) = st.z.segment<3>(kVx);
@@ -103,7 +109,7 @@ void QuadrotorModel::derivativeAdjoint(const RkStage& st, const Vector4& u, cons
                                        Vector12& xb, Vector4& ub) const {
   // The rows of derivativeJacobians' fx, fu, applied transposed to lam entry by entry.
   const double cr = st.cr, sr = st.sr, cp = st.cp, sp = st.sp, cy = st.cy, sy = st.sy;
-  const double tp = sp / cp, sec = 1.0 / cp, sec2 = sec * sec;
+  const double tp = st.tp, sec = st.sec, sec2 = sec * sec;
   const Eigen::Vector3d w = st.z.segment<3>(kWx);
   const double a = u[0] / mass_;
   const Eigen::Vector3d lv = lam.segment<3>(kVx);
@@ -116,7 +122,7 @@ void QuadrotorModel::derivativeAdjoint(const RkStage& st, const Vector4& u, cons
   const double s1 = sr * w[1] + cr * w[2], c1 = cr * w[1] - sr * w[2];
   xb.segment<3>(kPx).setZero();
   // p' = v and the drag of v'.
-  xb.segment<3>(kVx) = lam.segment<3>(kPx) - (drag_ / mass_).cwiseProduct(lv);
+  xb.segment<3>(kVx) = lam.segment<3>(kPx) - drag_over_mass_.cwiseProduct(lv);
   // xi' = S(xi) w: fx(roll, roll) = c1 tp, fx(roll, pitch) = s1 sec^2, fx(pitch, roll) = -s1,
   // fx(yaw, roll) = c1 sec, fx(yaw, pitch) = s1 sec tp.
   xb[kRoll] = a * dre3_droll.dot(lv) + c1 * tp * lr - s1 * lp + c1 * sec * ly;

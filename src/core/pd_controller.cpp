@@ -11,8 +11,8 @@ PdController::PdController(const NpeSettings& s)
       mass_(s.vehicle.mass_kg),
       gravity_(s.model.gravity_mps2),
       tan_tilt_(std::tan(s.pd.max_tilt_rad)),
-      inertia_(s.vehicle.inertia_kgm2),
-      drag_(s.model.drag_nspm) {
+      drag_(s.model.drag_nspm),
+      inertia_(s.vehicle.inertia_kgm2) {
   if (!(mass_ > 0.0)) throw std::invalid_argument("PdController: vehicle mass must be > 0");
   if (!(s.pd.max_tilt_rad > 0.0 && s.pd.max_tilt_rad <= 1.5))
     throw std::invalid_argument("PdController: pd.max_tilt_rad must be in (0, 1.5]");

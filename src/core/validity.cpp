@@ -415,7 +415,11 @@ bool ValidityChecker::kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::
   int worst_i = -1;
   for (int k = N - 1; k >= 0; --k) {
     const Vector12 e_k = MpcProblem::stateError(xs_[k + 1], x_target_.segment<kNx>(kNx * k));
-    p.noalias() = problem_.weight(k + 1) * e_k;
+    // Q is diagonal; only the last step's Q + Pf is dense.
+    if (k + 1 < N)
+      p = problem_.qDiag().cwiseProduct(e_k);
+    else
+      p.noalias() = problem_.weight(N) * e_k;
     p += ap;
     for (int i = 0; i < per; ++i) {
       const StateRow& row = problem_.stateRows()[i];

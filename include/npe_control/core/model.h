@@ -49,6 +49,7 @@ Eigen::Matrix3d rotationFromEuler(double roll, double pitch, double yaw);
 struct RkStage {
   Vector12 z;
   double cr, sr, cp, sp, cy, sy;  ///< cos / sin of roll, pitch, yaw of z
+  double tp, sec;                 ///< sp / cp and 1 / cp, shared by f and its adjoint
 };
 
 /// Continuous and discrete quadrotor dynamics. Immutable after construction, so one
@@ -117,6 +118,7 @@ class QuadrotorModel {
   int substeps_;
   Eigen::Matrix3d inertia_, inertia_inv_;
   Eigen::Vector3d drag_;         // [N s/m]
+  Eigen::Vector3d drag_over_mass_;  // drag_ / mass_ [1/s]
   Eigen::Vector3d bd_p_, bd_v_;  // position, velocity response of a step to a unit force
 };
 

@@ -61,6 +61,7 @@ class MpcProblem {
   const Matrix12& Pf() const { return Pf_; }
   /// Weight of predicted state k (1..N): Q, or Q + Pf for k = N.
   const Matrix12& weight(int k) const { return k == horizon_ ? QN_ : Q_; }
+  const Vector12& qDiag() const { return settings_.weights.q; }  ///< Q = diag(qDiag())
   const Vector4& rDiag() const { return r_; }
   const Vector4& uHover() const { return u_hover_; }
   const Vector4& uMin() const { return u_min_; }
