@@ -117,9 +117,9 @@ class QuadrotorModel {
   double mass_, gravity_, dt_;
   int substeps_;
   Eigen::Matrix3d inertia_, inertia_inv_;
-  Eigen::Vector3d drag_;         // [N s/m]
+  Eigen::Vector3d drag_;            // [N s/m]
   Eigen::Vector3d drag_over_mass_;  // drag_ / mass_ [1/s]
-  Eigen::Vector3d bd_p_, bd_v_;  // position, velocity response of a step to a unit force
+  Eigen::Vector3d bd_p_, bd_v_;     // position, velocity response of a step to a unit force
 };
 
 }  // namespace npe
