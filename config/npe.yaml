@@ -61,6 +61,11 @@ validity:                  # when a table element may be used (doc/formulation.m
                            # 0.05 -> 0.1 cut line_laps rms 0.112 -> 0.086 m (fewer intermediate ticks)
   delta: 1.0e-2            # nonlinear test: |lam_j g_j| <= delta [cost units]
   tol_g: 1.0e-3            # nonlinear test: rollout max g <= tol_g [constraint units]
+  near_eps: 0.2            # [0, 1], <= eps: off. With no valid element, one that fails only the
+                           # stationarity test, by a ratio <= this (rollout feasible,
+                           # complementarity <= delta), flies the tick instead of the
+                           # intermediate; the NLP is solved there all the same. 0.2: figure8_fast
+                           # npe rms 0.0269 -> 0.0268 m, line_laps 0.0802 -> 0.0793
   refine_eps: 0.01         # [0, eps]; while the reference holds still, an element serving with a
                            # stationarity ratio above this makes the idle worker solve the NLP
                            # here (a law at the edge of its region leaves a steady offset); 0: off
@@ -69,10 +74,10 @@ validity:                  # when a table element may be used (doc/formulation.m
 
 table:
   max_size: 2000           # elements kept, least recently used evicted [1, 10000]; ~23 kB each
-  backfill_misses: true    # a tick missed while the worker was busy (the latest) is solved
+  backfill_misses: false   # a tick missed while the worker was busy (the latest) is solved
                            # when the worker is next idle, unless the element that arrived
-                           # covers it: a reused table then covers what the first flight
-                           # flew on the intermediate controller
+                           # covers it. On: 1-8 more NLPs per shipped flight, second flights
+                           # no better
   solve_ahead: false       # a miss's NLP is solved at the state predicted for when its
                            # element arrives (the worker's recent delivery time ahead)
 

@@ -26,6 +26,7 @@ string controller
 # counters since start (ticks of the query thread)
 uint64 ticks
 uint64 table_ticks           # ticks served by a table element
+uint64 near_ticks            # of those, misses flown by a nearly valid element (validity.near_eps)
 uint64 intermediate_ticks    # ticks served by the intermediate controller (id 0)
 uint64 safe_ticks            # ticks with a safe command (mode != MODE_CONTROL)
 uint64 jobs_posted           # worker jobs started

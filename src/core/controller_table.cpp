@@ -33,6 +33,7 @@ ControllerTable::ControllerTable(const MpcProblem& problem, int max_size)
   pool_armed_.assign(slots, 0);
   pinned_.assign(problem.numInputs(), 0);
   point_ = Eigen::VectorXd::Zero(nt);
+  near_U_ = problem.UHover();
 }
 
 namespace {
@@ -274,7 +275,19 @@ ControllerTable::Visit ControllerTable::visit(int i, const Vector12& x0,
   }
   pool_armed_[s] = 0;
   ++res.nonlinear_checked;
-  return checker_.nonlinearTest(e, x0, refs, d, res.last_report) ? Visit::kValid : Visit::kRejected;
+  if (checker_.nonlinearTest(e, x0, refs, d, res.last_report)) return Visit::kValid;
+  const KktReport& r = res.last_report;
+  const ValiditySettings& v = problem_.settings().validity;
+  if (v.near_eps > v.eps && r.result == CheckResult::kStationarity &&
+      r.stationarity <= v.near_eps && r.complementarity <= v.delta && r.max_g <= v.tol_g &&
+      (!res.near || r.stationarity < res.near_stationarity)) {
+    res.near = true;
+    res.near_id = e.id;
+    res.near_stationarity = r.stationarity;
+    res.near_u = checker_.control(e);
+    near_U_ = checker_.lastInputs();  // same size: no allocation
+  }
+  return Visit::kRejected;
 }
 
 QueryResult ControllerTable::use(QueryResult& res, double now_s) {

@@ -195,12 +195,15 @@ void NpeScheduler::postJob(double t_s, const Vector12& x0,
 }
 
 void NpeScheduler::rememberMiss(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
-                                const Vector6& d) {
+                                const Vector6& d, bool near) {
   missed_.pending = true;
   missed_.x0 = x0;
   missed_.d = d;
   missed_.refs = refs.head(missed_.refs.size());  // same size: no allocation
-  intermediate_.plannedInputs(missed_.u_init);
+  if (near)
+    missed_.u_init = table_.nearInputs();
+  else
+    intermediate_.plannedInputs(missed_.u_init);
 }
 
 bool NpeScheduler::workerIdle(double t_s) const {
@@ -264,6 +267,8 @@ bool NpeScheduler::plannedInputs(Eigen::Ref<Eigen::VectorXd> U) const {
   if (plan_ == Plan::kNone) return false;
   if (plan_ == Plan::kElement)
     U = table_.checker().lastInputs();  // the serving element passed the last nonlinear test
+  else if (plan_ == Plan::kNear)
+    U = table_.nearInputs();
   else
     intermediate_.plannedInputs(U);
   U.head<kNu>() = applied_;
@@ -316,32 +321,46 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
       ++counters_.refinements;
     }
   } else {
-    out.controller_id = 0;
-    ++counters_.intermediate_ticks;
-    const auto i_start = std::chrono::steady_clock::now();
-    out.fallback = !intermediate_.compute(x0, refs, out.u, d);
-    out.intermediate_ms = elapsedMs(i_start);
-    timings_.intermediate.record(out.intermediate_ms);
+    if (q.near && q.near_u.allFinite()) {
+      // A nearly valid element: its rollout on the nonlinear model is feasible and its
+      // inputs are within near_eps of stationary, closer to the NLP than the intermediate's
+      // model linearised about hover. The tick is still a miss: the worker learns it.
+      out.u = q.near_u;
+      out.controller_id = q.near_id;
+      out.near = true;
+      ++counters_.table_ticks;
+      ++counters_.near_ticks;
+    } else {
+      out.controller_id = 0;
+      ++counters_.intermediate_ticks;
+      const auto i_start = std::chrono::steady_clock::now();
+      out.fallback = !intermediate_.compute(x0, refs, out.u, d);
+      out.intermediate_ms = elapsedMs(i_start);
+      timings_.intermediate.record(out.intermediate_ms);
+    }
     // Alg. 1 lines 17-19: start the worker if it is idle (and not backing off).
     if (workerIdle(t_s) && x0.allFinite() && refs.allFinite() && d.allFinite()) {
       // The NLP starts from the intermediate's plan (the same cost on the linear model),
       // extended by its last input if Nt < N; after a fallback, from hover.
-      intermediate_.plannedInputs(warm_);
+      if (out.near)
+        warm_ = table_.nearInputs();
+      else
+        intermediate_.plannedInputs(warm_);
       const double lead = settings_.table.solve_ahead ? std::max(delivery_s_, 0.0) : 0.0;
       postJob(t_s, x0, refs, d, warm_, out.u.cwiseMax(problem_.uMin()).cwiseMin(problem_.uMax()),
               lead);
       out.job_posted = true;
       // Solved ahead, the element may not cover this tick itself: remember it as missed.
-      if (lead > 0.0 && settings_.table.backfill_misses) rememberMiss(x0, refs, d);
+      if (lead > 0.0 && settings_.table.backfill_misses) rememberMiss(x0, refs, d, out.near);
     } else if (settings_.table.backfill_misses && x0.allFinite() && refs.allFinite() &&
                d.allFinite()) {
-      rememberMiss(x0, refs, d);
+      rememberMiss(x0, refs, d, out.near);
     }
   }
   // The law may leave the bounds slightly (outside its linear region's tolerance): saturate.
   out.u = out.u.cwiseMax(problem_.uMin()).cwiseMin(problem_.uMax());
   if (!out.u.allFinite()) out.u = problem_.uHover();
-  plan_ = out.controller_id == 0 ? Plan::kIntermediate : Plan::kElement;
+  plan_ = out.near ? Plan::kNear : out.controller_id == 0 ? Plan::kIntermediate : Plan::kElement;
   applied_ = out.u;
   ++tick_;
   out.nlp_running = job_running_.load(std::memory_order_acquire);

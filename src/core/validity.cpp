@@ -353,7 +353,8 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
     lam_rows_[e.active[i]] = floatDot(e.L.row(i).data(), theta_.data(), nt) + e.l[i];
   diag_ = e.diag_h.cast<double>();
   const bool valid = kktTest(x0, refs, d, report);
-  grad_of_ = valid ? &e : nullptr;
+  // The gradient is complete unless the rollout was not finite (control()'s Newton step).
+  grad_of_ = report.result != CheckResult::kNonFinite ? &e : nullptr;
   return valid;
 }
 

@@ -352,8 +352,9 @@ int run(const Args& args) {
       << ", \"evictions\": " << c.evictions << ", \"table_ticks\": " << c.table_ticks
       << ", \"intermediate_ticks\": " << c.intermediate_ticks
       << ", \"intermediate_fraction\": " << num(static_cast<double>(c.intermediate_ticks) / n)
-      << ", \"nlp_failures\": " << c.nlp_failures << ", \"build_failures\": " << c.build_failures
-      << ", \"refinements\": " << c.refinements << ", \"backfills\": " << c.backfills
+      << ", \"near_ticks\": " << c.near_ticks << ", \"nlp_failures\": " << c.nlp_failures
+      << ", \"build_failures\": " << c.build_failures << ", \"refinements\": " << c.refinements
+      << ", \"backfills\": " << c.backfills
       << ", \"examined_per_tick\": " << num(static_cast<double>(c.examined) / c.ticks)
       << ", \"linear_checks_per_tick\": " << num(static_cast<double>(c.linear_checks) / c.ticks)
       << ", \"nonlinear_checks_per_tick\": "
@@ -369,7 +370,8 @@ int run(const Args& args) {
     j << " \"table\": {\"size_final\": null, \"nlp_solves\": "
       << (args.controller == "nmpc" ? std::to_string(nlp_times.count()) : std::string("null"))
       << ", \"elements_added\": null, \"evictions\": null, \"table_ticks\": null, "
-         "\"intermediate_ticks\": null, \"intermediate_fraction\": null, \"nlp_failures\": null, "
+         "\"intermediate_ticks\": null, \"intermediate_fraction\": null, \"near_ticks\": null, "
+         "\"nlp_failures\": null, "
          "\"build_failures\": null, \"refinements\": null, \"backfills\": null, "
          "\"examined_per_tick\": null, \"linear_checks_per_tick\": null, "
          "\"nonlinear_checks_per_tick\": null, \"max_nonlinear_checks\": null},\n"

@@ -327,7 +327,9 @@ TEST(Scheduler, SolveAheadSolvesAtTheStateAndReferencesOfTheElementsArrival) {
     const QuadrotorModel fine(s.vehicle, s.model.gravity_mps2, lead, 100, s.model.drag_nspm);
     const Vector12 x_expected = ahead ? fine.step(x0, r.u) : x0;
     EXPECT_LE((e.x0 - x_expected).cwiseAbs().maxCoeff(), 1e-7) << "ahead " << ahead;
-    if (ahead) EXPECT_GT((e.x0 - x0).norm(), 1e-4);  // it did move
+    if (ahead) {
+      EXPECT_GT((e.x0 - x0).norm(), 1e-4);  // it did move
+    }
     const Eigen::VectorXd refs_expected = rampRefs(ahead ? lead : 0.0);
     const int stride = static_cast<int>(e.refs.size()) / N;  // position first in each step
     for (int k = 0; k < N; ++k)

@@ -58,15 +58,20 @@ TEST(Settings, EmptyDocumentGivesDefaults) {
   const NpeSettings s = parseSettings("{}", kConfigDir, "test.yaml");
   EXPECT_EQ(s.model.horizon, ModelSettings().horizon);
   EXPECT_EQ(s.table.max_size, TableSettings().max_size);
-  EXPECT_TRUE(s.table.backfill_misses);
+  EXPECT_FALSE(s.table.backfill_misses);
   EXPECT_FALSE(s.table.solve_ahead);
+  EXPECT_DOUBLE_EQ(s.validity.near_eps, 0.2);
   const NpeSettings shipped = loadSettings(kConfigDir + "/npe.yaml");
   EXPECT_EQ(shipped.table.backfill_misses, s.table.backfill_misses);
   EXPECT_EQ(shipped.table.solve_ahead, s.table.solve_ahead);
+  EXPECT_EQ(shipped.validity.near_eps, s.validity.near_eps);
   const NpeSettings set =
-      parseSettings("table: {backfill_misses: false, solve_ahead: true}", kConfigDir, "test.yaml");
-  EXPECT_FALSE(set.table.backfill_misses);
+      parseSettings("table: {backfill_misses: true, solve_ahead: true}\nvalidity: {near_eps: 0}",
+                    kConfigDir, "test.yaml");
+  EXPECT_TRUE(set.table.backfill_misses);
   EXPECT_TRUE(set.table.solve_ahead);
+  EXPECT_EQ(set.validity.near_eps, 0.0);
+  EXPECT_THROW(parseSettings("validity: {near_eps: 1.5}", kConfigDir, "test.yaml"), std::exception);
 }
 
 TEST(Settings, UnknownKeysAreRefusedByName) {

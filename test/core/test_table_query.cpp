@@ -214,5 +214,65 @@ TEST_F(TableQueryTest, ANonFinitePointDropsTheBounds) {
   EXPECT_EQ(q.skipped, 0);
 }
 
+// With no valid element, one that fails the nonlinear test on stationarity alone (ratio <=
+// near_eps, rollout feasible, complementarity within delta) flies the tick: decided as the
+// KKT report of an independent check says, at random points about the element's. Its command
+// is closer to the NLP's own first input, re-solved at the point, than the law's input alone.
+TEST_F(TableQueryTest, ANearlyValidElementFliesAMissOnlyWhenItFailsOnStationarityAlone) {
+  NpeSettings s = settings_;
+  s.validity.near_eps = 0.5;
+  MpcProblem near_problem(s, s.model.horizon);
+  Vector12 x0 = Vector12::Zero();
+  x0[kPz] = 1.0;
+  const Eigen::VectorXd refs0 = problem_.constantReference({1.0, 0.0, 1.0}, 0.0);
+  ControllerTable table(near_problem, 10);
+  table.insert(makeElement(x0, refs0), 1.0);
+  const TableElement& e = *table.elements()[0];
+  ValidityChecker reference(near_problem);
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> n01;
+  int valid = 0, near = 0, neither = 0, closer = 0;
+  for (int trial = 0; trial < 400; ++trial) {
+    Vector12 x = x0;
+    x[kVx] = 0.6 * n01(rng);
+    x[kVz] = 0.3 * n01(rng);
+    x[kPitch] = 0.15 * n01(rng);
+    const Eigen::VectorXd refs =
+        problem_.constantReference({1.0 + 0.3 * n01(rng), 0.3 * n01(rng), 1.0}, 0.0);
+    KktReport r;
+    const bool ok = reference.check(e, x, refs, Vector6::Zero(), r);
+    const ValiditySettings& v = s.validity;
+    const bool expect_near = !ok && r.result == CheckResult::kStationarity &&
+                             r.stationarity <= v.near_eps && r.complementarity <= v.delta &&
+                             r.max_g <= v.tol_g;
+    const Vector4 u_ref = reference.control(e);
+    const Vector4 u_law = reference.lastInputs().head<kNu>();
+    const QueryResult q = table.query(x, refs, Vector6::Zero(), 2.0 + trial);
+    ASSERT_EQ(q.found, ok) << trial;
+    ASSERT_EQ(q.near, expect_near) << trial << " stationarity " << r.stationarity;
+    if (ok) ++valid;
+    if (!ok && !expect_near) ++neither;
+    if (!expect_near) continue;
+    ++near;
+    EXPECT_EQ(q.near_id, e.id);
+    EXPECT_DOUBLE_EQ(q.near_stationarity, r.stationarity);
+    EXPECT_LT((q.near_u - u_ref).cwiseAbs().maxCoeff(), 1e-12);
+    EXPECT_LT((table.nearInputs() - reference.lastInputs()).cwiseAbs().maxCoeff(), 1e-12);
+    ASSERT_EQ(nlp_.solve(x, refs, reference.lastInputs()), NlpStatus::kSolved);
+    const Vector4 u_nlp = nlp_.solution().head<kNu>();
+    const Eigen::Array4d scale = problem_.uMax() - problem_.uMin();
+    closer += ((q.near_u - u_nlp).array() / scale).abs().maxCoeff() <
+              ((u_law - u_nlp).array() / scale).abs().maxCoeff();
+  }
+  std::printf(
+      "valid %d, nearly valid %d, neither %d; command closer to the NLP's than the law's "
+      "in %d of %d\n",
+      valid, near, neither, closer, near);
+  EXPECT_GE(valid, 10);
+  EXPECT_GE(near, 10);
+  EXPECT_GE(neither, 10);
+  EXPECT_GE(closer, near * 8 / 10);
+}
+
 }  // namespace
 }  // namespace npe

@@ -27,6 +27,12 @@ struct QueryResult {
   bool exact_search_done = false;
   Vector4 u = Vector4::Zero();
   KktReport last_report;  ///< report of the last element checked
+  /// No element valid, and one nearly so (ValiditySettings::near_eps): the best of those
+  /// (lowest stationarity ratio), its id and command.
+  bool near = false;
+  std::uint32_t near_id = 0;
+  double near_stationarity = 0.0;
+  Vector4 near_u = Vector4::Zero();
 };
 
 /// Owned by the query thread (not thread-safe). query() and insert() do not allocate:
@@ -97,6 +103,8 @@ class ControllerTable {
   int maxSize() const { return max_size_; }
   /// The checker of the last query (its theta and the tested element's inputs).
   const ValidityChecker& checker() const { return checker_; }
+  /// The law's inputs U* + Ubar(theta) (4N) of the last query's nearly valid element.
+  const Eigen::VectorXd& nearInputs() const { return near_U_; }
   long evictions() const { return evictions_; }
   /// Path length of the query points so far (|.|_2 in theta's coordinates).
   double pathLength() const { return path_; }
@@ -107,6 +115,7 @@ class ControllerTable {
 
  private:
   const MpcProblem& problem_;
+  Eigen::VectorXd near_U_;  // inputs of QueryResult::near's element
   int max_size_;
   /// The exact search's work per tick, in linear tests (a nonlinear test counts
   /// kNonlinearCost: it costs about that many): about 10 us.

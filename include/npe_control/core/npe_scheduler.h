@@ -73,6 +73,7 @@ struct StepResult {
   double job_local_qp_ms = 0.0;     ///< its local QP time [ms] (if an element was made)
   double job_add_element_ms = 0.0;  ///< its law + insert time [ms] (if an element was made)
   bool fallback = false;            ///< the intermediate QP failed and its safe fallback was used
+  bool near = false;                ///< a nearly valid element flew this miss (QueryResult::near)
   int table_size = 0;
   double query_ms = 0.0;
   double intermediate_ms = 0.0;  ///< 0 if the table served the tick
@@ -83,6 +84,8 @@ struct StepResult {
 /// Counters over the scheduler's life (read on the query thread, or after stop()).
 struct SchedulerCounters {
   long ticks = 0, table_ticks = 0, intermediate_ticks = 0;
+  /// Of table_ticks, the misses flown by a nearly valid element (ValiditySettings::near_eps).
+  long near_ticks = 0;
   long jobs = 0, nlp_solves = 0, nlp_failures = 0, build_failures = 0;
   long elements_added = 0, evictions = 0, worker_exceptions = 0;
   long refinements = 0;  ///< jobs posted to refine a hold served by an inexact law
@@ -182,7 +185,9 @@ class NpeScheduler {
                const Vector4& u_hold = Vector4::Zero(), double lead_s = 0.0);
   void solveAhead();
   void rememberMiss(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
-                    const Vector6& d);  // worker side: job_'s x0 and refs moved on by job_.lead_s
+                    const Vector6& d,
+                    bool near);  // near: the tick's start is nearInputs()  // worker side: job_'s
+                                 // x0 and refs moved on by job_.lead_s
 
   NpeSettings settings_;
   SchedulerOptions options_;
@@ -211,8 +216,13 @@ class NpeScheduler {
   long deliver_at_tick_ = -1;
   double inline_job_ms_ = 0.0;  // deterministic mode: job time inside this step()
   long tick_ = 0;
-  enum class Plan { kNone, kElement, kIntermediate } plan_ = Plan::kNone;  // of the last step
-  Vector4 applied_ = Vector4::Zero();                                      // its command
+  enum class Plan {
+    kNone,
+    kElement,
+    kNear,
+    kIntermediate
+  } plan_ = Plan::kNone;               // of the last step
+  Vector4 applied_ = Vector4::Zero();  // its command
   double retry_at_s_ = -1e300;
   double posted_at_s_ = 0.0;  // when the running job was posted
   double delivery_s_ = -1.0;  // recent post-to-delivery time [s] (< 0: none measured yet)

@@ -74,6 +74,11 @@ struct ValiditySettings {
   /// current point, so a hold is flown by an exact law, not one used at the edge of its
   /// region (which leaves a steady offset). [0, eps]; 0 disables.
   double refine_eps = 0.01;
+  /// When no element is valid, one that fails the nonlinear test only on stationarity, with
+  /// a ratio <= near_eps (its rollout feasible, complementarity within delta), flies the tick
+  /// instead of the intermediate controller (the NLP is still solved there). [0, 1]; <= eps:
+  /// off (a failing ratio exceeds eps).
+  double near_eps = 0.2;
   /// The command of a valid element is the law's input less one Newton step on the NLP's
   /// Lagrangian gradient (ValidityChecker::control); false: the law's input (paper eq. 10).
   bool newton_step = true;
@@ -85,7 +90,9 @@ struct TableSettings {
   /// A tick the table missed while the worker was busy is remembered (the latest one); if
   /// the element that arrives next does not cover it either, the worker solves it when next
   /// idle, so that the table also covers the states a flight passed while it was learning.
-  bool backfill_misses = true;
+  /// Off by default: on the shipped scenarios it added 1-8 NLPs per flight and changed
+  /// neither the second flights' NLPs nor their intermediate ticks (README "Measurements").
+  bool backfill_misses = false;
   /// A job started on a miss solves the NLP at the state predicted for when its element
   /// arrives (the model, the tick's command held over the worker's recent delivery time,
   /// the references moved on as far), not at the state it was posted at, which the vehicle
