@@ -584,6 +584,15 @@ TEST(Scenario, ShippedScenariosLoad) {
     EXPECT_GT(sc->duration_s, 10.0);
     EXPECT_NO_THROW(QuadrotorPlant(vehicle(), sc->sim, 0));
   }
+  // The flights no table is trained on (README "Pre-trained tables").
+  for (const char* name : {"mixed_setpoints", "mixed_curve"}) {
+    const Scenario sc = loadScenario(kSourceDir + "/config/eval/" + name + ".yaml");
+    EXPECT_EQ(sc.name, name);
+    if (std::isfinite(sc.reference.naturalDuration())) {  // setpoints: every hold is flown
+      EXPECT_LE(sc.reference.naturalDuration(), sc.duration_s + 1e-9) << name;
+    }
+    EXPECT_NO_THROW(sc.sim.validate());
+  }
 }
 
 TEST(Reference, SetpointsArePiecewiseConstant) {
