@@ -202,9 +202,11 @@ target_include_directories(npe_control_conversions PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> ${NPE_NODE_INCLUDES})
 target_link_libraries(npe_control_conversions PUBLIC npe_control_core ${NPE_NODE_LIBS})
 
-# npe_controller's parts around the core: input hand-over, status, markers, diagnostics, paths.
-add_library(npe_control_node src/node/inputs.cpp src/node/status.cpp src/node/markers.cpp
-  src/node/diagnostics.cpp src/node/paths.cpp)
+# npe_controller's parts around the core: parameters, input hand-over, status, markers,
+# diagnostics, paths, services, periodic log.
+add_library(npe_control_node src/node/controller_params.cpp src/node/inputs.cpp
+  src/node/status.cpp src/node/markers.cpp src/node/diagnostics.cpp src/node/paths.cpp
+  src/node/service_requests.cpp src/node/log_feed.cpp)
 target_link_libraries(npe_control_node PUBLIC npe_control_conversions)
 add_dependencies(npe_control_node ${${PROJECT_NAME}_EXPORTED_TARGETS} ${catkin_EXPORTED_TARGETS})
 

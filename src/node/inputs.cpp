@@ -1,6 +1,7 @@
 #include "npe_control/node/inputs.h"
 
 #include <algorithm>
+#include <cstdio>
 #include <limits>
 
 namespace npe {
@@ -98,6 +99,24 @@ OdometryInput InputGate::odometry(SteadyClock::time_point t0) {
 const ReferenceSamples* InputGate::reference() {
   const ReferenceSamples& received = reference_.readFromRT();
   return received.count > 0 ? &received : nullptr;
+}
+
+std::string InputGate::refusal(OdometryCheck check, const nav_msgs::Odometry& msg,
+                               double now_s) const {
+  char numbers[128];
+  std::snprintf(numbers, sizeof(numbers), "stamp %.3f s, now %.3f s, odometry_timeout %.3f s",
+                msg.header.stamp.toSec(), now_s, odometry_timeout_s_);
+  return std::string("refused odometry: ") + toString(check) + " (frame '" + msg.header.frame_id +
+         "', child_frame_id '" + msg.child_frame_id + "', " + numbers + ")";
+}
+
+std::string InputGate::refusal(ReferenceCheck check, double jump_m, const char* what,
+                               const std::string& frame_id) const {
+  char detail[96] = "";
+  if (check == ReferenceCheck::kJump)
+    std::snprintf(detail, sizeof(detail), " (%.3f m > %.3f m)", jump_m, max_reference_jump_m_);
+  return std::string("refused ") + what + ": " + toString(check) + detail + " (frame '" + frame_id +
+         "'); holding the last valid reference";
 }
 
 }  // namespace npe

@@ -1,8 +1,30 @@
 #include "npe_control/node/status.h"
 
+#include <utility>
+
 namespace npe {
 
 using npe_control::ControllerStatus;
+
+namespace {
+
+// The prototypes of the publishers' messages: both copies of each are preallocated.
+ControllerStatus statusPrototype(const std::string& controller, const std::string& world_frame) {
+  ControllerStatus s;
+  s.header.frame_id = world_frame;
+  s.controller = controller;
+  return s;
+}
+
+geometry_msgs::WrenchStamped disturbancePrototype(const std::string& world_frame) {
+  // The estimate's force is in the world frame, its torque in the body frame (model.h): the
+  // message carries the world frame's name; its torque is NOT a world-frame torque.
+  geometry_msgs::WrenchStamped w;
+  w.header.frame_id = world_frame;
+  return w;
+}
+
+}  // namespace
 
 static_assert(static_cast<int>(ControlMode::kControl) == ControllerStatus::MODE_CONTROL &&
                   static_cast<int>(ControlMode::kNoOdometry) ==
@@ -95,6 +117,37 @@ void disturbanceWrench(const Vector6& d, geometry_msgs::Wrench& w) {
   w.torque.x = d(3);
   w.torque.y = d(4);
   w.torque.z = d(5);
+}
+
+StatusPublishers::StatusPublishers(const std::string& controller, const std::string& world_frame,
+                                   StatusFn publish_status, DisturbanceFn publish_disturbance)
+    : status_(std::move(publish_status), statusPrototype(controller, world_frame)),
+      disturbance_(std::move(publish_disturbance), disturbancePrototype(world_frame)) {}
+
+std::string StatusPublishers::start(int fifo_priority) {
+  const std::string refused = status_.start(fifo_priority);
+  disturbance_.start(fifo_priority);  // refused the same way, if at all
+  return refused;
+}
+
+void StatusPublishers::stop() {
+  status_.stop();
+  disturbance_.stop();
+}
+
+void StatusPublishers::publish(const ros::Time& stamp, const Supervisor& supervisor,
+                               const TickResult& tick, const OdometryInput& odometry,
+                               const ReferenceSamples* reference, const RefusalCounters& refused,
+                               const RateLoopStats& loop, double tick_ms) {
+  status_.tryPublish([&](ControllerStatus& m) {
+    m.header.stamp = stamp;
+    fillStatus(supervisor, tick, odometry, reference, refused, loop, tick_ms, m);
+  });
+  // The whole wrench the observer explains (force world frame, torque BODY frame).
+  disturbance_.tryPublish([&](geometry_msgs::WrenchStamped& m) {
+    m.header.stamp = stamp;
+    disturbanceWrench(tick.explained, m.wrench);
+  });
 }
 
 }  // namespace npe

@@ -1,11 +1,14 @@
-// npe_controller's parts around the core, without a ROS master: the input gate between the
-// callbacks and the query thread, the status message of a tick, the markers, /diagnostics,
-// and the service mailbox.
+// npe_controller's parts around the core, without a ROS master: its parameters, the input
+// gate between the callbacks and the query thread, the status message of a tick, the
+// markers, /diagnostics, the service mailbox and requests, and the periodic log.
+#include "npe_control/node/controller_params.h"
 #include "npe_control/node/diagnostics.h"
 #include "npe_control/node/inputs.h"
+#include "npe_control/node/log_feed.h"
 #include "npe_control/node/markers.h"
 #include "npe_control/node/paths.h"
 #include "npe_control/node/request_mailbox.h"
+#include "npe_control/node/service_requests.h"
 #include "npe_control/node/status.h"
 
 #include "npe_control/core/controller.h"
@@ -16,9 +19,13 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <limits>
+#include <mutex>
 #include <string>
 #include <thread>
+
+#include <unistd.h>
 
 // After the system headers: it redeclares malloc and friends.
 #include "../common/alloc_counter.h"
@@ -110,6 +117,23 @@ TEST(InputGate, ReferencesAreCheckedForJumpsFromWhatIsInEffect) {
   EXPECT_EQ(in_effect.position_m[0], Eigen::Vector3d(3, 4, 14));
   EXPECT_EQ(gate.refused().reference(ReferenceCheck::kJump), 2u);
   EXPECT_EQ(gate.refused().referenceTotal(), 4u);
+}
+
+// The log lines of refusals quote the message and the limit it broke.
+TEST(InputGate, RefusalsAreDescribed) {
+  InputGate gate(OdometryConvention(), 0.1, 5.0);
+  nav_msgs::Odometry stale = odometryAt(1.0, 99.5);
+  stale.child_frame_id = "base_link";
+  EXPECT_EQ(gate.refusal(OdometryCheck::kStale, stale, 100.0),
+            std::string("refused odometry: ") + toString(OdometryCheck::kStale) +
+                " (frame 'world', child_frame_id 'base_link', stamp 99.500 s, now 100.000 s, "
+                "odometry_timeout 0.100 s)");
+  EXPECT_EQ(gate.refusal(ReferenceCheck::kJump, 6.0, "setpoint", "world"),
+            "refused setpoint: jump larger than max_reference_jump (6.000 m > 5.000 m) (frame "
+            "'world'); holding the last valid reference");
+  EXPECT_EQ(gate.refusal(ReferenceCheck::kWrongFrame, 0.0, "reference", "map"),
+            std::string("refused reference: ") + toString(ReferenceCheck::kWrongFrame) +
+                " (frame 'map'); holding the last valid reference");
 }
 
 // A controller whose every report is set by the test.
@@ -211,6 +235,81 @@ TEST(Status, OneTickFillsTheMessage) {
   disturbanceWrench(d, w);
   EXPECT_EQ(w.force.z, 3.0);
   EXPECT_EQ(w.torque.x, 4.0);
+}
+
+// Both messages of a tick reach their publish functions, from threads of their own, with
+// the stamp, the frames and the controller's name; the query thread's side allocates nothing.
+TEST(Status, PublishersCarryTheTickOffTheQueryThread) {
+  const NpeSettings settings = loadSettings(kConfig);
+  auto c = std::make_unique<ScriptedController>();
+  ScriptedController* scripted = c.get();
+  Supervisor sup(std::move(c), settings, SupervisorSettings());
+  scripted->report.u << 6.0, 0.01, -0.02, 0.003;
+  scripted->report.controller_id = 0;
+  std::mutex mutex;
+  npe_control::ControllerStatus status;
+  geometry_msgs::WrenchStamped disturbance;
+  int statuses = 0, disturbances = 0;
+  StatusPublishers publishers(
+      "scripted", "map",
+      [&](const npe_control::ControllerStatus& m) {
+        std::lock_guard<std::mutex> lock(mutex);
+        status = m;
+        ++statuses;
+      },
+      [&](const geometry_msgs::WrenchStamped& m) {
+        std::lock_guard<std::mutex> lock(mutex);
+        disturbance = m;
+        ++disturbances;
+      });
+  EXPECT_EQ(publishers.start(0), "");
+  OdometryInput o;
+  o.have_good = true;
+  RefusalCounters refused;
+  long allocations = -1;
+  Vector6 explained = Vector6::Zero();
+  Vector4 command = Vector4::Zero();
+  std::thread query([&] {
+    const TickResult& first = sup.tick(0.0, 0.0, o, nullptr);
+    publishers.publish(ros::Time(1.0), sup, first, o, nullptr, refused, RateLoopStats(), 0.1);
+    countThisThread();
+    g_allocations = 0;
+    g_count_allocations = true;
+    for (int i = 1; i <= 20; ++i) {
+      o.received_s = i * 0.005;
+      const TickResult& r = sup.tick(o.received_s, o.received_s, o, nullptr);
+      publishers.publish(ros::Time(1.0 + o.received_s), sup, r, o, nullptr, refused,
+                         RateLoopStats(), 0.1);
+      explained = r.explained;
+      command = r.u;
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    g_count_allocations = false;
+    allocations = g_allocations.load();
+  });
+  query.join();
+  g_count_only_marked_threads = false;  // the tests after this one count every thread
+  publishers.stop();                    // the last messages are published before it returns
+  EXPECT_EQ(allocations, 0);
+  std::lock_guard<std::mutex> lock(mutex);
+  EXPECT_GT(statuses, 0);
+  EXPECT_GT(disturbances, 0);
+  EXPECT_EQ(static_cast<std::uint64_t>(statuses), publishers.status().delayStats().count);
+  EXPECT_EQ(status.header.frame_id, "map");
+  EXPECT_EQ(status.controller, "scripted");
+  EXPECT_EQ(disturbance.header.frame_id, "map");
+  // The last tick's messages, unless the publisher thread held a lock at that moment (a
+  // skip, counted) on a loaded machine.
+  if (publishers.status().skipped() == 0) {
+    EXPECT_EQ(status.header.stamp, ros::Time(1.1));
+    EXPECT_EQ(status.ticks, 21u);
+    EXPECT_EQ(status.command[0], command(0));
+  }
+  if (publishers.disturbance().skipped() == 0) {
+    EXPECT_EQ(disturbance.header.stamp, ros::Time(1.1));
+    EXPECT_EQ(disturbance.wrench.force.z, explained(2));
+    EXPECT_EQ(disturbance.wrench.torque.x, explained(3));
+  }
 }
 
 TEST(Status, TheTableOfNpeIsReported) {
@@ -520,6 +619,277 @@ TEST(RequestMailbox, RequestsAreAnsweredOrWithdrawn) {
   alive = false;
   query.join();
   EXPECT_FALSE(mailbox.call(2, std::chrono::seconds(5), alive, ok, text));  // nobody there
+}
+
+// Unset keys keep the defaults of config/ros/npe_controller.yaml; set ones land in their
+// fields, the frames and the twist frame in the odometry convention.
+TEST(ControllerParams, DefaultsAndValues) {
+  ControllerParams p;
+  EXPECT_EQ(readControllerParams(XmlRpc::XmlRpcValue(), "/share/npe.yaml", p), "");
+  EXPECT_EQ(p.controller, "npe");
+  EXPECT_EQ(p.config, "/share/npe.yaml");
+  EXPECT_EQ(p.rate_hz, 200.0);
+  EXPECT_EQ(p.odometry.twist_frame, TwistFrame::kChild);
+  EXPECT_EQ(p.odometry.body_frame, "base_link");
+
+  XmlRpc::XmlRpcValue v;
+  v["controller"] = "pd";
+  v["config"] = "";  // empty: the default
+  v["table_out"] = "/tmp/t.bin";
+  v["rate"] = 100;  // an int for a double
+  v["odometry_timeout"] = 0.2;
+  v["hover_hold_time"] = 1.5;
+  v["compensate_odometry_delay"] = false;
+  v["max_reference_jump"] = 2.0;
+  v["path_length"] = 10;
+  v["world_frame"] = "map";
+  v["body_frame"] = "fcu";
+  v["odometry_twist_frame"] = "world";
+  v["realtime_priority"] = 80;
+  v["diag_misses_error"] = 5;
+  ControllerParams q;
+  ASSERT_EQ(readControllerParams(v, "/share/npe.yaml", q), "");
+  EXPECT_EQ(q.controller, "pd");
+  EXPECT_EQ(q.config, "/share/npe.yaml");
+  EXPECT_EQ(q.table_out, "/tmp/t.bin");
+  EXPECT_EQ(q.rate_hz, 100.0);
+  EXPECT_EQ(q.supervision.odometry_timeout_s, 0.2);
+  EXPECT_EQ(q.supervision.hover_hold_time_s, 1.5);
+  EXPECT_FALSE(q.supervision.compensate_odometry_delay);
+  EXPECT_EQ(q.max_reference_jump_m, 2.0);
+  EXPECT_EQ(q.path_length, 10);
+  EXPECT_EQ(q.odometry.world_frame, "map");
+  EXPECT_EQ(q.odometry.body_frame, "fcu");
+  EXPECT_EQ(q.odometry.twist_frame, TwistFrame::kWorld);
+  EXPECT_EQ(q.realtime_priority, 80);
+  EXPECT_EQ(q.health.misses_error, 5);
+
+  // The Supervisor of the parameters; the start-up line quotes the frame the twist is in.
+  q.config = kConfig;
+  NpeSettings settings;
+  const std::unique_ptr<Supervisor> sup = makeSupervisor(q, settings);
+  EXPECT_STREQ(sup->controller().name(), "pd");
+  EXPECT_EQ(sup->controller().scheduler(), nullptr);
+  EXPECT_EQ(settings.model.horizon, loadSettings(kConfig).model.horizon);
+  const std::string line = describeStartup(q, *sup);
+  EXPECT_EQ(line.rfind("controller pd, config " + kConfig + ", N = ", 0), 0u) << line;
+  EXPECT_NE(line.find(", 100 Hz, odometry_timeout 0.200 s, odometry twist in the world frame "
+                      "(map), table_out '/tmp/t.bin', disturbance observer "),
+            std::string::npos)
+      << line;
+  p.config = kConfig;  // npe: its worker on a thread of its own
+  EXPECT_NE(makeSupervisor(p, settings)->controller().scheduler(), nullptr);
+  p.config = kConfig + ".missing";
+  EXPECT_ANY_THROW(makeSupervisor(p, settings));
+}
+
+// Each refusal is one line that names the parameter; the reader's come first.
+TEST(ControllerParams, RefusalsNameTheParameter) {
+  const auto refusal = [](const char* key, XmlRpc::XmlRpcValue value) {
+    XmlRpc::XmlRpcValue v;
+    v[key] = value;
+    ControllerParams p;
+    return readControllerParams(v, "npe.yaml", p);
+  };
+  EXPECT_EQ(refusal("rate", 5000.0),
+            "npe_controller: parameter ~rate: 5000 Hz is outside [1, 2000]");
+  EXPECT_EQ(refusal("odometry_timout", 0.2)
+                .rfind("npe_controller: unknown parameter ~odometry_timout", 0),
+            0u);
+  EXPECT_EQ(refusal("odometry_twist_frame", "body"),
+            "npe_controller: parameter ~odometry_twist_frame: 'body' is not one of child, world");
+  EXPECT_EQ(refusal("controller", "mpc"),
+            "npe_controller: parameter ~controller: 'mpc' is not one of npe, lmpc, pd, nmpc");
+  EXPECT_EQ(refusal("world_frame", ""),
+            "npe_controller: parameters ~world_frame and ~body_frame must not be empty");
+  EXPECT_EQ(refusal("body_frame", ""),
+            "npe_controller: parameters ~world_frame and ~body_frame must not be empty");
+  // Across keys: the odometry age that warns must be below the timeout.
+  EXPECT_EQ(
+      refusal("odometry_timeout", 0.01)
+          .rfind("npe_controller: parameter ~diag_odometry_age_warn: 0.05 s must not exceed", 0),
+      0u);
+}
+
+PublisherCounts publisherCounts(std::uint64_t published, std::uint64_t skipped,
+                                std::uint64_t replaced) {
+  PublisherCounts c;
+  c.delay.count = published;
+  c.delay.mean_us = 35.4;
+  c.delay.max_us = 120.0;
+  c.skipped = skipped;
+  c.replaced = replaced;
+  return c;
+}
+
+// The log timer's lines: the safe mode of the last tick, drops warned of as they grow, the
+// publishers' summary at the 20th call (10 s at 2 Hz), then every 60th.
+TEST(LogFeed, LinesOfTheLogTimer) {
+  SupervisorSettings supervision;
+  supervision.odometry_timeout_s = 0.1;
+  supervision.hover_hold_time_s = 2.0;
+  LogFeed log(supervision);
+  const PublisherCounts none = publisherCounts(0, 0, 0);
+  const LogFeed::Lines* l = &log.report(none, none);  // before the first tick
+  EXPECT_EQ(l->mode, ControlMode::kNoOdometry);
+  EXPECT_EQ(l->mode_text, "no valid odometry yet: commanding zero thrust");
+  EXPECT_FALSE(l->dropped);
+  EXPECT_FALSE(l->publishing);
+
+  TickResult tick;
+  tick.mode = ControlMode::kStaleHover;
+  tick.odometry_age_s = 0.25;
+  log.addTick(tick);
+  l = &log.report(none, none);
+  EXPECT_EQ(l->mode_text,
+            "odometry stale or invalid (last valid 0.250 s ago, timeout 0.100 s): holding hover "
+            "thrust with zero moments");
+  tick.mode = ControlMode::kStaleZero;
+  tick.odometry_age_s = 2.54;
+  log.addTick(tick);
+  EXPECT_EQ(log.report(none, none).mode_text,
+            "odometry stale or invalid for 2.5 s (> hover_hold_time 2.0 s): commanding zero "
+            "thrust");
+  tick.mode = ControlMode::kControl;
+  log.addTick(tick);
+  l = &log.report(publisherCounts(10, 1, 2), publisherCounts(10, 0, 1));  // call 4
+  EXPECT_EQ(l->mode, ControlMode::kControl);
+  EXPECT_EQ(l->mode_text, "");
+  ASSERT_TRUE(l->dropped);
+  EXPECT_EQ(l->dropped_text,
+            "4 npe/status or npe/disturbance messages not published so far (publisher thread "
+            "busy or late)");
+  EXPECT_FALSE(log.report(publisherCounts(10, 1, 2), publisherCounts(10, 0, 1)).dropped);
+  EXPECT_TRUE(log.report(publisherCounts(10, 1, 2), publisherCounts(10, 1, 1)).dropped);  // 6
+
+  int summaries = 0;
+  for (int call = 7; call <= 140; ++call) {
+    l = &log.report(publisherCounts(20, 0, 0), publisherCounts(7, 0, 0));
+    if (!l->publishing) continue;
+    ++summaries;
+    EXPECT_TRUE(call == 20 || call == 80 || call == 140) << call;
+    EXPECT_EQ(l->publishing_text,
+              "fill-to-publish: npe/status 20 published, delay mean 35 us max 120 us, 0 skipped, "
+              "0 replaced; npe/disturbance 7 published, delay mean 35 us max 120 us, 0 skipped, 0 "
+              "replaced");
+  }
+  EXPECT_EQ(summaries, 3);
+}
+
+// The services without a table, or without table_out, are refused at once; the observer's
+// reset is every controller's.
+TEST(ServiceRequests, RefusedWithoutATable) {
+  const NpeSettings settings = loadSettings(kConfig);
+  Supervisor sup(makeController("pd", settings, SchedulerOptions()), settings,
+                 SupervisorSettings());
+  int cleared = 0;
+  ServiceRequests pd(sup, "pd", "/tmp/unused.bin", [&] { ++cleared; });
+  std::atomic<bool> alive{true};
+  std::string message;
+  EXPECT_FALSE(pd.call(ServiceRequest::kSave, alive, message));
+  EXPECT_EQ(message, "controller pd has no table");
+  EXPECT_FALSE(pd.call(ServiceRequest::kClear, alive, message));
+  EXPECT_EQ(message, "controller pd has no table");
+  ServiceRequests nowhere(sup, "pd", "", [&] { ++cleared; });
+  EXPECT_FALSE(nowhere.call(ServiceRequest::kSave, alive, message));
+  EXPECT_EQ(message, "parameter table_out is empty: nowhere to save");
+  // Nobody serves it (the query thread is gone): withdrawn.
+  alive = false;
+  EXPECT_FALSE(pd.call(ServiceRequest::kResetObserver, alive, message));
+  EXPECT_EQ(message, "the query thread did not answer within 10 s");
+
+  alive = true;
+  std::atomic<bool> serving{true};
+  std::thread query([&] {
+    while (serving.load()) {
+      pd.serve();
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+  });
+  const bool ok = pd.call(ServiceRequest::kResetObserver, alive, message);
+  serving = false;
+  query.join();
+  EXPECT_TRUE(ok);
+  EXPECT_EQ(message, sup.observer().enabled()
+                         ? "disturbance estimate reset to zero"
+                         : "disturbance estimate reset (the observer is disabled)");
+  EXPECT_EQ(cleared, 0);
+}
+
+// Save (written on the saver thread, answered once finished) and clear, served between the
+// ticks of a thread that neither waits nor allocates.
+TEST(ServiceRequests, SaveAndClearBetweenTicksWithoutAllocation) {
+  const NpeSettings settings = loadSettings(kConfig);
+  SchedulerOptions opt;
+  opt.mode = WorkerMode::kDeterministic;
+  opt.deliver_after_ticks = 1;
+  Supervisor sup(makeController("npe", settings, opt), settings, SupervisorSettings());
+  OdometryInput o;
+  o.have_good = true;
+  ReferenceSamples takeoff;
+  takeoff.count = 1;
+  takeoff.time_s[0] = 0.0;
+  takeoff.position_m[0] = Eigen::Vector3d(0, 0, 1);
+  takeoff.velocity_mps[0] = Eigen::Vector3d::Zero();
+  takeoff.yaw_rad[0] = 0.0;
+  for (int i = 0; i < 40; ++i) {
+    o.received_s = i * 0.005;
+    sup.tick(o.received_s, o.received_s, o, &takeoff);
+  }
+  const NpeScheduler& npe = *sup.controller().scheduler();
+  const int n = npe.table().size();
+  ASSERT_GT(n, 0);
+  const std::string table_out =
+      ::testing::TempDir() + "npe_service_requests_" + std::to_string(::getpid()) + ".bin";
+  std::remove(table_out.c_str());
+  std::atomic<int> cleared{0};
+  ServiceRequests requests(sup, "npe", table_out, [&] { ++cleared; });
+
+  std::atomic<bool> alive{true}, serving{true};
+  std::atomic<long> query_allocations{-1};
+  std::thread query([&] {
+    requests.serve();  // nothing pending
+    countThisThread();
+    g_allocations = 0;
+    g_count_allocations = true;
+    while (serving.load()) {
+      requests.serve();
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    g_count_allocations = false;
+    query_allocations = g_allocations.load();
+  });
+  std::string message;
+  const bool saved = requests.call(ServiceRequest::kSave, alive, message);
+  EXPECT_TRUE(saved) << message;
+  EXPECT_NE(message.find(std::to_string(n) + " elements"), std::string::npos) << message;
+  const bool clear = requests.call(ServiceRequest::kClear, alive, message);
+  serving = false;
+  query.join();
+  g_count_only_marked_threads = false;  // the tests after this one count every thread
+  EXPECT_EQ(query_allocations.load(), 0);
+  EXPECT_TRUE(clear);
+  EXPECT_EQ(message, "cleared " + std::to_string(n) + " elements");
+  EXPECT_EQ(npe.table().size(), 0);
+  EXPECT_EQ(cleared.load(), 1);
+
+  // The files before start and after stop: table_in loaded into another table, table_out
+  // saved at once.
+  Supervisor other(makeController("npe", settings, opt), settings, SupervisorSettings());
+  ServiceRequests reloaded(other, "npe", table_out + ".again", [] {});
+  std::string line;
+  EXPECT_TRUE(reloaded.loadTable(table_out, line));
+  EXPECT_EQ(line, "loaded " + std::to_string(n) + " table elements from " + table_out);
+  EXPECT_TRUE(reloaded.saveTable(line));
+  EXPECT_EQ(line, "saved " + std::to_string(n) + " table elements to " + table_out + ".again");
+  std::remove((table_out + ".again").c_str());
+  std::remove(table_out.c_str());
+  EXPECT_FALSE(reloaded.loadTable(table_out, line));  // gone
+  EXPECT_EQ(line.rfind("table_in " + table_out + " refused (", 0), 0u) << line;
+  EXPECT_NE(line.find("): starting with an empty table"), std::string::npos) << line;
+  ServiceRequests nowhere(other, "npe", "/nonexistent/dir/table.bin", [] {});
+  EXPECT_FALSE(nowhere.saveTable(line));
+  EXPECT_EQ(line.rfind("could not save the table to /nonexistent/dir/table.bin: ", 0), 0u) << line;
 }
 
 }  // namespace

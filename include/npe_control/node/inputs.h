@@ -21,6 +21,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <mutex>
+#include <string>
 
 namespace npe {
 
@@ -71,6 +72,14 @@ class InputGate {
   ReferenceCheck offerSetpoint(const geometry_msgs::PoseStamped& msg, double now_s, double* jump_m);
   /// A copy of the reference in effect (count 0 before the first).
   void referenceInEffect(ReferenceSamples& out);
+
+  /// The log line of a refused odometry message received at ROS time now_s [s]: "refused
+  /// odometry: <why> (frame '.', child_frame_id '.', stamp, now, odometry_timeout)".
+  std::string refusal(OdometryCheck check, const nav_msgs::Odometry& msg, double now_s) const;
+  /// The log line of a refused reference (`what`: "reference", "setpoint") in frame_id, with
+  /// its largest step jump_m [m] if that was the reason.
+  std::string refusal(ReferenceCheck check, double jump_m, const char* what,
+                      const std::string& frame_id) const;
 
   /// Query thread: the newest odometry, its arrival time on the clock that is 0 at t0 [s].
   OdometryInput odometry(SteadyClock::time_point t0);

@@ -39,10 +39,11 @@ class RequestMailbox {
 
   /// Query thread: the pending request, 0 if there is none.
   int pending() const { return request_.load(std::memory_order_acquire); }
-  /// Query thread: the answer to the pending request (text cut to 255 characters).
-  void answer(bool ok, const std::string& text) {
+  /// Query thread: the answer to the pending request (text cut to 255 characters). No
+  /// allocation.
+  void answer(bool ok, const char* text) {
     const int request = pending();
-    std::snprintf(text_, sizeof(text_), "%s", text.c_str());
+    std::snprintf(text_, sizeof(text_), "%s", text);
     ok_.store(ok, std::memory_order_release);
     int expected = request;
     request_.compare_exchange_strong(expected, 0, std::memory_order_acq_rel);
