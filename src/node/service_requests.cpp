@@ -36,7 +36,7 @@ void ServiceRequests::serve() {
   bool saved_ok = false;
   const bool save_finished = save_running_ && npe_->takeSaveResult(saved_ok, text, sizeof(text));
   if (save_finished) save_running_ = false;
-  if (static_cast<int>(request) == 0) return;
+  if (request == ServiceRequest::kNone) return;
   if (request == ServiceRequest::kSave) {
     if (save_finished) {
       mailbox_.answer(saved_ok, text);

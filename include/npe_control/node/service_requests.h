@@ -16,7 +16,8 @@
 
 namespace npe {
 
-enum class ServiceRequest : int { kSave = 1, kClear = 2, kResetObserver = 3 };
+/// RequestMailbox's values (kNone: nothing pending).
+enum class ServiceRequest : int { kNone = 0, kSave = 1, kClear = 2, kResetObserver = 3 };
 
 class ServiceRequests {
  public:
