@@ -287,7 +287,7 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
   out.query_ms = elapsedMs(q_start);
   timings_.query.record(out.query_ms);
   out.report = q.last_report;
-  counters_.examined += q.checked + q.skipped;
+  counters_.examined += q.examined();
   counters_.linear_checks += q.checked;
   counters_.nonlinear_checks += q.nonlinear_checked;
   counters_.max_nonlinear_checks =

@@ -206,6 +206,7 @@ TEST_F(TableQueryTest, ANonFinitePointDropsTheBounds) {
   QueryResult q = table.query(far, refs, Vector6::Zero(), 3.0);
   EXPECT_FALSE(q.found);
   EXPECT_EQ(q.skipped + q.retested, 1);  // the bound (or the one quantity) decided
+  EXPECT_EQ(q.examined(), 1);
   Vector12 bad = far;
   bad[kVy] = std::nan("");
   EXPECT_FALSE(table.query(bad, refs, Vector6::Zero(), 4.0).found);

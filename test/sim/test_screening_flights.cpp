@@ -176,7 +176,12 @@ TEST(ScreeningFlights, TableQueryServesWhatTheFullScanServesInEveryScenario) {
       const Vector6 d = observer.estimate();
       sampleHorizon(scenario.reference, t, settings.model.dt_s, refs);
       points.push_back({odom, refs, d});
+      const long examined_before = npe.counters().examined;
       const StepResult s = npe.step(odom, refs, t, d);
+      // A miss looked at every element (each skipped, retested or checked).
+      if (s.controller_id == 0) {
+        ASSERT_EQ(npe.counters().examined - examined_before, s.table_size) << "tick " << i;
+      }
       plant.step(s.u, dt);
       u_applied = s.u;
       ASSERT_TRUE(plant.state().allFinite());
@@ -203,7 +208,7 @@ TEST(ScreeningFlights, TableQueryServesWhatTheFullScanServesInEveryScenario) {
       hits += q.found;
       skipped += q.skipped;
       retested += q.retested;
-      examined += q.skipped + q.checked;
+      examined += q.examined();
     }
   }
   std::printf(

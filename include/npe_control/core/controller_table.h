@@ -21,6 +21,8 @@ struct QueryResult {
   int skipped = 0;            ///< elements passed over by their rejection bound
   int retested = 0;           ///< elements rejected again by their rejecting quantity alone
   int nonlinear_checked = 0;  ///< elements that reached the nonlinear test
+  /// Elements the query looked at: each was skipped, retested or checked (one of the three).
+  int examined() const { return checked + skipped + retested; }
   bool exact_search = false;  ///< the scan went on past a valid element (exact_stationarity)
   /// The search for an exact element reached the table's end (this tick or, resumed, over
   /// the last ticks) and found none: only then is a new NLP at this point worth solving.

@@ -87,9 +87,9 @@ struct SchedulerCounters {
   long elements_added = 0, evictions = 0, worker_exceptions = 0;
   long refinements = 0;  ///< jobs posted to refine a hold served by an inexact law
   long backfills = 0;    ///< jobs posted for a tick missed while the worker was busy
-  /// Query effort summed over ticks: elements examined, elements whose linear test ran (the
-  /// others passed over by their rejection bound) and whose nonlinear test ran; and the most
-  /// nonlinear tests in one tick.
+  /// Query effort summed over ticks: elements examined (QueryResult::examined), elements whose
+  /// linear test ran (the others passed over by their rejection bound or rejected again by
+  /// their retest) and whose nonlinear test ran; and the most nonlinear tests in one tick.
   long examined = 0, linear_checks = 0, nonlinear_checks = 0, max_nonlinear_checks = 0;
   char last_failure[160] = {0};  ///< why the last job made no element (one line)
 };
