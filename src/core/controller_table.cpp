@@ -328,12 +328,8 @@ void ControllerTable::moveToBack(int position) {
 
 std::vector<ControllerTable::ElementPtr> ControllerTable::clear() {
   std::vector<ElementPtr> out;
-  out.swap(order_);
-  order_.reserve(max_size_ + 1);
-  reject_until_.clear();
-  for (int s : slot_) free_slots_.push_back(s);
-  slot_.clear();
-  search_for_ = 0;
+  out.reserve(order_.size());
+  clear([&out](ElementPtr e) { out.push_back(std::move(e)); });
   return out;
 }
 
