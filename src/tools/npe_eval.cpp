@@ -14,6 +14,8 @@
 #include "npe_control/sim/quadrotor_plant.h"
 #include "npe_control/sim/scenario.h"
 
+#include "tool_args.h"
+
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -55,10 +57,7 @@ Args parseArgs(int argc, char** argv) {
   Args a;
   for (int i = 1; i < argc; ++i) {
     const std::string k = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) usage(k + " needs a value");
-      return argv[++i];
-    };
+    auto value = [&] { return optionValue(argc, argv, i, usage); };
     auto number = [&](const std::string& v) {
       char* end = nullptr;
       const double d = std::strtod(v.c_str(), &end);

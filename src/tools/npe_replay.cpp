@@ -6,6 +6,8 @@
 #include "npe_control/core/timing.h"
 #include "npe_control/node/replay.h"
 
+#include "tool_args.h"
+
 #include <sys/stat.h>
 #include <cmath>
 #include <cstdio>
@@ -37,10 +39,7 @@ Args parseArgs(int argc, char** argv) {
   Args a;
   for (int i = 1; i < argc; ++i) {
     const std::string k = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) usage(k + " needs a value");
-      return argv[++i];
-    };
+    auto value = [&] { return optionValue(argc, argv, i, usage); };
     if (k == "--config")
       a.config = value();
     else if (k == "--table-in")

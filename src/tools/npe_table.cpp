@@ -7,6 +7,8 @@
 #include "npe_control/core/table_file.h"
 #include "npe_control/core/table_tools.h"
 
+#include "tool_args.h"
+
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -82,10 +84,7 @@ Args parseArgs(int argc, char** argv) {
     usage("unknown command '" + a.command + "' (info, merge or compact)");
   for (int i = 2; i < argc; ++i) {
     const std::string k = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) usage(k + " needs a value");
-      return argv[++i];
-    };
+    auto value = [&] { return optionValue(argc, argv, i, usage); };
     if (k == "--config")
       a.config = value();
     else if (k == "--out")
@@ -128,20 +127,32 @@ Args parseArgs(int argc, char** argv) {
   return a;
 }
 
-// The header of `path`, refused unless it is a table of this build's version whose
-// signature is the configuration's.
-TableHeader checkedHeader(const std::string& path, const MpcProblem& problem,
-                          const std::string& config) {
+// The header of `path`, refused unless it is a table of this build's version.
+TableHeader versionedHeader(const std::string& path) {
   TableHeader h;
   std::string error;
   if (!readTableHeader(path, &h, &error)) fail(error);
   if (h.version != kTableFileVersion)
     fail(path + ": format version " + std::to_string(h.version) + ", this build reads " +
          std::to_string(kTableFileVersion));
+  return h;
+}
+
+// Refuses `path` (header h) unless its signature is the configuration's.
+void checkSignature(const std::string& path, const TableHeader& h, const MpcProblem& problem,
+                    const std::string& config) {
   const std::uint64_t want = tableSignature(problem);
   if (h.signature != want)
     fail(path + ": signature " + signatureHex(h.signature) + " does not match " + config + "'s " +
          signatureHex(want) + " (built with another configuration or vehicle; pass --config)");
+}
+
+// The header of `path`, refused unless it is a table of this build's version whose
+// signature is the configuration's.
+TableHeader checkedHeader(const std::string& path, const MpcProblem& problem,
+                          const std::string& config) {
+  const TableHeader h = versionedHeader(path);
+  checkSignature(path, h, problem, config);
   return h;
 }
 
@@ -319,19 +330,15 @@ int merge(const Args& a, const MpcProblem& problem) {
   // Every header first: nothing is written unless every file matches.
   std::vector<TableHeader> headers;
   for (const std::string& path : a.files) {
-    TableHeader h;
-    std::string error;
-    if (!readTableHeader(path, &h, &error)) fail(error);
-    if (h.version != kTableFileVersion)
-      fail(path + ": format version " + std::to_string(h.version) + ", this build reads " +
-           std::to_string(kTableFileVersion));
+    const TableHeader h = versionedHeader(path);
     if (!headers.empty() && h.signature != headers[0].signature)
       fail(path + ": signature " + signatureHex(h.signature) + " differs from " + a.files[0] +
            "'s " + signatureHex(headers[0].signature) +
            " (built with another configuration or vehicle)");
     headers.push_back(h);
   }
-  for (const std::string& path : a.files) checkedHeader(path, problem, a.config);
+  for (std::size_t i = 0; i < a.files.size(); ++i)
+    checkSignature(a.files[i], headers[i], problem, a.config);
   std::vector<std::vector<ControllerTable::ElementPtr>> sources;
   for (const std::string& path : a.files) sources.push_back(load(path, problem));
   ControllerTable scratch(problem, 1);
