@@ -9,6 +9,7 @@
 #include <gtest/gtest.h>
 #include <Eigen/LU>
 
+#include "../common/elements.h"
 #include "../common/reference_checks.h"
 #include "../common/test_util.h"
 
@@ -60,13 +61,8 @@ class LawTest : public ::testing::Test {
   // With `dense`, also the law in double precision.
   std::unique_ptr<TableElement> makeElement(const Vector12& x0, const Eigen::Vector3d& target,
                                             double yaw = 0.0, DenseLaw* dense = nullptr) {
-    const Eigen::VectorXd refs = problem_.constantReference(target, yaw);
-    EXPECT_EQ(nlp_.solve(x0, refs, problem_.UHover()), NlpStatus::kSolved);
-    auto e = std::make_unique<TableElement>();
-    BuildInfo info;
-    EXPECT_TRUE(builder_.build(x0, refs, Vector6::Zero(), nlp_.solution(), *e, info, dense))
-        << toString(info.status);
-    return e;
+    return test::makeElement(nlp_, builder_, problem_, x0, problem_.constantReference(target, yaw),
+                             dense);
   }
 
   // The local QP of `e` re-solved at theta (full reference offsets, disturbance change

@@ -7,6 +7,7 @@
 
 #include <gtest/gtest.h>
 
+#include "../common/elements.h"
 #include "../common/test_util.h"
 
 #include <algorithm>
@@ -29,11 +30,7 @@ class TableQueryTest : public ::testing::Test {
         checker_(problem_) {}
 
   std::unique_ptr<TableElement> makeElement(const Vector12& x0, const Eigen::VectorXd& refs) {
-    EXPECT_EQ(nlp_.solve(x0, refs, problem_.UHover()), NlpStatus::kSolved);
-    auto e = std::make_unique<TableElement>();
-    BuildInfo info;
-    EXPECT_TRUE(builder_.build(x0, refs, Vector6::Zero(), nlp_.solution(), *e, info));
-    return e;
+    return test::makeElement(nlp_, builder_, problem_, x0, refs);
   }
 
   NpeSettings settings_;

@@ -10,6 +10,7 @@
 
 #include <gtest/gtest.h>
 
+#include "../common/elements.h"
 #include "../common/test_util.h"
 
 #include <sys/wait.h>
@@ -71,14 +72,7 @@ class TableToolsTest : public ::testing::Test {
         checker_(problem_) {}
 
   ElementPtr makeElement(const Vector12& x0, const Eigen::Vector3d& target) {
-    const Eigen::VectorXd refs = problem_.constantReference(target, 0.0);
-    EXPECT_EQ(nlp_.solve(x0, refs, problem_.UHover()), NlpStatus::kSolved);
-    auto e = std::make_unique<TableElement>();
-    BuildInfo info;
-    EXPECT_TRUE(builder_.build(x0, refs, Vector6::Zero(), nlp_.solution(), *e, info))
-        << toString(info.status);
-    e->prepareScreening(problem_);
-    return e;
+    return test::makeElement(nlp_, builder_, problem_, x0, problem_.constantReference(target, 0.0));
   }
 
   void saveAll(const std::string& path, std::vector<ElementPtr>& elements,
