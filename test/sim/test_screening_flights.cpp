@@ -45,11 +45,51 @@ std::vector<std::string> scenarioFiles() {
   return files;
 }
 
+constexpr double kDt = 0.005;  // the control period [s]
+
+// NPE flies the first `seconds` of `scenario` on the simulator (the deterministic worker,
+// elements delivered two ticks after their job), with the disturbance observer's estimate.
+// At every tick on_tick(odometry, references, estimate, tick) runs before the control step
+// and after_step(its result, tick) after it; a fatal failure in either ends the flight.
+template <class OnTick, class AfterStep>
+void fly(const NpeSettings& settings, const Scenario& scenario, double seconds, NpeScheduler& npe,
+         OnTick&& on_tick, AfterStep&& after_step) {
+  const MpcProblem& problem = npe.problem();
+  DisturbanceObserver observer(settings);
+  QuadrotorPlant plant(settings.vehicle, scenario.sim, 0);
+  plant.resetToStart(scenario);
+  Eigen::VectorXd refs = Eigen::VectorXd::Zero(kNx * problem.horizon());
+  Vector4 u_applied = problem.uHover();
+  const long ticks = std::lround(std::min(seconds, scenario.duration_s) / kDt);
+  for (long i = 0; i < ticks; ++i) {
+    const double t = i * kDt;
+    const Vector12 odom = plant.odometry();
+    observer.update(t, odom, u_applied);
+    const Vector6 d = observer.estimate();
+    sampleHorizon(scenario.reference, t, settings.model.dt_s, refs);
+    on_tick(odom, refs, d, i);
+    if (::testing::Test::HasFatalFailure()) return;
+    const StepResult s = npe.step(odom, refs, t, d);
+    after_step(s, i);
+    if (::testing::Test::HasFatalFailure()) return;
+    plant.step(s.u, kDt);
+    u_applied = s.u;
+    ASSERT_TRUE(plant.state().allFinite());
+  }
+}
+
+SchedulerOptions flightOptions() {
+  SchedulerOptions opt;
+  opt.mode = WorkerMode::kDeterministic;
+  opt.control_dt_s = kDt;
+  opt.deliver_after_ticks = 2;
+  return opt;
+}
+
 TEST(ScreeningFlights, ScreenedLinearTestDecidesAsTheFullEvaluationInEveryScenario) {
   const NpeSettings settings = test::shipped();
   const std::vector<std::string> files = scenarioFiles();
   ASSERT_GE(files.size(), 7u);
-  const double dt = 0.005;
   test::Agreement linear;
   long rows_total = 0, rows_evaluated = 0, nonlinear_checks = 0, nonlinear_disagreements = 0;
   std::size_t element_bytes = 0, most_bytes = 0;
@@ -57,28 +97,13 @@ TEST(ScreeningFlights, ScreenedLinearTestDecidesAsTheFullEvaluationInEveryScenar
   for (const std::string& file : files) {
     SCOPED_TRACE(file);
     const Scenario scenario = loadScenario(file);
-    SchedulerOptions opt;
-    opt.mode = WorkerMode::kDeterministic;
-    opt.control_dt_s = dt;
-    opt.deliver_after_ticks = 2;
-    NpeScheduler npe(settings, opt);
+    NpeScheduler npe(settings, flightOptions());
     const MpcProblem& problem = npe.problem();
     ValidityChecker checker(problem), reference_checker(problem);
     ElementBuilder builder(problem);
     std::map<std::uint32_t, std::unique_ptr<DenseLaw>> laws;  // by element id
-    DisturbanceObserver observer(settings);
-    QuadrotorPlant plant(settings.vehicle, scenario.sim, 0);
-    plant.resetToStart(scenario);
-    const int N = problem.horizon();
-    Eigen::VectorXd refs = Eigen::VectorXd::Zero(kNx * N);
-    Vector4 u_applied = problem.uHover();
-    const long ticks = std::lround(std::min(12.0, scenario.duration_s) / dt);
-    for (long i = 0; i < ticks; ++i) {
-      const double t = i * dt;
-      const Vector12 odom = plant.odometry();
-      observer.update(t, odom, u_applied);
-      const Vector6 d = observer.estimate();
-      sampleHorizon(scenario.reference, t, settings.model.dt_s, refs);
+    auto check_table = [&](const Vector12& odom, const Eigen::VectorXd& refs, const Vector6& d,
+                           long) {
       for (const auto& e : npe.table().elements()) {
         auto& law = laws[e->id];
         if (!law) {
@@ -105,11 +130,9 @@ TEST(ScreeningFlights, ScreenedLinearTestDecidesAsTheFullEvaluationInEveryScenar
           nonlinear_disagreements += nl != nl_ref;
         }
       }
-      const StepResult s = npe.step(odom, refs, t, d);
-      plant.step(s.u, dt);
-      u_applied = s.u;
-      ASSERT_TRUE(plant.state().allFinite());
-    }
+    };
+    fly(settings, scenario, 12.0, npe, check_table, [](const StepResult&, long) {});
+    if (HasFatalFailure()) return;
     for (const auto& e : npe.table().elements()) {
       element_bytes += e->bytes();
       most_bytes = std::max(most_bytes, e->bytes());
@@ -145,47 +168,31 @@ TEST(ScreeningFlights, TableQueryServesWhatTheFullScanServesInEveryScenario) {
   const NpeSettings settings = test::shipped();
   const std::vector<std::string> files = scenarioFiles();
   ASSERT_GE(files.size(), 7u);
-  const double dt = 0.005;
   long queries = 0, hits = 0, skipped = 0, retested = 0, examined = 0;
   for (const std::string& file : files) {
     SCOPED_TRACE(file);
     const Scenario scenario = loadScenario(file);
-    SchedulerOptions opt;
-    opt.mode = WorkerMode::kDeterministic;
-    opt.control_dt_s = dt;
-    opt.deliver_after_ticks = 2;
-    NpeScheduler npe(settings, opt);
+    NpeScheduler npe(settings, flightOptions());
     const MpcProblem& problem = npe.problem();
-    DisturbanceObserver observer(settings);
-    QuadrotorPlant plant(settings.vehicle, scenario.sim, 0);
-    plant.resetToStart(scenario);
-    const int N = problem.horizon();
     struct Point {
       Vector12 x0;
       Eigen::VectorXd refs;
       Vector6 d;
     };
     std::vector<Point> points;
-    Eigen::VectorXd refs = Eigen::VectorXd::Zero(kNx * N);
-    Vector4 u_applied = problem.uHover();
-    const long ticks = std::lround(std::min(20.0, scenario.duration_s) / dt);
-    for (long i = 0; i < ticks; ++i) {
-      const double t = i * dt;
-      const Vector12 odom = plant.odometry();
-      observer.update(t, odom, u_applied);
-      const Vector6 d = observer.estimate();
-      sampleHorizon(scenario.reference, t, settings.model.dt_s, refs);
+    long examined_before = 0;
+    auto record = [&](const Vector12& odom, const Eigen::VectorXd& refs, const Vector6& d, long) {
       points.push_back({odom, refs, d});
-      const long examined_before = npe.counters().examined;
-      const StepResult s = npe.step(odom, refs, t, d);
-      // A miss looked at every element (each skipped, retested or checked).
+      examined_before = npe.counters().examined;
+    };
+    // A miss looked at every element (each skipped, retested or checked).
+    auto count_misses = [&](const StepResult& s, long i) {
       if (s.controller_id == 0) {
         ASSERT_EQ(npe.counters().examined - examined_before, s.table_size) << "tick " << i;
       }
-      plant.step(s.u, dt);
-      u_applied = s.u;
-      ASSERT_TRUE(plant.state().allFinite());
-    }
+    };
+    fly(settings, scenario, 20.0, npe, record, count_misses);
+    if (HasFatalFailure()) return;
     ControllerTable table(problem, settings.table.max_size);
     const auto& learnt = npe.table().elements();
     for (auto it = learnt.rbegin(); it != learnt.rend(); ++it)
@@ -202,7 +209,7 @@ TEST(ScreeningFlights, TableQueryServesWhatTheFullScanServesInEveryScenario) {
           break;
         }
       }
-      const QueryResult q = table.query(p.x0, p.refs, p.d, static_cast<double>(i) * dt);
+      const QueryResult q = table.query(p.x0, p.refs, p.d, static_cast<double>(i) * kDt);
       ASSERT_EQ(q.found ? q.id : 0u, expected) << "tick " << i;
       ++queries;
       hits += q.found;
