@@ -42,14 +42,15 @@ double store(double x, double*) { return x; }
 float store(double x, float*) { return toFloat(x); }
 template <typename T>
 void packLinearisation(const Matrix12& A, const Matrix12x4& B, T* out) {
-  for (int i = 0; i < 3; ++i, out += 11) {  // v rows
-    out[0] = store(A(kVx + i, kVx + i), out);
-    for (int j = 0; j < 6; ++j) out[1 + j] = store(A(kVx + i, kRoll + j), out);
-    for (int j = 0; j < kNu; ++j) out[7 + j] = store(B(kVx + i, j), out);
+  for (int i = 0; i < 3; ++i, out += 10) {  // v rows
+    for (int j = 0; j < 6; ++j) out[j] = store(A(kVx + i, kRoll + j), out);
+    for (int j = 0; j < kNu; ++j) out[6 + j] = store(B(kVx + i, j), out);
   }
-  for (int i = 0; i < 3; ++i, out += 9) {  // euler rows
-    for (int j = 0; j < 6; ++j) out[j] = store(A(kRoll + i, kRoll + j), out);
-    for (int j = 0; j < 3; ++j) out[6 + j] = store(B(kRoll + i, 1 + j), out);
+  for (int i = 0; i < 3; ++i, out += 8) {  // euler rows
+    out[0] = store(A(kRoll + i, kRoll), out);
+    out[1] = store(A(kRoll + i, kPitch), out);
+    for (int j = 0; j < 3; ++j) out[2 + j] = store(A(kRoll + i, kWx + j), out);
+    for (int j = 0; j < 3; ++j) out[5 + j] = store(B(kRoll + i, 1 + j), out);
   }
   for (int i = 0; i < 3; ++i, out += 6) {  // w rows
     for (int j = 0; j < 3; ++j) out[j] = store(A(kWx + i, kWx + j), out);
@@ -57,13 +58,16 @@ void packLinearisation(const Matrix12& A, const Matrix12x4& B, T* out) {
   }
 }
 
-// Whether A, B on the 9 entries are exactly what TableElement::lin keeps: dv+/dv diagonal
+// Whether A, B on the 9 entries are exactly what TableElement::lin and the layout's constants
+// make of them: dv+/dv the diagonal velocity_decay, d[roll pitch yaw]+/d yaw = (0, 0, 1)
 // and the blocks it leaves out zero.
-bool hasLinStructure(const Matrix12& A, const Matrix12x4& B) {
+bool hasLinStructure(const Matrix12& A, const Matrix12x4& B, const Eigen::Vector3d& decay) {
   Eigen::Matrix3d vv = A.block<3, 3>(kVx, kVx);
+  const bool decays = vv.diagonal() == decay;
   vv.diagonal().setZero();
-  return vv.isZero(0.0) && A.block<6, 3>(kRoll, kVx).isZero(0.0) &&
-         A.block<3, 3>(kWx, kRoll).isZero(0.0) && B.block<6, 1>(kRoll, 0).isZero(0.0);
+  return decays && vv.isZero(0.0) && A.block<6, 3>(kRoll, kVx).isZero(0.0) &&
+         A.block<3, 3>(kWx, kRoll).isZero(0.0) && B.block<6, 1>(kRoll, 0).isZero(0.0) &&
+         A(kRoll, kYaw) == 0.0 && A(kPitch, kYaw) == 0.0 && A(kYaw, kYaw) == 1.0;
 }
 
 }  // namespace
@@ -330,14 +334,16 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   bool structured = true;
   for (int k = 0; k < N; ++k) {
     packLinearisation(q.nominal.A[k], q.nominal.B[k], lin_exact_.data() + kLinFloatsPerStep * k);
-    structured = structured && hasLinStructure(q.nominal.A[k], q.nominal.B[k]);
+    structured =
+        structured && hasLinStructure(q.nominal.A[k], q.nominal.B[k], layout_.velocity_decay);
   }
   x_nom_.resize(ne * N);
   for (int k = 0; k < N; ++k)
     for (int i = 0; i < ne; ++i) x_nom_[ne * k + i] = q.nominal.x[k + 1][layout_.entry_state[i]];
   w_rec_ = u_all_;
   if (structured) {
-    linEntryMap(lin_exact_.data(), N, w_rec_, x_nom_, fg, layout_, t_, z_rec_, z_next_);
+    linEntryMap(lin_exact_.data(), N, w_rec_, x_nom_, fg, layout_.velocity_decay, layout_, t_,
+                z_rec_, z_next_);
   } else {
     a9_.resize(N);
     b9_.resize(N);
@@ -447,7 +453,8 @@ void floatEntryMap(const TableElement& e, const StateRowLayout& layout,
   }
   lin = e.lin.cast<double>();
   x_nom = e.x_nom.cast<double>();
-  linEntryMap(lin.data(), e.horizon(), w, x_nom, force_gain, layout, map, z, z_next);
+  linEntryMap(lin.data(), e.horizon(), w, x_nom, force_gain, layout.velocity_decay_float, layout,
+              map, z, z_next);
 }
 
 namespace {
@@ -469,8 +476,9 @@ void storeEntries(const TableElement::RowMatrix& z, int k, const Eigen::VectorXd
 
 void linEntryMap(const double* lin, int N, const TableElement::RowMatrix& w,
                  const Eigen::VectorXd& x_nom, const Eigen::Vector3d& force_gain,
-                 const StateRowLayout& layout, TableElement::RowMatrix& map,
-                 TableElement::RowMatrix& z, TableElement::RowMatrix& z_next) {
+                 const Eigen::Vector3d& velocity_decay, const StateRowLayout& layout,
+                 TableElement::RowMatrix& map, TableElement::RowMatrix& z,
+                 TableElement::RowMatrix& z_next) {
   const int nt = static_cast<int>(w.cols()) - 1, nd0 = thetaDisturbanceOffset(N);
   startRecursion(nt, z);
   z_next.resize(kLinStates, nt + 1);
@@ -482,18 +490,23 @@ void linEntryMap(const double* lin, int N, const TableElement::RowMatrix& w,
                u3 = w.row(kNu * k + 3);
     const double* a = lin + kLinFloatsPerStep * k;
     // Rows of z: v 0-2, euler 3-5, w 6-8 (the layout of TableElement::lin).
-    for (int i = 0; i < 3; ++i, a += 11) {
-      z_next.row(i) = a[0] * z.row(i) + a[1] * z.row(3) + a[2] * z.row(4) + a[3] * z.row(5) +
-                      a[4] * z.row(6) + a[5] * z.row(7) + a[6] * z.row(8);
-      z_next.row(i) += a[7] * u0 + a[8] * u1 + a[9] * u2 + a[10] * u3;
-      for (int j = 0; j < 3; ++j) z_next(i, nd0 + 3 + j) += a[8 + j];
+    for (int i = 0; i < 3; ++i, a += 10) {
+      z_next.row(i) = velocity_decay[i] * z.row(i) + a[0] * z.row(3) + a[1] * z.row(4) +
+                      a[2] * z.row(5) + a[3] * z.row(6) + a[4] * z.row(7) + a[5] * z.row(8);
+      z_next.row(i) += a[6] * u0 + a[7] * u1 + a[8] * u2 + a[9] * u3;
+      for (int j = 0; j < 3; ++j) z_next(i, nd0 + 3 + j) += a[7 + j];
       z_next(i, nd0 + i) += force_gain[i];  // f_d
     }
-    for (int i = 0; i < 3; ++i, a += 9) {
-      z_next.row(3 + i) = a[0] * z.row(3) + a[1] * z.row(4) + a[2] * z.row(5) + a[3] * z.row(6) +
-                          a[4] * z.row(7) + a[5] * z.row(8);
-      z_next.row(3 + i) += a[6] * u1 + a[7] * u2 + a[8] * u3;
-      for (int j = 0; j < 3; ++j) z_next(3 + i, nd0 + 3 + j) += a[6 + j];
+    for (int i = 0; i < 3; ++i, a += 8) {
+      // d[roll pitch yaw]+/d yaw = (0, 0, 1).
+      if (i < 2)
+        z_next.row(3 + i) =
+            a[0] * z.row(3) + a[1] * z.row(4) + a[2] * z.row(6) + a[3] * z.row(7) + a[4] * z.row(8);
+      else
+        z_next.row(3 + i) = a[0] * z.row(3) + a[1] * z.row(4) + z.row(5) + a[2] * z.row(6) +
+                            a[3] * z.row(7) + a[4] * z.row(8);
+      z_next.row(3 + i) += a[5] * u1 + a[6] * u2 + a[7] * u3;
+      for (int j = 0; j < 3; ++j) z_next(3 + i, nd0 + 3 + j) += a[5 + j];
     }
     for (int i = 0; i < 3; ++i, a += 6) {
       z_next.row(6 + i) =
@@ -532,6 +545,14 @@ Eigen::Vector3d forceGain(const QuadrotorModel& model) {
 }
 
 StateRowLayout::StateRowLayout(const MpcProblem& p) : num_state_rows(p.numStateRows()) {
+  // Any state will do (the decay is the same at every one): hover at rest.
+  Vector12 x = Vector12::Zero(), x_next;
+  Matrix12 A;
+  Matrix12x4 B;
+  p.model().stepJacobians(x, p.uHover(), x_next, A, B, Vector6::Zero());
+  velocity_decay = A.block<3, 3>(kVx, kVx).diagonal();
+  for (int i = 0; i < 3; ++i)
+    velocity_decay_float[i] = static_cast<double>(static_cast<float>(velocity_decay[i]));
   for (const StateRow& row : p.stateRows()) {
     if (row.index < kLinFirst || row.index >= kNx)
       throw std::invalid_argument("state rows on entries below kLinFirst are not supported");

@@ -57,6 +57,7 @@ ValidityChecker::ValidityChecker(const MpcProblem& p)
     : problem_(p),
       layout_(p),
       force_gain_(forceGain(p.model())),
+      decay_(layout_.velocity_decay_float),
       xs_(p.horizon() + 1),
       stages_(4 * p.model().substeps() * p.horizon()) {
   const int n = p.numInputs(), m = p.numStateRows() + 2 * n;
@@ -279,22 +280,23 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     const double u[kNu] = {ubar_[kNu * k], ubar_[kNu * k + 1] + fd[3], ubar_[kNu * k + 2] + fd[4],
                            ubar_[kNu * k + 3] + fd[5]};
     double zn[kLinStates];
-    for (int i = 0; i < 3; ++i, a += 11) {
-      const double s1 = static_cast<double>(a[0]) * z[i] + static_cast<double>(a[1]) * z[3] +
-                        static_cast<double>(a[2]) * z[4] + static_cast<double>(a[3]) * z[5];
-      const double s2 = static_cast<double>(a[4]) * z[6] + static_cast<double>(a[5]) * z[7] +
-                        static_cast<double>(a[6]) * z[8];
-      const double s3 = static_cast<double>(a[7]) * u[0] + static_cast<double>(a[8]) * u[1] +
-                        static_cast<double>(a[9]) * u[2] + static_cast<double>(a[10]) * u[3];
-      zn[i] = (s1 + s2) + (s3 + force_gain_[i] * fd[i]);
-    }
-    for (int i = 0; i < 3; ++i, a += 9) {
-      const double s1 = static_cast<double>(a[0]) * z[3] + static_cast<double>(a[1]) * z[4] +
-                        static_cast<double>(a[2]) * z[5];
+    for (int i = 0; i < 3; ++i, a += 10) {
+      const double s1 = decay_[i] * z[i] + static_cast<double>(a[0]) * z[3] +
+                        static_cast<double>(a[1]) * z[4] + static_cast<double>(a[2]) * z[5];
       const double s2 = static_cast<double>(a[3]) * z[6] + static_cast<double>(a[4]) * z[7] +
                         static_cast<double>(a[5]) * z[8];
-      const double s3 = static_cast<double>(a[6]) * u[1] + static_cast<double>(a[7]) * u[2] +
-                        static_cast<double>(a[8]) * u[3];
+      const double s3 = static_cast<double>(a[6]) * u[0] + static_cast<double>(a[7]) * u[1] +
+                        static_cast<double>(a[8]) * u[2] + static_cast<double>(a[9]) * u[3];
+      zn[i] = (s1 + s2) + (s3 + force_gain_[i] * fd[i]);
+    }
+    for (int i = 0; i < 3; ++i, a += 8) {
+      // d[roll pitch yaw]+/d yaw = (0, 0, 1) (TableElement::lin).
+      double s1 = static_cast<double>(a[0]) * z[3] + static_cast<double>(a[1]) * z[4];
+      if (i == 2) s1 += z[5];
+      const double s2 = static_cast<double>(a[2]) * z[6] + static_cast<double>(a[3]) * z[7] +
+                        static_cast<double>(a[4]) * z[8];
+      const double s3 = static_cast<double>(a[5]) * u[1] + static_cast<double>(a[6]) * u[2] +
+                        static_cast<double>(a[7]) * u[3];
       zn[3 + i] = (s1 + s2) + s3;
     }
     for (int i = 0; i < 3; ++i, a += 6) {

@@ -732,15 +732,16 @@ TEST_F(TableFileTest, ElementsAreCompact) {
 }
 
 // A file of an older format is refused with a one-line reason naming both versions: 3 (dense
-// elements) and 4 (which two lines of development both wrote: dense elements with the Newton
-// rows, and compact elements without them).
+// elements), 4 (which two lines of development both wrote: dense elements with the Newton
+// rows, and compact elements without them) and 5 (the linearisation with its constant
+// entries).
 TEST_F(TableFileTest, AnOlderFormatIsRefused) {
   ControllerTable table(problem_, 10);
   table.insert(makeElement(at(0, 0), {0, 0, 1.5}), 1.0);
   std::string error;
   ASSERT_TRUE(saveTable(path_, table, problem_, &error)) << error;
   const std::string saved = readAll();
-  for (const std::uint32_t old_version : {3u, 4u}) {
+  for (const std::uint32_t old_version : {3u, 4u, 5u}) {
     std::string bytes = saved;
     std::memcpy(&bytes[8], &old_version, 4);
     // Re-seal the checksum, so that the version is what the loader refuses.
@@ -752,8 +753,8 @@ TEST_F(TableFileTest, AnOlderFormatIsRefused) {
     std::memcpy(&bytes[bytes.size() - 8], &h, 8);
     writeAll(bytes);
     const std::string reason = refusal();
-    const std::string expected =
-        "format version " + std::to_string(old_version) + ", this build reads 5";
+    const std::string expected = "format version " + std::to_string(old_version) +
+                                 ", this build reads " + std::to_string(kTableFileVersion);
     EXPECT_NE(reason.find(expected), std::string::npos) << reason;
   }
 }

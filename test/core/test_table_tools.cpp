@@ -158,7 +158,8 @@ TEST_F(TableToolsTest, MergeIsTheUnionWithoutDuplicatesRenumbered) {
   const ToolRun i = tool("info " + out + " --config " + kConfig, dir_);
   ASSERT_EQ(i.exit_code, 0) << i.err;
   EXPECT_NE(i.out.find("elements: 3"), std::string::npos) << i.out;
-  EXPECT_NE(i.out.find("version: 5"), std::string::npos) << i.out;
+  EXPECT_NE(i.out.find("version: " + std::to_string(kTableFileVersion)), std::string::npos)
+      << i.out;
   EXPECT_NE(i.out.find(signatureHex(tableSignature(problem_))), std::string::npos) << i.out;
   const ToolRun j = tool("info " + out + " --json --config " + kConfig, dir_);
   ASSERT_EQ(j.exit_code, 0) << j.err;

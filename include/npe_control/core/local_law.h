@@ -43,14 +43,16 @@ void computeTheta(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& r
 /// yaw, w), and an element's slack map is a recursion over these (TableElement::lin).
 constexpr int kLinFirst = kVx;
 constexpr int kLinStates = kNx - kVx;
-/// Floats per step of TableElement::lin: the nonzero blocks of the step's A and B on the 9
-/// entries, row-major, every other block zero:
-///   [0, 33)   v rows (3):     d/d v_i (1), d/d[roll pitch yaw] (3), d/dw (3), d/du (4)
-///   [33, 60)  euler rows (3): d/d[roll pitch yaw] (3), d/dw (3), d/dtau (3)
-///   [60, 78)  w rows (3):     d/dw (3), d/dtau (3)
-/// (thrust moves neither attitude nor rates; p moves nothing, v moves p and, through the
-/// linear drag, its own axis alone: dv+/dv is diagonal, I without drag).
-constexpr int kLinFloatsPerStep = 78;
+/// Floats per step of TableElement::lin: the blocks of the step's A and B on the 9 entries
+/// that vary with the state, row-major, every other block zero or constant:
+///   [0, 30)   v rows (3):     d/d[roll pitch yaw] (3), d/dw (3), d/du (4)
+///   [30, 54)  euler rows (3): d/d[roll pitch] (2), d/dw (3), d/dtau (3)
+///   [54, 72)  w rows (3):     d/dw (3), d/dtau (3)
+/// (thrust moves neither attitude nor rates; p moves nothing; v moves p and, through the
+/// linear drag, its own axis alone, by the same factor at every state:
+/// StateRowLayout::velocity_decay, 1 without drag; the attitude's rate does not depend on
+/// the yaw: d[roll pitch yaw]+/d yaw = (0, 0, 1)).
+constexpr int kLinFloatsPerStep = 72;
 
 /// d v[k+1] / d f_d per axis of a step (the velocity rows of QuadrotorModel::
 /// disturbanceJacobian: dt / m without drag), the force disturbance's gain in the state
@@ -60,6 +62,7 @@ Eigen::Vector3d forceGain(const QuadrotorModel& model);
 /// Which state entries the state rows bound: `entries()` distinct entries (state indices in
 /// order of first appearance in MpcProblem::stateRows) and each row's entry. An element
 /// keeps one value per entry and step; the two rows of an entry (upper, lower bound) share it.
+/// Also the model's constant blocks of the state rows' recursion (TableElement::lin).
 /// Throws std::invalid_argument if a row bounds an entry below kLinFirst.
 struct StateRowLayout {
   explicit StateRowLayout(const MpcProblem& problem);
@@ -67,6 +70,11 @@ struct StateRowLayout {
   int num_state_rows = 0;        ///< MpcProblem::numStateRows
   std::vector<int> entry_state;  ///< state index of each entry (each in [kLinFirst, kNx))
   std::vector<int> row_entry;    ///< entry of each row of a step (size rowsPerStep)
+  /// dv+/dv per axis of a step (the drag's decay over the step's RK4 stages): the same at
+  /// every state, as the drag is linear in v and nothing else in v's rate reads v.
+  Eigen::Vector3d velocity_decay = Eigen::Vector3d::Ones();
+  /// velocity_decay as the float law applies it (rounded to float).
+  Eigen::Vector3d velocity_decay_float = Eigen::Vector3d::Ones();
 };
 
 using Matrix9 = Eigen::Matrix<double, kLinStates, kLinStates>;
@@ -242,12 +250,13 @@ class ElementBuilder {
 
 /// The entry values' affine map [T c] (entries N x ntheta + 1, step-major) of the recursion
 /// of TableElement::lin, in double: steps `lin` (kLinFloatsPerStep N, the layout of
-/// TableElement::lin), input maps w = [K k] (4N x ntheta + 1), entry offsets x_nom. z,
-/// z_next: workspaces.
+/// TableElement::lin) with dv+/dv = velocity_decay, input maps w = [K k] (4N x ntheta + 1),
+/// entry offsets x_nom. z, z_next: workspaces.
 void linEntryMap(const double* lin, int horizon, const TableElement::RowMatrix& w,
                  const Eigen::VectorXd& x_nom, const Eigen::Vector3d& force_gain,
-                 const StateRowLayout& layout, TableElement::RowMatrix& map,
-                 TableElement::RowMatrix& z, TableElement::RowMatrix& z_next);
+                 const Eigen::Vector3d& velocity_decay, const StateRowLayout& layout,
+                 TableElement::RowMatrix& map, TableElement::RowMatrix& z,
+                 TableElement::RowMatrix& z_next);
 /// The same map with dense steps a[k], b[k] on the 9 entries (any A, B).
 void entryMap(const std::vector<Matrix9, Eigen::aligned_allocator<Matrix9>>& a,
               const std::vector<Matrix9x4, Eigen::aligned_allocator<Matrix9x4>>& b,

@@ -94,6 +94,7 @@ class ValidityChecker {
   const MpcProblem& problem_;
   const StateRowLayout layout_;
   const Eigen::Vector3d force_gain_;  // d v / d f_d per step and axis (forceGain())
+  const Eigen::Vector3d decay_;       // dv+/dv per axis as the float law has it (layout_)
   // Step targets (MpcProblem::reference, inputTarget) of the (refs, d) they were made for.
   Eigen::VectorXd refs_cached_, x_target_, u_target_;
   Vector6 d_cached_ = Vector6::Zero();
