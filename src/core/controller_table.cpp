@@ -22,14 +22,15 @@ ControllerTable::ControllerTable(const MpcProblem& problem, int max_size)
   reject_until_.reserve(max_size_ + 1);
   slot_.reserve(max_size_ + 1);
   const int slots = max_size_ + 1, nt = thetaSize(problem.horizon());
+  const int nl = lawThetaSize(problem.horizon());
   for (int s = slots - 1; s >= 0; --s) free_slots_.push_back(s);
-  pool_g_.assign(static_cast<std::size_t>(slots) * nt, 0.0f);
+  pool_g_.assign(static_cast<std::size_t>(slots) * nl, 0.0f);
   pool_yaw_.assign(2 * static_cast<std::size_t>(slots), 0.0);
   pool_b_.assign(slots, 0.0);
   pool_tol_.assign(slots, 0.0);
   pool_norm_.assign(slots, 0.0);
-  pool_gt_.assign(3 * static_cast<std::size_t>(slots), 0.0);
-  point_f_.assign(nt, 0.0f);
+  point_law_ = Eigen::VectorXd::Zero(nl);
+  point_f_.assign(nl, 0.0f);
   pool_armed_.assign(slots, 0);
   pinned_.assign(problem.numInputs(), 0);
   point_ = Eigen::VectorXd::Zero(nt);
@@ -65,18 +66,17 @@ float floatDotFloat(const float* a, const float* b, int n) {
 
 bool ControllerTable::retest(int s, double& q, double& allowance) const {
   if (!pool_armed_[s] || !point_valid_) return false;
-  const int N = problem_.horizon(), nt = static_cast<int>(point_.size());
+  const int nl = static_cast<int>(point_law_.size());
   // theta = p - p* entry by entry unless a yaw entry wraps: then the affine form is off by
   // 2 pi times its coefficient, and the full test decides. |y_k - y*_k| <= |y_0 - y*_0| +
   // (the point's yaw spread about y_0) + (the element's about y*_0) bounds every entry.
   const double* yaw = pool_yaw_.data() + 2 * static_cast<std::size_t>(s);
   if (std::fabs(point_[kYaw] - yaw[0]) + yaw_spread_ + yaw[1] >= M_PI - 1e-4) return false;
-  // g' p = g' p~ + g_T' t, p~ the point with x0's position t taken from every position
-  // entry (small entries, fine in float) and g_T the sums of g's position entries per axis.
-  const double* gt = pool_gt_.data() + 3 * static_cast<std::size_t>(s);
+  // g' lawTheta(p): the point's reference positions less x0's are small entries, fine in
+  // float.
   q = static_cast<double>(
-          floatDotFloat(pool_g_.data() + static_cast<std::size_t>(s) * nt, point_f_.data(), nt)) +
-      (gt[0] * point_[kPx] + gt[1] * point_[kPy] + gt[2] * point_[kPz]) + pool_b_[s];
+          floatDotFloat(pool_g_.data() + static_cast<std::size_t>(s) * nl, point_f_.data(), nl)) +
+      pool_b_[s];
   allowance = 2e-6 * pool_norm_[s] * point_f_norm_ +
               1e-9 * (1.0 + std::fabs(q) + pool_norm_[s] * point_norm_);
   return true;
@@ -90,13 +90,14 @@ void ControllerTable::arm(int s, const TableElement& e, const KktReport& report)
   const ValiditySettings& v = problem_.settings().validity;
   const int ns = problem_.numStateRows(), n = problem_.numInputs(), nt = e.thetaSize();
   if (nt != point_.size()) return;
-  float* g = pool_g_.data() + static_cast<std::size_t>(s) * nt;
+  const int nl = static_cast<int>(point_law_.size());
+  float* g = pool_g_.data() + static_cast<std::size_t>(s) * nl;
   double sign = 1.0;
   if (report.result == CheckResult::kNegativeMultiplier) {
     const auto it = std::find(e.active.begin(), e.active.end(), report.row);
     if (it == e.active.end()) return;
     const auto i = static_cast<Eigen::Index>(it - e.active.begin());
-    std::copy(e.L.row(i).data(), e.L.row(i).data() + nt, g);
+    std::copy(e.L.row(i).data(), e.L.row(i).data() + nl, g);
     pool_tol_[s] = v.tol_dual;
   } else if (report.result == CheckResult::kNegativeSlack && report.row >= ns &&
              report.row < ns + 2 * n) {
@@ -107,15 +108,16 @@ void ControllerTable::arm(int s, const TableElement& e, const KktReport& report)
     if (pinned_[j]) return;  // constant: its reach is infinite already
     int row = 0;
     for (int i = 0; i < j; ++i) row += !pinned_[i];
-    std::copy(e.K.row(row).data(), e.K.row(row).data() + nt, g);
+    std::copy(e.K.row(row).data(), e.K.row(row).data() + nl, g);
     sign = upper ? -1.0 : 1.0;
     pool_tol_[s] = v.tol_primal;
   } else {
     return;  // a state row: its quantity needs the recursion; the full test runs again
   }
   if (sign < 0.0)
-    for (int i = 0; i < nt; ++i) g[i] = -g[i];
-  // q = g' theta + c = g' p + b with theta = p - p* (no yaw wraps at p): b = q - g' p.
+    for (int i = 0; i < nl; ++i) g[i] = -g[i];
+  // q = g' lawTheta(theta) + c = g' lawTheta(p) + b with theta = p - p* (no yaw wraps at p):
+  // b = q - g' lawTheta(p).
   // The element's yaws on the branch theta has at this point: y*_k = y_k - theta_yaw_k.
   const int N = problem_.horizon();
   double* yaw = pool_yaw_.data() + 2 * static_cast<std::size_t>(s);
@@ -126,15 +128,9 @@ void ControllerTable::arm(int s, const TableElement& e, const KktReport& report)
     yaw[1] = std::max(yaw[1], std::fabs(py - wrapAngle(py - e.refs[kRefPerStep * k + 6]) - yaw[0]));
   }
   yaw[1] *= 1.0 + 1e-12;
-  double norm2 = 0.0;
-  for (int i = 0; i < nt; ++i) norm2 += static_cast<double>(g[i]) * g[i];
-  pool_norm_[s] = std::sqrt(norm2) * (1.0 + 1e-6);
-  pool_b_[s] = report.value - floatDot(g, point_.data(), nt);
-  double* gt = pool_gt_.data() + 3 * static_cast<std::size_t>(s);
-  for (int a = 0; a < 3; ++a) {
-    gt[a] = g[kPx + a];
-    for (int k = 0; k < N; ++k) gt[a] += g[kNx + kRefPerStep * k + a];
-  }
+  // The norm of the gradient in theta (the path's coordinates), >= |g|.
+  pool_norm_[s] = lawRowNorm(g, N) * (1.0 + 1e-6);
+  pool_b_[s] = report.value - floatDot(g, point_law_.data(), nl);
   pool_armed_[s] = 1;
 }
 
@@ -175,14 +171,13 @@ void ControllerTable::advancePath(const Vector12& x0, const Eigen::Ref<const Eig
   point_.head<kNx>() = x0;
   point_.segment(kNx, last_refs_.size()) = last_refs_;
   point_.tail<kNd>() = d;
-  point_norm_ = point_.norm();
+  lawTheta(point_.data(), n, point_law_.data());
+  // Both vectors the retest's products read: b's (double) and q's (float).
+  point_norm_ = std::max(point_.norm(), point_law_.norm());
   double norm2 = 0.0;
-  for (int i = 0; i < point_.size(); ++i) {
-    double v = point_[i];
-    const int a = i < kNx ? i - kPx : (i - kNx) % kRefPerStep;
-    if (a >= 0 && a < 3 && (i < kNx ? i < kPx + 3 : i < kNx + kRefPerStep * n)) v -= x0[kPx + a];
-    point_f_[i] = static_cast<float>(v);
-    norm2 += v * v;
+  for (int i = 0; i < point_law_.size(); ++i) {
+    point_f_[i] = static_cast<float>(point_law_[i]);
+    norm2 += static_cast<double>(point_f_[i]) * point_f_[i];
   }
   point_f_norm_ = std::sqrt(norm2) * (1.0 + 1e-6);
   yaw_spread_ = 0.0;

@@ -105,6 +105,36 @@ void computeTheta(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& r
   theta.segment<kNd>(thetaDisturbanceOffset(n)) = d - d_nominal;
 }
 
+void lawTheta(const double* theta, int horizon, double* out) {
+  const int nt = thetaSize(horizon);
+  for (int i = kLawThetaOffset; i < nt; ++i) out[i - kLawThetaOffset] = theta[i];
+  for (int k = 0; k < horizon; ++k)
+    for (int a = 0; a < 3; ++a)
+      out[kNx - kLawThetaOffset + kRefPerStep * k + a] -= theta[kPx + a];  // kRefIndex[a]
+}
+
+void expandLawRow(const float* row, int horizon, double* out) {
+  const int nl = lawThetaSize(horizon);
+  for (int c = 0; c < nl; ++c) out[c + kLawThetaOffset] = row[c];
+  for (int a = 0; a < 3; ++a) {
+    double sum = 0.0;
+    for (int k = 0; k < horizon; ++k) sum += row[kNx - kLawThetaOffset + kRefPerStep * k + a];
+    out[kPx + a] = -sum;
+  }
+}
+
+double lawRowNorm(const float* row, int horizon) {
+  const int nl = lawThetaSize(horizon);
+  double n2 = 0.0;
+  for (int c = 0; c < nl; ++c) n2 += static_cast<double>(row[c]) * row[c];
+  for (int a = 0; a < 3; ++a) {
+    double sum = 0.0;
+    for (int k = 0; k < horizon; ++k) sum += row[kNx - kLawThetaOffset + kRefPerStep * k + a];
+    n2 += sum * sum;
+  }
+  return std::sqrt(n2);
+}
+
 ElementBuilder::ElementBuilder(const MpcProblem& problem)
     : problem_(problem),
       layout_(problem),
@@ -286,28 +316,35 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   e.active = active;
   e.k = u_all_.col(nt);
   e.l = lam_.col(nt);
-  // Float law. Pinned inputs (an active bound row) have Ubar_j = k_j: their rows of K are
-  // zero but for rounding and are not stored (the deviation bound covers that rounding).
+  // Float law on lawTheta (no columns for x0's position; their deviation from the double
+  // law's columns is in the bounds). Pinned inputs (an active bound row) have Ubar_j = k_j:
+  // their rows of K are zero but for rounding and are not stored (the deviation bound covers
+  // that rounding).
   std::vector<char>& pinned = pinned_;
   pinnedInputs(e, problem_.numStateRows(), pinned);
   const int free_inputs = static_cast<int>(std::count(pinned.begin(), pinned.end(), 0));
-  e.K.resize(free_inputs, nt);
+  const int nl = lawThetaSize(N);
+  Eigen::RowVectorXd expanded(nt);
+  e.K.resize(free_inputs, nl);
   e.dev_u.resize(n);
   for (int j = 0, row = 0; j < n; ++j) {
     if (pinned[j]) {
       e.dev_u[j] = roundUp(u_all_.row(j).head(nt).norm());
       continue;
     }
-    for (int c = 0; c < nt; ++c) e.K(row, c) = toFloat(u_all_(j, c));
-    e.dev_u[j] = roundUp((u_all_.row(j).head(nt) - e.K.row(row).cast<double>()).norm());
+    for (int c = 0; c < nl; ++c) e.K(row, c) = toFloat(u_all_(j, kLawThetaOffset + c));
+    expandLawRow(e.K.row(row).data(), N, expanded.data());
+    e.dev_u[j] = roundUp((u_all_.row(j).head(nt) - expanded).norm());
     ++row;
   }
-  e.L.resize(na, nt);
+  e.L.resize(na, nl);
   for (int i = 0; i < na; ++i)
-    for (int c = 0; c < nt; ++c) e.L(i, c) = toFloat(lam_(i, c));
+    for (int c = 0; c < nl; ++c) e.L(i, c) = toFloat(lam_(i, kLawThetaOffset + c));
   e.dev_l.resize(na);
-  for (int i = 0; i < na; ++i)
-    e.dev_l[i] = roundUp((lam_.row(i).head(nt) - e.L.row(i).cast<double>()).norm());
+  for (int i = 0; i < na; ++i) {
+    expandLawRow(e.L.row(i).data(), N, expanded.data());
+    e.dev_l[i] = roundUp((lam_.row(i).head(nt) - expanded).norm());
+  }
   // The linearisation on the 9 entries kLinFirst.. (kLinFloatsPerStep per step).
   const int ne = layout_.entries();
   e.lin.resize(kLinFloatsPerStep * N);
@@ -359,10 +396,10 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
 
   e.screen = TableElement::Screening();
   e.screen.lnorm.resize(na);
-  for (int i = 0; i < na; ++i) e.screen.lnorm[i] = roundUp(e.L.row(i).cast<double>().norm());
+  for (int i = 0; i < na; ++i) e.screen.lnorm[i] = roundUp(lawRowNorm(e.L.row(i).data(), N));
   e.screen.unorm.setZero(n);
   for (int j = 0, row = 0; j < n; ++j)
-    if (!pinned[j]) e.screen.unorm[j] = roundUp(e.K.row(row++).cast<double>().norm());
+    if (!pinned[j]) e.screen.unorm[j] = roundUp(lawRowNorm(e.K.row(row++).data(), N));
   e.screen.xnorm.resize(ne * N);
   for (int i = 0; i < ne * N; ++i) e.screen.xnorm[i] = roundUp(t_float_.row(i).head(nt).norm());
   e.screen.theta.setZero(nt);
@@ -440,7 +477,8 @@ void floatEntryMap(const TableElement& e, const StateRowLayout& layout,
                    TableElement::RowMatrix& z, TableElement::RowMatrix& z_next,
                    TableElement::RowMatrix& w, Eigen::VectorXd& lin, Eigen::VectorXd& x_nom) {
   const int n = static_cast<int>(e.U.size()), nt = e.thetaSize();
-  // The stored law's inputs [K k] (pinned inputs: [0 k]) and linearisation, in double.
+  // The stored law's inputs [K k] in theta (pinned inputs: [0 k]) and linearisation, in
+  // double.
   w.resize(n, nt + 1);
   std::vector<char> pinned;
   pinnedInputs(e, layout.num_state_rows, pinned);
@@ -448,7 +486,7 @@ void floatEntryMap(const TableElement& e, const StateRowLayout& layout,
     if (pinned[j])
       w.row(j).head(nt).setZero();
     else
-      w.row(j).head(nt) = e.K.row(row++).cast<double>();
+      expandLawRow(e.K.row(row++).data(), e.horizon(), w.row(j).data());
     w(j, nt) = e.k[j];
   }
   lin = e.lin.cast<double>();
@@ -570,12 +608,13 @@ void TableElement::prepareScreening(const MpcProblem& p) {
   const int na = static_cast<int>(L.rows()), n = static_cast<int>(k.size()), nt = thetaSize();
   screen = Screening();
   screen.lnorm.resize(na);
-  for (int i = 0; i < na; ++i) screen.lnorm[i] = roundUp(L.row(i).cast<double>().norm());
+  const int N = horizon();
+  for (int i = 0; i < na; ++i) screen.lnorm[i] = roundUp(lawRowNorm(L.row(i).data(), N));
   std::vector<char> pinned;
   pinnedInputs(*this, layout.num_state_rows, pinned);
   screen.unorm.setZero(n);
   for (int j = 0, row = 0; j < n && row < K.rows(); ++j)
-    if (!pinned[j]) screen.unorm[j] = roundUp(K.row(row++).cast<double>().norm());
+    if (!pinned[j]) screen.unorm[j] = roundUp(lawRowNorm(K.row(row++).data(), N));
   TableElement::RowMatrix map, z, z_next, w;
   Eigen::VectorXd lin_d, x_nom_d;
   floatEntryMap(*this, layout, forceGain(p.model()), map, z, z_next, w, lin_d, x_nom_d);

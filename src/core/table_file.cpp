@@ -79,7 +79,7 @@ constexpr std::size_t kMaxElements = 10000;  // the top of table.max_size's rang
 // every input has a row of K and every one of the m rows a row of L (K, dev_u, diag_h and
 // the Newton rows: n (nt + 2 + kNu) floats).
 std::size_t maxTableFileBytes(const MpcProblem& p) {
-  const std::size_t N = p.horizon(), n = p.numInputs(), nt = thetaSize(p.horizon());
+  const std::size_t N = p.horizon(), n = p.numInputs(), nt = lawThetaSize(p.horizon());
   const std::size_t m = p.numStateRows() + 2 * n, ne = StateRowLayout(p).entries() * N;
   const std::size_t element = 4 + 8 + 8 * (kNx + kRefPerStep * N + kNd + 2 * n) + 4 +
                               m * (4 + 4 * nt + 8 + 4) + 4 * n * (nt + 2 + kNu) +
@@ -165,8 +165,8 @@ bool saveElements(const std::string& path, const std::vector<const TableElement*
     if (e->horizon() != N || e->thetaSize() != nt || e->k.size() != n ||
         e->refs.size() != kRefPerStep * N || e->lin.size() != kLinFloatsPerStep * N ||
         e->x_nom.size() != ne * N || e->dev_x.size() != ne * N || e->dev_u.size() != n ||
-        e->diag_h.size() != n || e->dev_l.size() != e->L.rows() || e->newton.rows() != kNu ||
-        e->newton.cols() != n)
+        e->diag_h.size() != n || e->dev_l.size() != e->L.rows() || e->L.cols() != e->K.cols() ||
+        e->newton.rows() != kNu || e->newton.cols() != n)
       return setError(error, path + ": element " + std::to_string(e->id) +
                                  " does not match the problem's sizes");
     w.put<std::uint32_t>(e->id);
@@ -273,10 +273,10 @@ bool loadTable(const std::string& path, const MpcProblem& p,
         return setError(error, where + "both bounds of an input active");
     pinnedInputs(*e, ns, pinned);
     const int free_inputs = static_cast<int>(std::count(pinned.begin(), pinned.end(), 0));
-    e->L.resize(na, nt);
+    e->L.resize(na, lawThetaSize(N));
     e->l.resize(na);
     e->dev_l.resize(na);
-    e->K.resize(free_inputs, nt);
+    e->K.resize(free_inputs, lawThetaSize(N));
     e->dev_u.resize(n);
     e->lin.resize(kLinFloatsPerStep * N);
     e->x_nom.resize(ne);

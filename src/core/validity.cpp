@@ -62,6 +62,7 @@ ValidityChecker::ValidityChecker(const MpcProblem& p)
       stages_(4 * p.model().substeps() * p.horizon()) {
   const int n = p.numInputs(), m = p.numStateRows() + 2 * n;
   theta_.setZero(thetaSize(p.horizon()));
+  theta_law_.setZero(lawThetaSize(p.horizon()));
   lam_.setZero(m);
   ubar_.setZero(n);
   U_.setZero(n);
@@ -98,14 +99,15 @@ void ValidityChecker::updateTargets(const Eigen::Ref<const Eigen::VectorXd>& ref
 void ValidityChecker::theta(const TableElement& e, const Vector12& x0,
                             const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d) {
   computeTheta(x0, refs, d, e.x0, e.refs, e.d, theta_);
+  lawTheta(theta_.data(), problem_.horizon(), theta_law_.data());
   ubar_valid_ = false;
   grad_of_ = nullptr;
 }
 
 void ValidityChecker::computeUbar(const TableElement& e) {
   // Free inputs from K's rows (in input order), pinned ones k_j.
-  const int n = static_cast<int>(e.k.size()), nt = static_cast<int>(theta_.size());
-  floatRowsDot(e.K.data(), static_cast<int>(e.K.rows()), nt, theta_.data(), nt, kv_.data());
+  const int n = static_cast<int>(e.k.size()), nl = static_cast<int>(theta_law_.size());
+  floatRowsDot(e.K.data(), static_cast<int>(e.K.rows()), nl, theta_law_.data(), nl, kv_.data());
   for (int j = 0, row = 0; j < n; ++j) ubar_[j] = (pinned_[j] ? 0.0 : kv_[row++]) + e.k[j];
   ubar_valid_ = true;
 }
@@ -123,10 +125,11 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   report = KktReport();
   const int N = problem_.horizon(), n = problem_.numInputs(), ns = problem_.numStateRows();
   const int na = static_cast<int>(e.active.size());
-  if (e.thetaSize() != theta_.size() || e.horizon() != N || !e.screeningPrepared() ||
-      e.x_nom.size() != z_.size() || e.k.size() != n || e.refs.size() != kRefPerStep * N ||
-      e.lin.size() != kLinFloatsPerStep * N || e.dev_l.size() != na || e.dev_u.size() != n ||
-      e.dev_x.size() != z_.size() || e.l.size() != na || e.diag_h.size() != n) {
+  if (e.thetaSize() != theta_.size() || e.L.cols() != e.K.cols() || e.horizon() != N ||
+      !e.screeningPrepared() || e.x_nom.size() != z_.size() || e.k.size() != n ||
+      e.refs.size() != kRefPerStep * N || e.lin.size() != kLinFloatsPerStep * N ||
+      e.dev_l.size() != na || e.dev_u.size() != n || e.dev_x.size() != z_.size() ||
+      e.l.size() != na || e.diag_h.size() != n) {
     report.result = CheckResult::kMismatch;
     return false;
   }
@@ -137,6 +140,8 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     return false;
   }
   const int per = problem_.rowsPerStep(), ne = layout_.entries(), nt = e.thetaSize();
+  const int nl = static_cast<int>(theta_law_.size());
+  const double* tl = theta_law_.data();
   const int nd0 = thetaDisturbanceOffset(N);
   const Eigen::VectorXd& u_min = problem_.UMin();
   const Eigen::VectorXd& u_max = problem_.UMax();
@@ -188,7 +193,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   for (int i = 0; i < na; ++i) {
     if (screened && clears(sc.lam[i], sc.lnorm[i], e.dev_l[i], v.tol_dual)) continue;
     ++rows_evaluated_;
-    lam_[i] = floatDot(e.L.row(i).data(), theta_.data(), nt) + e.l[i];
+    lam_[i] = floatDot(e.L.row(i).data(), tl, nl) + e.l[i];
     if (lam_[i] - guard(std::fabs(lam_[i]), sc.lnorm[i], e.dev_l[i]) < -v.tol_dual) {
       const double reach = rejectReach(lam_[i], sc.lnorm[i], v.tol_dual);
       if (report.result != CheckResult::kNegativeMultiplier || reach > report.reject_reach) {
@@ -233,8 +238,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
       for (int j = 0, row = 0; j < n; ++j) {
         row += !pinned_[j];
         if (input_screened_[j]) continue;
-        const double ubar =
-            (pinned_[j] ? 0.0 : floatDot(e.K.row(row - 1).data(), theta_.data(), nt)) + e.k[j];
+        const double ubar = (pinned_[j] ? 0.0 : floatDot(e.K.row(row - 1).data(), tl, nl)) + e.k[j];
         const double u = e.U[j] + ubar;
         const double s_up = u_max[j] - u, s_lo = u - u_min[j];
         if (inputFails(s_up, s_lo, j)) {
@@ -260,8 +264,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   for (int k = 0; k < N; ++k) {
     int free_k = 0;
     for (int j = kNu * k; j < kNu * (k + 1); ++j) free_k += !pinned_[j];
-    floatRowsDot(e.K.data() + static_cast<long>(row) * nt, free_k, nt, theta_.data(), nt,
-                 kv_.data() + row);
+    floatRowsDot(e.K.data() + static_cast<long>(row) * nl, free_k, nl, tl, nl, kv_.data() + row);
     for (int j = kNu * k; j < kNu * (k + 1); ++j) {
       ubar_[j] = (pinned_[j] ? 0.0 : kv_[row++]) + e.k[j];
       const double u = e.U[j] + ubar_[j];
@@ -334,7 +337,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   sc.ubar = margin_u_;
   sc.x = margin_x_;
   for (int i = 0; i < na; ++i)
-    sc.lam[i] = anchorMargin(floatDot(e.L.row(i).data(), theta_.data(), nt) + e.l[i], kRounding);
+    sc.lam[i] = anchorMargin(floatDot(e.L.row(i).data(), tl, nl) + e.l[i], kRounding);
   sc.anchored = true;
   return true;
 }
@@ -350,9 +353,9 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
   U_ = e.U + ubar_;
   // Multipliers of all rows: L theta + l on the active rows, 0 elsewhere.
   lam_rows_.setZero();
-  const int na = static_cast<int>(e.active.size()), nt = e.thetaSize();
+  const int na = static_cast<int>(e.active.size()), nl = static_cast<int>(theta_law_.size());
   for (int i = 0; i < na; ++i)
-    lam_rows_[e.active[i]] = floatDot(e.L.row(i).data(), theta_.data(), nt) + e.l[i];
+    lam_rows_[e.active[i]] = floatDot(e.L.row(i).data(), theta_law_.data(), nl) + e.l[i];
   diag_ = e.diag_h.cast<double>();
   const bool valid = kktTest(x0, refs, d, report);
   grad_of_ = valid ? &e : nullptr;
@@ -468,7 +471,8 @@ bool ValidityChecker::check(const TableElement& e, const Vector12& x0,
 
 Vector4 ValidityChecker::control(const TableElement& e) const {
   // The first input's rows as computeUbar() forms them (K's rows are the free inputs').
-  const int ns = problem_.numStateRows(), n = problem_.numInputs(), nt = e.thetaSize();
+  const int ns = problem_.numStateRows(), n = problem_.numInputs();
+  const int nl = static_cast<int>(theta_law_.size());
   bool pinned[kNu] = {false, false, false, false};
   for (int r : e.active) {
     const int j = r - ns;
@@ -476,7 +480,7 @@ Vector4 ValidityChecker::control(const TableElement& e) const {
   }
   Vector4 u;
   for (int j = 0, row = 0; j < kNu; ++j) {
-    const double kv = pinned[j] ? 0.0 : floatDot(e.K.row(row++).data(), theta_.data(), nt);
+    const double kv = pinned[j] ? 0.0 : floatDot(e.K.row(row++).data(), theta_law_.data(), nl);
     u[j] = e.U[j] + (kv + e.k[j]);
   }
   // The law is the first-order expansion of the NLP's solution about theta = 0; away from 0

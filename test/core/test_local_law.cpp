@@ -733,15 +733,15 @@ TEST_F(TableFileTest, ElementsAreCompact) {
 
 // A file of an older format is refused with a one-line reason naming both versions: 3 (dense
 // elements), 4 (which two lines of development both wrote: dense elements with the Newton
-// rows, and compact elements without them) and 5 (the linearisation with its constant
-// entries).
+// rows, and compact elements without them), 5 (the linearisation with its constant
+// entries) and 6 (K and L with the columns of x0's position).
 TEST_F(TableFileTest, AnOlderFormatIsRefused) {
   ControllerTable table(problem_, 10);
   table.insert(makeElement(at(0, 0), {0, 0, 1.5}), 1.0);
   std::string error;
   ASSERT_TRUE(saveTable(path_, table, problem_, &error)) << error;
   const std::string saved = readAll();
-  for (const std::uint32_t old_version : {3u, 4u, 5u}) {
+  for (const std::uint32_t old_version : {3u, 4u, 5u, 6u}) {
     std::string bytes = saved;
     std::memcpy(&bytes[8], &old_version, 4);
     // Re-seal the checksum, so that the version is what the loader refuses.

@@ -109,8 +109,8 @@ void checkElement(const TableElement& e, const MpcProblem& p) {
   std::vector<char> pinned;
   pinnedInputs(e, p.numStateRows(), pinned);
   const int free_inputs = static_cast<int>(std::count(pinned.begin(), pinned.end(), 0));
-  FUZZ_CHECK(e.K.rows() == free_inputs && e.K.cols() == nt && e.K.allFinite(), "K");
-  FUZZ_CHECK(e.L.rows() == na && e.L.cols() == nt && e.L.allFinite(), "L");
+  FUZZ_CHECK(e.K.rows() == free_inputs && e.K.cols() == lawThetaSize(N) && e.K.allFinite(), "K");
+  FUZZ_CHECK(e.L.rows() == na && e.L.cols() == lawThetaSize(N) && e.L.allFinite(), "L");
   FUZZ_CHECK(e.l.size() == na && e.l.allFinite(), "l");
   FUZZ_CHECK(e.lin.size() == kLinFloatsPerStep * N && e.lin.allFinite(), "lin");
   FUZZ_CHECK(e.x_nom.size() == ne && e.x_nom.allFinite(), "x_nom");

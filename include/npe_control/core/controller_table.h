@@ -136,16 +136,20 @@ class ControllerTable {
   std::vector<double> reject_until_;
   std::vector<int> slot_;
   std::vector<int> free_slots_;
-  /// Retest pool, per slot: the quantity's gradient g (theta-sized, float), q = g' p + b,
-  /// its tolerance and |g|, whether armed, the element's nominal yaws (pool_yaw_).
+  /// Retest pool, per slot: the quantity's row g of K or L (lawThetaSize, float), q =
+  /// g' lawTheta(p) + b, its tolerance and its gradient's norm in theta (lawRowNorm), whether
+  /// armed, the element's nominal yaws (pool_yaw_).
   std::vector<float> pool_g_;
   std::vector<double> pool_yaw_;  ///< per slot: y*_0 (x0's yaw) and max_k |y*_k - y*_0|
-  std::vector<double> pool_b_, pool_tol_, pool_norm_, pool_gt_;
+  std::vector<double> pool_b_, pool_tol_, pool_norm_;
   std::vector<char> pool_armed_;
   std::vector<char> pinned_;
   Eigen::VectorXd point_;  ///< the query point p in theta's coordinates (nominal 0)
   double point_norm_ = 0.0;
-  std::vector<float> point_f_;  ///< point_ less x0's position in every position entry, float
+  /// lawTheta(point_): no x0 position, the reference positions less it (small entries), and
+  /// in float.
+  Eigen::VectorXd point_law_;
+  std::vector<float> point_f_;
   double point_f_norm_ = 0.0;
   double yaw_spread_ = 0.0;  ///< max_k |reference yaw k - x0's yaw| of the point
   bool point_valid_ = false;

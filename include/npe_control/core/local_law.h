@@ -30,6 +30,22 @@ inline int thetaDisturbanceOffset(int horizon) { return kNx + kRefPerStep * hori
 /// Number of theta entries for horizon N: 12 + 7 N + 6.
 inline int thetaSize(int horizon) { return thetaDisturbanceOffset(horizon) + kNd; }
 
+/// The law's theta, what K and L act on: theta without x0's position (its first
+/// kLawThetaOffset entries), each reference position less x0's. No tested quantity and no
+/// input changes when x0's position and every reference position move by the same vector
+/// (no position in the model's dynamics nor in the state rows, and the cost reads p - r), so
+/// the columns of x0's position are minus the sums of the reference positions' columns, and
+/// K theta is K~ lawTheta(theta) with K~ the other columns of K (in exact arithmetic).
+constexpr int kLawThetaOffset = 3;
+inline int lawThetaSize(int horizon) { return thetaSize(horizon) - kLawThetaOffset; }
+/// out = lawTheta(theta): lawThetaSize(N) entries from theta's thetaSize(N). No allocation.
+void lawTheta(const double* theta, int horizon, double* out);
+/// The gradient in theta of a row of K or L (lawThetaSize(N) floats): thetaSize(N) doubles,
+/// x0's position entries minus the sums of the reference positions'. No allocation.
+void expandLawRow(const float* row, int horizon, double* out);
+/// |expandLawRow(row)|_2, in double. No allocation.
+double lawRowNorm(const float* row, int horizon);
+
 /// theta = [x0 - x0* ; reduced (r - r*) ; d - d*] with yaw differences wrapped: refs are the
 /// full references (12 N), refs_nominal the reduced ones r* (7 N, TableElement::refs). No
 /// allocation.
@@ -101,9 +117,10 @@ struct TableElement {
   /// Active rows a (independent), in the law's order. An input with an active bound row is
   /// pinned: Ubar_j = k_j for every theta (its row of K is zero), so K has no row for it.
   std::vector<int> active;
-  RowMatrixF K;       ///< Ubar = K theta + k on the free inputs, in input order (free x ntheta)
+  /// Ubar = K lawTheta(theta) + k on the free inputs, in input order (free x lawThetaSize).
+  RowMatrixF K;
   Eigen::VectorXd k;  ///< (4N), the local QP's solution at theta = 0 (about 0)
-  RowMatrixF L;       ///< lam_a = L theta + l (na x ntheta)
+  RowMatrixF L;       ///< lam_a = L lawTheta(theta) + l (na x lawThetaSize)
   Eigen::VectorXd l;
   /// The state rows' slacks: with the linearisation A[k], B[k] along the NLP's trajectory
   /// (kLinFloatsPerStep per step), z[0] = theta's x0 entries kLinFirst.., and
@@ -141,11 +158,12 @@ struct TableElement {
     bool anchored = false;  ///< the margins belong to a theta near theta_a
   };
   mutable Screening screen;
-  /// Computes the gradient norms and sizes the anchor (allocates; not on the query thread).
+  /// Computes the gradient norms (in theta: lawRowNorm) and sizes the anchor (allocates; not
+  /// on the query thread).
   void prepareScreening(const MpcProblem& problem);
   bool screeningPrepared() const {
     return screen.lnorm.size() == L.rows() && screen.unorm.size() == k.size() &&
-           screen.xnorm.size() == x_nom.size() && screen.theta.size() == K.cols() &&
+           screen.xnorm.size() == x_nom.size() && screen.theta.size() == thetaSize() &&
            screen.lam.size() == L.rows() && screen.ubar.size() == k.size() &&
            screen.x.size() == x_nom.size();
   }
@@ -153,7 +171,7 @@ struct TableElement {
   /// r* as full references (12 N, zeros but for the kRefIndex entries). Allocates.
   Eigen::VectorXd nominalRefs() const;
   int horizon() const { return static_cast<int>(U.size()) / kNu; }
-  int thetaSize() const { return static_cast<int>(K.cols()); }
+  int thetaSize() const { return static_cast<int>(K.cols()) + kLawThetaOffset; }
   /// Bytes this element occupies: the object and its heap arrays (without the allocator's
   /// own overhead). 21.4 kB at N = 10, plus 376 per active state row and 24 per active input
   /// row.

@@ -100,6 +100,7 @@ class ValidityChecker {
   Vector6 d_cached_ = Vector6::Zero();
   bool targets_valid_ = false;
   Eigen::VectorXd theta_, lam_, ubar_, U_, lam_rows_, diag_, kv_, z_;
+  Eigen::VectorXd theta_law_;              // lawTheta(theta_), what K and L act on
   Eigen::VectorXd grad_;                   // dL/dU of the last kktTest()
   const TableElement* grad_of_ = nullptr;  // the element nonlinearTest() passed on theta_, or null
   Eigen::VectorXf margin_u_, margin_x_;    // the anchor's margins, kept if the element passes
