@@ -105,6 +105,21 @@ void computeTheta(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& r
   theta.segment<kNd>(thetaDisturbanceOffset(n)) = d - d_nominal;
 }
 
+std::uint16_t bf16Up(float x) {
+  std::uint32_t bits;
+  std::memcpy(&bits, &x, sizeof(bits));
+  const std::uint16_t h = static_cast<std::uint16_t>(bits >> 16);
+  // Truncation moves towards 0: one step away from it for a positive x that was cut.
+  return (bits & 0xFFFFu) != 0 && !(x < 0.0f) ? static_cast<std::uint16_t>(h + 1) : h;
+}
+
+std::uint16_t bf16Down(float x) {
+  std::uint32_t bits;
+  std::memcpy(&bits, &x, sizeof(bits));
+  const std::uint16_t h = static_cast<std::uint16_t>(bits >> 16);
+  return (bits & 0xFFFFu) != 0 && x < 0.0f ? static_cast<std::uint16_t>(h + 1) : h;
+}
+
 void lawTheta(const double* theta, int horizon, double* out) {
   const int nt = thetaSize(horizon);
   for (int i = kLawThetaOffset; i < nt; ++i) out[i - kLawThetaOffset] = theta[i];
@@ -396,12 +411,14 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
 
   e.screen = TableElement::Screening();
   e.screen.lnorm.resize(na);
-  for (int i = 0; i < na; ++i) e.screen.lnorm[i] = roundUp(lawRowNorm(e.L.row(i).data(), N));
+  for (int i = 0; i < na; ++i)
+    e.screen.lnorm[i] = bf16Up(roundUp(lawRowNorm(e.L.row(i).data(), N)));
   e.screen.unorm.setZero(n);
   for (int j = 0, row = 0; j < n; ++j)
-    if (!pinned[j]) e.screen.unorm[j] = roundUp(lawRowNorm(e.K.row(row++).data(), N));
+    if (!pinned[j]) e.screen.unorm[j] = bf16Up(roundUp(lawRowNorm(e.K.row(row++).data(), N)));
   e.screen.xnorm.resize(ne * N);
-  for (int i = 0; i < ne * N; ++i) e.screen.xnorm[i] = roundUp(t_float_.row(i).head(nt).norm());
+  for (int i = 0; i < ne * N; ++i)
+    e.screen.xnorm[i] = bf16Up(roundUp(t_float_.row(i).head(nt).norm()));
   e.screen.theta.setZero(nt);
   e.screen.lam.setZero(na);
   e.screen.ubar.setZero(n);
@@ -409,8 +426,7 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   info.law_ms = elapsedMs(start);
   if (!allFiniteFast(e.K) || !allFiniteFast(e.L) || !allFiniteFast(e.lin) ||
       !allFiniteFast(e.x_nom) || !allFiniteFast(e.dev_u) || !allFiniteFast(e.dev_l) ||
-      !allFiniteFast(e.dev_x) || !allFiniteFast(e.screen.xnorm) || !allFiniteFast(e.screen.unorm) ||
-      !allFiniteFast(e.screen.lnorm) || !(e.diag_h.minCoeff() > 0.0f)) {
+      !allFiniteFast(e.dev_x) || !e.screeningFinite() || !(e.diag_h.minCoeff() > 0.0f)) {
     info.status = BuildStatus::kNonFinite;
     return false;
   }
@@ -609,21 +625,29 @@ void TableElement::prepareScreening(const MpcProblem& p) {
   screen = Screening();
   screen.lnorm.resize(na);
   const int N = horizon();
-  for (int i = 0; i < na; ++i) screen.lnorm[i] = roundUp(lawRowNorm(L.row(i).data(), N));
+  for (int i = 0; i < na; ++i) screen.lnorm[i] = bf16Up(roundUp(lawRowNorm(L.row(i).data(), N)));
   std::vector<char> pinned;
   pinnedInputs(*this, layout.num_state_rows, pinned);
   screen.unorm.setZero(n);
   for (int j = 0, row = 0; j < n && row < K.rows(); ++j)
-    if (!pinned[j]) screen.unorm[j] = roundUp(lawRowNorm(K.row(row++).data(), N));
+    if (!pinned[j]) screen.unorm[j] = bf16Up(roundUp(lawRowNorm(K.row(row++).data(), N)));
   TableElement::RowMatrix map, z, z_next, w;
   Eigen::VectorXd lin_d, x_nom_d;
   floatEntryMap(*this, layout, forceGain(p.model()), map, z, z_next, w, lin_d, x_nom_d);
   screen.xnorm.resize(map.rows());
-  for (int i = 0; i < map.rows(); ++i) screen.xnorm[i] = roundUp(map.row(i).head(nt).norm());
+  for (int i = 0; i < map.rows(); ++i)
+    screen.xnorm[i] = bf16Up(roundUp(map.row(i).head(nt).norm()));
   screen.theta.setZero(nt);
   screen.lam.setZero(na);
   screen.ubar.setZero(n);
   screen.x.setZero(map.rows());
+}
+
+bool TableElement::screeningFinite() const {
+  for (const VectorBf16* v : {&screen.lnorm, &screen.unorm, &screen.xnorm})
+    for (int i = 0; i < v->size(); ++i)
+      if (!std::isfinite(fromBf16((*v)[i]))) return false;
+  return true;
 }
 
 Eigen::VectorXd TableElement::nominalRefs() const {

@@ -309,9 +309,7 @@ bool loadTable(const std::string& path, const MpcProblem& p,
     for (const auto& other : elements)
       if (other->id == e->id) return setError(error, where + "duplicate element id");
     e->prepareScreening(p);
-    if (!e->screen.xnorm.allFinite() || !e->screen.unorm.allFinite() ||
-        !e->screen.lnorm.allFinite())
-      return setError(error, where + "non-finite or invalid values");
+    if (!e->screeningFinite()) return setError(error, where + "non-finite or invalid values");
     elements.push_back(std::move(e));
   }
   if (r.remaining() != 0) return setError(error, path + ": trailing bytes after the elements");

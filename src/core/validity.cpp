@@ -169,8 +169,8 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   }
   // Input j's slacks to its upper and lower bound.
   auto inputFails = [&](double s_up, double s_lo, int j) {
-    return s_up - guard(std::fabs(s_up), sc.unorm[j], e.dev_u[j]) < -v.tol_primal ||
-           s_lo - guard(std::fabs(s_lo), sc.unorm[j], e.dev_u[j]) < -v.tol_primal;
+    return s_up - guard(std::fabs(s_up), fromBf16(sc.unorm[j]), e.dev_u[j]) < -v.tol_primal ||
+           s_lo - guard(std::fabs(s_lo), fromBf16(sc.unorm[j]), e.dev_u[j]) < -v.tol_primal;
   };
   // A quantity q that fails (q < -tol) fails at every theta' with |theta' - theta| <= reach
   // = (-tol - q) / g (q affine in theta, g >= its gradient's norm): the deficit less a
@@ -181,9 +181,8 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     if (!(norm > 0.0)) return std::numeric_limits<double>::infinity();
     return deficit / (norm * (1.0 + 1e-6) + 1e-300) * (1.0 - 1e-6);
   };
-  auto clears = [&](float margin, float norm, float dev, double tol) {
-    return static_cast<double>(margin) + tol >=
-           static_cast<double>(norm) * reach + static_cast<double>(dev) * rho;
+  auto clears = [&](std::uint16_t margin, std::uint16_t norm, float dev, double tol) {
+    return fromBf16(margin) + tol >= fromBf16(norm) * reach + static_cast<double>(dev) * rho;
   };
   rows_evaluated_ = 0;
 
@@ -194,8 +193,8 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     if (screened && clears(sc.lam[i], sc.lnorm[i], e.dev_l[i], v.tol_dual)) continue;
     ++rows_evaluated_;
     lam_[i] = floatDot(e.L.row(i).data(), tl, nl) + e.l[i];
-    if (lam_[i] - guard(std::fabs(lam_[i]), sc.lnorm[i], e.dev_l[i]) < -v.tol_dual) {
-      const double reach = rejectReach(lam_[i], sc.lnorm[i], v.tol_dual);
+    if (lam_[i] - guard(std::fabs(lam_[i]), fromBf16(sc.lnorm[i]), e.dev_l[i]) < -v.tol_dual) {
+      const double reach = rejectReach(lam_[i], fromBf16(sc.lnorm[i]), v.tol_dual);
       if (report.result != CheckResult::kNegativeMultiplier || reach > report.reject_reach) {
         report.result = CheckResult::kNegativeMultiplier;
         report.row = e.active[i];
@@ -245,7 +244,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
           report.result = CheckResult::kNegativeSlack;
           report.row = s_up < s_lo ? ns + j : ns + n + j;
           report.value = std::min(s_up, s_lo);
-          report.reject_reach = rejectReach(report.value, sc.unorm[j], v.tol_primal);
+          report.reject_reach = rejectReach(report.value, fromBf16(sc.unorm[j]), v.tol_primal);
           return false;
         }
       }
@@ -273,7 +272,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
         report.result = CheckResult::kNegativeSlack;
         report.row = s_up < s_lo ? ns + j : ns + n + j;
         report.value = std::min(s_up, s_lo);
-        report.reject_reach = rejectReach(report.value, sc.unorm[j], v.tol_primal);
+        report.reject_reach = rejectReach(report.value, fromBf16(sc.unorm[j]), v.tol_primal);
         return false;
       }
       margin_u_[j] = std::min(anchorMargin(s_up, kRounding), anchorMargin(s_lo, kRounding));
@@ -317,11 +316,11 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
       const StateRow& sr = problem_.stateRows()[i];
       const int q = ne * k + layout_.row_entry[i];
       const double s = sr.bound - sr.sign * (static_cast<double>(e.x_nom[q]) + z_[q]);
-      if (s - guard(std::fabs(s), sc.xnorm[q], e.dev_x[q]) < -v.tol_primal) {
+      if (s - guard(std::fabs(s), fromBf16(sc.xnorm[q]), e.dev_x[q]) < -v.tol_primal) {
         report.result = CheckResult::kNegativeSlack;
         report.row = k * per + i;
         report.value = s;
-        report.reject_reach = rejectReach(s, sc.xnorm[q], v.tol_primal);
+        report.reject_reach = rejectReach(s, fromBf16(sc.xnorm[q]), v.tol_primal);
         return false;
       }
       margin_x_[q] = std::min(margin_x_[q], anchorMargin(s, kRounding));
@@ -334,10 +333,10 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   sc.theta_offset =
       std::sqrt(floatDistanceSquared(sc.theta.data(), theta_.data(), nt)) * (1.0 + 1e-12) + 1e-300;
   sc.theta_norm = sc.theta.cast<double>().norm();
-  sc.ubar = margin_u_;
-  sc.x = margin_x_;
+  for (int j = 0; j < n; ++j) sc.ubar[j] = bf16Down(margin_u_[j]);
+  for (int q = 0; q < ne * N; ++q) sc.x[q] = bf16Down(margin_x_[q]);
   for (int i = 0; i < na; ++i)
-    sc.lam[i] = anchorMargin(floatDot(e.L.row(i).data(), tl, nl) + e.l[i], kRounding);
+    sc.lam[i] = bf16Down(anchorMargin(floatDot(e.L.row(i).data(), tl, nl) + e.l[i], kRounding));
   sc.anchored = true;
   return true;
 }

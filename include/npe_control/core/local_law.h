@@ -12,6 +12,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
 #include <string>
 #include <vector>
 
@@ -93,6 +94,18 @@ struct StateRowLayout {
   Eigen::Vector3d velocity_decay_float = Eigen::Vector3d::Ones();
 };
 
+/// bfloat16: a float's upper 16 bits (8 significant bits), the screening cache's format
+/// (TableElement::Screening). bf16Up(x) >= x, bf16Down(x) <= x; fromBf16 is exact.
+std::uint16_t bf16Up(float x);
+std::uint16_t bf16Down(float x);
+inline double fromBf16(std::uint16_t h) {
+  const std::uint32_t bits = static_cast<std::uint32_t>(h) << 16;
+  float f;
+  std::memcpy(&f, &bits, sizeof(f));
+  return f;
+}
+using VectorBf16 = Eigen::Matrix<std::uint16_t, Eigen::Dynamic, 1>;
+
 using Matrix9 = Eigen::Matrix<double, kLinStates, kLinStates>;
 using Matrix9x4 = Eigen::Matrix<double, kLinStates, kNu>;
 
@@ -146,15 +159,17 @@ struct TableElement {
   /// norm times |theta - theta_a| (and its deviation bound), still clears its tolerance
   /// passes without being evaluated (Cauchy-Schwarz). A cache, not part of the law: sized by
   /// prepareScreening() (worker, or when a table file is loaded), updated by the query thread.
+  /// The norms and margins are bfloat16 (bf16Up, bf16Down): a bound 0.4 % looser decides
+  /// nothing, it only clears a quantity a little later, at half the bytes.
   struct Screening {
-    Eigen::VectorXf lnorm, unorm, xnorm;  ///< gradient norms of lam, Ubar, entries (rounded up)
-    Eigen::VectorXf theta;                ///< the anchor theta_a
-    double theta_offset = 0.0;            ///< >= |theta the margins below belong to - theta_a|
-    double theta_norm = 0.0;              ///< |theta_a|_2
+    VectorBf16 lnorm, unorm, xnorm;  ///< gradient norms of lam, Ubar, entries (rounded up)
+    Eigen::VectorXf theta;           ///< the anchor theta_a
+    double theta_offset = 0.0;       ///< >= |theta the margins below belong to - theta_a|
+    double theta_norm = 0.0;         ///< |theta_a|_2
     /// Margins there, each less a rounding allowance and rounded down: lam (na); the smaller
     /// slack of each input's bounds (4N); of each entry's inactive rows (entries N; the
     /// largest float if both rows are active).
-    Eigen::VectorXf lam, ubar, x;
+    VectorBf16 lam, ubar, x;
     bool anchored = false;  ///< the margins belong to a theta near theta_a
   };
   mutable Screening screen;
@@ -167,6 +182,9 @@ struct TableElement {
            screen.lam.size() == L.rows() && screen.ubar.size() == k.size() &&
            screen.x.size() == x_nom.size();
   }
+
+  /// Whether the screening's gradient norms are finite.
+  bool screeningFinite() const;
 
   /// r* as full references (12 N, zeros but for the kRefIndex entries). Allocates.
   Eigen::VectorXd nominalRefs() const;
