@@ -148,10 +148,8 @@ TEST(ScreeningFlights, ScreenedLinearTestDecidesAsTheFullEvaluationInEveryScenar
       nonlinear_disagreements);
   std::printf("table elements at the flights' ends: %ld, %.0f bytes each on average, at most %zu\n",
               elements, static_cast<double>(element_bytes) / elements, most_bytes);
-  // The element size target, 24 kB for the law and its validity data (24,392 bytes the
-  // largest, 10 active state rows), plus the Newton rows (4 x 4N floats, 640 bytes) and the
-  // drag's dv+/dv in the linearisation (3N floats, 120 bytes): 25,152 bytes.
-  EXPECT_LE(most_bytes, 25u * 1024u);
+  // Issue 11's element size target, 24 kB (23,912 bytes the largest, 10 active state rows).
+  EXPECT_LE(most_bytes, 24000u);
   EXPECT_EQ(linear.accept_disagreements, 0);
   EXPECT_LT(linear.extra_rejects, linear.reference_accepts / 100 + 1);
   EXPECT_GT(linear.checks, 10000);
