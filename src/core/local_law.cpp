@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <stdexcept>
 
@@ -121,8 +122,7 @@ std::uint16_t bf16Down(float x) {
 }
 
 void lawTheta(const double* theta, int horizon, double* out) {
-  const int nt = thetaSize(horizon);
-  for (int i = kLawThetaOffset; i < nt; ++i) out[i - kLawThetaOffset] = theta[i];
+  std::memcpy(out, theta + kLawThetaOffset, sizeof(double) * lawThetaSize(horizon));
   for (int k = 0; k < horizon; ++k)
     for (int a = 0; a < 3; ++a)
       out[kNx - kLawThetaOffset + kRefPerStep * k + a] -= theta[kPx + a];  // kRefIndex[a]

@@ -2,6 +2,10 @@
 
 #include "npe_control/core/float_dot.h"
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 #include <algorithm>
 #include <cmath>
 #include <cstring>
@@ -9,6 +13,46 @@
 
 namespace npe {
 namespace {
+
+// Bound screening of quantities [0, n) (ValidityChecker::linearTest's clears(), the same
+// double arithmetic per quantity): clear[i] = margin_i + tol >= norm_i reach + dev_i rho,
+// margins and norms in bfloat16. Returns how many do not clear. Four at a time: the
+// bfloat16 pairs widen with one unpack, and the sums run two per instruction.
+int screenQuantities(const std::uint16_t* margin, const std::uint16_t* norm, const float* dev,
+                     int n, double tol, double reach, double rho, char* clear) {
+  int i = 0, failing = 0;
+#if defined(__SSE2__)
+  const __m128i zero = _mm_setzero_si128();
+  const __m128d vtol = _mm_set1_pd(tol), vreach = _mm_set1_pd(reach), vrho = _mm_set1_pd(rho);
+  for (; i + 4 <= n; i += 4) {
+    const __m128 m = _mm_castsi128_ps(
+        _mm_unpacklo_epi16(zero, _mm_loadl_epi64(reinterpret_cast<const __m128i*>(margin + i))));
+    const __m128 g = _mm_castsi128_ps(
+        _mm_unpacklo_epi16(zero, _mm_loadl_epi64(reinterpret_cast<const __m128i*>(norm + i))));
+    const __m128 d = _mm_loadu_ps(dev + i);
+    const __m128d lhs0 = _mm_add_pd(_mm_cvtps_pd(m), vtol);
+    const __m128d lhs1 = _mm_add_pd(_mm_cvtps_pd(_mm_movehl_ps(m, m)), vtol);
+    const __m128d rhs0 =
+        _mm_add_pd(_mm_mul_pd(_mm_cvtps_pd(g), vreach), _mm_mul_pd(_mm_cvtps_pd(d), vrho));
+    const __m128d rhs1 = _mm_add_pd(_mm_mul_pd(_mm_cvtps_pd(_mm_movehl_ps(g, g)), vreach),
+                                    _mm_mul_pd(_mm_cvtps_pd(_mm_movehl_ps(d, d)), vrho));
+    const int bits = _mm_movemask_pd(_mm_cmpge_pd(lhs0, rhs0)) |
+                     (_mm_movemask_pd(_mm_cmpge_pd(lhs1, rhs1)) << 2);
+    for (int b = 0; b < 4; ++b) {
+      const bool c = (bits >> b) & 1;
+      clear[i + b] = c;
+      failing += !c;
+    }
+  }
+#endif
+  for (; i < n; ++i) {
+    const bool c =
+        fromBf16(margin[i]) + tol >= fromBf16(norm[i]) * reach + static_cast<double>(dev[i]) * rho;
+    clear[i] = c;
+    failing += !c;
+  }
+  return failing;
+}
 
 // float(x) with subnormal results flushed to 0 (a subnormal operand makes the float-to-double
 // conversions of later checks orders of magnitude slower). The anchor's margins cover the
@@ -73,6 +117,7 @@ ValidityChecker::ValidityChecker(const MpcProblem& p)
   z_.setZero(layout_.entries() * p.horizon());
   pinned_.assign(n, 0);
   input_screened_.assign(n, 0);
+  state_screened_.assign(layout_.entries() * p.horizon(), 0);
   margin_u_.setZero(n);
   margin_x_.setZero(layout_.entries() * p.horizon());
   row_active_.assign(m, 0);
@@ -224,15 +269,14 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   // inputs to evaluate) everything is evaluated below, four rows of K at a time, and the
   // element gets a new anchor.
   if (screened) {
-    bool states_clear = true;
-    for (int q = 0; q < ne * N && states_clear; ++q)
-      states_clear = clears(sc.x[q], sc.xnorm[q], e.dev_x[q], v.tol_primal);
+    const bool states_clear =
+        screenQuantities(sc.x.data(), sc.xnorm.data(), e.dev_x.data(), ne * N, v.tol_primal, reach,
+                         rho, state_screened_.data()) == 0;
     constexpr int kSingleRows = 4;
-    int unscreened = 0;
-    for (int j = 0; j < n && states_clear && unscreened <= kSingleRows; ++j) {
-      input_screened_[j] = clears(sc.ubar[j], sc.unorm[j], e.dev_u[j], v.tol_primal);
-      unscreened += !input_screened_[j];
-    }
+    const int unscreened =
+        states_clear ? screenQuantities(sc.ubar.data(), sc.unorm.data(), e.dev_u.data(), n,
+                                        v.tol_primal, reach, rho, input_screened_.data())
+                     : 0;
     if (states_clear && unscreened <= kSingleRows) {
       for (int j = 0, row = 0; j < n; ++j) {
         row += !pinned_[j];

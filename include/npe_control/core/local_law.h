@@ -109,7 +109,7 @@ using VectorBf16 = Eigen::Matrix<std::uint16_t, Eigen::Dynamic, 1>;
 using Matrix9 = Eigen::Matrix<double, kLinStates, kLinStates>;
 using Matrix9x4 = Eigen::Matrix<double, kLinStates, kNu>;
 
-/// One learned local controller, stored compactly (doc/formulation.md "Table": 21.4-25.2 kB
+/// One learned local controller, stored compactly (doc/formulation.md "Table": 20.3-23.9 kB
 /// at N = 10 instead of 106 kB). The law's matrices K, L and the state rows' linearisation
 /// are stored in float; the checks evaluate them in double. Each tested quantity (a
 /// multiplier, an input, a state entry) comes with a bound on how far its float law can be
@@ -191,7 +191,7 @@ struct TableElement {
   int horizon() const { return static_cast<int>(U.size()) / kNu; }
   int thetaSize() const { return static_cast<int>(K.cols()) + kLawThetaOffset; }
   /// Bytes this element occupies: the object and its heap arrays (without the allocator's
-  /// own overhead). 21.4 kB at N = 10, plus 376 per active state row and 24 per active input
+  /// own overhead). 20.3 kB at N = 10, plus 360 per active state row and 20 per active input
   /// row.
   std::size_t bytes() const;
 };

@@ -107,6 +107,7 @@ class ValidityChecker {
   bool ubar_valid_ = false;                // ubar_ = K theta + k for the current theta_ and element
   int rows_evaluated_ = 0;
   std::vector<char> pinned_, row_active_, input_screened_;          // of the element being checked
+  std::vector<char> state_screened_;                                // its state entries' screening
   std::vector<Vector12, Eigen::aligned_allocator<Vector12>> xs_;    // rollout x[0..N]
   std::vector<RkStage, Eigen::aligned_allocator<RkStage>> stages_;  // RK4 stages of the rollout
   Eigen::VectorXd g_;
