@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <stdexcept>
 
@@ -42,14 +43,15 @@ double store(double x, double*) { return x; }
 float store(double x, float*) { return toFloat(x); }
 template <typename T>
 void packLinearisation(const Matrix12& A, const Matrix12x4& B, T* out) {
-  for (int i = 0; i < 3; ++i, out += 11) {  // v rows
-    out[0] = store(A(kVx + i, kVx + i), out);
-    for (int j = 0; j < 6; ++j) out[1 + j] = store(A(kVx + i, kRoll + j), out);
-    for (int j = 0; j < kNu; ++j) out[7 + j] = store(B(kVx + i, j), out);
+  for (int i = 0; i < 3; ++i, out += 10) {  // v rows
+    for (int j = 0; j < 6; ++j) out[j] = store(A(kVx + i, kRoll + j), out);
+    for (int j = 0; j < kNu; ++j) out[6 + j] = store(B(kVx + i, j), out);
   }
-  for (int i = 0; i < 3; ++i, out += 9) {  // euler rows
-    for (int j = 0; j < 6; ++j) out[j] = store(A(kRoll + i, kRoll + j), out);
-    for (int j = 0; j < 3; ++j) out[6 + j] = store(B(kRoll + i, 1 + j), out);
+  for (int i = 0; i < 3; ++i, out += 8) {  // euler rows
+    out[0] = store(A(kRoll + i, kRoll), out);
+    out[1] = store(A(kRoll + i, kPitch), out);
+    for (int j = 0; j < 3; ++j) out[2 + j] = store(A(kRoll + i, kWx + j), out);
+    for (int j = 0; j < 3; ++j) out[5 + j] = store(B(kRoll + i, 1 + j), out);
   }
   for (int i = 0; i < 3; ++i, out += 6) {  // w rows
     for (int j = 0; j < 3; ++j) out[j] = store(A(kWx + i, kWx + j), out);
@@ -57,13 +59,16 @@ void packLinearisation(const Matrix12& A, const Matrix12x4& B, T* out) {
   }
 }
 
-// Whether A, B on the 9 entries are exactly what TableElement::lin keeps: dv+/dv diagonal
+// Whether A, B on the 9 entries are exactly what TableElement::lin and the layout's constants
+// make of them: dv+/dv the diagonal velocity_decay, d[roll pitch yaw]+/d yaw = (0, 0, 1)
 // and the blocks it leaves out zero.
-bool hasLinStructure(const Matrix12& A, const Matrix12x4& B) {
+bool hasLinStructure(const Matrix12& A, const Matrix12x4& B, const Eigen::Vector3d& decay) {
   Eigen::Matrix3d vv = A.block<3, 3>(kVx, kVx);
+  const bool decays = vv.diagonal() == decay;
   vv.diagonal().setZero();
-  return vv.isZero(0.0) && A.block<6, 3>(kRoll, kVx).isZero(0.0) &&
-         A.block<3, 3>(kWx, kRoll).isZero(0.0) && B.block<6, 1>(kRoll, 0).isZero(0.0);
+  return decays && vv.isZero(0.0) && A.block<6, 3>(kRoll, kVx).isZero(0.0) &&
+         A.block<3, 3>(kWx, kRoll).isZero(0.0) && B.block<6, 1>(kRoll, 0).isZero(0.0) &&
+         A(kRoll, kYaw) == 0.0 && A(kPitch, kYaw) == 0.0 && A(kYaw, kYaw) == 1.0;
 }
 
 }  // namespace
@@ -99,6 +104,50 @@ void computeTheta(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& r
       theta[kNx + i] = kRefIndex[j] == kYaw ? wrapAngle(dr) : dr;
     }
   theta.segment<kNd>(thetaDisturbanceOffset(n)) = d - d_nominal;
+}
+
+std::uint16_t bf16Up(float x) {
+  std::uint32_t bits;
+  std::memcpy(&bits, &x, sizeof(bits));
+  const std::uint16_t h = static_cast<std::uint16_t>(bits >> 16);
+  // Truncation moves towards 0: one step away from it for a positive x that was cut.
+  return (bits & 0xFFFFu) != 0 && !(x < 0.0f) ? static_cast<std::uint16_t>(h + 1) : h;
+}
+
+std::uint16_t bf16Down(float x) {
+  std::uint32_t bits;
+  std::memcpy(&bits, &x, sizeof(bits));
+  const std::uint16_t h = static_cast<std::uint16_t>(bits >> 16);
+  return (bits & 0xFFFFu) != 0 && x < 0.0f ? static_cast<std::uint16_t>(h + 1) : h;
+}
+
+void lawTheta(const double* theta, int horizon, double* out) {
+  std::memcpy(out, theta + kLawThetaOffset, sizeof(double) * lawThetaSize(horizon));
+  for (int k = 0; k < horizon; ++k)
+    for (int a = 0; a < 3; ++a)
+      out[kNx - kLawThetaOffset + kRefPerStep * k + a] -= theta[kPx + a];  // kRefIndex[a]
+}
+
+void expandLawRow(const float* row, int horizon, double* out) {
+  const int nl = lawThetaSize(horizon);
+  for (int c = 0; c < nl; ++c) out[c + kLawThetaOffset] = row[c];
+  for (int a = 0; a < 3; ++a) {
+    double sum = 0.0;
+    for (int k = 0; k < horizon; ++k) sum += row[kNx - kLawThetaOffset + kRefPerStep * k + a];
+    out[kPx + a] = -sum;
+  }
+}
+
+double lawRowNorm(const float* row, int horizon) {
+  const int nl = lawThetaSize(horizon);
+  double n2 = 0.0;
+  for (int c = 0; c < nl; ++c) n2 += static_cast<double>(row[c]) * row[c];
+  for (int a = 0; a < 3; ++a) {
+    double sum = 0.0;
+    for (int k = 0; k < horizon; ++k) sum += row[kNx - kLawThetaOffset + kRefPerStep * k + a];
+    n2 += sum * sum;
+  }
+  return std::sqrt(n2);
 }
 
 ElementBuilder::ElementBuilder(const MpcProblem& problem)
@@ -282,28 +331,35 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   e.active = active;
   e.k = u_all_.col(nt);
   e.l = lam_.col(nt);
-  // Float law. Pinned inputs (an active bound row) have Ubar_j = k_j: their rows of K are
-  // zero but for rounding and are not stored (the deviation bound covers that rounding).
+  // Float law on lawTheta (no columns for x0's position; their deviation from the double
+  // law's columns is in the bounds). Pinned inputs (an active bound row) have Ubar_j = k_j:
+  // their rows of K are zero but for rounding and are not stored (the deviation bound covers
+  // that rounding).
   std::vector<char>& pinned = pinned_;
   pinnedInputs(e, problem_.numStateRows(), pinned);
   const int free_inputs = static_cast<int>(std::count(pinned.begin(), pinned.end(), 0));
-  e.K.resize(free_inputs, nt);
+  const int nl = lawThetaSize(N);
+  Eigen::RowVectorXd expanded(nt);
+  e.K.resize(free_inputs, nl);
   e.dev_u.resize(n);
   for (int j = 0, row = 0; j < n; ++j) {
     if (pinned[j]) {
       e.dev_u[j] = roundUp(u_all_.row(j).head(nt).norm());
       continue;
     }
-    for (int c = 0; c < nt; ++c) e.K(row, c) = toFloat(u_all_(j, c));
-    e.dev_u[j] = roundUp((u_all_.row(j).head(nt) - e.K.row(row).cast<double>()).norm());
+    for (int c = 0; c < nl; ++c) e.K(row, c) = toFloat(u_all_(j, kLawThetaOffset + c));
+    expandLawRow(e.K.row(row).data(), N, expanded.data());
+    e.dev_u[j] = roundUp((u_all_.row(j).head(nt) - expanded).norm());
     ++row;
   }
-  e.L.resize(na, nt);
+  e.L.resize(na, nl);
   for (int i = 0; i < na; ++i)
-    for (int c = 0; c < nt; ++c) e.L(i, c) = toFloat(lam_(i, c));
+    for (int c = 0; c < nl; ++c) e.L(i, c) = toFloat(lam_(i, kLawThetaOffset + c));
   e.dev_l.resize(na);
-  for (int i = 0; i < na; ++i)
-    e.dev_l[i] = roundUp((lam_.row(i).head(nt) - e.L.row(i).cast<double>()).norm());
+  for (int i = 0; i < na; ++i) {
+    expandLawRow(e.L.row(i).data(), N, expanded.data());
+    e.dev_l[i] = roundUp((lam_.row(i).head(nt) - expanded).norm());
+  }
   // The linearisation on the 9 entries kLinFirst.. (kLinFloatsPerStep per step).
   const int ne = layout_.entries();
   e.lin.resize(kLinFloatsPerStep * N);
@@ -330,14 +386,16 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   bool structured = true;
   for (int k = 0; k < N; ++k) {
     packLinearisation(q.nominal.A[k], q.nominal.B[k], lin_exact_.data() + kLinFloatsPerStep * k);
-    structured = structured && hasLinStructure(q.nominal.A[k], q.nominal.B[k]);
+    structured =
+        structured && hasLinStructure(q.nominal.A[k], q.nominal.B[k], layout_.velocity_decay);
   }
   x_nom_.resize(ne * N);
   for (int k = 0; k < N; ++k)
     for (int i = 0; i < ne; ++i) x_nom_[ne * k + i] = q.nominal.x[k + 1][layout_.entry_state[i]];
   w_rec_ = u_all_;
   if (structured) {
-    linEntryMap(lin_exact_.data(), N, w_rec_, x_nom_, fg, layout_, t_, z_rec_, z_next_);
+    linEntryMap(lin_exact_.data(), N, w_rec_, x_nom_, fg, layout_.velocity_decay, layout_, t_,
+                z_rec_, z_next_);
   } else {
     a9_.resize(N);
     b9_.resize(N);
@@ -353,12 +411,14 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
 
   e.screen = TableElement::Screening();
   e.screen.lnorm.resize(na);
-  for (int i = 0; i < na; ++i) e.screen.lnorm[i] = roundUp(e.L.row(i).cast<double>().norm());
+  for (int i = 0; i < na; ++i)
+    e.screen.lnorm[i] = bf16Up(roundUp(lawRowNorm(e.L.row(i).data(), N)));
   e.screen.unorm.setZero(n);
   for (int j = 0, row = 0; j < n; ++j)
-    if (!pinned[j]) e.screen.unorm[j] = roundUp(e.K.row(row++).cast<double>().norm());
+    if (!pinned[j]) e.screen.unorm[j] = bf16Up(roundUp(lawRowNorm(e.K.row(row++).data(), N)));
   e.screen.xnorm.resize(ne * N);
-  for (int i = 0; i < ne * N; ++i) e.screen.xnorm[i] = roundUp(t_float_.row(i).head(nt).norm());
+  for (int i = 0; i < ne * N; ++i)
+    e.screen.xnorm[i] = bf16Up(roundUp(t_float_.row(i).head(nt).norm()));
   e.screen.theta.setZero(nt);
   e.screen.lam.setZero(na);
   e.screen.ubar.setZero(n);
@@ -366,8 +426,7 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   info.law_ms = elapsedMs(start);
   if (!allFiniteFast(e.K) || !allFiniteFast(e.L) || !allFiniteFast(e.lin) ||
       !allFiniteFast(e.x_nom) || !allFiniteFast(e.dev_u) || !allFiniteFast(e.dev_l) ||
-      !allFiniteFast(e.dev_x) || !allFiniteFast(e.screen.xnorm) || !allFiniteFast(e.screen.unorm) ||
-      !allFiniteFast(e.screen.lnorm) || !(e.diag_h.minCoeff() > 0.0f)) {
+      !allFiniteFast(e.dev_x) || !e.screeningFinite() || !(e.diag_h.minCoeff() > 0.0f)) {
     info.status = BuildStatus::kNonFinite;
     return false;
   }
@@ -434,7 +493,8 @@ void floatEntryMap(const TableElement& e, const StateRowLayout& layout,
                    TableElement::RowMatrix& z, TableElement::RowMatrix& z_next,
                    TableElement::RowMatrix& w, Eigen::VectorXd& lin, Eigen::VectorXd& x_nom) {
   const int n = static_cast<int>(e.U.size()), nt = e.thetaSize();
-  // The stored law's inputs [K k] (pinned inputs: [0 k]) and linearisation, in double.
+  // The stored law's inputs [K k] in theta (pinned inputs: [0 k]) and linearisation, in
+  // double.
   w.resize(n, nt + 1);
   std::vector<char> pinned;
   pinnedInputs(e, layout.num_state_rows, pinned);
@@ -442,12 +502,13 @@ void floatEntryMap(const TableElement& e, const StateRowLayout& layout,
     if (pinned[j])
       w.row(j).head(nt).setZero();
     else
-      w.row(j).head(nt) = e.K.row(row++).cast<double>();
+      expandLawRow(e.K.row(row++).data(), e.horizon(), w.row(j).data());
     w(j, nt) = e.k[j];
   }
   lin = e.lin.cast<double>();
   x_nom = e.x_nom.cast<double>();
-  linEntryMap(lin.data(), e.horizon(), w, x_nom, force_gain, layout, map, z, z_next);
+  linEntryMap(lin.data(), e.horizon(), w, x_nom, force_gain, layout.velocity_decay_float, layout,
+              map, z, z_next);
 }
 
 namespace {
@@ -469,8 +530,9 @@ void storeEntries(const TableElement::RowMatrix& z, int k, const Eigen::VectorXd
 
 void linEntryMap(const double* lin, int N, const TableElement::RowMatrix& w,
                  const Eigen::VectorXd& x_nom, const Eigen::Vector3d& force_gain,
-                 const StateRowLayout& layout, TableElement::RowMatrix& map,
-                 TableElement::RowMatrix& z, TableElement::RowMatrix& z_next) {
+                 const Eigen::Vector3d& velocity_decay, const StateRowLayout& layout,
+                 TableElement::RowMatrix& map, TableElement::RowMatrix& z,
+                 TableElement::RowMatrix& z_next) {
   const int nt = static_cast<int>(w.cols()) - 1, nd0 = thetaDisturbanceOffset(N);
   startRecursion(nt, z);
   z_next.resize(kLinStates, nt + 1);
@@ -482,18 +544,23 @@ void linEntryMap(const double* lin, int N, const TableElement::RowMatrix& w,
                u3 = w.row(kNu * k + 3);
     const double* a = lin + kLinFloatsPerStep * k;
     // Rows of z: v 0-2, euler 3-5, w 6-8 (the layout of TableElement::lin).
-    for (int i = 0; i < 3; ++i, a += 11) {
-      z_next.row(i) = a[0] * z.row(i) + a[1] * z.row(3) + a[2] * z.row(4) + a[3] * z.row(5) +
-                      a[4] * z.row(6) + a[5] * z.row(7) + a[6] * z.row(8);
-      z_next.row(i) += a[7] * u0 + a[8] * u1 + a[9] * u2 + a[10] * u3;
-      for (int j = 0; j < 3; ++j) z_next(i, nd0 + 3 + j) += a[8 + j];
+    for (int i = 0; i < 3; ++i, a += 10) {
+      z_next.row(i) = velocity_decay[i] * z.row(i) + a[0] * z.row(3) + a[1] * z.row(4) +
+                      a[2] * z.row(5) + a[3] * z.row(6) + a[4] * z.row(7) + a[5] * z.row(8);
+      z_next.row(i) += a[6] * u0 + a[7] * u1 + a[8] * u2 + a[9] * u3;
+      for (int j = 0; j < 3; ++j) z_next(i, nd0 + 3 + j) += a[7 + j];
       z_next(i, nd0 + i) += force_gain[i];  // f_d
     }
-    for (int i = 0; i < 3; ++i, a += 9) {
-      z_next.row(3 + i) = a[0] * z.row(3) + a[1] * z.row(4) + a[2] * z.row(5) + a[3] * z.row(6) +
-                          a[4] * z.row(7) + a[5] * z.row(8);
-      z_next.row(3 + i) += a[6] * u1 + a[7] * u2 + a[8] * u3;
-      for (int j = 0; j < 3; ++j) z_next(3 + i, nd0 + 3 + j) += a[6 + j];
+    for (int i = 0; i < 3; ++i, a += 8) {
+      // d[roll pitch yaw]+/d yaw = (0, 0, 1).
+      if (i < 2)
+        z_next.row(3 + i) =
+            a[0] * z.row(3) + a[1] * z.row(4) + a[2] * z.row(6) + a[3] * z.row(7) + a[4] * z.row(8);
+      else
+        z_next.row(3 + i) = a[0] * z.row(3) + a[1] * z.row(4) + z.row(5) + a[2] * z.row(6) +
+                            a[3] * z.row(7) + a[4] * z.row(8);
+      z_next.row(3 + i) += a[5] * u1 + a[6] * u2 + a[7] * u3;
+      for (int j = 0; j < 3; ++j) z_next(3 + i, nd0 + 3 + j) += a[5 + j];
     }
     for (int i = 0; i < 3; ++i, a += 6) {
       z_next.row(6 + i) =
@@ -532,6 +599,14 @@ Eigen::Vector3d forceGain(const QuadrotorModel& model) {
 }
 
 StateRowLayout::StateRowLayout(const MpcProblem& p) : num_state_rows(p.numStateRows()) {
+  // Any state will do (the decay is the same at every one): hover at rest.
+  Vector12 x = Vector12::Zero(), x_next;
+  Matrix12 A;
+  Matrix12x4 B;
+  p.model().stepJacobians(x, p.uHover(), x_next, A, B, Vector6::Zero());
+  velocity_decay = A.block<3, 3>(kVx, kVx).diagonal();
+  for (int i = 0; i < 3; ++i)
+    velocity_decay_float[i] = static_cast<double>(static_cast<float>(velocity_decay[i]));
   for (const StateRow& row : p.stateRows()) {
     if (row.index < kLinFirst || row.index >= kNx)
       throw std::invalid_argument("state rows on entries below kLinFirst are not supported");
@@ -549,21 +624,30 @@ void TableElement::prepareScreening(const MpcProblem& p) {
   const int na = static_cast<int>(L.rows()), n = static_cast<int>(k.size()), nt = thetaSize();
   screen = Screening();
   screen.lnorm.resize(na);
-  for (int i = 0; i < na; ++i) screen.lnorm[i] = roundUp(L.row(i).cast<double>().norm());
+  const int N = horizon();
+  for (int i = 0; i < na; ++i) screen.lnorm[i] = bf16Up(roundUp(lawRowNorm(L.row(i).data(), N)));
   std::vector<char> pinned;
   pinnedInputs(*this, layout.num_state_rows, pinned);
   screen.unorm.setZero(n);
   for (int j = 0, row = 0; j < n && row < K.rows(); ++j)
-    if (!pinned[j]) screen.unorm[j] = roundUp(K.row(row++).cast<double>().norm());
+    if (!pinned[j]) screen.unorm[j] = bf16Up(roundUp(lawRowNorm(K.row(row++).data(), N)));
   TableElement::RowMatrix map, z, z_next, w;
   Eigen::VectorXd lin_d, x_nom_d;
   floatEntryMap(*this, layout, forceGain(p.model()), map, z, z_next, w, lin_d, x_nom_d);
   screen.xnorm.resize(map.rows());
-  for (int i = 0; i < map.rows(); ++i) screen.xnorm[i] = roundUp(map.row(i).head(nt).norm());
+  for (int i = 0; i < map.rows(); ++i)
+    screen.xnorm[i] = bf16Up(roundUp(map.row(i).head(nt).norm()));
   screen.theta.setZero(nt);
   screen.lam.setZero(na);
   screen.ubar.setZero(n);
   screen.x.setZero(map.rows());
+}
+
+bool TableElement::screeningFinite() const {
+  for (const VectorBf16* v : {&screen.lnorm, &screen.unorm, &screen.xnorm})
+    for (int i = 0; i < v->size(); ++i)
+      if (!std::isfinite(fromBf16((*v)[i]))) return false;
+  return true;
 }
 
 Eigen::VectorXd TableElement::nominalRefs() const {

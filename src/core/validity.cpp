@@ -2,6 +2,10 @@
 
 #include "npe_control/core/float_dot.h"
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 #include <algorithm>
 #include <cmath>
 #include <cstring>
@@ -9,6 +13,46 @@
 
 namespace npe {
 namespace {
+
+// Bound screening of quantities [0, n) (ValidityChecker::linearTest's clears(), the same
+// double arithmetic per quantity): clear[i] = margin_i + tol >= norm_i reach + dev_i rho,
+// margins and norms in bfloat16. Returns how many do not clear. Four at a time: the
+// bfloat16 pairs widen with one unpack, and the sums run two per instruction.
+int screenQuantities(const std::uint16_t* margin, const std::uint16_t* norm, const float* dev,
+                     int n, double tol, double reach, double rho, char* clear) {
+  int i = 0, failing = 0;
+#if defined(__SSE2__)
+  const __m128i zero = _mm_setzero_si128();
+  const __m128d vtol = _mm_set1_pd(tol), vreach = _mm_set1_pd(reach), vrho = _mm_set1_pd(rho);
+  for (; i + 4 <= n; i += 4) {
+    const __m128 m = _mm_castsi128_ps(
+        _mm_unpacklo_epi16(zero, _mm_loadl_epi64(reinterpret_cast<const __m128i*>(margin + i))));
+    const __m128 g = _mm_castsi128_ps(
+        _mm_unpacklo_epi16(zero, _mm_loadl_epi64(reinterpret_cast<const __m128i*>(norm + i))));
+    const __m128 d = _mm_loadu_ps(dev + i);
+    const __m128d lhs0 = _mm_add_pd(_mm_cvtps_pd(m), vtol);
+    const __m128d lhs1 = _mm_add_pd(_mm_cvtps_pd(_mm_movehl_ps(m, m)), vtol);
+    const __m128d rhs0 =
+        _mm_add_pd(_mm_mul_pd(_mm_cvtps_pd(g), vreach), _mm_mul_pd(_mm_cvtps_pd(d), vrho));
+    const __m128d rhs1 = _mm_add_pd(_mm_mul_pd(_mm_cvtps_pd(_mm_movehl_ps(g, g)), vreach),
+                                    _mm_mul_pd(_mm_cvtps_pd(_mm_movehl_ps(d, d)), vrho));
+    const int bits = _mm_movemask_pd(_mm_cmpge_pd(lhs0, rhs0)) |
+                     (_mm_movemask_pd(_mm_cmpge_pd(lhs1, rhs1)) << 2);
+    for (int b = 0; b < 4; ++b) {
+      const bool c = (bits >> b) & 1;
+      clear[i + b] = c;
+      failing += !c;
+    }
+  }
+#endif
+  for (; i < n; ++i) {
+    const bool c =
+        fromBf16(margin[i]) + tol >= fromBf16(norm[i]) * reach + static_cast<double>(dev[i]) * rho;
+    clear[i] = c;
+    failing += !c;
+  }
+  return failing;
+}
 
 // float(x) with subnormal results flushed to 0 (a subnormal operand makes the float-to-double
 // conversions of later checks orders of magnitude slower). The anchor's margins cover the
@@ -57,10 +101,12 @@ ValidityChecker::ValidityChecker(const MpcProblem& p)
     : problem_(p),
       layout_(p),
       force_gain_(forceGain(p.model())),
+      decay_(layout_.velocity_decay_float),
       xs_(p.horizon() + 1),
       stages_(4 * p.model().substeps() * p.horizon()) {
   const int n = p.numInputs(), m = p.numStateRows() + 2 * n;
   theta_.setZero(thetaSize(p.horizon()));
+  theta_law_.setZero(lawThetaSize(p.horizon()));
   lam_.setZero(m);
   ubar_.setZero(n);
   U_.setZero(n);
@@ -71,6 +117,7 @@ ValidityChecker::ValidityChecker(const MpcProblem& p)
   z_.setZero(layout_.entries() * p.horizon());
   pinned_.assign(n, 0);
   input_screened_.assign(n, 0);
+  state_screened_.assign(layout_.entries() * p.horizon(), 0);
   margin_u_.setZero(n);
   margin_x_.setZero(layout_.entries() * p.horizon());
   row_active_.assign(m, 0);
@@ -97,14 +144,15 @@ void ValidityChecker::updateTargets(const Eigen::Ref<const Eigen::VectorXd>& ref
 void ValidityChecker::theta(const TableElement& e, const Vector12& x0,
                             const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d) {
   computeTheta(x0, refs, d, e.x0, e.refs, e.d, theta_);
+  lawTheta(theta_.data(), problem_.horizon(), theta_law_.data());
   ubar_valid_ = false;
   grad_of_ = nullptr;
 }
 
 void ValidityChecker::computeUbar(const TableElement& e) {
   // Free inputs from K's rows (in input order), pinned ones k_j.
-  const int n = static_cast<int>(e.k.size()), nt = static_cast<int>(theta_.size());
-  floatRowsDot(e.K.data(), static_cast<int>(e.K.rows()), nt, theta_.data(), nt, kv_.data());
+  const int n = static_cast<int>(e.k.size()), nl = static_cast<int>(theta_law_.size());
+  floatRowsDot(e.K.data(), static_cast<int>(e.K.rows()), nl, theta_law_.data(), nl, kv_.data());
   for (int j = 0, row = 0; j < n; ++j) ubar_[j] = (pinned_[j] ? 0.0 : kv_[row++]) + e.k[j];
   ubar_valid_ = true;
 }
@@ -122,10 +170,11 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   report = KktReport();
   const int N = problem_.horizon(), n = problem_.numInputs(), ns = problem_.numStateRows();
   const int na = static_cast<int>(e.active.size());
-  if (e.thetaSize() != theta_.size() || e.horizon() != N || !e.screeningPrepared() ||
-      e.x_nom.size() != z_.size() || e.k.size() != n || e.refs.size() != kRefPerStep * N ||
-      e.lin.size() != kLinFloatsPerStep * N || e.dev_l.size() != na || e.dev_u.size() != n ||
-      e.dev_x.size() != z_.size() || e.l.size() != na || e.diag_h.size() != n) {
+  if (e.thetaSize() != theta_.size() || e.L.cols() != e.K.cols() || e.horizon() != N ||
+      !e.screeningPrepared() || e.x_nom.size() != z_.size() || e.k.size() != n ||
+      e.refs.size() != kRefPerStep * N || e.lin.size() != kLinFloatsPerStep * N ||
+      e.dev_l.size() != na || e.dev_u.size() != n || e.dev_x.size() != z_.size() ||
+      e.l.size() != na || e.diag_h.size() != n) {
     report.result = CheckResult::kMismatch;
     return false;
   }
@@ -136,6 +185,8 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     return false;
   }
   const int per = problem_.rowsPerStep(), ne = layout_.entries(), nt = e.thetaSize();
+  const int nl = static_cast<int>(theta_law_.size());
+  const double* tl = theta_law_.data();
   const int nd0 = thetaDisturbanceOffset(N);
   const Eigen::VectorXd& u_min = problem_.UMin();
   const Eigen::VectorXd& u_max = problem_.UMax();
@@ -163,8 +214,8 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   }
   // Input j's slacks to its upper and lower bound.
   auto inputFails = [&](double s_up, double s_lo, int j) {
-    return s_up - guard(std::fabs(s_up), sc.unorm[j], e.dev_u[j]) < -v.tol_primal ||
-           s_lo - guard(std::fabs(s_lo), sc.unorm[j], e.dev_u[j]) < -v.tol_primal;
+    return s_up - guard(std::fabs(s_up), fromBf16(sc.unorm[j]), e.dev_u[j]) < -v.tol_primal ||
+           s_lo - guard(std::fabs(s_lo), fromBf16(sc.unorm[j]), e.dev_u[j]) < -v.tol_primal;
   };
   // A quantity q that fails (q < -tol) fails at every theta' with |theta' - theta| <= reach
   // = (-tol - q) / g (q affine in theta, g >= its gradient's norm): the deficit less a
@@ -175,9 +226,8 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     if (!(norm > 0.0)) return std::numeric_limits<double>::infinity();
     return deficit / (norm * (1.0 + 1e-6) + 1e-300) * (1.0 - 1e-6);
   };
-  auto clears = [&](float margin, float norm, float dev, double tol) {
-    return static_cast<double>(margin) + tol >=
-           static_cast<double>(norm) * reach + static_cast<double>(dev) * rho;
+  auto clears = [&](std::uint16_t margin, std::uint16_t norm, float dev, double tol) {
+    return fromBf16(margin) + tol >= fromBf16(norm) * reach + static_cast<double>(dev) * rho;
   };
   rows_evaluated_ = 0;
 
@@ -187,9 +237,9 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   for (int i = 0; i < na; ++i) {
     if (screened && clears(sc.lam[i], sc.lnorm[i], e.dev_l[i], v.tol_dual)) continue;
     ++rows_evaluated_;
-    lam_[i] = floatDot(e.L.row(i).data(), theta_.data(), nt) + e.l[i];
-    if (lam_[i] - guard(std::fabs(lam_[i]), sc.lnorm[i], e.dev_l[i]) < -v.tol_dual) {
-      const double reach = rejectReach(lam_[i], sc.lnorm[i], v.tol_dual);
+    lam_[i] = floatDot(e.L.row(i).data(), tl, nl) + e.l[i];
+    if (lam_[i] - guard(std::fabs(lam_[i]), fromBf16(sc.lnorm[i]), e.dev_l[i]) < -v.tol_dual) {
+      const double reach = rejectReach(lam_[i], fromBf16(sc.lnorm[i]), v.tol_dual);
       if (report.result != CheckResult::kNegativeMultiplier || reach > report.reject_reach) {
         report.result = CheckResult::kNegativeMultiplier;
         report.row = e.active[i];
@@ -219,28 +269,26 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   // inputs to evaluate) everything is evaluated below, four rows of K at a time, and the
   // element gets a new anchor.
   if (screened) {
-    bool states_clear = true;
-    for (int q = 0; q < ne * N && states_clear; ++q)
-      states_clear = clears(sc.x[q], sc.xnorm[q], e.dev_x[q], v.tol_primal);
+    const bool states_clear =
+        screenQuantities(sc.x.data(), sc.xnorm.data(), e.dev_x.data(), ne * N, v.tol_primal, reach,
+                         rho, state_screened_.data()) == 0;
     constexpr int kSingleRows = 4;
-    int unscreened = 0;
-    for (int j = 0; j < n && states_clear && unscreened <= kSingleRows; ++j) {
-      input_screened_[j] = clears(sc.ubar[j], sc.unorm[j], e.dev_u[j], v.tol_primal);
-      unscreened += !input_screened_[j];
-    }
+    const int unscreened =
+        states_clear ? screenQuantities(sc.ubar.data(), sc.unorm.data(), e.dev_u.data(), n,
+                                        v.tol_primal, reach, rho, input_screened_.data())
+                     : 0;
     if (states_clear && unscreened <= kSingleRows) {
       for (int j = 0, row = 0; j < n; ++j) {
         row += !pinned_[j];
         if (input_screened_[j]) continue;
-        const double ubar =
-            (pinned_[j] ? 0.0 : floatDot(e.K.row(row - 1).data(), theta_.data(), nt)) + e.k[j];
+        const double ubar = (pinned_[j] ? 0.0 : floatDot(e.K.row(row - 1).data(), tl, nl)) + e.k[j];
         const double u = e.U[j] + ubar;
         const double s_up = u_max[j] - u, s_lo = u - u_min[j];
         if (inputFails(s_up, s_lo, j)) {
           report.result = CheckResult::kNegativeSlack;
           report.row = s_up < s_lo ? ns + j : ns + n + j;
           report.value = std::min(s_up, s_lo);
-          report.reject_reach = rejectReach(report.value, sc.unorm[j], v.tol_primal);
+          report.reject_reach = rejectReach(report.value, fromBf16(sc.unorm[j]), v.tol_primal);
           return false;
         }
       }
@@ -259,8 +307,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   for (int k = 0; k < N; ++k) {
     int free_k = 0;
     for (int j = kNu * k; j < kNu * (k + 1); ++j) free_k += !pinned_[j];
-    floatRowsDot(e.K.data() + static_cast<long>(row) * nt, free_k, nt, theta_.data(), nt,
-                 kv_.data() + row);
+    floatRowsDot(e.K.data() + static_cast<long>(row) * nl, free_k, nl, tl, nl, kv_.data() + row);
     for (int j = kNu * k; j < kNu * (k + 1); ++j) {
       ubar_[j] = (pinned_[j] ? 0.0 : kv_[row++]) + e.k[j];
       const double u = e.U[j] + ubar_[j];
@@ -269,7 +316,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
         report.result = CheckResult::kNegativeSlack;
         report.row = s_up < s_lo ? ns + j : ns + n + j;
         report.value = std::min(s_up, s_lo);
-        report.reject_reach = rejectReach(report.value, sc.unorm[j], v.tol_primal);
+        report.reject_reach = rejectReach(report.value, fromBf16(sc.unorm[j]), v.tol_primal);
         return false;
       }
       margin_u_[j] = std::min(anchorMargin(s_up, kRounding), anchorMargin(s_lo, kRounding));
@@ -279,22 +326,23 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     const double u[kNu] = {ubar_[kNu * k], ubar_[kNu * k + 1] + fd[3], ubar_[kNu * k + 2] + fd[4],
                            ubar_[kNu * k + 3] + fd[5]};
     double zn[kLinStates];
-    for (int i = 0; i < 3; ++i, a += 11) {
-      const double s1 = static_cast<double>(a[0]) * z[i] + static_cast<double>(a[1]) * z[3] +
-                        static_cast<double>(a[2]) * z[4] + static_cast<double>(a[3]) * z[5];
-      const double s2 = static_cast<double>(a[4]) * z[6] + static_cast<double>(a[5]) * z[7] +
-                        static_cast<double>(a[6]) * z[8];
-      const double s3 = static_cast<double>(a[7]) * u[0] + static_cast<double>(a[8]) * u[1] +
-                        static_cast<double>(a[9]) * u[2] + static_cast<double>(a[10]) * u[3];
-      zn[i] = (s1 + s2) + (s3 + force_gain_[i] * fd[i]);
-    }
-    for (int i = 0; i < 3; ++i, a += 9) {
-      const double s1 = static_cast<double>(a[0]) * z[3] + static_cast<double>(a[1]) * z[4] +
-                        static_cast<double>(a[2]) * z[5];
+    for (int i = 0; i < 3; ++i, a += 10) {
+      const double s1 = decay_[i] * z[i] + static_cast<double>(a[0]) * z[3] +
+                        static_cast<double>(a[1]) * z[4] + static_cast<double>(a[2]) * z[5];
       const double s2 = static_cast<double>(a[3]) * z[6] + static_cast<double>(a[4]) * z[7] +
                         static_cast<double>(a[5]) * z[8];
-      const double s3 = static_cast<double>(a[6]) * u[1] + static_cast<double>(a[7]) * u[2] +
-                        static_cast<double>(a[8]) * u[3];
+      const double s3 = static_cast<double>(a[6]) * u[0] + static_cast<double>(a[7]) * u[1] +
+                        static_cast<double>(a[8]) * u[2] + static_cast<double>(a[9]) * u[3];
+      zn[i] = (s1 + s2) + (s3 + force_gain_[i] * fd[i]);
+    }
+    for (int i = 0; i < 3; ++i, a += 8) {
+      // d[roll pitch yaw]+/d yaw = (0, 0, 1) (TableElement::lin).
+      double s1 = static_cast<double>(a[0]) * z[3] + static_cast<double>(a[1]) * z[4];
+      if (i == 2) s1 += z[5];
+      const double s2 = static_cast<double>(a[2]) * z[6] + static_cast<double>(a[3]) * z[7] +
+                        static_cast<double>(a[4]) * z[8];
+      const double s3 = static_cast<double>(a[5]) * u[1] + static_cast<double>(a[6]) * u[2] +
+                        static_cast<double>(a[7]) * u[3];
       zn[3 + i] = (s1 + s2) + s3;
     }
     for (int i = 0; i < 3; ++i, a += 6) {
@@ -312,11 +360,11 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
       const StateRow& sr = problem_.stateRows()[i];
       const int q = ne * k + layout_.row_entry[i];
       const double s = sr.bound - sr.sign * (static_cast<double>(e.x_nom[q]) + z_[q]);
-      if (s - guard(std::fabs(s), sc.xnorm[q], e.dev_x[q]) < -v.tol_primal) {
+      if (s - guard(std::fabs(s), fromBf16(sc.xnorm[q]), e.dev_x[q]) < -v.tol_primal) {
         report.result = CheckResult::kNegativeSlack;
         report.row = k * per + i;
         report.value = s;
-        report.reject_reach = rejectReach(s, sc.xnorm[q], v.tol_primal);
+        report.reject_reach = rejectReach(s, fromBf16(sc.xnorm[q]), v.tol_primal);
         return false;
       }
       margin_x_[q] = std::min(margin_x_[q], anchorMargin(s, kRounding));
@@ -329,10 +377,10 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   sc.theta_offset =
       std::sqrt(floatDistanceSquared(sc.theta.data(), theta_.data(), nt)) * (1.0 + 1e-12) + 1e-300;
   sc.theta_norm = sc.theta.cast<double>().norm();
-  sc.ubar = margin_u_;
-  sc.x = margin_x_;
+  for (int j = 0; j < n; ++j) sc.ubar[j] = bf16Down(margin_u_[j]);
+  for (int q = 0; q < ne * N; ++q) sc.x[q] = bf16Down(margin_x_[q]);
   for (int i = 0; i < na; ++i)
-    sc.lam[i] = anchorMargin(floatDot(e.L.row(i).data(), theta_.data(), nt) + e.l[i], kRounding);
+    sc.lam[i] = bf16Down(anchorMargin(floatDot(e.L.row(i).data(), tl, nl) + e.l[i], kRounding));
   sc.anchored = true;
   return true;
 }
@@ -348,9 +396,9 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
   U_ = e.U + ubar_;
   // Multipliers of all rows: L theta + l on the active rows, 0 elsewhere.
   lam_rows_.setZero();
-  const int na = static_cast<int>(e.active.size()), nt = e.thetaSize();
+  const int na = static_cast<int>(e.active.size()), nl = static_cast<int>(theta_law_.size());
   for (int i = 0; i < na; ++i)
-    lam_rows_[e.active[i]] = floatDot(e.L.row(i).data(), theta_.data(), nt) + e.l[i];
+    lam_rows_[e.active[i]] = floatDot(e.L.row(i).data(), theta_law_.data(), nl) + e.l[i];
   diag_ = e.diag_h.cast<double>();
   const bool valid = kktTest(x0, refs, d, report);
   // The gradient is complete unless the rollout was not finite (control()'s Newton step).
@@ -471,7 +519,8 @@ bool ValidityChecker::check(const TableElement& e, const Vector12& x0,
 
 Vector4 ValidityChecker::control(const TableElement& e) const {
   // The first input's rows as computeUbar() forms them (K's rows are the free inputs').
-  const int ns = problem_.numStateRows(), n = problem_.numInputs(), nt = e.thetaSize();
+  const int ns = problem_.numStateRows(), n = problem_.numInputs();
+  const int nl = static_cast<int>(theta_law_.size());
   bool pinned[kNu] = {false, false, false, false};
   for (int r : e.active) {
     const int j = r - ns;
@@ -479,7 +528,7 @@ Vector4 ValidityChecker::control(const TableElement& e) const {
   }
   Vector4 u;
   for (int j = 0, row = 0; j < kNu; ++j) {
-    const double kv = pinned[j] ? 0.0 : floatDot(e.K.row(row++).data(), theta_.data(), nt);
+    const double kv = pinned[j] ? 0.0 : floatDot(e.K.row(row++).data(), theta_law_.data(), nl);
     u[j] = e.U[j] + (kv + e.k[j]);
   }
   // The law is the first-order expansion of the NLP's solution about theta = 0; away from 0

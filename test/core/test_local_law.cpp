@@ -9,6 +9,7 @@
 #include <gtest/gtest.h>
 #include <Eigen/LU>
 
+#include "../common/elements.h"
 #include "../common/reference_checks.h"
 #include "../common/test_util.h"
 
@@ -60,13 +61,8 @@ class LawTest : public ::testing::Test {
   // With `dense`, also the law in double precision.
   std::unique_ptr<TableElement> makeElement(const Vector12& x0, const Eigen::Vector3d& target,
                                             double yaw = 0.0, DenseLaw* dense = nullptr) {
-    const Eigen::VectorXd refs = problem_.constantReference(target, yaw);
-    EXPECT_EQ(nlp_.solve(x0, refs, problem_.UHover()), NlpStatus::kSolved);
-    auto e = std::make_unique<TableElement>();
-    BuildInfo info;
-    EXPECT_TRUE(builder_.build(x0, refs, Vector6::Zero(), nlp_.solution(), *e, info, dense))
-        << toString(info.status);
-    return e;
+    return test::makeElement(nlp_, builder_, problem_, x0, problem_.constantReference(target, yaw),
+                             dense);
   }
 
   // The local QP of `e` re-solved at theta (full reference offsets, disturbance change
@@ -736,15 +732,16 @@ TEST_F(TableFileTest, ElementsAreCompact) {
 }
 
 // A file of an older format is refused with a one-line reason naming both versions: 3 (dense
-// elements) and 4 (which two lines of development both wrote: dense elements with the Newton
-// rows, and compact elements without them).
+// elements), 4 (which two lines of development both wrote: dense elements with the Newton
+// rows, and compact elements without them), 5 (the linearisation with its constant
+// entries) and 6 (K and L with the columns of x0's position).
 TEST_F(TableFileTest, AnOlderFormatIsRefused) {
   ControllerTable table(problem_, 10);
   table.insert(makeElement(at(0, 0), {0, 0, 1.5}), 1.0);
   std::string error;
   ASSERT_TRUE(saveTable(path_, table, problem_, &error)) << error;
   const std::string saved = readAll();
-  for (const std::uint32_t old_version : {3u, 4u}) {
+  for (const std::uint32_t old_version : {3u, 4u, 5u, 6u}) {
     std::string bytes = saved;
     std::memcpy(&bytes[8], &old_version, 4);
     // Re-seal the checksum, so that the version is what the loader refuses.
@@ -756,8 +753,8 @@ TEST_F(TableFileTest, AnOlderFormatIsRefused) {
     std::memcpy(&bytes[bytes.size() - 8], &h, 8);
     writeAll(bytes);
     const std::string reason = refusal();
-    const std::string expected =
-        "format version " + std::to_string(old_version) + ", this build reads 5";
+    const std::string expected = "format version " + std::to_string(old_version) +
+                                 ", this build reads " + std::to_string(kTableFileVersion);
     EXPECT_NE(reason.find(expected), std::string::npos) << reason;
   }
 }

@@ -12,6 +12,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
 #include <string>
 #include <vector>
 
@@ -30,6 +31,22 @@ inline int thetaDisturbanceOffset(int horizon) { return kNx + kRefPerStep * hori
 /// Number of theta entries for horizon N: 12 + 7 N + 6.
 inline int thetaSize(int horizon) { return thetaDisturbanceOffset(horizon) + kNd; }
 
+/// The law's theta, what K and L act on: theta without x0's position (its first
+/// kLawThetaOffset entries), each reference position less x0's. No tested quantity and no
+/// input changes when x0's position and every reference position move by the same vector
+/// (no position in the model's dynamics nor in the state rows, and the cost reads p - r), so
+/// the columns of x0's position are minus the sums of the reference positions' columns, and
+/// K theta is K~ lawTheta(theta) with K~ the other columns of K (in exact arithmetic).
+constexpr int kLawThetaOffset = 3;
+inline int lawThetaSize(int horizon) { return thetaSize(horizon) - kLawThetaOffset; }
+/// out = lawTheta(theta): lawThetaSize(N) entries from theta's thetaSize(N). No allocation.
+void lawTheta(const double* theta, int horizon, double* out);
+/// The gradient in theta of a row of K or L (lawThetaSize(N) floats): thetaSize(N) doubles,
+/// x0's position entries minus the sums of the reference positions'. No allocation.
+void expandLawRow(const float* row, int horizon, double* out);
+/// |expandLawRow(row)|_2, in double. No allocation.
+double lawRowNorm(const float* row, int horizon);
+
 /// theta = [x0 - x0* ; reduced (r - r*) ; d - d*] with yaw differences wrapped: refs are the
 /// full references (12 N), refs_nominal the reduced ones r* (7 N, TableElement::refs). No
 /// allocation.
@@ -43,14 +60,16 @@ void computeTheta(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& r
 /// yaw, w), and an element's slack map is a recursion over these (TableElement::lin).
 constexpr int kLinFirst = kVx;
 constexpr int kLinStates = kNx - kVx;
-/// Floats per step of TableElement::lin: the nonzero blocks of the step's A and B on the 9
-/// entries, row-major, every other block zero:
-///   [0, 33)   v rows (3):     d/d v_i (1), d/d[roll pitch yaw] (3), d/dw (3), d/du (4)
-///   [33, 60)  euler rows (3): d/d[roll pitch yaw] (3), d/dw (3), d/dtau (3)
-///   [60, 78)  w rows (3):     d/dw (3), d/dtau (3)
-/// (thrust moves neither attitude nor rates; p moves nothing, v moves p and, through the
-/// linear drag, its own axis alone: dv+/dv is diagonal, I without drag).
-constexpr int kLinFloatsPerStep = 78;
+/// Floats per step of TableElement::lin: the blocks of the step's A and B on the 9 entries
+/// that vary with the state, row-major, every other block zero or constant:
+///   [0, 30)   v rows (3):     d/d[roll pitch yaw] (3), d/dw (3), d/du (4)
+///   [30, 54)  euler rows (3): d/d[roll pitch] (2), d/dw (3), d/dtau (3)
+///   [54, 72)  w rows (3):     d/dw (3), d/dtau (3)
+/// (thrust moves neither attitude nor rates; p moves nothing; v moves p and, through the
+/// linear drag, its own axis alone, by the same factor at every state:
+/// StateRowLayout::velocity_decay, 1 without drag; the attitude's rate does not depend on
+/// the yaw: d[roll pitch yaw]+/d yaw = (0, 0, 1)).
+constexpr int kLinFloatsPerStep = 72;
 
 /// d v[k+1] / d f_d per axis of a step (the velocity rows of QuadrotorModel::
 /// disturbanceJacobian: dt / m without drag), the force disturbance's gain in the state
@@ -60,6 +79,7 @@ Eigen::Vector3d forceGain(const QuadrotorModel& model);
 /// Which state entries the state rows bound: `entries()` distinct entries (state indices in
 /// order of first appearance in MpcProblem::stateRows) and each row's entry. An element
 /// keeps one value per entry and step; the two rows of an entry (upper, lower bound) share it.
+/// Also the model's constant blocks of the state rows' recursion (TableElement::lin).
 /// Throws std::invalid_argument if a row bounds an entry below kLinFirst.
 struct StateRowLayout {
   explicit StateRowLayout(const MpcProblem& problem);
@@ -67,12 +87,29 @@ struct StateRowLayout {
   int num_state_rows = 0;        ///< MpcProblem::numStateRows
   std::vector<int> entry_state;  ///< state index of each entry (each in [kLinFirst, kNx))
   std::vector<int> row_entry;    ///< entry of each row of a step (size rowsPerStep)
+  /// dv+/dv per axis of a step (the drag's decay over the step's RK4 stages): the same at
+  /// every state, as the drag is linear in v and nothing else in v's rate reads v.
+  Eigen::Vector3d velocity_decay = Eigen::Vector3d::Ones();
+  /// velocity_decay as the float law applies it (rounded to float).
+  Eigen::Vector3d velocity_decay_float = Eigen::Vector3d::Ones();
 };
+
+/// bfloat16: a float's upper 16 bits (8 significant bits), the screening cache's format
+/// (TableElement::Screening). bf16Up(x) >= x, bf16Down(x) <= x; fromBf16 is exact.
+std::uint16_t bf16Up(float x);
+std::uint16_t bf16Down(float x);
+inline double fromBf16(std::uint16_t h) {
+  const std::uint32_t bits = static_cast<std::uint32_t>(h) << 16;
+  float f;
+  std::memcpy(&f, &bits, sizeof(f));
+  return f;
+}
+using VectorBf16 = Eigen::Matrix<std::uint16_t, Eigen::Dynamic, 1>;
 
 using Matrix9 = Eigen::Matrix<double, kLinStates, kLinStates>;
 using Matrix9x4 = Eigen::Matrix<double, kLinStates, kNu>;
 
-/// One learned local controller, stored compactly (doc/formulation.md "Table": 21.4-25.2 kB
+/// One learned local controller, stored compactly (doc/formulation.md "Table": 20.3-23.9 kB
 /// at N = 10 instead of 106 kB). The law's matrices K, L and the state rows' linearisation
 /// are stored in float; the checks evaluate them in double. Each tested quantity (a
 /// multiplier, an input, a state entry) comes with a bound on how far its float law can be
@@ -93,9 +130,10 @@ struct TableElement {
   /// Active rows a (independent), in the law's order. An input with an active bound row is
   /// pinned: Ubar_j = k_j for every theta (its row of K is zero), so K has no row for it.
   std::vector<int> active;
-  RowMatrixF K;       ///< Ubar = K theta + k on the free inputs, in input order (free x ntheta)
+  /// Ubar = K lawTheta(theta) + k on the free inputs, in input order (free x lawThetaSize).
+  RowMatrixF K;
   Eigen::VectorXd k;  ///< (4N), the local QP's solution at theta = 0 (about 0)
-  RowMatrixF L;       ///< lam_a = L theta + l (na x ntheta)
+  RowMatrixF L;       ///< lam_a = L lawTheta(theta) + l (na x lawThetaSize)
   Eigen::VectorXd l;
   /// The state rows' slacks: with the linearisation A[k], B[k] along the NLP's trajectory
   /// (kLinFloatsPerStep per step), z[0] = theta's x0 entries kLinFirst.., and
@@ -121,33 +159,39 @@ struct TableElement {
   /// norm times |theta - theta_a| (and its deviation bound), still clears its tolerance
   /// passes without being evaluated (Cauchy-Schwarz). A cache, not part of the law: sized by
   /// prepareScreening() (worker, or when a table file is loaded), updated by the query thread.
+  /// The norms and margins are bfloat16 (bf16Up, bf16Down): a bound 0.4 % looser decides
+  /// nothing, it only clears a quantity a little later, at half the bytes.
   struct Screening {
-    Eigen::VectorXf lnorm, unorm, xnorm;  ///< gradient norms of lam, Ubar, entries (rounded up)
-    Eigen::VectorXf theta;                ///< the anchor theta_a
-    double theta_offset = 0.0;            ///< >= |theta the margins below belong to - theta_a|
-    double theta_norm = 0.0;              ///< |theta_a|_2
+    VectorBf16 lnorm, unorm, xnorm;  ///< gradient norms of lam, Ubar, entries (rounded up)
+    Eigen::VectorXf theta;           ///< the anchor theta_a
+    double theta_offset = 0.0;       ///< >= |theta the margins below belong to - theta_a|
+    double theta_norm = 0.0;         ///< |theta_a|_2
     /// Margins there, each less a rounding allowance and rounded down: lam (na); the smaller
     /// slack of each input's bounds (4N); of each entry's inactive rows (entries N; the
     /// largest float if both rows are active).
-    Eigen::VectorXf lam, ubar, x;
+    VectorBf16 lam, ubar, x;
     bool anchored = false;  ///< the margins belong to a theta near theta_a
   };
   mutable Screening screen;
-  /// Computes the gradient norms and sizes the anchor (allocates; not on the query thread).
+  /// Computes the gradient norms (in theta: lawRowNorm) and sizes the anchor (allocates; not
+  /// on the query thread).
   void prepareScreening(const MpcProblem& problem);
   bool screeningPrepared() const {
     return screen.lnorm.size() == L.rows() && screen.unorm.size() == k.size() &&
-           screen.xnorm.size() == x_nom.size() && screen.theta.size() == K.cols() &&
+           screen.xnorm.size() == x_nom.size() && screen.theta.size() == thetaSize() &&
            screen.lam.size() == L.rows() && screen.ubar.size() == k.size() &&
            screen.x.size() == x_nom.size();
   }
 
+  /// Whether the screening's gradient norms are finite.
+  bool screeningFinite() const;
+
   /// r* as full references (12 N, zeros but for the kRefIndex entries). Allocates.
   Eigen::VectorXd nominalRefs() const;
   int horizon() const { return static_cast<int>(U.size()) / kNu; }
-  int thetaSize() const { return static_cast<int>(K.cols()); }
+  int thetaSize() const { return static_cast<int>(K.cols()) + kLawThetaOffset; }
   /// Bytes this element occupies: the object and its heap arrays (without the allocator's
-  /// own overhead). 21.4 kB at N = 10, plus 376 per active state row and 24 per active input
+  /// own overhead). 20.3 kB at N = 10, plus 360 per active state row and 20 per active input
   /// row.
   std::size_t bytes() const;
 };
@@ -242,12 +286,13 @@ class ElementBuilder {
 
 /// The entry values' affine map [T c] (entries N x ntheta + 1, step-major) of the recursion
 /// of TableElement::lin, in double: steps `lin` (kLinFloatsPerStep N, the layout of
-/// TableElement::lin), input maps w = [K k] (4N x ntheta + 1), entry offsets x_nom. z,
-/// z_next: workspaces.
+/// TableElement::lin) with dv+/dv = velocity_decay, input maps w = [K k] (4N x ntheta + 1),
+/// entry offsets x_nom. z, z_next: workspaces.
 void linEntryMap(const double* lin, int horizon, const TableElement::RowMatrix& w,
                  const Eigen::VectorXd& x_nom, const Eigen::Vector3d& force_gain,
-                 const StateRowLayout& layout, TableElement::RowMatrix& map,
-                 TableElement::RowMatrix& z, TableElement::RowMatrix& z_next);
+                 const Eigen::Vector3d& velocity_decay, const StateRowLayout& layout,
+                 TableElement::RowMatrix& map, TableElement::RowMatrix& z,
+                 TableElement::RowMatrix& z_next);
 /// The same map with dense steps a[k], b[k] on the 9 entries (any A, B).
 void entryMap(const std::vector<Matrix9, Eigen::aligned_allocator<Matrix9>>& a,
               const std::vector<Matrix9x4, Eigen::aligned_allocator<Matrix9x4>>& b,

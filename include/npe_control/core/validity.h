@@ -94,17 +94,20 @@ class ValidityChecker {
   const MpcProblem& problem_;
   const StateRowLayout layout_;
   const Eigen::Vector3d force_gain_;  // d v / d f_d per step and axis (forceGain())
+  const Eigen::Vector3d decay_;       // dv+/dv per axis as the float law has it (layout_)
   // Step targets (MpcProblem::reference, inputTarget) of the (refs, d) they were made for.
   Eigen::VectorXd refs_cached_, x_target_, u_target_;
   Vector6 d_cached_ = Vector6::Zero();
   bool targets_valid_ = false;
   Eigen::VectorXd theta_, lam_, ubar_, U_, lam_rows_, diag_, kv_, z_;
+  Eigen::VectorXd theta_law_;              // lawTheta(theta_), what K and L act on
   Eigen::VectorXd grad_;                   // dL/dU of the last kktTest()
   const TableElement* grad_of_ = nullptr;  // the element nonlinearTest() passed on theta_, or null
   Eigen::VectorXf margin_u_, margin_x_;    // the anchor's margins, kept if the element passes
   bool ubar_valid_ = false;                // ubar_ = K theta + k for the current theta_ and element
   int rows_evaluated_ = 0;
   std::vector<char> pinned_, row_active_, input_screened_;          // of the element being checked
+  std::vector<char> state_screened_;                                // its state entries' screening
   std::vector<Vector12, Eigen::aligned_allocator<Vector12>> xs_;    // rollout x[0..N]
   std::vector<RkStage, Eigen::aligned_allocator<RkStage>> stages_;  // RK4 stages of the rollout
   Eigen::VectorXd g_;
