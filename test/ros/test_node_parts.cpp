@@ -147,11 +147,19 @@ class ScriptedController final : public Controller {
   ControlReport report;
 };
 
+// A Supervisor in front of a ScriptedController, with the shipped settings.
+struct ScriptedSupervisor {
+  ScriptedSupervisor() : ScriptedSupervisor(std::make_unique<ScriptedController>()) {}
+  explicit ScriptedSupervisor(std::unique_ptr<ScriptedController> c)
+      : scripted(c.get()), sup(std::move(c), loadSettings(kConfig), SupervisorSettings()) {}
+  ScriptedController* scripted;
+  Supervisor sup;
+};
+
 TEST(Status, OneTickFillsTheMessage) {
-  const NpeSettings settings = loadSettings(kConfig);
-  auto c = std::make_unique<ScriptedController>();
-  ScriptedController* scripted = c.get();
-  Supervisor sup(std::move(c), settings, SupervisorSettings());
+  ScriptedSupervisor scripted_sup;
+  ScriptedController* scripted = scripted_sup.scripted;
+  Supervisor& sup = scripted_sup.sup;
   scripted->report.u << 6.0, 0.01, -0.02, 0.003;
   scripted->report.controller_id = 0;
   scripted->report.query_ms = 0.5;
@@ -240,10 +248,9 @@ TEST(Status, OneTickFillsTheMessage) {
 // Both messages of a tick reach their publish functions, from threads of their own, with
 // the stamp, the frames and the controller's name; the query thread's side allocates nothing.
 TEST(Status, PublishersCarryTheTickOffTheQueryThread) {
-  const NpeSettings settings = loadSettings(kConfig);
-  auto c = std::make_unique<ScriptedController>();
-  ScriptedController* scripted = c.get();
-  Supervisor sup(std::move(c), settings, SupervisorSettings());
+  ScriptedSupervisor scripted_sup;
+  ScriptedController* scripted = scripted_sup.scripted;
+  Supervisor& sup = scripted_sup.sup;
   scripted->report.u << 6.0, 0.01, -0.02, 0.003;
   scripted->report.controller_id = 0;
   std::mutex mutex;
@@ -390,10 +397,9 @@ TEST(Markers, PathAndReference) {
 
 // The label and the path come from the Supervisor's ticks.
 TEST(Markers, TheLabelSaysWhoFlewTheLastTick) {
-  const NpeSettings settings = loadSettings(kConfig);
-  auto c = std::make_unique<ScriptedController>();
-  ScriptedController* scripted = c.get();
-  Supervisor sup(std::move(c), settings, SupervisorSettings());
+  ScriptedSupervisor scripted_sup;
+  ScriptedController* scripted = scripted_sup.scripted;
+  Supervisor& sup = scripted_sup.sup;
   MarkerFeed npe_like("npe", true, 10, 100), baseline("pd", false, 10, 100);
   OdometryInput o;
   o.have_good = true;
@@ -461,10 +467,9 @@ std::string findValue(const diagnostic_msgs::DiagnosticStatus& s, const std::str
 // The query thread's ticks reach the report without the query thread allocating; the
 // report is one DiagnosticStatus per item, the worker's jobs included.
 TEST(Diagnostics, TicksReachTheReportWithoutAllocation) {
-  const NpeSettings settings = loadSettings(kConfig);
-  auto c = std::make_unique<ScriptedController>();
-  ScriptedController* scripted = c.get();
-  Supervisor sup(std::move(c), settings, SupervisorSettings());
+  ScriptedSupervisor scripted_sup;
+  ScriptedController* scripted = scripted_sup.scripted;
+  Supervisor& sup = scripted_sup.sup;
   DiagnosticsFeed feed(HealthThresholds(), 200.0, "npe_controller");
   RefusalCounters refused;
   diagnostic_msgs::DiagnosticArray msg;
