@@ -38,9 +38,12 @@ void NpeSettings::validate() const {
   checkRange("model.rk4_substeps", model.rk4_substeps, 1, 20);
   for (int i = 0; i < 3; ++i)
     checkRange("model.drag_nspm[" + std::to_string(i) + "]", model.drag_nspm[i], 0.0, 10.0);
+  // Bounded so that the terminal cost's Riccati iteration converges (a weight of 1e308
+  // overflowed it; fuzz_scenario).
   for (int i = 0; i < 12; ++i)
-    checkNonNegative("weights.q[" + std::to_string(i) + "]", weights.q[i]);
-  for (int i = 0; i < 4; ++i) checkPositive("weights.r[" + std::to_string(i) + "]", weights.r[i]);
+    checkRange("weights.q[" + std::to_string(i) + "]", weights.q[i], 0.0, 1e6);
+  for (int i = 0; i < 4; ++i)
+    checkRange("weights.r[" + std::to_string(i) + "]", weights.r[i], 1e-6, 1e6);
   for (int i = 0; i < 2; ++i)
     checkPositive("weights.feedforward_accel_max_mps2[" + std::to_string(i) + "]",
                   weights.feedforward_accel_max_mps2[i]);

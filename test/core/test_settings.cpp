@@ -1,4 +1,5 @@
 #include "npe_control/core/file_util.h"
+#include "npe_control/core/mpc_problem.h"
 #include "npe_control/core/qp_file.h"
 #include "npe_control/core/settings.h"
 #include "npe_control/core/yaml_util.h"
@@ -11,6 +12,7 @@
 #include "../common/test_util.h"
 
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <string>
 #include <utility>
@@ -80,6 +82,28 @@ TEST(Settings, UnknownKeysAreRefusedByName) {
   expectConfigError("validity: {epsilon: 0.1}", "validity.epsilon");
 }
 
+// Every weight at the ends of its range still gives a problem (the terminal cost's Riccati
+// iteration converges: fuzz_scenario found q = 1e308 overflowing it), with the horizon and
+// step at their ends too.
+TEST(Settings, WeightsAtTheEndsOfTheirRangesBuildAProblem) {
+  for (const char* q : {"0", "1e6"})
+    for (const char* r : {"1e-6", "1e6"})
+      for (const char* model : {"{}", "{horizon: 50, dt_s: 0.2, rk4_substeps: 20}",
+                                "{horizon: 1, dt_s: 0.0001}\nintermediate: {horizon: 1}"}) {
+        const std::string text = std::string("model: ") + model + "\nweights: {q: [" + q +
+                                 ", 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, " + q + "], r: [" + r + ", 10, " +
+                                 r + ", 10]}\n";
+        const NpeSettings s = parseSettings(text, kConfigDir, "test.yaml");
+        EXPECT_NO_THROW(MpcProblem(s, s.model.horizon)) << text;
+        for (const char* all : {"0", "1e6"}) {
+          NpeSettings t = s;
+          t.weights.q.setConstant(std::atof(all));
+          t.weights.r.setConstant(std::atof(r));
+          EXPECT_NO_THROW(MpcProblem(t, t.model.horizon)) << text << " q all " << all;
+        }
+      }
+}
+
 TEST(Settings, BadValuesAreRefusedByName) {
   expectConfigError("model: {horizon: 0}", "model.horizon");
   expectConfigError("model: {horizon: 2.5}", "model.horizon");
@@ -88,6 +112,8 @@ TEST(Settings, BadValuesAreRefusedByName) {
   expectConfigError("model: {dt_s: fast}", "model.dt_s");
   expectConfigError("weights: {q: [1, 2, 3]}", "weights.q");
   expectConfigError("weights: {r: [0.1, 10, 10, 0]}", "weights.r[3]");
+  expectConfigError("weights: {q: [0, 0, 0, 0, 0, 1e308, 0, 0, 0, 0, 0, 0]}", "weights.q[5]");
+  expectConfigError("weights: {r: [1e-7, 10, 10, 10]}", "weights.r[0]");
   expectConfigError("bounds: {thrust_min_weight: 2.5, thrust_max_weight: 2.0}",
                     "bounds.thrust_max_weight");
   expectConfigError("bounds: {thrust_max_weight: 5.0}", "bounds.thrust_max_weight");
