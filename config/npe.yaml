@@ -15,10 +15,10 @@ model:
                            # 0.2: 0.049)
 
 weights:
-  # diag(Q) on [px py pz vx vy vz roll pitch yaw wx wy wz] (>= 0; units 1/m^2, s^2/m^2,
+  # diag(Q) on [px py pz vx vy vz roll pitch yaw wx wy wz] ([0, 1e6]; units 1/m^2, s^2/m^2,
   # 1/rad^2, s^2/rad^2). Roll, pitch and rates have reference 0.
   q: [10, 10, 10, 1, 1, 1, 1, 1, 1, 0.1, 0.1, 0.1]
-  # diag(R) on [F tau_x tau_y tau_z] about hover (> 0; 1/N^2, 1/(N m)^2)
+  # diag(R) on [F tau_x tau_y tau_z] about hover ([1e-6, 1e6]; 1/N^2, 1/(N m)^2)
   r: [0.1, 10, 10, 10]
   terminal_cost: true      # Pf = DARE(A_hover, B_hover, Q, R) on the last state
                            # (doc/formulation.md "NLP")

@@ -27,10 +27,10 @@ struct ModelSettings {
 
 /// Cost weights (paper J, with the terminal cost of doc/formulation.md "NLP").
 struct WeightSettings {
-  /// State weights diag(Q) on [p v xi w], each >= 0 (12 entries).
+  /// State weights diag(Q) on [p v xi w], each in [0, 1e6] (12 entries).
   Eigen::Matrix<double, 12, 1> q =
       (Eigen::Matrix<double, 12, 1>() << 10, 10, 10, 1, 1, 1, 1, 1, 1, 0.1, 0.1, 0.1).finished();
-  /// Input weights diag(R) on [F tau_x tau_y tau_z] about hover, each > 0.
+  /// Input weights diag(R) on [F tau_x tau_y tau_z] about hover, each in [1e-6, 1e6].
   Eigen::Vector4d r = (Eigen::Vector4d() << 0.1, 10, 10, 10).finished();
   bool terminal_cost = true;  ///< add Pf = DARE(A_h, B_h, Q, R) on the last state
   /// Take the cost's tilt and thrust targets from the reference's acceleration too, not only
