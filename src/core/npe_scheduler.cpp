@@ -340,8 +340,9 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
     }
     // Alg. 1 lines 17-19: start the worker if it is idle (and not backing off).
     if (workerIdle(t_s) && x0.allFinite() && refs.allFinite() && d.allFinite()) {
-      // The NLP starts from the intermediate's plan (the same cost on the linear model),
-      // extended by its last input if Nt < N; after a fallback, from hover.
+      // The NLP starts from the plan that flew the tick: the nearly valid element's inputs,
+      // or the intermediate's (the same cost on the linear model), extended by its last
+      // input if Nt < N; after a fallback, from hover.
       if (out.near)
         warm_ = table_.nearInputs();
       else
