@@ -128,14 +128,21 @@ void lawTheta(const double* theta, int horizon, double* out) {
       out[kNx - kLawThetaOffset + kRefPerStep * k + a] -= theta[kPx + a];  // kRefIndex[a]
 }
 
+namespace {
+
+// Sum of a law row's reference-position columns of axis a: minus its column of x0's position.
+double referencePositionSum(const float* row, int horizon, int a) {
+  double sum = 0.0;
+  for (int k = 0; k < horizon; ++k) sum += row[kNx - kLawThetaOffset + kRefPerStep * k + a];
+  return sum;
+}
+
+}  // namespace
+
 void expandLawRow(const float* row, int horizon, double* out) {
   const int nl = lawThetaSize(horizon);
   for (int c = 0; c < nl; ++c) out[c + kLawThetaOffset] = row[c];
-  for (int a = 0; a < 3; ++a) {
-    double sum = 0.0;
-    for (int k = 0; k < horizon; ++k) sum += row[kNx - kLawThetaOffset + kRefPerStep * k + a];
-    out[kPx + a] = -sum;
-  }
+  for (int a = 0; a < 3; ++a) out[kPx + a] = -referencePositionSum(row, horizon, a);
 }
 
 double lawRowNorm(const float* row, int horizon) {
@@ -143,8 +150,7 @@ double lawRowNorm(const float* row, int horizon) {
   double n2 = 0.0;
   for (int c = 0; c < nl; ++c) n2 += static_cast<double>(row[c]) * row[c];
   for (int a = 0; a < 3; ++a) {
-    double sum = 0.0;
-    for (int k = 0; k < horizon; ++k) sum += row[kNx - kLawThetaOffset + kRefPerStep * k + a];
+    const double sum = referencePositionSum(row, horizon, a);
     n2 += sum * sum;
   }
   return std::sqrt(n2);

@@ -14,10 +14,17 @@
 namespace npe {
 namespace {
 
-// Bound screening of quantities [0, n) (ValidityChecker::linearTest's clears(), the same
-// double arithmetic per quantity): clear[i] = margin_i + tol >= norm_i reach + dev_i rho,
-// margins and norms in bfloat16. Returns how many do not clear. Four at a time: the
-// bfloat16 pairs widen with one unpack, and the sums run two per instruction.
+// Whether a quantity clears its tolerance by bound (ValidityChecker::linearTest): its margin
+// at the anchor plus the tolerance covers its gradient norm times the reach plus its
+// deviation bound times rho; margin and norm in bfloat16.
+bool clearsByBound(std::uint16_t margin, std::uint16_t norm, float dev, double tol, double reach,
+                   double rho) {
+  return fromBf16(margin) + tol >= fromBf16(norm) * reach + static_cast<double>(dev) * rho;
+}
+
+// clearsByBound on quantities [0, n) into clear[i] (the same double arithmetic per
+// quantity). Returns how many do not clear. Four at a time: the bfloat16 pairs widen with
+// one unpack, and the sums run two per instruction.
 int screenQuantities(const std::uint16_t* margin, const std::uint16_t* norm, const float* dev,
                      int n, double tol, double reach, double rho, char* clear) {
   int i = 0, failing = 0;
@@ -46,8 +53,7 @@ int screenQuantities(const std::uint16_t* margin, const std::uint16_t* norm, con
   }
 #endif
   for (; i < n; ++i) {
-    const bool c =
-        fromBf16(margin[i]) + tol >= fromBf16(norm[i]) * reach + static_cast<double>(dev[i]) * rho;
+    const bool c = clearsByBound(margin[i], norm[i], dev[i], tol, reach, rho);
     clear[i] = c;
     failing += !c;
   }
@@ -226,16 +232,14 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     if (!(norm > 0.0)) return std::numeric_limits<double>::infinity();
     return deficit / (norm * (1.0 + 1e-6) + 1e-300) * (1.0 - 1e-6);
   };
-  auto clears = [&](std::uint16_t margin, std::uint16_t norm, float dev, double tol) {
-    return fromBf16(margin) + tol >= fromBf16(norm) * reach + static_cast<double>(dev) * rho;
-  };
   rows_evaluated_ = 0;
 
   // Multipliers first: few rows, and a negative one rejects most elements early. After the
   // first negative one the others are evaluated too (a dot product each): the report names
   // the one that stays negative over the longest reach (ControllerTable's bounds).
   for (int i = 0; i < na; ++i) {
-    if (screened && clears(sc.lam[i], sc.lnorm[i], e.dev_l[i], v.tol_dual)) continue;
+    if (screened && clearsByBound(sc.lam[i], sc.lnorm[i], e.dev_l[i], v.tol_dual, reach, rho))
+      continue;
     ++rows_evaluated_;
     lam_[i] = floatDot(e.L.row(i).data(), tl, nl) + e.l[i];
     if (lam_[i] - guard(std::fabs(lam_[i]), fromBf16(sc.lnorm[i]), e.dev_l[i]) < -v.tol_dual) {
