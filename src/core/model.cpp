@@ -190,16 +190,19 @@ void QuadrotorModel::derivativeJacobians(const Vector12& x, const Vector4& u, Ve
   fu.block<3, 3>(kWx, 1) = inertia_inv_;
 }
 
+Vector12 QuadrotorModel::rk4(const Vector12& x, const Vector4& u, const Vector6& d,
+                             double h) const {
+  const Vector12 k1 = derivative(x, u, d);
+  const Vector12 k2 = derivative(x + 0.5 * h * k1, u, d);
+  const Vector12 k3 = derivative(x + 0.5 * h * k2, u, d);
+  const Vector12 k4 = derivative(x + h * k3, u, d);
+  return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+}
+
 Vector12 QuadrotorModel::step(const Vector12& x0, const Vector4& u, const Vector6& d) const {
   const double h = dt_ / substeps_;
   Vector12 x = x0;
-  for (int s = 0; s < substeps_; ++s) {
-    const Vector12 k1 = derivative(x, u, d);
-    const Vector12 k2 = derivative(x + 0.5 * h * k1, u, d);
-    const Vector12 k3 = derivative(x + 0.5 * h * k2, u, d);
-    const Vector12 k4 = derivative(x + h * k3, u, d);
-    x += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
-  }
+  for (int s = 0; s < substeps_; ++s) x = rk4(x, u, d, h);
   return x;
 }
 

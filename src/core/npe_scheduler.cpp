@@ -141,20 +141,13 @@ void NpeScheduler::runJob() {
 void NpeScheduler::solveAhead() {
   // The state: RK4 of the model over the lead with the tick's command held (the worker's
   // model, so the prediction is the one the NLP itself would make).
-  const QuadrotorModel& m = problem_.model();
-  const double h = job_.lead_s;
-  const Vector12& x = job_.x0;
-  const Vector12 k1 = m.derivative(x, job_.u_hold, job_.d);
-  const Vector12 k2 = m.derivative(x + 0.5 * h * k1, job_.u_hold, job_.d);
-  const Vector12 k3 = m.derivative(x + 0.5 * h * k2, job_.u_hold, job_.d);
-  const Vector12 k4 = m.derivative(x + h * k3, job_.u_hold, job_.d);
-  const Vector12 x_ahead = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+  const Vector12 x_ahead = problem_.model().rk4(job_.x0, job_.u_hold, job_.d, job_.lead_s);
   if (!x_ahead.allFinite()) return;
   job_.x0 = x_ahead;
   // The references r(t + lead + k dt), linear between the samples r(t + k dt) (and past the
   // last one); exact for a hold and for a reference linear over the step.
   const int N = problem_.horizon();
-  const double a = std::min(h / m.dt(), 1.0);
+  const double a = std::min(job_.lead_s / problem_.model().dt(), 1.0);
   Eigen::VectorXd& r = job_.refs;
   const Vector12 last_step =
       N > 1 ? Vector12(r.segment<kNx>(kNx * (N - 1)) - r.segment<kNx>(kNx * (N - 2)))

@@ -147,12 +147,7 @@ Vector12 Supervisor::predict(const Vector12& x0, double from_s, double to_s,
     end = std::min(end, t + kMaxStepS);
     Vector4 u = commandAt(t);
     u(0) *= observer_.thrustEffectiveness();
-    const double h = end - t;
-    const Vector12 k1 = model_.derivative(x, u, d);
-    const Vector12 k2 = model_.derivative(x + 0.5 * h * k1, u, d);
-    const Vector12 k3 = model_.derivative(x + 0.5 * h * k2, u, d);
-    const Vector12 k4 = model_.derivative(x + h * k3, u, d);
-    x += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+    x = model_.rk4(x, u, d, end - t);
     t = end;
   }
   return x.allFinite() ? x : x0;

@@ -203,6 +203,31 @@ TEST(Model, TorqueFreeRotationConservesEnergyAndMomentum) {
   EXPECT_NEAR((J * w).norm(), (J * w0).norm(), 1e-9);
 }
 
+TEST(Model, Rk4OfAnyLengthIsFourthOrderAgainstAFineIntegration) {
+  // rk4(x, u, d, h) is what the odometry-age and worker-lead predictions integrate with:
+  // its error against 4096 stages of h / 4096 must fall by about 2^5 = 32 per halving of h
+  // (local error O(h^5)), and one stage of dt must be step() of a one-substep model.
+  const QuadrotorModel model = shippedModel();
+  std::mt19937_64 rng(7);
+  Vector6 d;
+  d << 0.3, -0.2, 0.5, 0.01, -0.02, 0.005;
+  for (int trial = 0; trial < 20; ++trial) {
+    const Vector12 x = randomState(rng);
+    const Vector4 u = randomInput(rng);
+    EXPECT_EQ(model.rk4(x, u, d, model.dt()), model.step(x, u, d));
+    double previous = 0.0;
+    for (const double h : {0.016, 0.008, 0.004}) {
+      Vector12 fine = x;
+      for (int i = 0; i < 4096; ++i) fine = model.rk4(fine, u, d, h / 4096);
+      const double error = (model.rk4(x, u, d, h) - fine).norm();
+      if (previous > 0.0) {
+        EXPECT_GT(previous / error, 20.0) << "h " << h;
+        EXPECT_LT(previous / error, 45.0) << "h " << h;
+      }
+      previous = error;
+    }
+  }
+}
 TEST(Condensing, BBIsTheJacobianOfTheRollout) {
   const NpeSettings s = loadSettings(kConfig);
   const MpcProblem problem(s, s.model.horizon);

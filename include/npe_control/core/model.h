@@ -73,6 +73,10 @@ class QuadrotorModel {
   void derivativeJacobians(const Vector12& x, const Vector4& u, Vector12& f, Matrix12& fx,
                            Matrix12x4& fu, const Vector6& d = Vector6::Zero()) const;
 
+  /// One classic RK4 stage of length h [s] > 0 with u and d held: the integrator of step()
+  /// and of every prediction over a time that is not the model's dt (the odometry's age,
+  /// the worker's lead).
+  Vector12 rk4(const Vector12& x, const Vector4& u, const Vector6& d, double h) const;
   /// One discrete step x+ = Phi(x, u, d): RK4 with zero-order hold on u and d, `substeps`
   /// stages of dt/substeps.
   Vector12 step(const Vector12& x, const Vector4& u, const Vector6& d = Vector6::Zero()) const;
