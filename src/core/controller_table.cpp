@@ -194,8 +194,8 @@ QueryResult ControllerTable::query(const Vector12& x0,
   advancePath(x0, refs, d);
   const int n = size();
   // Alg. 1 lines 7-15: the first valid element in LRU order.
-  int i = 0;
-  for (; i < n; ++i) {
+  int i = nextCandidate(0, res);
+  for (; i < n; i = nextCandidate(i + 1, res)) {
     const Visit v = visit(i, x0, refs, d, res);
     if (v == Visit::kValid) break;
   }
@@ -222,7 +222,7 @@ QueryResult ControllerTable::query(const Vector12& x0,
   if (i == 0 && search_for_ == res.id) from = std::max(from, search_from_);
   int budget = kSearchBudget;
   int j = from;
-  for (; j < n && budget > 0; ++j) {
+  while (budget > 0 && (j = nextCandidate(j, res)) < n) {
     const int checked = res.checked, nonlinear = res.nonlinear_checked;
     const Visit v = visit(j, x0, refs, d, res);
     budget -= (res.checked - checked) + kNonlinearCost * (res.nonlinear_checked - nonlinear);
@@ -233,6 +233,7 @@ QueryResult ControllerTable::query(const Vector12& x0,
       search_for_ = 0;
       return use(res, now_s);
     }
+    ++j;
   }
   res.last_report = first_report;
   res.exact_search_done = j >= n;
@@ -241,6 +242,16 @@ QueryResult ControllerTable::query(const Vector12& x0,
   search_for_ = res.id;
   search_from_ = j;
   return use(res, now_s);
+}
+
+int ControllerTable::nextCandidate(int from, QueryResult& res) const {
+  // Most elements of a large table are passed over by their bound: a tight loop over the
+  // bounds alone, not a visit() each.
+  const int n = size();
+  int i = from;
+  while (i < n && path_ < reject_until_[i]) ++i;
+  res.skipped += i - from;
+  return i;
 }
 
 ControllerTable::Visit ControllerTable::visit(int i, const Vector12& x0,

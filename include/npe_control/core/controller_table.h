@@ -127,6 +127,9 @@ class ControllerTable {
   /// nonlinear test), counted in res; res.last_report is the last test's.
   Visit visit(int i, const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
               const Vector6& d, QueryResult& res);
+  /// The first position >= from that its rejection bound does not pass over (size() if
+  /// none); the ones passed over are counted in res.skipped.
+  int nextCandidate(int from, QueryResult& res) const;
   /// Makes the element at res.position the served one (importance, front). Returns res.
   QueryResult use(QueryResult& res, double now_s);
   /// Adds the step from the last query point to (x0, refs, d) to path_ (the first query,
