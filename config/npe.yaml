@@ -69,6 +69,10 @@ validity:                  # when a table element may be used (doc/formulation.m
   refine_eps: 0.01         # [0, eps]; while the reference holds still, an element serving with a
                            # stationarity ratio above this makes the idle worker solve the NLP
                            # here (a law at the edge of its region leaves a steady offset); 0: off
+  refine_max_speed_mps: 0.2   # [m/s] > 0 ... and only once the vehicle has settled: |v| <= this
+  refine_max_rate_radps: 0.4  # [rad/s] > 0 and |omega| <= this. During the approach each tick is
+                           # a new point: yaw_turns 53 -> 7 refinements (124 -> 89 NLPs), worst
+                           # hold 0.38 -> 0.41 cm (NMPC 0.36)
   newton_step: true        # command = law's input less one Newton step on the NLP's Lagrangian
                            # gradient of the nonlinear test (doc/formulation.md "Newton step")
 

@@ -203,6 +203,13 @@ bool NpeScheduler::workerIdle(double t_s) const {
   return !job_running_.load(std::memory_order_acquire) && t_s >= retry_at_s_;
 }
 
+bool NpeScheduler::settled(const Vector12& x0) const {
+  // An offset is steady only at rest; during the approach every tick is a new point.
+  const ValiditySettings& v = settings_.validity;
+  return x0.segment<3>(kVx).norm() <= v.refine_max_speed_mps &&
+         x0.segment<3>(kWx).norm() <= v.refine_max_rate_radps;
+}
+
 bool NpeScheduler::referenceHolds(const Eigen::Ref<const Eigen::VectorXd>& refs) const {
   // Every sample equals the first and none moves: a setpoint, not a trajectory.
   const int N = problem_.horizon();
@@ -306,7 +313,7 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
       out.job_posted = true;
       ++counters_.backfills;
     } else if (holds && q.exact_search_done && q.last_report.stationarity > refine_eps &&
-               workerIdle(t_s) && x0.allFinite() && d.allFinite()) {
+               settled(x0) && workerIdle(t_s) && x0.allFinite() && d.allFinite()) {
       // The serving element (now at the front) solved a neighbouring NLP: its U* is a start
       // close to this one's solution.
       postJob(t_s, x0, refs, d, table_.elements().front()->U);

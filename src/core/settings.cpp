@@ -75,6 +75,8 @@ void NpeSettings::validate() const {
   checkPositive("validity.delta", validity.delta);
   checkNonNegative("validity.tol_g", validity.tol_g);
   checkRange("validity.refine_eps", validity.refine_eps, 0.0, validity.eps);
+  checkPositive("validity.refine_max_speed_mps", validity.refine_max_speed_mps);
+  checkPositive("validity.refine_max_rate_radps", validity.refine_max_rate_radps);
   checkRange("validity.near_eps", validity.near_eps, 0.0, 1.0);
   checkRange("table.max_size", table.max_size, 1, 10000);
   checkRange("intermediate.horizon", intermediate.horizon, 1, model.horizon);
@@ -177,15 +179,18 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
       yaml::readInt(n, "qp", "max_iterations", s.qp.max_iterations);
     }
     if (const YAML::Node n = root["validity"]) {
-      yaml::requireKnownKeys(n, "validity",
-                             {"tol_dual", "tol_primal", "eps", "delta", "tol_g", "refine_eps",
-                              "near_eps", "newton_step"});
+      yaml::requireKnownKeys(
+          n, "validity",
+          {"tol_dual", "tol_primal", "eps", "delta", "tol_g", "refine_eps", "refine_max_speed_mps",
+           "refine_max_rate_radps", "near_eps", "newton_step"});
       yaml::readDouble(n, "validity", "tol_dual", s.validity.tol_dual);
       yaml::readDouble(n, "validity", "tol_primal", s.validity.tol_primal);
       yaml::readDouble(n, "validity", "eps", s.validity.eps);
       yaml::readDouble(n, "validity", "delta", s.validity.delta);
       yaml::readDouble(n, "validity", "tol_g", s.validity.tol_g);
       yaml::readDouble(n, "validity", "refine_eps", s.validity.refine_eps);
+      yaml::readDouble(n, "validity", "refine_max_speed_mps", s.validity.refine_max_speed_mps);
+      yaml::readDouble(n, "validity", "refine_max_rate_radps", s.validity.refine_max_rate_radps);
       yaml::readDouble(n, "validity", "near_eps", s.validity.near_eps);
       yaml::readBool(n, "validity", "newton_step", s.validity.newton_step);
     }

@@ -289,6 +289,67 @@ TEST(Scheduler, ATickMissedWhileTheWorkerWasBusyIsLearntWhenItIsIdle) {
   }
 }
 
+// Hold refinement: during a hold, an element that serves with a stationarity ratio above
+// validity.refine_eps sends the idle worker to solve the NLP there, but only once the vehicle
+// has settled (|v| <= refine_max_speed_mps, |omega| <= refine_max_rate_radps). Whether the
+// element serves inexactly is decided by an independent ValidityChecker.
+TEST(Scheduler, AHoldIsRefinedOnlyOnceTheVehicleHasSettled) {
+  const NpeSettings base = loadSettings(kConfig);
+  ASSERT_GT(base.validity.refine_eps, 0.0);
+  // A point the table serves only inexactly (some element valid there, none with a ratio
+  // <= refine_eps): found on a line of states.
+  auto inexactPoint = [&](const NpeScheduler& sched, const Eigen::VectorXd& refs, double vx) {
+    ValidityChecker checker(sched.problem());
+    KktReport report;
+    for (int i = 1; i <= 40; ++i) {
+      Vector12 x = test::hoverState({0.01 * i, 0.005 * i, 1.0}, 0.0);
+      x[kVx] = vx;
+      bool valid = false, exact = false;
+      for (const auto& e : sched.table().elements()) {
+        if (!checker.check(*e, x, refs, Vector6::Zero(), report)) continue;
+        valid = true;
+        exact = exact || report.stationarity <= base.validity.refine_eps;
+      }
+      if (valid && !exact) return std::make_pair(true, x);
+    }
+    return std::make_pair(false, Vector12());
+  };
+  for (double speed_max : {base.validity.refine_max_speed_mps, 10.0}) {
+    NpeSettings s = base;
+    s.validity.refine_max_speed_mps = speed_max;
+    SchedulerOptions opt;
+    opt.mode = WorkerMode::kDeterministic;
+    opt.control_dt_s = kDt;
+    opt.deliver_after_ticks = 1;
+    NpeScheduler sched(s, opt);
+    const Eigen::VectorXd refs = sched.problem().constantReference({0, 0, 1}, 0.0);
+    const Vector12 x_a = test::hoverState({0, 0, 1}, 0.0);
+    double t = 0.0;
+    ASSERT_TRUE(sched.step(x_a, refs, t).job_posted);
+    ASSERT_TRUE(sched.step(x_a, refs, t += kDt).element_added) << sched.counters().last_failure;
+    ASSERT_EQ(sched.counters().refinements, 0);  // exact at x_a
+
+    // Moving (0.5 m/s) towards the setpoint: refined only when the speed gate allows it.
+    const auto [moving_found, x_moving] = inexactPoint(sched, refs, -0.5);
+    ASSERT_TRUE(moving_found);
+    ASSERT_GT(x_moving.segment<3>(kVx).norm(), base.validity.refine_max_speed_mps);
+    const StepResult r_moving = sched.step(x_moving, refs, t += kDt);
+    ASSERT_NE(r_moving.controller_id, 0u);
+    const bool gate_open = speed_max > 0.5;
+    EXPECT_EQ(r_moving.job_posted, gate_open);
+    EXPECT_EQ(sched.counters().refinements, gate_open ? 1 : 0);
+    sched.step(x_a, refs, t += kDt);  // the refinement (if any) arrives
+
+    // At rest at an inexact point: refined.
+    const auto [rest_found, x_rest] = inexactPoint(sched, refs, 0.0);
+    ASSERT_TRUE(rest_found);
+    const StepResult r_rest = sched.step(x_rest, refs, t += kDt);
+    ASSERT_NE(r_rest.controller_id, 0u);
+    EXPECT_TRUE(r_rest.job_posted) << "speed gate " << speed_max;
+    EXPECT_EQ(sched.counters().refinements, gate_open ? 2 : 1);
+  }
+}
+
 // table.solve_ahead: the NLP of a job posted on a miss is solved at the state the model
 // predicts for the element's arrival (the tick's command held over the worker's delivery
 // time), and at the references of that time. Ground truth: a finer integration of the

@@ -74,6 +74,17 @@ TEST(Settings, EmptyDocumentGivesDefaults) {
   EXPECT_TRUE(set.table.solve_ahead);
   EXPECT_EQ(set.validity.near_eps, 0.0);
   EXPECT_THROW(parseSettings("validity: {near_eps: 1.5}", kConfigDir, "test.yaml"), std::exception);
+  // The hold refinement's rest gate: the shipped values are the defaults; both must be > 0.
+  EXPECT_EQ(shipped.validity.refine_max_speed_mps, s.validity.refine_max_speed_mps);
+  EXPECT_EQ(shipped.validity.refine_max_rate_radps, s.validity.refine_max_rate_radps);
+  const NpeSettings gate = parseSettings(
+      "validity: {refine_max_speed_mps: 0.5, refine_max_rate_radps: 1.5}", kConfigDir, "t.yaml");
+  EXPECT_EQ(gate.validity.refine_max_speed_mps, 0.5);
+  EXPECT_EQ(gate.validity.refine_max_rate_radps, 1.5);
+  expectConfigError("validity: {refine_max_speed_mps: 0}",
+                    "validity.refine_max_speed_mps: must be > 0");
+  expectConfigError("validity: {refine_max_rate_radps: -1}",
+                    "validity.refine_max_rate_radps: must be > 0");
 }
 
 TEST(Settings, UnknownKeysAreRefusedByName) {

@@ -180,6 +180,7 @@ class NpeScheduler {
   void takeResult(StepResult& out, double t_s);
   bool workerIdle(double t_s) const;  // no job running and not backing off
   bool referenceHolds(const Eigen::Ref<const Eigen::VectorXd>& refs) const;
+  bool settled(const Vector12& x0) const;  // slow enough for a hold refinement
   void postJob(double t_s, const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
                const Vector6& d, const Eigen::Ref<const Eigen::VectorXd>& u_init,
                const Vector4& u_hold = Vector4::Zero(), double lead_s = 0.0);

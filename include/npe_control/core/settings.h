@@ -74,6 +74,12 @@ struct ValiditySettings {
   /// current point, so a hold is flown by an exact law, not one used at the edge of its
   /// region (which leaves a steady offset). [0, eps]; 0 disables.
   double refine_eps = 0.01;
+  /// ... and only while the vehicle has settled: |v| <= refine_max_speed_mps [m/s] and
+  /// |omega| <= refine_max_rate_radps [rad/s] (2-norms), both > 0. A steady offset exists only
+  /// at rest; while the vehicle still moves the point changes every tick, and an element
+  /// solved there would serve a few ticks of one approach.
+  double refine_max_speed_mps = 0.2;
+  double refine_max_rate_radps = 0.4;
   /// When no element is valid, one that fails the nonlinear test only on stationarity, with
   /// a ratio <= near_eps (its rollout feasible, complementarity within delta), flies the tick
   /// instead of the intermediate controller (the NLP is still solved there). [0, 1]; <= eps:
