@@ -41,7 +41,7 @@ bounds:
   torque_max_nm: [0.5, 0.5, 0.1]     # |tau_x|, |tau_y|, |tau_z| [N m] > 0 (yaw: rotor drag
                                      # gives at most kappa * 2 * 6 N = 0.19 N m)
 
-nlp:                       # NLopt LD_SLSQP
+nlp:                       # Gauss-Newton SQP, then NLopt LD_SLSQP where it does not converge
   ftol_rel: 1.0e-12        # relative cost change to stop (> 0); 1e-8 left |Ubar(0)| > 1e-3
   xtol_rel: 1.0e-8
   constraint_tol: 1.0e-8   # tolerance on each state-bound row (> 0)
@@ -49,6 +49,10 @@ nlp:                       # NLopt LD_SLSQP
   time_limit_s: 0.5        # [s] wall time per solve (> 0)
   accept_max_violation: 1.0e-6  # accept a solution only if its rollout has max g <= this
   accept_max_ubar: 1.0e-3       # ... and the local QP at theta = 0 gives |Ubar|_inf <= this
+  sqp_max_iterations: 30   # [0, 100] Gauss-Newton SQP iterations (a local QP each, ~50 us) before
+                           # SLSQP, which runs only if the SQP does not converge; 0: SLSQP only.
+                           # line_laps NLP mean 5.2 -> 1.6 ms, the same points
+  sqp_step_ratio: 0.1      # (0, 1]: converged when the QP step |.|_inf <= this * accept_max_ubar
 
 qp:                        # our active-set solver (local QP, intermediate MPC)
   tolerance: 1.0e-9        # feasibility / dual-sign tolerance (0, 1e-3]

@@ -20,6 +20,10 @@ void constraintTrampoline(unsigned, double* result, unsigned, const double* u, d
   static_cast<NlpSolver*>(data)->constraints(result, u, grad);
 }
 
+double elapsedS(std::chrono::steady_clock::time_point since) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
+}
+
 }  // namespace
 
 const char* toString(NlpStatus s) {
@@ -38,7 +42,11 @@ const char* toString(NlpStatus s) {
   return "unknown";
 }
 
-NlpSolver::NlpSolver(const MpcProblem& problem) : problem_(problem), traj_(problem.horizon()) {
+NlpSolver::NlpSolver(const MpcProblem& problem)
+    : problem_(problem),
+      traj_(problem.horizon()),
+      sqp_solver_(problem.numInputs(), problem.numStateRows() + 2 * problem.numInputs(),
+                  problem.settings().qp) {
   const int n = problem.numInputs(), N = problem.horizon();
   const NlpSettings& s = problem.settings().nlp;
   opt_ = std::make_unique<nlopt::opt>(nlopt::LD_SLSQP, n);
@@ -56,6 +64,7 @@ NlpSolver::NlpSolver(const MpcProblem& problem) : problem_(problem), traj_(probl
   opt_->set_xtol_rel(s.xtol_rel);
   opt_->set_maxeval(s.max_evaluations);
   opt_->set_maxtime(s.time_limit_s);
+  time_limit_s_ = s.time_limit_s;
   refs_.setZero(kNx * N);
   U_.setZero(n);
   U_target_ = problem.UHover();
@@ -66,6 +75,8 @@ NlpSolver::NlpSolver(const MpcProblem& problem) : problem_(problem), traj_(probl
   BB_.setZero(kNx * N, n);
   qe_.setZero(kNx * N);
   g_.setZero(problem.numStateRows());
+  sqp_qp_.resize(problem);
+  sqp_trial_.setZero(n);
 }
 
 NlpSolver::~NlpSolver() = default;
@@ -91,7 +102,68 @@ void NlpSolver::evaluate(const double* s) {
   cache_valid_ = true;
 }
 
-void NlpSolver::setTimeLimit(double seconds) { opt_->set_maxtime(seconds); }
+double NlpSolver::merit(const Eigen::VectorXd& U, double nu, double* violation) {
+  ++evaluations_;
+  rolloutStates(problem_.model(), x0_, U, traj_.x, d_);
+  problem_.stateConstraints(traj_.x, g_);
+  *violation = g_.cwiseMax(0.0).sum();
+  return problem_.cost(traj_.x, refs_, U, d_) + nu * *violation;
+}
+
+bool NlpSolver::sqp(const Eigen::VectorXd& U_init) {
+  // Sequential quadratic programming with the Gauss-Newton Hessian: each iteration solves
+  // the local QP of doc/formulation.md "Local QP" at the iterate (theta = 0: its gradient is
+  // the NLP's, its rows the state bounds linearised and the input bounds) and steps along
+  // its solution, backtracking on the exact L1 merit J + nu sum max(0, g). The input rows
+  // keep every trial point inside the input box. It stops where the step is below
+  // sqp_step_ratio * accept_max_ubar, without taking it: the element builder's acceptance
+  // test solves that same QP.
+  const NlpSettings& s = problem_.settings().nlp;
+  const int ns = problem_.numStateRows();
+  const double tol = s.sqp_step_ratio * s.accept_max_ubar;
+  cache_valid_ = false;
+  U_ = U_init;
+  double nu = 0.0, viol = 0.0, phi = 0.0;
+  for (int it = 0; it < s.sqp_max_iterations; ++it) {
+    if (elapsedS(start_) >= time_limit_s_) return false;  // SLSQP then reports the limit
+    buildLocalQp(problem_, x0_, refs_, d_, U_, sqp_qp_);
+    ++info_.sqp_iterations;
+    if (sqp_solver_.solve(sqp_qp_.H, sqp_qp_.h0, sqp_qp_.Gamma, sqp_qp_.gamma0) !=
+        QpStatus::kOptimal)
+      return false;  // e.g. the linearised state bounds cannot all hold
+    const Eigen::VectorXd& step = sqp_solver_.solution();
+    if (!step.allFinite()) return false;
+    if (step.cwiseAbs().maxCoeff() <= tol) {
+      // Not taken: the builder's local QP at U_ is this one, so its |Ubar(0)| is |step|.
+      merit(U_, 0.0, &viol);  // a fixed point outside the state bounds is SLSQP's to judge
+      return g_.maxCoeff() <= s.accept_max_violation;
+    }
+    // nu above the state rows' multipliers makes the merit exact (Nocedal & Wright 18.3).
+    nu = std::max(nu, 2.0 * sqp_solver_.multipliers().head(ns).maxCoeff());
+    phi = merit(U_, nu, &viol);
+    const double slope = sqp_qp_.h0.dot(step) - nu * viol;  // directional derivative bound
+    double alpha = 1.0;
+    for (;;) {
+      sqp_trial_ = (U_ + alpha * step).cwiseMax(problem_.UMin()).cwiseMin(problem_.UMax());
+      double trial_viol = 0.0;
+      const double trial = merit(sqp_trial_, nu, &trial_viol);
+      if (std::isfinite(trial) && trial <= phi + 1e-4 * alpha * std::min(slope, 0.0)) {
+        U_ = sqp_trial_;
+        phi = trial;
+        viol = trial_viol;
+        break;
+      }
+      alpha *= 0.5;
+      if (alpha < 1.0 / 64.0) return false;
+    }
+  }
+  return false;
+}
+
+void NlpSolver::setTimeLimit(double seconds) {
+  time_limit_s_ = seconds;
+  opt_->set_maxtime(seconds);
+}
 
 double NlpSolver::objective(const double* s, double* grad) {
   ++evaluations_;
@@ -129,30 +201,10 @@ void NlpSolver::constraints(double* result, const double* s, double* grad) {
   }
 }
 
-NlpStatus NlpSolver::solve(const Vector12& x0, const Eigen::VectorXd& refs,
-                           const Eigen::VectorXd& U_init, const Vector6& d) {
-  const auto start = std::chrono::steady_clock::now();
-  info_ = NlpInfo();
-  evaluations_ = 0;
+bool NlpSolver::slsqp(const Eigen::VectorXd& U_init) {
   const int n = problem_.numInputs();
-  if (refs.size() != refs_.size() || U_init.size() != n || !x0.allFinite() || !refs.allFinite() ||
-      !U_init.allFinite() || !d.allFinite()) {
-    info_.status = NlpStatus::kInvalidInput;
-    info_.nlopt_message =
-        "non-finite or wrongly sized x0, references, initial inputs or disturbance";
-    return info_.status;
-  }
-  x0_ = x0;
-  d_ = d;
-  // The step targets depend on the references and d only: once per solve, not per evaluation.
-  problem_.horizonTargets(refs, d, X_target_, U_target_);
-  refs_ = refs;
-  cache_valid_ = false;
   std::vector<double> u(n);  // scaled variables s
-  for (int i = 0; i < n; ++i)
-    u[i] = (std::min(std::max(U_init[i], problem_.UMin()[i]), problem_.UMax()[i]) -
-            problem_.UHover()[i]) /
-           scale_[i];
+  for (int i = 0; i < n; ++i) u[i] = (U_init[i] - problem_.UHover()[i]) / scale_[i];
   double f = 0.0;
   bool threw = false;
   try {
@@ -173,8 +225,41 @@ NlpStatus NlpSolver::solve(const Vector12& x0, const Eigen::VectorXd& refs,
   }
   if (info_.nlopt_message.empty())
     info_.nlopt_message = opt_->get_errmsg() ? opt_->get_errmsg() : "";
+  // Rounding in the unscaling may step a bound by an ulp: the caller clamps.
   U_ = problem_.UHover() + scale_.cwiseProduct(Eigen::Map<const Eigen::VectorXd>(u.data(), n));
-  // Rounding in the unscaling may step a bound by an ulp: clamp.
+  return !threw;
+}
+
+NlpStatus NlpSolver::solve(const Vector12& x0, const Eigen::VectorXd& refs,
+                           const Eigen::VectorXd& U_init, const Vector6& d) {
+  start_ = std::chrono::steady_clock::now();
+  info_ = NlpInfo();
+  evaluations_ = 0;
+  const int n = problem_.numInputs();
+  if (refs.size() != refs_.size() || U_init.size() != n || !x0.allFinite() || !refs.allFinite() ||
+      !U_init.allFinite() || !d.allFinite()) {
+    info_.status = NlpStatus::kInvalidInput;
+    info_.nlopt_message =
+        "non-finite or wrongly sized x0, references, initial inputs or disturbance";
+    return info_.status;
+  }
+  x0_ = x0;
+  d_ = d;
+  // The step targets depend on the references and d only: once per solve, not per evaluation.
+  problem_.horizonTargets(refs, d, X_target_, U_target_);
+  refs_ = refs;
+  cache_valid_ = false;
+  const Eigen::VectorXd u0 = U_init.cwiseMax(problem_.UMin()).cwiseMin(problem_.UMax());
+  bool threw = false;
+  if (problem_.settings().nlp.sqp_max_iterations > 0 && fault_ == Fault::kNone && sqp(u0)) {
+    info_.sqp_converged = true;
+    info_.nlopt_message = "sqp";
+  } else {
+    // SLSQP has what is left of the time limit (NLopt reads maxtime <= 0 as none).
+    opt_->set_maxtime(std::max(time_limit_s_ - elapsedS(start_), 1e-9));
+    threw = !slsqp(u0);
+    opt_->set_maxtime(time_limit_s_);
+  }
   U_ = U_.cwiseMax(problem_.UMin()).cwiseMin(problem_.UMax());
   info_.evaluations = evaluations_;
   if (!U_.allFinite()) {
@@ -201,8 +286,7 @@ NlpStatus NlpSolver::solve(const Vector12& x0, const Eigen::VectorXd& refs,
       info_.status = NlpStatus::kInfeasible;
     }
   }
-  info_.solve_time_ms =
-      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  info_.solve_time_ms = 1e3 * elapsedS(start_);
   return info_.status;
 }
 

@@ -67,6 +67,9 @@ void NpeSettings::validate() const {
   checkPositive("nlp.time_limit_s", nlp.time_limit_s);
   checkNonNegative("nlp.accept_max_violation", nlp.accept_max_violation);
   checkPositive("nlp.accept_max_ubar", nlp.accept_max_ubar);
+  checkRange("nlp.sqp_max_iterations", nlp.sqp_max_iterations, 0, 100);
+  checkPositive("nlp.sqp_step_ratio", nlp.sqp_step_ratio);
+  checkRange("nlp.sqp_step_ratio", nlp.sqp_step_ratio, 0.0, 1.0);
   checkRange("qp.tolerance", qp.tolerance, 1e-15, 1e-3);
   checkRange("qp.max_iterations", qp.max_iterations, 1, 1e6);
   checkNonNegative("validity.tol_dual", validity.tol_dual);
@@ -162,9 +165,10 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
       yaml::readVector3(n, "bounds", "torque_max_nm", s.bounds.torque_max_nm);
     }
     if (const YAML::Node n = root["nlp"]) {
-      yaml::requireKnownKeys(n, "nlp",
-                             {"ftol_rel", "xtol_rel", "constraint_tol", "max_evaluations",
-                              "time_limit_s", "accept_max_violation", "accept_max_ubar"});
+      yaml::requireKnownKeys(
+          n, "nlp",
+          {"ftol_rel", "xtol_rel", "constraint_tol", "max_evaluations", "time_limit_s",
+           "accept_max_violation", "accept_max_ubar", "sqp_max_iterations", "sqp_step_ratio"});
       yaml::readDouble(n, "nlp", "ftol_rel", s.nlp.ftol_rel);
       yaml::readDouble(n, "nlp", "xtol_rel", s.nlp.xtol_rel);
       yaml::readDouble(n, "nlp", "constraint_tol", s.nlp.constraint_tol);
@@ -172,6 +176,8 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
       yaml::readDouble(n, "nlp", "time_limit_s", s.nlp.time_limit_s);
       yaml::readDouble(n, "nlp", "accept_max_violation", s.nlp.accept_max_violation);
       yaml::readDouble(n, "nlp", "accept_max_ubar", s.nlp.accept_max_ubar);
+      yaml::readInt(n, "nlp", "sqp_max_iterations", s.nlp.sqp_max_iterations);
+      yaml::readDouble(n, "nlp", "sqp_step_ratio", s.nlp.sqp_step_ratio);
     }
     if (const YAML::Node n = root["qp"]) {
       yaml::requireKnownKeys(n, "qp", {"tolerance", "max_iterations"});

@@ -142,6 +142,63 @@ TEST_F(NlpTest, SolutionIsFeasibleAndSatisfiesKkt) {
   }
 }
 
+// The Gauss-Newton SQP (nlp.sqp_max_iterations) against SLSQP alone, at states from
+// mid-manoeuvre (speeds to 2.5 m/s, tilts to 0.5 rad, rates to 2 rad/s) towards steps of up
+// to 2 m: where both solve, the SQP's point is SLSQP's (inputs within 2e-3 of each range,
+// cost no higher) and passes the acceptance test (re-solved local QP: |Ubar| <= 1e-3), and
+// the SQP converges on most of them (else SLSQP runs).
+TEST_F(NlpTest, TheSqpReachesSlsqpsPoint) {
+  NpeSettings slsqp_only = settings_;
+  slsqp_only.nlp.sqp_max_iterations = 0;
+  const MpcProblem slsqp_problem(slsqp_only, slsqp_only.model.horizon);
+  NlpSolver sqp(problem_), slsqp(slsqp_problem);
+  ASSERT_GT(settings_.nlp.sqp_max_iterations, 0);
+  LocalQp lqp;
+  QpSolver qp(problem_.numInputs(), problem_.numStateRows() + 2 * problem_.numInputs());
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  int both = 0, converged = 0, sqp_evaluations = 0, slsqp_evaluations = 0;
+  double sqp_ms = 0.0, slsqp_ms = 0.0;
+  const int trials = 200;
+  for (int trial = 0; trial < trials; ++trial) {
+    Vector12 x0 = Vector12::Zero();
+    x0[kPz] = 1.5;
+    for (int i = 0; i < 3; ++i) {
+      x0[kVx + i] = (i == 2 ? 0.8 : 2.5) * u(rng);
+      x0[kWx + i] = 2.0 * u(rng);
+    }
+    x0[kRoll] = 0.5 * u(rng);
+    x0[kPitch] = 0.5 * u(rng);
+    x0[kYaw] = 3.0 * u(rng);
+    const Eigen::Vector3d target(2.0 * u(rng), 2.0 * u(rng), 1.5 + 0.5 * u(rng));
+    const Eigen::VectorXd refs = problem_.constantReference(target, 3.0 * u(rng));
+    const NlpStatus a = sqp.solve(x0, refs, problem_.UHover());
+    const NlpStatus b = slsqp.solve(x0, refs, problem_.UHover());
+    if (sqp.info().sqp_converged) {
+      ++converged;
+      EXPECT_EQ(a, NlpStatus::kSolved);
+    }
+    if (a != NlpStatus::kSolved || b != NlpStatus::kSolved) continue;
+    ++both;
+    sqp_evaluations += sqp.info().evaluations;
+    slsqp_evaluations += slsqp.info().evaluations;
+    sqp_ms += sqp.info().solve_time_ms;
+    slsqp_ms += slsqp.info().solve_time_ms;
+    const Eigen::VectorXd range = problem_.UMax() - problem_.UMin();
+    EXPECT_LE((sqp.solution() - slsqp.solution()).cwiseQuotient(range).cwiseAbs().maxCoeff(), 2e-3)
+        << "trial " << trial;
+    EXPECT_LE(sqp.info().cost, slsqp.info().cost * (1.0 + 1e-6) + 1e-9) << "trial " << trial;
+    // The element builder's acceptance test, by a re-solved local QP at the SQP's point.
+    buildLocalQp(problem_, x0, refs, Vector6::Zero(), sqp.solution(), lqp);
+    ASSERT_EQ(qp.solve(lqp.H, lqp.h0, lqp.Gamma, lqp.gamma0), QpStatus::kOptimal);
+    EXPECT_LE(qp.solution().cwiseAbs().maxCoeff(), settings_.nlp.accept_max_ubar)
+        << "trial " << trial;
+  }
+  std::printf("both solved %d of %d, SQP converged %d; evaluations %d / %d, %.1f / %.1f ms\n", both,
+              trials, converged, sqp_evaluations, slsqp_evaluations, sqp_ms, slsqp_ms);
+  EXPECT_GE(converged, 9 * trials / 10);
+}
+
 TEST_F(NlpTest, TakeoffActivatesTheVerticalVelocityBound) {
   NlpSolver nlp(problem_);
   const Eigen::VectorXd refs = problem_.constantReference({0, 0, 1.5}, 0.0);

@@ -312,7 +312,7 @@ TEST(Scheduler, AHoldIsRefinedOnlyOnceTheVehicleHasSettled) {
       }
       if (valid && !exact) return std::make_pair(true, x);
     }
-    return std::make_pair(false, Vector12());
+    return std::make_pair(false, Vector12(Vector12::Zero()));
   };
   for (double speed_max : {base.validity.refine_max_speed_mps, 10.0}) {
     NpeSettings s = base;

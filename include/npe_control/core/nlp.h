@@ -4,10 +4,13 @@
 #pragma once
 
 #include "npe_control/core/condensing.h"
+#include "npe_control/core/local_qp.h"
 #include "npe_control/core/mpc_problem.h"
+#include "npe_control/core/qp_solver.h"
 
 #include <Eigen/Core>
 
+#include <chrono>
 #include <memory>
 #include <string>
 #include <vector>
@@ -33,7 +36,9 @@ struct NlpInfo {
   NlpStatus status = NlpStatus::kInvalidInput;
   int nlopt_code = 0;          ///< nlopt_result (negative: failure)
   std::string nlopt_message;   ///< NLopt's text for the code or exception
-  int evaluations = 0;         ///< cost evaluations
+  int evaluations = 0;         ///< cost evaluations (SLSQP's and the SQP's line searches)
+  int sqp_iterations = 0;      ///< local QPs solved by the SQP before SLSQP
+  bool sqp_converged = false;  ///< the SQP's point was taken (SLSQP not run)
   double cost = 0.0;           ///< J at the returned point
   double max_violation = 0.0;  ///< max(0, max g) of the nonlinear rollout
   double solve_time_ms = 0.0;  ///< wall time, steady clock
@@ -60,7 +65,8 @@ class NlpSolver {
   const MpcProblem& problem() const { return problem_; }
 
   /// Fault drills (tests only): make the objective return NaN, or make NLopt stop with
-  /// forced_stop at the first evaluation; and change the wall-time limit [s] (> 0).
+  /// forced_stop at the first evaluation (both skip the SQP); and change the wall-time limit
+  /// [s] (> 0) of a solve, the SQP's iterations and SLSQP's together.
   enum class Fault { kNone, kNaNObjective, kForcedStop };
   void setFault(Fault fault) { fault_ = fault; }
   void setTimeLimit(double seconds);
@@ -73,7 +79,10 @@ class NlpSolver {
   void constraints(double* result, const double* s, double* grad);
 
  private:
-  void evaluate(const double* s);  // rollout, condense, cost, constraints at U(s), cached
+  void evaluate(const double* s);           // rollout, condense, cost, constraints at U(s), cached
+  bool sqp(const Eigen::VectorXd& U_init);  // Gauss-Newton SQP into U_; true: converged
+  bool slsqp(const Eigen::VectorXd& U_init);  // NLopt into U_; false: it threw
+  double merit(const Eigen::VectorXd& U, double nu, double* violation);  // cost + nu sum g+
 
   const MpcProblem& problem_;
   std::unique_ptr<nlopt::opt> opt_;
@@ -89,6 +98,11 @@ class NlpSolver {
   double cost_ = 0.0;
   int evaluations_ = 0;
   NlpInfo info_;
+  LocalQp sqp_qp_;
+  QpSolver sqp_solver_;
+  Eigen::VectorXd sqp_trial_;
+  double time_limit_s_ = 0.0;                    // of one solve, SQP and SLSQP together
+  std::chrono::steady_clock::time_point start_;  // of the current solve
   Fault fault_ = Fault::kNone;
 };
 

@@ -51,7 +51,8 @@ struct BoundSettings {
   Eigen::Vector3d torque_max_nm{0.5, 0.5, 0.1};     ///< |tau_i| <= this [N m], > 0
 };
 
-/// NLopt LD_SLSQP settings and the acceptance test of doc/formulation.md "NLP".
+/// The NLP solver (Gauss-Newton SQP, NLopt LD_SLSQP as its fallback) and the acceptance test
+/// of doc/formulation.md "NLP".
 struct NlpSettings {
   double ftol_rel = 1e-12;             ///< relative cost tolerance, > 0
   double xtol_rel = 1e-8;              ///< relative input tolerance, > 0
@@ -60,6 +61,13 @@ struct NlpSettings {
   double time_limit_s = 0.5;           ///< wall-time limit of one solve [s], > 0
   double accept_max_violation = 1e-6;  ///< accept only if max g <= this (rollout), >= 0
   double accept_max_ubar = 1e-3;       ///< accept only if |Ubar(0)|_inf of the local QP <= this
+  /// Gauss-Newton SQP iterations before SLSQP (NlpSolver::sqp): each solves the local QP at
+  /// the iterate with our QP solver; converged and feasible, SLSQP is skipped, else SLSQP
+  /// solves from the initial inputs as without it. [0, 100]; 0: SLSQP only.
+  int sqp_max_iterations = 30;
+  /// The SQP has converged when its QP step's |.|_inf is <= this times accept_max_ubar
+  /// (the step is taken). (0, 1].
+  double sqp_step_ratio = 0.1;
 };
 
 /// Validity of a table element (doc/formulation.md "Validity").

@@ -75,37 +75,56 @@ void BM_BuildLocalQp(benchmark::State& state) {
 }
 BENCHMARK(BM_BuildLocalQp)->Unit(benchmark::kMicrosecond);
 
-// NLP from hover on the ground to a 1.5 m step, cold start (hover inputs).
-void BM_NlpHoverToStep(benchmark::State& state) {
-  const MpcProblem& p = shippedProblem();
+// The shipped problem with the SQP off (nlp.sqp_max_iterations 0): SLSQP alone.
+const MpcProblem& slsqpProblem() {
+  static const NpeSettings settings = [] {
+    NpeSettings s = loadSettings(defaultConfigPath());
+    s.nlp.sqp_max_iterations = 0;
+    return s;
+  }();
+  static const MpcProblem problem(settings, settings.model.horizon);
+  return problem;
+}
+
+// One NLP solved from x0 to a hold at target, cold start (hover inputs), per iteration.
+void nlpSolve(benchmark::State& state, const MpcProblem& p, const Vector12& x0,
+              const Eigen::Vector3d& target) {
   NlpSolver nlp(p);
-  const Eigen::VectorXd refs = p.constantReference({0, 0, 1.5}, 0.0);
-  int evaluations = 0;
-  for (auto _ : state) {
-    nlp.solve(Vector12::Zero(), refs, p.UHover());
-    evaluations = nlp.info().evaluations;
-  }
+  const Eigen::VectorXd refs = p.constantReference(target, 0.0);
+  for (auto _ : state) nlp.solve(x0, refs, p.UHover());
   if (nlp.info().status != NlpStatus::kSolved) state.SkipWithError("NLP not solved");
-  state.counters["evaluations"] = evaluations;
+  state.counters["evaluations"] = nlp.info().evaluations;
+  state.counters["sqp_iterations"] = nlp.info().sqp_iterations;
+}
+
+Vector12 hoverAt(double z) {
+  Vector12 x = Vector12::Zero();
+  x[kPz] = z;
+  return x;
+}
+
+// NLP from hover on the ground to a 1.5 m step.
+void BM_NlpHoverToStep(benchmark::State& state) {
+  nlpSolve(state, shippedProblem(), hoverAt(0.0), {0, 0, 1.5});
 }
 BENCHMARK(BM_NlpHoverToStep)->Unit(benchmark::kMillisecond);
 
-// NLP from a moving, rotated state to a lateral target (harder: more active rows).
+// NLP from hover to a lateral target 2 m away (harder: more active rows).
 void BM_NlpLateralStep(benchmark::State& state) {
-  const MpcProblem& p = shippedProblem();
-  NlpSolver nlp(p);
-  Vector12 x0 = Vector12::Zero();
-  x0[kPz] = 1.5;
-  const Eigen::VectorXd refs = p.constantReference({2.0, 0.0, 1.5}, 0.0);
-  int evaluations = 0;
-  for (auto _ : state) {
-    nlp.solve(x0, refs, p.UHover());
-    evaluations = nlp.info().evaluations;
-  }
-  if (nlp.info().status != NlpStatus::kSolved) state.SkipWithError("NLP not solved");
-  state.counters["evaluations"] = evaluations;
+  nlpSolve(state, shippedProblem(), hoverAt(1.5), {2.0, 0.0, 1.5});
 }
 BENCHMARK(BM_NlpLateralStep)->Unit(benchmark::kMillisecond);
+
+// The same two with SLSQP alone, for the ratio.
+void BM_NlpHoverToStepSlsqp(benchmark::State& state) {
+  nlpSolve(state, slsqpProblem(), hoverAt(0.0), {0, 0, 1.5});
+}
+BENCHMARK(BM_NlpHoverToStepSlsqp)->Unit(benchmark::kMillisecond);
+
+void BM_NlpLateralStepSlsqp(benchmark::State& state) {
+  nlpSolve(state, slsqpProblem(), hoverAt(1.5), {2.0, 0.0, 1.5});
+}
+BENCHMARK(BM_NlpLateralStepSlsqp)->Unit(benchmark::kMillisecond);
 
 }  // namespace
 }  // namespace npe
