@@ -53,6 +53,9 @@ nlp:                       # Gauss-Newton SQP, then NLopt LD_SLSQP where it does
                            # SLSQP, which runs only if the SQP does not converge; 0: SLSQP only.
                            # line_laps NLP mean 5.2 -> 1.6 ms, the same points
   sqp_step_ratio: 0.1      # (0, 1]: converged when the QP step |.|_inf <= this * accept_max_ubar
+  slsqp_on_infeasible_start: false  # SLSQP also where the SQP's first subproblem has no solution
+                           # (the plant past a state bound). It solved 1 of 44 such starts on 4
+                           # flights, at ~20 ms each (the NLP's p99: 21 ms on, 1 ms off)
 
 qp:                        # our active-set solver (local QP, intermediate MPC)
   tolerance: 1.0e-9        # feasibility / dual-sign tolerance (0, 1e-3]

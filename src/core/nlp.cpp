@@ -122,6 +122,7 @@ bool NlpSolver::sqp(const Eigen::VectorXd& U_init) {
   const int ns = problem_.numStateRows();
   const double tol = s.sqp_step_ratio * s.accept_max_ubar;
   cache_valid_ = false;
+  start_infeasible_ = false;
   U_ = U_init;
   double nu = 0.0, viol = 0.0, phi = 0.0;
   for (int it = 0; it < s.sqp_max_iterations; ++it) {
@@ -129,8 +130,13 @@ bool NlpSolver::sqp(const Eigen::VectorXd& U_init) {
     buildLocalQp(problem_, x0_, refs_, d_, U_, sqp_qp_);
     ++info_.sqp_iterations;
     if (sqp_solver_.solve(sqp_qp_.H, sqp_qp_.h0, sqp_qp_.Gamma, sqp_qp_.gamma0) !=
-        QpStatus::kOptimal)
-      return false;  // e.g. the linearised state bounds cannot all hold
+        QpStatus::kOptimal) {
+      // E.g. the linearised state bounds cannot all hold. At the start (U_init's own rollout
+      // is then outside them too: Ubar = 0 would be feasible otherwise) the plant is past a
+      // bound that no input brings it back inside of in time.
+      start_infeasible_ = it == 0 && sqp_solver_.info().status == QpStatus::kInfeasible;
+      return false;
+    }
     const Eigen::VectorXd& step = sqp_solver_.solution();
     if (!step.allFinite()) return false;
     if (step.cwiseAbs().maxCoeff() <= tol) {
@@ -251,9 +257,13 @@ NlpStatus NlpSolver::solve(const Vector12& x0, const Eigen::VectorXd& refs,
   cache_valid_ = false;
   const Eigen::VectorXd u0 = U_init.cwiseMax(problem_.UMin()).cwiseMin(problem_.UMax());
   bool threw = false;
+  start_infeasible_ = false;
   if (problem_.settings().nlp.sqp_max_iterations > 0 && fault_ == Fault::kNone && sqp(u0)) {
     info_.sqp_converged = true;
     info_.nlopt_message = "sqp";
+  } else if (start_infeasible_ && !problem_.settings().nlp.slsqp_on_infeasible_start) {
+    U_ = u0;  // judged infeasible below
+    info_.nlopt_message = "sqp: the local QP at the initial inputs has no solution";
   } else {
     // SLSQP has what is left of the time limit (NLopt reads maxtime <= 0 as none).
     opt_->set_maxtime(std::max(time_limit_s_ - elapsedS(start_), 1e-9));

@@ -2,8 +2,19 @@
 
 namespace npe {
 
+namespace {
+
+// The baseline flies whatever the NLP returns, so where the plant is past a state bound
+// SLSQP's least-violating point matters (the worker keeps solved points only).
+NpeSettings bestEffort(NpeSettings s) {
+  s.nlp.slsqp_on_infeasible_start = true;
+  return s;
+}
+
+}  // namespace
+
 NmpcController::NmpcController(const NpeSettings& settings)
-    : problem_(settings, settings.model.horizon), nlp_(problem_) {
+    : problem_(bestEffort(settings), settings.model.horizon), nlp_(problem_) {
   warm_ = problem_.UHover();
   refs_.setZero(kNx * problem_.horizon());
 }

@@ -165,10 +165,10 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
       yaml::readVector3(n, "bounds", "torque_max_nm", s.bounds.torque_max_nm);
     }
     if (const YAML::Node n = root["nlp"]) {
-      yaml::requireKnownKeys(
-          n, "nlp",
-          {"ftol_rel", "xtol_rel", "constraint_tol", "max_evaluations", "time_limit_s",
-           "accept_max_violation", "accept_max_ubar", "sqp_max_iterations", "sqp_step_ratio"});
+      yaml::requireKnownKeys(n, "nlp",
+                             {"ftol_rel", "xtol_rel", "constraint_tol", "max_evaluations",
+                              "time_limit_s", "accept_max_violation", "accept_max_ubar",
+                              "sqp_max_iterations", "sqp_step_ratio", "slsqp_on_infeasible_start"});
       yaml::readDouble(n, "nlp", "ftol_rel", s.nlp.ftol_rel);
       yaml::readDouble(n, "nlp", "xtol_rel", s.nlp.xtol_rel);
       yaml::readDouble(n, "nlp", "constraint_tol", s.nlp.constraint_tol);
@@ -178,6 +178,7 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
       yaml::readDouble(n, "nlp", "accept_max_ubar", s.nlp.accept_max_ubar);
       yaml::readInt(n, "nlp", "sqp_max_iterations", s.nlp.sqp_max_iterations);
       yaml::readDouble(n, "nlp", "sqp_step_ratio", s.nlp.sqp_step_ratio);
+      yaml::readBool(n, "nlp", "slsqp_on_infeasible_start", s.nlp.slsqp_on_infeasible_start);
     }
     if (const YAML::Node n = root["qp"]) {
       yaml::requireKnownKeys(n, "qp", {"tolerance", "max_iterations"});

@@ -243,6 +243,20 @@ TEST_F(NlpTest, InfeasibleStartIsReportedNotAccepted) {
   const NlpStatus st = nlp.solve(x0, problem_.constantReference({0, 0, 1.5}, 0), problem_.UHover());
   EXPECT_TRUE(st == NlpStatus::kInfeasible || st == NlpStatus::kTimeLimit) << toString(st);
   EXPECT_GT(nlp.info().max_violation, 1e-3);
+  // The SQP's first subproblem has no solution: reported at once (no SLSQP), or with
+  // nlp.slsqp_on_infeasible_start SLSQP runs and fails as well.
+  ASSERT_FALSE(settings_.nlp.slsqp_on_infeasible_start);
+  EXPECT_EQ(nlp.info().sqp_iterations, 1);
+  EXPECT_EQ(std::string(nlp.info().nlopt_message).rfind("sqp:", 0), 0u) << nlp.info().nlopt_message;
+  NpeSettings with_slsqp = settings_;
+  with_slsqp.nlp.slsqp_on_infeasible_start = true;
+  const MpcProblem problem(with_slsqp, with_slsqp.model.horizon);
+  NlpSolver nlp_slsqp(problem);
+  const NlpStatus st2 =
+      nlp_slsqp.solve(x0, problem.constantReference({0, 0, 1.5}, 0), problem.UHover());
+  EXPECT_TRUE(st2 == NlpStatus::kInfeasible || st2 == NlpStatus::kTimeLimit) << toString(st2);
+  EXPECT_GT(nlp_slsqp.info().evaluations, nlp.info().evaluations);
+  EXPECT_GT(nlp_slsqp.info().max_violation, 1e-3);
 }
 
 TEST_F(NlpTest, NonFiniteInputIsRefused) {

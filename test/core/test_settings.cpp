@@ -74,6 +74,17 @@ TEST(Settings, EmptyDocumentGivesDefaults) {
   EXPECT_TRUE(set.table.solve_ahead);
   EXPECT_EQ(set.validity.near_eps, 0.0);
   EXPECT_THROW(parseSettings("validity: {near_eps: 1.5}", kConfigDir, "test.yaml"), std::exception);
+  // The NLP's SQP.
+  const NpeSettings nlp = parseSettings(
+      "nlp: {sqp_max_iterations: 0, sqp_step_ratio: 0.5, slsqp_on_infeasible_start: true}",
+      kConfigDir, "t.yaml");
+  EXPECT_EQ(nlp.nlp.sqp_max_iterations, 0);
+  EXPECT_EQ(nlp.nlp.sqp_step_ratio, 0.5);
+  EXPECT_TRUE(nlp.nlp.slsqp_on_infeasible_start);
+  EXPECT_EQ(shipped.nlp.sqp_max_iterations, s.nlp.sqp_max_iterations);
+  EXPECT_FALSE(shipped.nlp.slsqp_on_infeasible_start);
+  expectConfigError("nlp: {sqp_max_iterations: 101}", "nlp.sqp_max_iterations");
+  expectConfigError("nlp: {sqp_step_ratio: 0}", "nlp.sqp_step_ratio: must be > 0");
   // The hold refinement's rest gate: the shipped values are the defaults; both must be > 0.
   EXPECT_EQ(shipped.validity.refine_max_speed_mps, s.validity.refine_max_speed_mps);
   EXPECT_EQ(shipped.validity.refine_max_rate_radps, s.validity.refine_max_rate_radps);

@@ -101,6 +101,7 @@ class NlpSolver {
   LocalQp sqp_qp_;
   QpSolver sqp_solver_;
   Eigen::VectorXd sqp_trial_;
+  bool start_infeasible_ = false;                // the SQP's first subproblem had no solution
   double time_limit_s_ = 0.0;                    // of one solve, SQP and SLSQP together
   std::chrono::steady_clock::time_point start_;  // of the current solve
   Fault fault_ = Fault::kNone;

@@ -1,7 +1,8 @@
 /// @file nmpc_controller.h
 /// Ideal NMPC baseline: the NLP (paper eq. 1) solved at every tick, warm-started from the
 /// previous solution shifted by one step. Far too slow for 200 Hz (milliseconds per
-/// solve); used by npe_eval with no latency as the quality reference.
+/// solve); used by npe_eval with no latency as the quality reference. Where the NLP has no
+/// feasible point it flies SLSQP's (nlp.slsqp_on_infeasible_start is on for it).
 #pragma once
 
 #include "npe_control/core/mpc_problem.h"

@@ -68,6 +68,10 @@ struct NlpSettings {
   /// The SQP has converged when its QP step's |.|_inf is <= this times accept_max_ubar
   /// (the step is taken). (0, 1].
   double sqp_step_ratio = 0.1;
+  /// Whether SLSQP still runs when the SQP's first subproblem has no solution (the state
+  /// bounds linearised at the initial inputs cannot hold: the plant is past a bound). false:
+  /// the solve reports kInfeasible at once.
+  bool slsqp_on_infeasible_start = false;
 };
 
 /// Validity of a table element (doc/formulation.md "Validity").
