@@ -20,6 +20,15 @@ namespace {
 using test::kConfig;
 constexpr double kDt = 0.005;  // 200 Hz
 
+// The worker in step with the ticks: each element arrives `ticks` after its job is posted.
+SchedulerOptions deterministic(int ticks) {
+  SchedulerOptions opt;
+  opt.mode = WorkerMode::kDeterministic;
+  opt.control_dt_s = kDt;
+  opt.deliver_after_ticks = ticks;
+  return opt;
+}
+
 struct FlightStats {
   double rms_z = 0.0, max_vz = 0.0, z_at_top = 0.0, z_at_bottom = 0.0;
   long intermediate_ticks = 0;
@@ -56,10 +65,7 @@ FlightStats fly(NpeScheduler& sched, int cycles) {
 
 TEST(Scheduler, TakeoffLandLearnsATableAndReusesItFromAFile) {
   const NpeSettings s = loadSettings(kConfig);
-  SchedulerOptions opt;
-  opt.mode = WorkerMode::kDeterministic;
-  opt.control_dt_s = kDt;
-  opt.deliver_after_ticks = 1;
+  SchedulerOptions opt = deterministic(1);
   const std::string path = ::testing::TempDir() + "npe_sched_table.bin";
   long first_cycle_elements = 0;
   {
@@ -103,10 +109,7 @@ TEST(Scheduler, TakeoffLandLearnsATableAndReusesItFromAFile) {
 // arrives exactly its own number of ticks after its job was posted.
 TEST(Scheduler, DeterministicDelaysPerJob) {
   const NpeSettings s = loadSettings(kConfig);
-  SchedulerOptions opt;
-  opt.mode = WorkerMode::kDeterministic;
-  opt.control_dt_s = kDt;
-  opt.deliver_after_ticks = 1;  // overridden by the hook
+  SchedulerOptions opt = deterministic(1);  // overridden by the hook
   const std::vector<int> delays = {3, 1, 5, 2, 4};
   std::size_t asked = 0;
   opt.deliver_after_ticks_for_job = [&] { return delays[asked++ % delays.size()]; };
@@ -216,10 +219,7 @@ TEST(Scheduler, EveryInjectedFaultIsReportedAndTheWorkerRecovers) {
   };
   for (const auto& d : drills) {
     SCOPED_TRACE(toString(d.fault));
-    SchedulerOptions opt;
-    opt.mode = WorkerMode::kDeterministic;
-    opt.control_dt_s = kDt;
-    opt.deliver_after_ticks = 1;
+    SchedulerOptions opt = deterministic(1);
     opt.retry_after_s = 0.0;
     int jobs = 0;
     opt.fault_for_job = [&] { return jobs++ == 0 ? d.fault : WorkerFault::kNone; };
@@ -254,10 +254,7 @@ TEST(Scheduler, ATickMissedWhileTheWorkerWasBusyIsLearntWhenItIsIdle) {
   for (bool backfill : {false, true}) {
     NpeSettings s = loadSettings(kConfig);
     s.table.backfill_misses = backfill;
-    SchedulerOptions opt;
-    opt.mode = WorkerMode::kDeterministic;
-    opt.control_dt_s = kDt;
-    opt.deliver_after_ticks = 2;
+    SchedulerOptions opt = deterministic(2);
     NpeScheduler sched(s, opt);
     const Eigen::VectorXd refs = sched.problem().constantReference({0, 0, 1}, 0.0);
     const Vector12 x_a = test::hoverState({0, 0, 1}, 0.0);
@@ -317,10 +314,7 @@ TEST(Scheduler, AHoldIsRefinedOnlyOnceTheVehicleHasSettled) {
   for (double speed_max : {base.validity.refine_max_speed_mps, 10.0}) {
     NpeSettings s = base;
     s.validity.refine_max_speed_mps = speed_max;
-    SchedulerOptions opt;
-    opt.mode = WorkerMode::kDeterministic;
-    opt.control_dt_s = kDt;
-    opt.deliver_after_ticks = 1;
+    SchedulerOptions opt = deterministic(1);
     NpeScheduler sched(s, opt);
     const Eigen::VectorXd refs = sched.problem().constantReference({0, 0, 1}, 0.0);
     const Vector12 x_a = test::hoverState({0, 0, 1}, 0.0);
@@ -358,10 +352,7 @@ TEST(Scheduler, SolveAheadSolvesAtTheStateAndReferencesOfTheElementsArrival) {
   for (bool ahead : {false, true}) {
     NpeSettings s = loadSettings(kConfig);
     s.table.solve_ahead = ahead;
-    SchedulerOptions opt;
-    opt.mode = WorkerMode::kDeterministic;
-    opt.control_dt_s = kDt;
-    opt.deliver_after_ticks = 2;
+    SchedulerOptions opt = deterministic(2);
     NpeScheduler sched(s, opt);
     const MpcProblem& problem = sched.problem();
     const int N = problem.horizon();
