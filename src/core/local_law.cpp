@@ -172,19 +172,21 @@ void ElementBuilder::setQpMaxIterations(int iterations) {
 
 bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, const Vector6& d,
                            const Eigen::VectorXd& U, TableElement& e, BuildInfo& info,
-                           DenseLaw* dense) {
+                           DenseLaw* dense, const LocalQp* prebuilt) {
   info = BuildInfo();
   auto start = std::chrono::steady_clock::now();
   const int N = problem_.horizon(), n = problem_.numInputs();
   const int nt = thetaSize(N), nd0 = thetaDisturbanceOffset(N);
-  buildLocalQp(problem_, x0, refs, d, U, qp_data_);
+  const bool reuse = prebuilt && !inject_infeasible_ && prebuilt->H.rows() == n &&
+                     prebuilt->Gamma.rows() == qp_data_.Gamma.rows();
+  if (!reuse) buildLocalQp(problem_, x0, refs, d, U, qp_data_);
   if (inject_infeasible_) {
     // Ubar_0 <= -1 and -Ubar_0 <= -1: no Ubar satisfies both.
     const int ns = problem_.numStateRows();
     qp_data_.gamma0[ns] = -1.0;
     qp_data_.gamma0[ns + n] = -1.0;
   }
-  const LocalQp& q = qp_data_;
+  const LocalQp& q = reuse ? *prebuilt : qp_data_;
   info.qp_status = qp_.solve(q.H, q.h0, q.Gamma, q.gamma0);
   info.qp_iterations = qp_.info().iterations;
   info.local_qp_ms = elapsedMs(start);

@@ -119,7 +119,8 @@ void NpeScheduler::runJob() {
     result_.nlp_solved = true;
     auto element = std::make_unique<TableElement>();
     BuildInfo info;
-    const bool ok = builder_.build(job_.x0, job_.refs, job_.d, nlp_.solution(), *element, info);
+    const bool ok = builder_.build(job_.x0, job_.refs, job_.d, nlp_.solution(), *element, info,
+                                   nullptr, nlp_.localQpAtSolution());
     result_.local_qp_ms = info.local_qp_ms;
     result_.law_ms = info.law_ms;
     if (!ok) {

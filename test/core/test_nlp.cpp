@@ -1,6 +1,7 @@
 // NLP (paper eq. 1) solved with NLopt: feasibility and first-order KKT conditions checked
 // against finite differences of the cost and constraints (ground truth), with the
 // multipliers taken from the local QP at theta = 0 (doc/formulation.md "NLP").
+#include "npe_control/core/local_law.h"
 #include "npe_control/core/local_qp.h"
 #include "npe_control/core/nlp.h"
 #include "npe_control/core/qp_solver.h"
@@ -197,6 +198,34 @@ TEST_F(NlpTest, TheSqpReachesSlsqpsPoint) {
   std::printf("both solved %d of %d, SQP converged %d; evaluations %d / %d, %.1f / %.1f ms\n", both,
               trials, converged, sqp_evaluations, slsqp_evaluations, sqp_ms, slsqp_ms);
   EXPECT_GE(converged, 9 * trials / 10);
+}
+
+// The SQP's last subproblem is the local QP about its point: an element built from it is
+// the element built from scratch, bit for bit.
+TEST_F(NlpTest, AnElementFromTheSqpsLocalQpIsTheOneBuiltFromScratch) {
+  NlpSolver nlp(problem_);
+  ElementBuilder builder(problem_);
+  int compared = 0;
+  for (const Case& c : cases()) {
+    SCOPED_TRACE(c.name);
+    const Eigen::VectorXd refs = referenceOf(problem_, c);
+    ASSERT_EQ(nlp.solve(c.x0, refs, problem_.UHover()), NlpStatus::kSolved);
+    if (!nlp.localQpAtSolution()) continue;  // SLSQP gave this point
+    TableElement fresh, reused;
+    BuildInfo info_fresh, info_reused;
+    ASSERT_TRUE(builder.build(c.x0, refs, Vector6::Zero(), nlp.solution(), fresh, info_fresh));
+    ASSERT_TRUE(builder.build(c.x0, refs, Vector6::Zero(), nlp.solution(), reused, info_reused,
+                              nullptr, nlp.localQpAtSolution()));
+    EXPECT_EQ(fresh.active, reused.active);
+    EXPECT_TRUE(fresh.k == reused.k);
+    EXPECT_TRUE(fresh.K == reused.K);
+    EXPECT_TRUE(fresh.L == reused.L);
+    EXPECT_TRUE(fresh.lin == reused.lin);
+    EXPECT_TRUE(fresh.dev_u == reused.dev_u);
+    EXPECT_TRUE(fresh.newton == reused.newton);
+    ++compared;
+  }
+  EXPECT_GE(compared, 3);
 }
 
 TEST_F(NlpTest, TakeoffActivatesTheVerticalVelocityBound) {

@@ -242,11 +242,12 @@ class ElementBuilder {
 
   /// From an NLP solution U at (x0, refs, d): the local QP, its solution at theta = 0 with our
   /// QP solver, and the affine maps of its active set. Returns false (with info.status) if
-  /// no element can be made. With `dense`, also the law in double precision (tests). Never
-  /// throws.
+  /// no element can be made. With `dense`, also the law in double precision (tests). With
+  /// `prebuilt`, the local QP already built about exactly these (x0, refs, d, U) on the same
+  /// problem (NlpSolver::localQpAtSolution) instead of building it again. Never throws.
   bool build(const Vector12& x0, const Eigen::VectorXd& refs, const Vector6& d,
              const Eigen::VectorXd& U, TableElement& element, BuildInfo& info,
-             DenseLaw* dense = nullptr);
+             DenseLaw* dense = nullptr, const LocalQp* prebuilt = nullptr);
 
   /// Fault drills (tests only): an infeasible local QP (two contradicting input rows), or
   /// the QP's iteration limit (restored by setQpMaxIterations(settings value)).

@@ -61,6 +61,10 @@ class NlpSolver {
                   const Vector6& d = Vector6::Zero());
 
   const Eigen::VectorXd& solution() const { return U_; }
+  /// The local QP about solution() at the last solve's (x0, refs, d) when the SQP gave the
+  /// point (its last subproblem: the element builder's), else nullptr. Valid until the next
+  /// solve.
+  const LocalQp* localQpAtSolution() const { return info_.sqp_converged ? &sqp_qp_ : nullptr; }
   const NlpInfo& info() const { return info_; }
   const MpcProblem& problem() const { return problem_; }
 
