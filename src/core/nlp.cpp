@@ -122,7 +122,6 @@ bool NlpSolver::sqp(const Eigen::VectorXd& U_init) {
   const int ns = problem_.numStateRows();
   const double tol = s.sqp_step_ratio * s.accept_max_ubar;
   cache_valid_ = false;
-  start_infeasible_ = false;
   U_ = U_init;
   double nu = 0.0, viol = 0.0, phi = 0.0;
   for (int it = 0; it < s.sqp_max_iterations; ++it) {
