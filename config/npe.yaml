@@ -51,7 +51,7 @@ nlp:                       # Gauss-Newton SQP, then NLopt LD_SLSQP where it does
   accept_max_ubar: 1.0e-3       # ... and the local QP at theta = 0 gives |Ubar|_inf <= this
   sqp_max_iterations: 30   # [0, 100] Gauss-Newton SQP iterations (a local QP each, ~50 us) before
                            # SLSQP, which runs only if the SQP does not converge; 0: SLSQP only.
-                           # line_laps NLP mean 5.2 -> 1.6 ms, SLSQP's points on 197 of 200 tests
+                           # line_laps NLP mean 5.2 -> 0.4 ms, SLSQP's points on 197 of 200 tests
   sqp_step_ratio: 0.1      # (0, 1]: converged when the QP step |.|_inf <= this * accept_max_ubar
   slsqp_on_infeasible_start: false  # SLSQP also where the SQP's first subproblem has no solution
                            # (the plant past a state bound). It solved 1 of 44 such starts on 4
