@@ -256,5 +256,25 @@ void BM_AddElement(benchmark::State& state) {
 }
 BENCHMARK(BM_AddElement)->Unit(benchmark::kMicrosecond);
 
+// The worker's path: the element from the local QP the NLP's SQP solved last (the one about
+// its point), as NpeScheduler does, instead of building that QP again.
+void BM_AddElementFromSqp(benchmark::State& state) {
+  const Fixture& f = fixture();
+  NlpSolver nlp(f.problem);
+  nlp.solve(f.x0s[0], f.refs[0], f.problem.UHover());
+  if (!nlp.localQpAtSolution()) {
+    state.SkipWithError("the SQP did not give this point");
+    return;
+  }
+  ElementBuilder builder(f.problem);
+  TableElement e;
+  BuildInfo info;
+  for (auto _ : state)
+    benchmark::DoNotOptimize(builder.build(f.x0s[0], f.refs[0], Vector6::Zero(), nlp.solution(), e,
+                                           info, nullptr, nlp.localQpAtSolution()));
+  state.counters["active_rows"] = info.active_rows;
+}
+BENCHMARK(BM_AddElementFromSqp)->Unit(benchmark::kMicrosecond);
+
 }  // namespace
 }  // namespace npe
