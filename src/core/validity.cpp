@@ -1,5 +1,6 @@
 #include "npe_control/core/validity.h"
 
+#include "npe_control/core/finite.h"
 #include "npe_control/core/float_dot.h"
 
 #if defined(__SSE2__)
@@ -491,6 +492,12 @@ bool ValidityChecker::kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::
       if (ratio > worst) worst = ratio, worst_i = j;
     }
   }
+  // A NaN in the gradient would pass the comparisons above unseen (a corrupt element, a
+  // fuzz find): not valid.
+  if (!allFiniteFast(grad_)) {
+    report.result = CheckResult::kNonFinite;
+    return false;
+  }
   report.stationarity = worst;
   if (!(worst <= v.eps)) {
     report.result = CheckResult::kStationarity;
@@ -545,8 +552,12 @@ Vector4 ValidityChecker::control(const TableElement& e) const {
     double step[kNu];
     floatRowsDot(e.newton.data(), kNu, static_cast<int>(e.newton.cols()), grad_.data(),
                  static_cast<int>(grad_.size()), step);
-    for (int j = 0; j < kNu; ++j) u[j] -= step[j];
-    u = u.cwiseMax(problem_.UMin().head<kNu>()).cwiseMin(problem_.UMax().head<kNu>());
+    // Belt and braces: a step that is not finite (it cannot be from finite rows and a
+    // finite gradient short of overflow) is not taken; the law's input flies.
+    if (std::isfinite(step[0] + step[1] + step[2] + step[3])) {
+      for (int j = 0; j < kNu; ++j) u[j] -= step[j];
+      u = u.cwiseMax(problem_.UMin().head<kNu>()).cwiseMin(problem_.UMax().head<kNu>());
+    }
   }
   return u;
 }

@@ -18,6 +18,7 @@
 #include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <limits>
 #include <random>
 #include <string>
 
@@ -574,6 +575,35 @@ TEST_F(LawTest, TheNewtonStepMovesTheCommandTowardsTheResolvedNlp) {
   EXPECT_GE(closer, served * 9 / 10) << closer << " of " << served;
   // 0.05 measured.
   EXPECT_LT(newton_error, 0.2 * law_error) << "Newton " << newton_error << ", law " << law_error;
+}
+
+// A corrupt element whose Lagrangian gradient is not finite (a fuzz find: its NaN passed
+// the stationarity comparisons unseen and then made the Newton step NaN) is not valid; and a
+// step that is not finite is not taken.
+TEST_F(LawTest, ANonFiniteGradientIsNotValidAndNoNanCommandIsMade) {
+  const Vector12 x0 = at(0, 1.5);
+  const Eigen::Vector3d target(1, 0, 1.5);
+  auto e = makeElement(x0, target, 0.0);
+  const Eigen::VectorXd refs = problem_.constantReference(target, 0.0);
+  Vector12 x = x0;
+  x[kVx] += 0.05;  // off the nominal point: a non-zero Lagrangian gradient
+  KktReport report;
+  ASSERT_TRUE(law_checker_.check(*e, x, refs, Vector6::Zero(), report));
+  const Vector4 u_law = law_checker_.control(*e);
+  ASSERT_TRUE(checker_.check(*e, x, refs, Vector6::Zero(), report));
+  // The multipliers enter the gradient only: one that is NaN makes it NaN (the loader refuses
+  // such a file; the check must not rely on that).
+  ASSERT_GT(e->l.size(), 0);
+  e->l[0] = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_FALSE(checker_.check(*e, x, refs, Vector6::Zero(), report));
+  EXPECT_EQ(report.result, CheckResult::kNonFinite) << toString(report.result);
+  // The Newton rows: a NaN row entry gives a NaN step, which is not taken.
+  auto f = makeElement(x0, target, 0.0);
+  ASSERT_TRUE(checker_.check(*f, x, refs, Vector6::Zero(), report));
+  f->newton(0, 0) = std::numeric_limits<float>::quiet_NaN();
+  const Vector4 u = checker_.control(*f);
+  EXPECT_TRUE(u.allFinite()) << u.transpose();
+  EXPECT_TRUE(u == u_law) << u.transpose() << " vs " << u_law.transpose();
 }
 
 TEST_F(LawTest, TableQueriesInLruOrderAndEvicts) {
