@@ -65,8 +65,8 @@ struct NlpSettings {
   /// the iterate with our QP solver; converged and feasible, SLSQP is skipped, else SLSQP
   /// solves from the initial inputs as without it. [0, 100]; 0: SLSQP only.
   int sqp_max_iterations = 30;
-  /// The SQP has converged when its QP step's |.|_inf is <= this times accept_max_ubar
-  /// (the step is taken). (0, 1].
+  /// The SQP has converged when its QP step's |.|_inf is <= this times accept_max_ubar; the
+  /// step is not taken, so the acceptance test (that same QP) passes. (0, 1].
   double sqp_step_ratio = 0.1;
   /// Whether SLSQP still runs when the SQP's first subproblem has no solution (the state
   /// bounds linearised at the initial inputs cannot hold: the plant is past a bound). false:
