@@ -257,10 +257,7 @@ int ControllerTable::nextCandidate(int from, QueryResult& res) const {
 ControllerTable::Visit ControllerTable::visit(int i, const Vector12& x0,
                                               const Eigen::Ref<const Eigen::VectorXd>& refs,
                                               const Vector6& d, QueryResult& res) {
-  if (path_ < reject_until_[i]) {
-    ++res.skipped;
-    return Visit::kRejected;
-  }
+  // i comes from nextCandidate(): its rejection bound does not pass over it.
   const int s = slot_[i];
   double q, allowance;
   if (retest(s, q, allowance)) {

@@ -123,8 +123,8 @@ class ControllerTable {
   /// kNonlinearCost: it costs about that many): about 10 us.
   static constexpr int kSearchBudget = 12, kNonlinearCost = 4;
   enum class Visit { kRejected, kValid };
-  /// The tests of the element at position i (its bound, its retest, then the linear and the
-  /// nonlinear test), counted in res; res.last_report is the last test's.
+  /// The tests of the element at position i, one nextCandidate() returned (its retest, then the
+  /// linear and the nonlinear test), counted in res; res.last_report is the last test's.
   Visit visit(int i, const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
               const Vector6& d, QueryResult& res);
   /// The first position >= from that its rejection bound does not pass over (size() if
