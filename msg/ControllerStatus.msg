@@ -10,7 +10,7 @@ float64 query_ms
 float64 intermediate_ms
 float64 control_step_ms
 # timings of the last worker job [ms]
-float64 nlp_ms
+float64 nlp_ms               # 0 if no NLP was solved (a neighbouring region's law, table.neighbour_regions)
 float64 local_qp_ms
 float64 add_element_ms
 uint64 deadline_misses       # ticks that ended after the next tick's deadline (skipped, not burst)

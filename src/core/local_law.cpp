@@ -172,7 +172,8 @@ void ElementBuilder::setQpMaxIterations(int iterations) {
 
 bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, const Vector6& d,
                            const Eigen::VectorXd& U, TableElement& e, BuildInfo& info,
-                           DenseLaw* dense, const LocalQp* prebuilt) {
+                           DenseLaw* dense, const LocalQp* prebuilt,
+                           const std::vector<int>* active_set) {
   info = BuildInfo();
   auto start = std::chrono::steady_clock::now();
   const int N = problem_.horizon(), n = problem_.numInputs();
@@ -187,17 +188,26 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
     qp_data_.gamma0[ns + n] = -1.0;
   }
   const LocalQp& q = reuse ? *prebuilt : qp_data_;
-  info.qp_status = qp_.solve(q.H, q.h0, q.Gamma, q.gamma0);
-  info.qp_iterations = qp_.info().iterations;
-  info.local_qp_ms = elapsedMs(start);
-  if (info.qp_status != QpStatus::kOptimal) {
-    info.status = BuildStatus::kQpFailed;
-    return false;
-  }
-  info.ubar0_inf = qp_.solution().cwiseAbs().maxCoeff();
-  if (info.ubar0_inf > problem_.settings().nlp.accept_max_ubar) {
-    info.status = BuildStatus::kNotStationary;
-    return false;
+  if (!active_set) {
+    info.qp_status = qp_.solve(q.H, q.h0, q.Gamma, q.gamma0);
+    info.qp_iterations = qp_.info().iterations;
+    info.local_qp_ms = elapsedMs(start);
+    if (info.qp_status != QpStatus::kOptimal) {
+      info.status = BuildStatus::kQpFailed;
+      return false;
+    }
+    info.ubar0_inf = qp_.solution().cwiseAbs().maxCoeff();
+    if (info.ubar0_inf > problem_.settings().nlp.accept_max_ubar) {
+      info.status = BuildStatus::kNotStationary;
+      return false;
+    }
+  } else {
+    for (int r : *active_set)
+      if (r < 0 || r >= q.numRows()) {
+        info.status = BuildStatus::kSingular;  // no such row: no KKT system to factorise
+        return false;
+      }
+    info.local_qp_ms = elapsedMs(start);
   }
   start = std::chrono::steady_clock::now();
 
@@ -238,7 +248,7 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   lr.solveInPlace(y_.middleCols<kNd>(nd0));
   lr.solveInPlace(y_.col(nt));
 
-  std::vector<int> active = qp_.activeSet();
+  std::vector<int> active = active_set ? *active_set : qp_.activeSet();
   Eigen::MatrixXd& z = z_;
   Eigen::LDLT<Eigen::MatrixXd>& mf = mf_;
   auto factorActive = [&]() {
@@ -439,6 +449,37 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
     return false;
   }
   if (dense) denseLaw(active, *dense);
+  return true;
+}
+
+bool ElementBuilder::regionActiveSet(const Vector12& x0, const Eigen::VectorXd& refs,
+                                     const Vector6& d, const Eigen::VectorXd& U,
+                                     const Eigen::VectorXd& theta, std::vector<int>& active,
+                                     BuildInfo& info) {
+  info = BuildInfo();
+  const auto start = std::chrono::steady_clock::now();
+  const int N = problem_.horizon(), nd0 = thetaDisturbanceOffset(N);
+  if (theta.size() != thetaSize(N) || !theta.allFinite()) {
+    info.status = BuildStatus::kNonFinite;
+    return false;
+  }
+  buildLocalQp(problem_, x0, refs, d, U, qp_data_);
+  const LocalQp& q = qp_data_;
+  // h(theta) = h0 + Hx xbar0 + Hr rbar + Hd dbar, gamma(theta) = gamma0 + Gx0 xbar0 + Gd0 dbar
+  // (doc/formulation.md "Local QP"); rbar holds the kRefIndex entries of each step.
+  h_at_ = q.h0 + q.Hx * theta.head<kNx>() + q.Hd * theta.segment<kNd>(nd0);
+  for (int k = 0; k < N; ++k)
+    for (int j = 0; j < kRefPerStep; ++j)
+      h_at_ += q.Hr.col(kNx * k + kRefIndex[j]) * theta[kNx + kRefPerStep * k + j];
+  gamma_at_ = q.gamma0 + q.Gx0 * theta.head<kNx>() + q.Gd0 * theta.segment<kNd>(nd0);
+  info.qp_status = qp_.solve(q.H, h_at_, q.Gamma, gamma_at_);
+  info.qp_iterations = qp_.info().iterations;
+  info.local_qp_ms = elapsedMs(start);
+  if (info.qp_status != QpStatus::kOptimal) {
+    info.status = BuildStatus::kQpFailed;
+    return false;
+  }
+  active = qp_.activeSet();
   return true;
 }
 

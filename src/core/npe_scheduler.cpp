@@ -45,12 +45,18 @@ NpeScheduler::NpeScheduler(const NpeSettings& settings, const SchedulerOptions& 
       saver_(problem_, settings_.table.max_size),
       intermediate_(settings_, settings_.intermediate.horizon),
       nlp_(problem_),
-      builder_(problem_) {
+      builder_(problem_),
+      region_checker_(problem_) {
   warm_ = problem_.UHover();
   if (!(options_.control_dt_s > 0.0))
     throw std::invalid_argument("NpeScheduler: control_dt_s must be > 0");
   job_.refs.setZero(kNx * problem_.horizon());
   job_.u_init = problem_.UHover();
+  job_.parent_x0.setZero();
+  job_.parent_d.setZero();
+  job_.parent_refs.setZero(kRefPerStep * problem_.horizon());
+  job_.parent_U = problem_.UHover();
+  region_theta_.setZero(thetaSize(problem_.horizon()));
   missed_.x0.setZero();
   missed_.d.setZero();
   missed_.refs.setZero(kNx * problem_.horizon());
@@ -90,6 +96,7 @@ void NpeScheduler::runJob() {
   // Worker side (or inside step() in deterministic mode). Everything may allocate here.
   result_.element.reset();
   result_.nlp_solved = false;
+  result_.from_region = false;
   result_.nlp_ms = result_.local_qp_ms = result_.law_ms = 0.0;
   result_.failure[0] = '\0';
   const WorkerFault fault = options_.fault_for_job ? options_.fault_for_job() : WorkerFault::kNone;
@@ -106,6 +113,8 @@ void NpeScheduler::runJob() {
     if (fault == WorkerFault::kException) throw std::runtime_error("injected worker exception");
     // The timeout drill starts from hover, where a 1 us limit always stops SLSQP short (from
     // a good start the point it returns may already pass the acceptance tests).
+    if (job_.try_region && fault == WorkerFault::kNone && job_.lead_s <= 0.0 && regionElement())
+      return;
     if (job_.lead_s > 0.0) solveAhead();
     const NlpStatus st =
         nlp_.solve(job_.x0, job_.refs,
@@ -139,6 +148,35 @@ void NpeScheduler::runJob() {
   }
 }
 
+bool NpeScheduler::regionElement() {
+  // The parent's local QP is a second-order model of the NLP about the parent's solution
+  // whose other critical regions (other active sets) the parent's law does not cover; the
+  // missed tick's theta lies in one of them. Its law costs a QP solve and a law instead of
+  // an NLP, and it is kept only if it passes both validity tests at the missed tick.
+  const int N = problem_.horizon();
+  Eigen::VectorXd parent_refs = Eigen::VectorXd::Zero(kNx * N);  // the worker may allocate
+  for (int k = 0; k < N; ++k)
+    for (int j = 0; j < kRefPerStep; ++j)
+      parent_refs[kNx * k + kRefIndex[j]] = job_.parent_refs[kRefPerStep * k + j];
+  computeTheta(job_.x0, job_.refs, job_.d, job_.parent_x0, job_.parent_refs, job_.parent_d,
+               region_theta_);
+  BuildInfo qp_info, info;
+  if (!builder_.regionActiveSet(job_.parent_x0, parent_refs, job_.parent_d, job_.parent_U,
+                                region_theta_, region_active_, qp_info))
+    return false;
+  auto element = std::make_unique<TableElement>();
+  if (!builder_.build(job_.parent_x0, parent_refs, job_.parent_d, job_.parent_U, *element, info,
+                      nullptr, &builder_.localQp(), &region_active_))
+    return false;
+  KktReport report;
+  if (!region_checker_.check(*element, job_.x0, job_.refs, job_.d, report)) return false;
+  result_.element = std::move(element);
+  result_.from_region = true;
+  result_.local_qp_ms = qp_info.local_qp_ms + info.local_qp_ms;
+  result_.law_ms = info.law_ms;
+  return true;
+}
+
 void NpeScheduler::solveAhead() {
   // The state: RK4 of the model over the lead with the tick's command held (the worker's
   // model, so the prediction is the one the NLP itself would make).
@@ -161,8 +199,21 @@ void NpeScheduler::solveAhead() {
 void NpeScheduler::postJob(double t_s, const Vector12& x0,
                            const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
                            const Eigen::Ref<const Eigen::VectorXd>& u_init, const Vector4& u_hold,
-                           double lead_s) {
+                           double lead_s, bool try_region) {
   posted_at_s_ = t_s;
+  job_.try_region = try_region && settings_.table.neighbour_regions && table_.size() > 0;
+  if (job_.try_region) {
+    // The newest element: the one that served the last table tick, or the last learnt.
+    const TableElement& parent = *table_.elements().front();
+    job_.try_region = parent.refs.size() == job_.parent_refs.size() &&
+                      parent.U.size() == job_.parent_U.size();
+    if (job_.try_region) {
+      job_.parent_x0 = parent.x0;
+      job_.parent_d = parent.d;
+      job_.parent_refs = parent.refs;  // same sizes: no allocation
+      job_.parent_U = parent.U;
+    }
+  }
   job_.x0 = x0;
   job_.u_hold = u_hold;
   job_.lead_s = lead_s;
@@ -230,10 +281,16 @@ void NpeScheduler::takeResult(StepResult& out, double t_s) {
     deliver_at_tick_ = -1;
   }
   const auto start = std::chrono::steady_clock::now();
-  ++counters_.nlp_solves;  // every job is one NLP solve, successful or not
+  // Every job is one NLP solve, successful or not, unless a neighbouring region made its
+  // element.
+  if (result_.from_region) {
+    ++counters_.region_elements;
+  } else {
+    ++counters_.nlp_solves;
+    timings_.nlp.record(result_.nlp_ms);
+  }
   const double delivery = t_s - posted_at_s_;
   delivery_s_ = delivery_s_ < 0.0 ? delivery : 0.75 * delivery_s_ + 0.25 * delivery;
-  timings_.nlp.record(result_.nlp_ms);
   out.job_finished = true;
   out.job_nlp_ms = result_.nlp_ms;
   if (result_.element) {
@@ -350,7 +407,7 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
         intermediate_.plannedInputs(warm_);
       const double lead = settings_.table.solve_ahead ? std::max(delivery_s_, 0.0) : 0.0;
       postJob(t_s, x0, refs, d, warm_, out.u.cwiseMax(problem_.uMin()).cwiseMin(problem_.uMax()),
-              lead);
+              lead, true);
       out.job_posted = true;
       // Solved ahead, the element may not cover this tick itself: remember it as missed.
       if (lead > 0.0 && settings_.table.backfill_misses) rememberMiss(x0, refs, d, out.near);

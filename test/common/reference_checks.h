@@ -77,7 +77,10 @@ inline bool referenceNonlinearTest(const MpcProblem& p, ValidityChecker& checker
 inline bool rebuildDenseLaw(ElementBuilder& builder, const TableElement& e, DenseLaw& law) {
   TableElement again;
   BuildInfo info;
-  if (!builder.build(e.x0, e.nominalRefs(), e.d, e.U, again, info, &law)) return false;
+  // With its active set: an element may hold another critical region of its local QP than
+  // the one at theta = 0 (TableSettings::neighbour_regions).
+  if (!builder.build(e.x0, e.nominalRefs(), e.d, e.U, again, info, &law, nullptr, &e.active))
+    return false;
   auto same = [](const auto& a, const auto& b) {
     return a.size() == b.size() &&
            (a.size() == 0 || std::memcmp(a.data(), b.data(), sizeof(a.data()[0]) * a.size()) == 0);

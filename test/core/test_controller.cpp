@@ -145,8 +145,8 @@ TEST(Controller, NpeReportsTheSchedulersSteps) {
     added += r.element_added;
     posted += r.job_posted;
     finished += r.job_finished;
-    if (r.job_finished) {
-      EXPECT_GT(r.job_nlp_ms, 0.0);
+    if (r.job_finished) {  // an NLP, or a neighbouring region's law of a local QP
+      EXPECT_GT(r.job_nlp_ms + r.job_local_qp_ms, 0.0);
     }
     x = plant.step(x, r.u);
     x[kPz] = std::max(0.0, x[kPz]);

@@ -439,6 +439,95 @@ TEST_F(LawTest, AThetaThatActivatesANewRowFailsTheLinearTest) {
   EXPECT_TRUE(saw_change);
 }
 
+// ElementBuilder::regionActiveSet + build with that active set: from the same nominal point,
+// the law of the local QP's critical region that holds a theta the element's own law does not
+// cover (a new row active). Ground truth: the local QP re-solved at that theta and about it.
+TEST_F(LawTest, ANeighbouringRegionsLawIsTheResolvedQpInThatRegion) {
+  const Vector12 x0 = at(0, 1.5);
+  auto e = makeElement(x0, {0, 0, 1.5});
+  nominal_refs_ = e->nominalRefs();
+  QpSolver qp(problem_.numInputs(), builder_.localQp().numRows());
+  // The first reference below the hover whose re-solved QP has another active set.
+  Eigen::VectorXd refs;
+  std::vector<int> region_set;
+  for (double dz = 0.02; dz <= 3.0 && region_set.empty(); dz += 0.02) {
+    refs = problem_.constantReference({0, 0, 1.5 - dz}, 0.0);
+    ASSERT_EQ(resolveAt(x0, refs, qp), QpStatus::kOptimal);
+    if (qp.activeSet().size() != e->active.size()) region_set = qp.activeSet();
+  }
+  ASSERT_FALSE(region_set.empty());
+  KktReport report;
+  checker_.theta(*e, x0, refs, Vector6::Zero());
+  ASSERT_FALSE(checker_.linearTest(*e, report));  // outside the element's own region
+  const Eigen::VectorXd theta = checker_.lastTheta();
+  const Eigen::VectorXd region_qp_solution = qp.solution();
+
+  TableElement region;
+  BuildInfo info;
+  std::vector<int> active;
+  ASSERT_TRUE(
+      builder_.regionActiveSet(x0, nominal_refs_, Vector6::Zero(), e->U, theta, active, info));
+  ASSERT_TRUE(builder_.build(x0, nominal_refs_, Vector6::Zero(), e->U, region, info, nullptr,
+                             &builder_.localQp(), &active))
+      << toString(info.status);
+  std::vector<int> got = region.active;
+  std::sort(got.begin(), got.end());
+  std::sort(region_set.begin(), region_set.end());
+  EXPECT_EQ(got, region_set);
+  // Its nominal point is the element's; its law is not zero there (another active set).
+  EXPECT_EQ((region.U - e->U).cwiseAbs().maxCoeff(), 0.0);
+  EXPECT_GT(region.k.cwiseAbs().maxCoeff(), 1e-6);
+  // At theta and about it, wherever the QP keeps the region's active set: the linear test
+  // passes and the law is the QP's solution.
+  std::mt19937_64 rng(5);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  int compared = 0;
+  for (int trial = 0; trial < 40; ++trial) {
+    Vector12 x = x0;
+    Eigen::VectorXd r = refs;
+    if (trial > 0) {
+      for (int i = 0; i < 12; ++i) x[i] += 1e-3 * n01(rng);
+      for (int k = 0; k < problem_.horizon(); ++k)
+        r.segment<3>(12 * k) += 1e-3 * Eigen::Vector3d(n01(rng), n01(rng), n01(rng));
+    }
+    ASSERT_EQ(resolveAt(x, r, qp), QpStatus::kOptimal);
+    std::vector<int> qa = qp.activeSet();
+    std::sort(qa.begin(), qa.end());
+    if (qa != region_set) continue;
+    checker_.theta(region, x, r, Vector6::Zero());
+    EXPECT_TRUE(checker_.linearTest(region, report)) << toString(report.result);
+    const Eigen::VectorXd ubar = checker_.inputDeviation(region);
+    const double rho = std::sqrt(checker_.lastTheta().squaredNorm() + 1.0);
+    for (int j = 0; j < ubar.size(); ++j)
+      EXPECT_LT(std::fabs(ubar[j] - qp.solution()[j]), 1e-8 + region.dev_u[j] * rho)
+          << "trial " << trial << " input " << j;
+    if (trial == 0) {
+      EXPECT_LT((qp.solution() - region_qp_solution).cwiseAbs().maxCoeff(), 1e-12);
+    }
+    ++compared;
+  }
+  EXPECT_GE(compared, 20);
+  // Built again from its nominal point and active set: the same law.
+  TableElement again;
+  ASSERT_TRUE(builder_.build(x0, nominal_refs_, Vector6::Zero(), e->U, again, info, nullptr,
+                             nullptr, &region.active));
+  EXPECT_EQ(again.k, region.k);
+  EXPECT_EQ(again.K, region.K);
+  // A theta that is not finite, or of the wrong size, has no region; a row that does not
+  // exist, no law.
+  Eigen::VectorXd bad = theta;
+  bad[0] = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_FALSE(
+      builder_.regionActiveSet(x0, nominal_refs_, Vector6::Zero(), e->U, bad, active, info));
+  EXPECT_EQ(info.status, BuildStatus::kNonFinite);
+  const Eigen::VectorXd short_theta = theta.head(10);
+  EXPECT_FALSE(builder_.regionActiveSet(x0, nominal_refs_, Vector6::Zero(), e->U, short_theta,
+                                        active, info));
+  const std::vector<int> no_row = {builder_.localQp().numRows()};
+  EXPECT_FALSE(builder_.build(x0, nominal_refs_, Vector6::Zero(), e->U, again, info, nullptr,
+                              nullptr, &no_row));
+}
+
 TEST_F(LawTest, NonlinearTestPassesNearAndFailsFar) {
   const Vector12 x0 = at(0, 1.5);
   const Eigen::Vector3d target(2, 0, 1.5);

@@ -286,6 +286,48 @@ TEST(Scheduler, ATickMissedWhileTheWorkerWasBusyIsLearntWhenItIsIdle) {
   }
 }
 
+// table.neighbour_regions: a miss next to the newest element, in another critical region of
+// that element's local QP (the reference moved below the hover: vz rows become active), is
+// learnt from the local QP without an NLP when that region's law passes both validity tests
+// there (decided again by an independent ValidityChecker); off, the NLP is solved.
+TEST(Scheduler, AMissInANeighbouringRegionIsLearntWithoutAnNlp) {
+  for (bool regions : {false, true}) {
+    SCOPED_TRACE(regions ? "neighbour_regions on" : "neighbour_regions off");
+    NpeSettings s = loadSettings(kConfig);
+    s.table.neighbour_regions = regions;
+    NpeScheduler sched(s, deterministic(1));
+    const Vector12 x = test::hoverState({0, 0, 1.5}, 0.0);
+    const Eigen::VectorXd hold = sched.problem().constantReference({0, 0, 1.5}, 0.0);
+    double t = 0.0;
+    ASSERT_TRUE(sched.step(x, hold, t).job_posted);
+    ASSERT_TRUE(sched.step(x, hold, t += kDt).element_added) << sched.counters().last_failure;
+    ASSERT_EQ(sched.counters().nlp_solves, 1);
+    // The first reference below the hover that the element does not serve.
+    ValidityChecker checker(sched.problem());
+    KktReport report;
+    Eigen::VectorXd down;
+    for (double dz = 0.05; dz <= 1.5; dz += 0.05) {
+      down = sched.problem().constantReference({0, 0, 1.5 - dz}, 0.0);
+      if (!checker.check(*sched.table().elements().front(), x, down, Vector6::Zero(), report))
+        break;
+    }
+    ASSERT_EQ(report.result, CheckResult::kNegativeSlack);
+    const StepResult miss = sched.step(x, down, t += kDt);
+    ASSERT_EQ(miss.controller_id, 0u);
+    ASSERT_TRUE(miss.job_posted);
+    const StepResult next = sched.step(x, down, t += kDt);
+    ASSERT_TRUE(next.element_added) << sched.counters().last_failure;
+    EXPECT_NE(next.controller_id, 0u);
+    EXPECT_EQ(sched.counters().nlp_solves, regions ? 1 : 2);
+    EXPECT_EQ(sched.counters().region_elements, regions ? 1 : 0);
+    const TableElement& learnt = *sched.table().elements().front();
+    EXPECT_TRUE(checker.check(learnt, x, down, Vector6::Zero(), report)) << toString(report.result);
+    // A region's law keeps its parent's nominal point; an NLP's element is made at the miss.
+    const TableElement& parent = *sched.table().elements().back();
+    EXPECT_EQ(learnt.refs == parent.refs, regions);
+  }
+}
+
 // Hold refinement: during a hold, an element that serves with a stationarity ratio above
 // validity.refine_eps sends the idle worker to solve the NLP there, but only once the vehicle
 // has settled (|v| <= refine_max_speed_mps, |omega| <= refine_max_rate_radps). Whether the

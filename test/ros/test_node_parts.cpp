@@ -350,7 +350,7 @@ TEST(Status, TheTableOfNpeIsReported) {
   EXPECT_EQ(s.job_failures, s.nlp_rejections + s.build_failures);
   // nlp_failures, the name outside checks read, is every job without an element.
   EXPECT_EQ(s.nlp_failures, s.job_failures);
-  EXPECT_GT(s.nlp_ms, 0.0);
+  EXPECT_GT(s.nlp_ms + s.local_qp_ms, 0.0);  // no NLP if a neighbouring region made it
   EXPECT_GT(s.job_ms, 0.0);
 }
 

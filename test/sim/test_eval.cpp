@@ -62,8 +62,10 @@ TEST(Eval, NpeLearnsOnTakeoffLandAndReusesTheTable) {
   const std::string j = readFile(json);
   EXPECT_NE(j.find("\"diverged\": false"), std::string::npos) << j;
   EXPECT_EQ(jsonNumber(j, "ticks"), 20800);
-  const double nlp = jsonNumber(j, "nlp_solves");
-  EXPECT_GT(nlp, 5);
+  // Every element comes from an NLP or from a neighbouring region of an element's local QP.
+  const double nlp = jsonNumber(j, "nlp_solves"), regions = jsonNumber(j, "region_elements");
+  EXPECT_GE(nlp, 1);
+  EXPECT_GT(nlp + regions, 5);
   EXPECT_LE(nlp, 80);
   EXPECT_EQ(jsonNumber(j, "size_final"), jsonNumber(j, "elements_added"));
   EXPECT_LT(jsonNumber(j, "rms_position_m"), 0.5);

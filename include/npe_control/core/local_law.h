@@ -216,10 +216,10 @@ struct DenseLaw {
 /// Outcome of building an element from an NLP solution.
 enum class BuildStatus {
   kOk,
-  kQpFailed,        ///< the local QP at theta = 0 was not solved
+  kQpFailed,        ///< the local QP at theta = 0 (regionActiveSet: at theta) was not solved
   kNotStationary,   ///< |Ubar(0)|_inf > accept_max_ubar: the NLP point is not a KKT point
   kSingular,        ///< the KKT system of the active rows could not be factorised
-  kNonFinite,       ///< NaN/Inf in the law
+  kNonFinite,       ///< NaN/Inf in the law (regionActiveSet: theta not finite or misfit)
   kModelStructure,  ///< the model's v, attitude or rates depend on the position (unsupported)
 };
 const char* toString(BuildStatus status);
@@ -244,10 +244,23 @@ class ElementBuilder {
   /// QP solver, and the affine maps of its active set. Returns false (with info.status) if
   /// no element can be made. With `dense`, also the law in double precision (tests). With
   /// `prebuilt`, the local QP already built about exactly these (x0, refs, d, U) on the same
-  /// problem (NlpSolver::localQpAtSolution) instead of building it again. Never throws.
+  /// problem (NlpSolver::localQpAtSolution) instead of building it again. With
+  /// `active_set`, the law of that active set (another critical region of the local QP, from
+  /// regionActiveSet(), or an element's own TableElement::active) instead of the one of the
+  /// QP's solution at theta = 0; |Ubar(0)| is then not tested (it is that law's offset k).
+  /// Never throws.
   bool build(const Vector12& x0, const Eigen::VectorXd& refs, const Vector6& d,
              const Eigen::VectorXd& U, TableElement& element, BuildInfo& info,
-             DenseLaw* dense = nullptr, const LocalQp* prebuilt = nullptr);
+             DenseLaw* dense = nullptr, const LocalQp* prebuilt = nullptr,
+             const std::vector<int>* active_set = nullptr);
+
+  /// The active set of the local QP about (x0, refs, d, U) at `theta` (thetaSize(N)): of the
+  /// critical region that holds theta (doc/formulation.md "Neighbouring regions"). The
+  /// local QP stays in localQp() for build(..., &localQp(), &active). False (info.status,
+  /// info.qp_status) if theta is not finite or of the wrong size, or the QP is not solved.
+  bool regionActiveSet(const Vector12& x0, const Eigen::VectorXd& refs, const Vector6& d,
+                       const Eigen::VectorXd& U, const Eigen::VectorXd& theta,
+                       std::vector<int>& active, BuildInfo& info);
 
   /// Fault drills (tests only): an infeasible local QP (two contradicting input rows), or
   /// the QP's iteration limit (restored by setQpMaxIterations(settings value)).
@@ -275,6 +288,7 @@ class ElementBuilder {
   Eigen::MatrixXd u_all_;            // [K k]
   Eigen::MatrixXd bbu_;              // BB [K k] on the constrained state entries (denseLaw)
   std::vector<char> pinned_;         // inputs with an active bound row
+  Eigen::VectorXd h_at_, gamma_at_;  // the local QP's h(theta), gamma(theta) (regionActiveSet)
   std::vector<Matrix9, Eigen::aligned_allocator<Matrix9>> a9_;      // A[k] on the 9 entries
   std::vector<Matrix9x4, Eigen::aligned_allocator<Matrix9x4>> b9_;  // B[k] on the 9 entries
   Eigen::VectorXd x_nom_, lin_exact_;       // x*[k+1] of the entries, A[k], B[k] as in lin

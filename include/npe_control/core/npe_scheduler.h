@@ -87,6 +87,9 @@ struct SchedulerCounters {
   /// Of table_ticks, the misses flown by a nearly valid element (ValiditySettings::near_eps).
   long near_ticks = 0;
   long jobs = 0, nlp_solves = 0, nlp_failures = 0, build_failures = 0;
+  /// Jobs whose element is a neighbouring region's law of an earlier element's local QP
+  /// (TableSettings::neighbour_regions): no NLP was solved for them (not in nlp_solves).
+  long region_elements = 0;
   long elements_added = 0, evictions = 0, worker_exceptions = 0;
   long refinements = 0;  ///< jobs posted to refine a hold served by an inexact law
   long backfills = 0;    ///< jobs posted for a tick missed while the worker was busy
@@ -159,6 +162,13 @@ class NpeScheduler {
     Eigen::VectorXd u_init;            // the NLP's start (4N)
     Vector4 u_hold = Vector4::Zero();  // the command held while the element is made
     double lead_s = 0.0;               // > 0: solve at the state this much later
+    // TableSettings::neighbour_regions: the nominal point of the newest element (its NLP
+    // solution), whose local QP's region at this job's theta is tried before the NLP.
+    bool try_region = false;
+    Vector12 parent_x0;
+    Vector6 parent_d;
+    Eigen::VectorXd parent_refs;  // reduced, 7 N (TableElement::refs)
+    Eigen::VectorXd parent_U;     // 4 N
   };
   // The latest tick the table missed while the worker was busy (table.backfill_misses).
   struct Missed {
@@ -171,6 +181,7 @@ class NpeScheduler {
   struct Result {
     std::unique_ptr<TableElement> element;  // nullptr: the job failed
     bool nlp_solved = false;
+    bool from_region = false;  // the element is a neighbouring region's law: no NLP
     double nlp_ms = 0.0, local_qp_ms = 0.0, law_ms = 0.0;
     char failure[160] = {0};
   };
@@ -183,8 +194,10 @@ class NpeScheduler {
   bool settled(const Vector12& x0) const;  // slow enough for a hold refinement
   void postJob(double t_s, const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
                const Vector6& d, const Eigen::Ref<const Eigen::VectorXd>& u_init,
-               const Vector4& u_hold = Vector4::Zero(), double lead_s = 0.0);
+               const Vector4& u_hold = Vector4::Zero(), double lead_s = 0.0,
+               bool try_region = false);  // try_region: a miss (TableSettings::neighbour_regions)
   void solveAhead();
+  bool regionElement();  // worker side: job_'s parent region law, if valid at job_'s point
   void rememberMiss(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
                     const Vector6& d,
                     bool near);  // near: the tick's start is nearInputs()  // worker side: job_'s
@@ -199,6 +212,9 @@ class NpeScheduler {
   // Worker-owned solvers.
   NlpSolver nlp_;
   ElementBuilder builder_;
+  ValidityChecker region_checker_;  // the worker's, for regionElement()
+  Eigen::VectorXd region_theta_;    // worker: the job's theta about its parent
+  std::vector<int> region_active_;  // worker: the active set of the local QP there
   Eigen::VectorXd warm_;  // query thread: the intermediate's planned inputs (4N)
 
   // Hand-over: the query thread writes job_ then sets job_ready_; the worker writes

@@ -116,6 +116,11 @@ struct TableSettings {
   /// the references moved on as far), not at the state it was posted at, which the vehicle
   /// has left by then.
   bool solve_ahead = false;
+  /// A job started on a miss first tries the law of a neighbouring critical region of the
+  /// newest element's local QP (the region that holds the missed theta: its active set there,
+  /// doc/formulation.md "Neighbouring regions"); it becomes an element without an NLP if it
+  /// passes both validity tests at the missed tick, else the NLP is solved as before.
+  bool neighbour_regions = true;
 };
 
 /// Intermediate controller (paper eqs. 12-13) and the linear MPC baseline.
