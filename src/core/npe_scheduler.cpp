@@ -205,8 +205,8 @@ void NpeScheduler::postJob(double t_s, const Vector12& x0,
   if (job_.try_region) {
     // The newest element: the one that served the last table tick, or the last learnt.
     const TableElement& parent = *table_.elements().front();
-    job_.try_region = parent.refs.size() == job_.parent_refs.size() &&
-                      parent.U.size() == job_.parent_U.size();
+    job_.try_region =
+        parent.refs.size() == job_.parent_refs.size() && parent.U.size() == job_.parent_U.size();
     if (job_.try_region) {
       job_.parent_x0 = parent.x0;
       job_.parent_d = parent.d;

@@ -202,8 +202,8 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
       yaml::readBool(n, "validity", "newton_step", s.validity.newton_step);
     }
     if (const YAML::Node n = root["table"]) {
-      yaml::requireKnownKeys(n, "table", {"max_size", "backfill_misses", "solve_ahead",
-                                               "neighbour_regions"});
+      yaml::requireKnownKeys(n, "table",
+                             {"max_size", "backfill_misses", "solve_ahead", "neighbour_regions"});
       yaml::readInt(n, "table", "max_size", s.table.max_size);
       yaml::readBool(n, "table", "backfill_misses", s.table.backfill_misses);
       yaml::readBool(n, "table", "solve_ahead", s.table.solve_ahead);
