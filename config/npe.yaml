@@ -91,6 +91,10 @@ table:
                            # no better
   solve_ahead: false       # a miss's NLP is solved at the state predicted for when its
                            # element arrives (the worker's recent delivery time ahead)
+  neighbour_regions: true  # a miss is first learnt from the newest element's local QP: the law
+                           # of its critical region at the missed theta (no NLP), kept if both
+                           # validity tests pass there. takeoff_land NLPs 45 -> 1, line_laps
+                           # 172 -> 95 (+ 84 such elements), rms 0.0783 -> 0.0788 m
 
 intermediate:              # soft-constrained linear MPC about hover (paper eqs. 12-13)
   horizon: 10              # Nt [1, model.horizon]. 10 = N: with our QP the intermediate costs what

@@ -85,6 +85,8 @@ float64 thrust_effectiveness
 uint64 observer_rejections   # observer updates refused since start (non-finite, time, gap)
 uint64 refinements           # worker jobs posted to refine a hold served by an inexact law
 uint64 backfills             # worker jobs posted for a tick missed while the worker was busy
+uint64 region_elements       # elements made without an NLP: a neighbouring region's law of an
+                             # element's local QP (table.neighbour_regions)
 # header stamps of the messages this tick flew on (0 before any, or when the message had
 # none): the odometry whose state it used, and the reference or setpoint in effect. A replay
 # (npe_replay) feeds exactly these.

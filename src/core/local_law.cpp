@@ -180,8 +180,9 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   const int nt = thetaSize(N), nd0 = thetaDisturbanceOffset(N);
   const bool reuse = prebuilt && !inject_infeasible_ && prebuilt->H.rows() == n &&
                      prebuilt->Gamma.rows() == qp_data_.Gamma.rows();
-  if (!reuse) buildLocalQp(problem_, x0, refs, d, U, qp_data_);
+  if (!reuse) buildQp(x0, refs, d, U);
   if (inject_infeasible_) {
+    qp_point_.valid = false;
     // Ubar_0 <= -1 and -Ubar_0 <= -1: no Ubar satisfies both.
     const int ns = problem_.numStateRows();
     qp_data_.gamma0[ns] = -1.0;
@@ -452,6 +453,20 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   return true;
 }
 
+void ElementBuilder::buildQp(const Vector12& x0, const Eigen::VectorXd& refs, const Vector6& d,
+                             const Eigen::VectorXd& U) {
+  QpPoint& c = qp_point_;
+  if (c.valid && c.x0 == x0 && c.d == d && c.refs.size() == refs.size() && c.refs == refs &&
+      c.U.size() == U.size() && c.U == U)
+    return;
+  buildLocalQp(problem_, x0, refs, d, U, qp_data_);
+  c.x0 = x0;
+  c.d = d;
+  c.refs = refs;
+  c.U = U;
+  c.valid = true;
+}
+
 bool ElementBuilder::regionActiveSet(const Vector12& x0, const Eigen::VectorXd& refs,
                                      const Vector6& d, const Eigen::VectorXd& U,
                                      const Eigen::VectorXd& theta, std::vector<int>& active,
@@ -463,7 +478,7 @@ bool ElementBuilder::regionActiveSet(const Vector12& x0, const Eigen::VectorXd& 
     info.status = BuildStatus::kNonFinite;
     return false;
   }
-  buildLocalQp(problem_, x0, refs, d, U, qp_data_);
+  buildQp(x0, refs, d, U);
   const LocalQp& q = qp_data_;
   // h(theta) = h0 + Hx xbar0 + Hr rbar + Hd dbar, gamma(theta) = gamma0 + Gx0 xbar0 + Gd0 dbar
   // (doc/formulation.md "Local QP"); rbar holds the kRefIndex entries of each step.

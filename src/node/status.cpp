@@ -68,6 +68,7 @@ void fillStatus(const Supervisor& supervisor, const TickResult& tick, const Odom
   s.nlp_failures = s.job_failures;
   s.refinements = npe ? static_cast<std::uint64_t>(npe->counters().refinements) : 0;
   s.backfills = npe ? static_cast<std::uint64_t>(npe->counters().backfills) : 0;
+  s.region_elements = npe ? static_cast<std::uint64_t>(npe->counters().region_elements) : 0;
   s.bad_odometry = refused.odometryTotal();
   s.bad_reference = refused.referenceTotal();
   s.odometry_non_finite = refused.odometry(OdometryCheck::kNonFinite);

@@ -62,14 +62,18 @@ TEST(Settings, EmptyDocumentGivesDefaults) {
   EXPECT_EQ(s.table.max_size, TableSettings().max_size);
   EXPECT_FALSE(s.table.backfill_misses);
   EXPECT_FALSE(s.table.solve_ahead);
+  EXPECT_TRUE(s.table.neighbour_regions);
   EXPECT_DOUBLE_EQ(s.validity.near_eps, 0.2);
   const NpeSettings shipped = loadSettings(kConfigDir + "/npe.yaml");
   EXPECT_EQ(shipped.table.backfill_misses, s.table.backfill_misses);
   EXPECT_EQ(shipped.table.solve_ahead, s.table.solve_ahead);
+  EXPECT_EQ(shipped.table.neighbour_regions, s.table.neighbour_regions);
   EXPECT_EQ(shipped.validity.near_eps, s.validity.near_eps);
   const NpeSettings set =
-      parseSettings("table: {backfill_misses: true, solve_ahead: true}\nvalidity: {near_eps: 0}",
+      parseSettings("table: {backfill_misses: true, solve_ahead: true, neighbour_regions: false}\n"
+                    "validity: {near_eps: 0}",
                     kConfigDir, "test.yaml");
+  EXPECT_FALSE(set.table.neighbour_regions);
   EXPECT_TRUE(set.table.backfill_misses);
   EXPECT_TRUE(set.table.solve_ahead);
   EXPECT_EQ(set.validity.near_eps, 0.0);
@@ -144,6 +148,7 @@ TEST(Settings, BadValuesAreRefusedByName) {
   expectConfigError("table: {max_size: 0}", "table.max_size");
   expectConfigError("table: {backfill_misses: 2}", "table.backfill_misses");
   expectConfigError("table: {solve_ahead: yes please}", "table.solve_ahead");
+  expectConfigError("table: {neighbour_regions: 3}", "table.neighbour_regions");
   expectConfigError("model: [1, 2]", "model");
   expectConfigError("model: {horizon: 10", "YAML syntax");
 }

@@ -289,6 +289,16 @@ class ElementBuilder {
   Eigen::MatrixXd bbu_;              // BB [K k] on the constrained state entries (denseLaw)
   std::vector<char> pinned_;         // inputs with an active bound row
   Eigen::VectorXd h_at_, gamma_at_;  // the local QP's h(theta), gamma(theta) (regionActiveSet)
+  // The point qp_data_ was last built about (valid: it holds that point's QP unchanged), so
+  // that the regions of one element's QP, met one after another, share one build.
+  struct QpPoint {
+    bool valid = false;
+    Vector12 x0;
+    Vector6 d;
+    Eigen::VectorXd refs, U;
+  } qp_point_;
+  void buildQp(const Vector12& x0, const Eigen::VectorXd& refs, const Vector6& d,
+               const Eigen::VectorXd& U);  // into qp_data_, unless it holds that point already
   std::vector<Matrix9, Eigen::aligned_allocator<Matrix9>> a9_;      // A[k] on the 9 entries
   std::vector<Matrix9x4, Eigen::aligned_allocator<Matrix9x4>> b9_;  // B[k] on the 9 entries
   Eigen::VectorXd x_nom_, lin_exact_;       // x*[k+1] of the entries, A[k], B[k] as in lin

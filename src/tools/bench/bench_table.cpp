@@ -276,5 +276,59 @@ void BM_AddElementFromSqp(benchmark::State& state) {
 }
 BENCHMARK(BM_AddElementFromSqp)->Unit(benchmark::kMicrosecond);
 
+// The worker's job on a miss with table.neighbour_regions, when it succeeds: the newest
+// element's local QP solved at the missed theta, the law of that region's active set and
+// both validity tests there (NpeScheduler::regionElement), in place of an NLP. The miss: a
+// hover element at 1.5 m, the reference lowered until the element no longer serves (its
+// vz rows become active). /0: the local QP is built (the parent's QP is not the builder's
+// last); /1: the builder holds it already (the next region of the same element's QP, as
+// along a climb).
+void BM_RegionElement(benchmark::State& state) {
+  const Fixture& f = fixture();
+  const MpcProblem& p = f.problem;
+  NlpSolver nlp(p);
+  Vector12 x0 = Vector12::Zero();
+  x0[kPz] = 1.5;
+  const Eigen::VectorXd hold = p.constantReference({0, 0, 1.5}, 0.0);
+  ElementBuilder builder(p);
+  TableElement parent;
+  BuildInfo info;
+  if (nlp.solve(x0, hold, p.UHover()) != NlpStatus::kSolved ||
+      !builder.build(x0, hold, Vector6::Zero(), nlp.solution(), parent, info)) {
+    state.SkipWithError("no hover element");
+    return;
+  }
+  ValidityChecker checker(p);
+  KktReport report;
+  Eigen::VectorXd refs;
+  for (double dz = 0.05; dz <= 1.5; dz += 0.05) {
+    refs = p.constantReference({0, 0, 1.5 - dz}, 0.0);
+    if (!checker.check(parent, x0, refs, Vector6::Zero(), report)) break;
+  }
+  Eigen::VectorXd theta(thetaSize(p.horizon()));
+  computeTheta(x0, refs, Vector6::Zero(), parent.x0, parent.refs, parent.d, theta);
+  std::vector<int> active;
+  TableElement e;
+  bool valid = false;
+  const bool built = state.range(0) == 0;
+  Vector12 elsewhere = x0;
+  elsewhere[kPz] = 1.0;
+  for (auto _ : state) {
+    if (built) {  // another point's QP in the builder
+      state.PauseTiming();
+      builder.regionActiveSet(elsewhere, hold, parent.d, parent.U, theta, active, info);
+      state.ResumeTiming();
+    }
+    valid = builder.regionActiveSet(parent.x0, hold, parent.d, parent.U, theta, active, info) &&
+            builder.build(parent.x0, hold, parent.d, parent.U, e, info, nullptr,
+                          &builder.localQp(), &active) &&
+            checker.check(e, x0, refs, Vector6::Zero(), report);
+    benchmark::DoNotOptimize(valid);
+  }
+  if (!valid) state.SkipWithError("the neighbouring region's law is not valid there");
+  state.counters["active_rows"] = static_cast<double>(active.size());
+}
+BENCHMARK(BM_RegionElement)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
+
 }  // namespace
 }  // namespace npe
