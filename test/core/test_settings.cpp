@@ -69,10 +69,10 @@ TEST(Settings, EmptyDocumentGivesDefaults) {
   EXPECT_EQ(shipped.table.solve_ahead, s.table.solve_ahead);
   EXPECT_EQ(shipped.table.neighbour_regions, s.table.neighbour_regions);
   EXPECT_EQ(shipped.validity.near_eps, s.validity.near_eps);
-  const NpeSettings set =
-      parseSettings("table: {backfill_misses: true, solve_ahead: true, neighbour_regions: false}\n"
-                    "validity: {near_eps: 0}",
-                    kConfigDir, "test.yaml");
+  const NpeSettings set = parseSettings(
+      "table: {backfill_misses: true, solve_ahead: true, neighbour_regions: false}\n"
+      "validity: {near_eps: 0}",
+      kConfigDir, "test.yaml");
   EXPECT_FALSE(set.table.neighbour_regions);
   EXPECT_TRUE(set.table.backfill_misses);
   EXPECT_TRUE(set.table.solve_ahead);

@@ -320,8 +320,8 @@ void BM_RegionElement(benchmark::State& state) {
       state.ResumeTiming();
     }
     valid = builder.regionActiveSet(parent.x0, hold, parent.d, parent.U, theta, active, info) &&
-            builder.build(parent.x0, hold, parent.d, parent.U, e, info, nullptr,
-                          &builder.localQp(), &active) &&
+            builder.build(parent.x0, hold, parent.d, parent.U, e, info, nullptr, &builder.localQp(),
+                          &active) &&
             checker.check(e, x0, refs, Vector6::Zero(), report);
     benchmark::DoNotOptimize(valid);
   }
