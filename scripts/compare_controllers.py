@@ -250,19 +250,21 @@ def run_all(args, controllers):
             fmt_wide(step(npe, "p99")), fmt_wide(step(lmpc, "p99"))))
     print("\n### NPE's second flight, from the first flight's saved table\n")
     print("| scenario | NLP solves first / second | second / first "
-          "| intermediate fraction first / second | evictions first / second |")
-    print("|" + " --- |" * 5)
+          "| intermediate fraction first / second | evictions first / second "
+          "| region elements first / second |")
+    print("|" + " --- |" * 6)
     def table(d, key):
         return None if d is None else d["table"].get(key)
 
     for name in names:
         first, second = get(name, "npe"), get(name, SAVED)
-        print("| %s | %s / %s | %s | %s / %s | %s / %s |" % (
+        print("| %s | %s / %s | %s | %s / %s | %s / %s | %s / %s |" % (
             name, fmt(table(first, "nlp_solves")), fmt(table(second, "nlp_solves")),
             fmt(ratio(table(second, "nlp_solves"), table(first, "nlp_solves"))),
             fmt(table(first, "intermediate_fraction")),
             fmt(table(second, "intermediate_fraction")),
-            fmt(table(first, "evictions")), fmt(table(second, "evictions"))))
+            fmt(table(first, "evictions")), fmt(table(second, "evictions")),
+            fmt(table(first, "region_elements")), fmt(table(second, "region_elements"))))
     if args.jobs > 1:
         print("\n(--jobs %d: flights ran in parallel, the timing columns are not "
               "meaningful)" % args.jobs)
