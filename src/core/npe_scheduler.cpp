@@ -97,6 +97,7 @@ void NpeScheduler::runJob() {
   result_.element.reset();
   result_.nlp_solved = false;
   result_.from_region = false;
+  result_.region_tried = false;
   result_.nlp_ms = result_.local_qp_ms = result_.law_ms = 0.0;
   result_.failure[0] = '\0';
   const WorkerFault fault = options_.fault_for_job ? options_.fault_for_job() : WorkerFault::kNone;
@@ -113,8 +114,10 @@ void NpeScheduler::runJob() {
     if (fault == WorkerFault::kException) throw std::runtime_error("injected worker exception");
     // The timeout drill starts from hover, where a 1 us limit always stops SLSQP short (from
     // a good start the point it returns may already pass the acceptance tests).
-    if (job_.try_region && fault == WorkerFault::kNone && job_.lead_s <= 0.0 && regionElement())
-      return;
+    if (job_.try_region && fault == WorkerFault::kNone && job_.lead_s <= 0.0) {
+      result_.region_tried = true;
+      if (regionElement()) return;
+    }
     if (job_.lead_s > 0.0) solveAhead();
     const NlpStatus st =
         nlp_.solve(job_.x0, job_.refs,
@@ -283,6 +286,7 @@ void NpeScheduler::takeResult(StepResult& out, double t_s) {
   const auto start = std::chrono::steady_clock::now();
   // Every job is one NLP solve, successful or not, unless a neighbouring region made its
   // element.
+  counters_.region_attempts += result_.region_tried;
   if (result_.from_region) {
     ++counters_.region_elements;
   } else {

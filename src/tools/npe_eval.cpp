@@ -354,6 +354,7 @@ int run(const Args& args) {
       << ", \"near_ticks\": " << c.near_ticks << ", \"nlp_failures\": " << c.nlp_failures
       << ", \"build_failures\": " << c.build_failures << ", \"refinements\": " << c.refinements
       << ", \"backfills\": " << c.backfills << ", \"region_elements\": " << c.region_elements
+      << ", \"region_attempts\": " << c.region_attempts
       << ", \"examined_per_tick\": " << num(static_cast<double>(c.examined) / c.ticks)
       << ", \"linear_checks_per_tick\": " << num(static_cast<double>(c.linear_checks) / c.ticks)
       << ", \"nonlinear_checks_per_tick\": "
@@ -372,7 +373,7 @@ int run(const Args& args) {
          "\"intermediate_ticks\": null, \"intermediate_fraction\": null, \"near_ticks\": null, "
          "\"nlp_failures\": null, "
          "\"build_failures\": null, \"refinements\": null, \"backfills\": null, "
-         "\"region_elements\": null, "
+         "\"region_elements\": null, \"region_attempts\": null, "
          "\"examined_per_tick\": null, \"linear_checks_per_tick\": null, "
          "\"nonlinear_checks_per_tick\": null, \"max_nonlinear_checks\": null},\n"
       << " \"usage_s\": null}\n";

@@ -320,6 +320,7 @@ TEST(Scheduler, AMissInANeighbouringRegionIsLearntWithoutAnNlp) {
     EXPECT_NE(next.controller_id, 0u);
     EXPECT_EQ(sched.counters().nlp_solves, regions ? 1 : 2);
     EXPECT_EQ(sched.counters().region_elements, regions ? 1 : 0);
+    EXPECT_EQ(sched.counters().region_attempts, regions ? 1 : 0);  // the first job: empty table
     const TableElement& learnt = *sched.table().elements().front();
     EXPECT_TRUE(checker.check(learnt, x, down, Vector6::Zero(), report)) << toString(report.result);
     // A region's law keeps its parent's nominal point; an NLP's element is made at the miss.

@@ -89,7 +89,8 @@ struct SchedulerCounters {
   long jobs = 0, nlp_solves = 0, nlp_failures = 0, build_failures = 0;
   /// Jobs whose element is a neighbouring region's law of an earlier element's local QP
   /// (TableSettings::neighbour_regions): no NLP was solved for them (not in nlp_solves).
-  long region_elements = 0;
+  /// region_attempts: the jobs that tried one (the others of them solved the NLP).
+  long region_elements = 0, region_attempts = 0;
   long elements_added = 0, evictions = 0, worker_exceptions = 0;
   long refinements = 0;  ///< jobs posted to refine a hold served by an inexact law
   long backfills = 0;    ///< jobs posted for a tick missed while the worker was busy
@@ -182,6 +183,7 @@ class NpeScheduler {
     std::unique_ptr<TableElement> element;  // nullptr: the job failed
     bool nlp_solved = false;
     bool from_region = false;  // the element is a neighbouring region's law: no NLP
+    bool region_tried = false;
     double nlp_ms = 0.0, local_qp_ms = 0.0, law_ms = 0.0;
     char failure[160] = {0};
   };
