@@ -112,12 +112,14 @@ void NpeScheduler::runJob() {
   try {
     if (options_.before_job) options_.before_job();
     if (fault == WorkerFault::kException) throw std::runtime_error("injected worker exception");
-    // The timeout drill starts from hover, where a 1 us limit always stops SLSQP short (from
-    // a good start the point it returns may already pass the acceptance tests).
+    // A miss: first the law of a neighbouring region of the newest element's local QP (no
+    // NLP if it is valid here). Not in the drills, which arm the NLP's and the QP's failures.
     if (job_.try_region && fault == WorkerFault::kNone && job_.lead_s <= 0.0) {
       result_.region_tried = true;
       if (regionElement()) return;
     }
+    // The timeout drill starts from hover, where a 1 us limit always stops SLSQP short (from
+    // a good start the point it returns may already pass the acceptance tests).
     if (job_.lead_s > 0.0) solveAhead();
     const NlpStatus st =
         nlp_.solve(job_.x0, job_.refs,

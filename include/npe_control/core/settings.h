@@ -119,7 +119,8 @@ struct TableSettings {
   /// A job started on a miss first tries the law of a neighbouring critical region of the
   /// newest element's local QP (the region that holds the missed theta: its active set there,
   /// doc/formulation.md "Neighbouring regions"); it becomes an element without an NLP if it
-  /// passes both validity tests at the missed tick, else the NLP is solved as before.
+  /// passes both validity tests at the missed tick, else the NLP is solved as before. Not
+  /// for jobs solved ahead (solve_ahead), refinements or backfills: those solve the NLP.
   bool neighbour_regions = true;
 };
 
