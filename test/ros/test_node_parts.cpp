@@ -347,6 +347,8 @@ TEST(Status, TheTableOfNpeIsReported) {
   const auto& c = sup.controller().scheduler()->counters();
   EXPECT_EQ(s.nlp_rejections, static_cast<std::uint64_t>(c.nlp_failures));
   EXPECT_EQ(s.build_failures, static_cast<std::uint64_t>(c.build_failures));
+  ASSERT_GT(c.region_elements, 0);  // the climb's second element is a neighbouring region's
+  EXPECT_EQ(s.region_elements, static_cast<std::uint64_t>(c.region_elements));
   EXPECT_EQ(s.job_failures, s.nlp_rejections + s.build_failures);
   // nlp_failures, the name outside checks read, is every job without an element.
   EXPECT_EQ(s.nlp_failures, s.job_failures);
