@@ -41,6 +41,12 @@ QuadrotorModel::QuadrotorModel(double mass_kg, const Eigen::Matrix3d& inertia, d
   drag_over_mass_ = drag_ / mass_;
   inertia_inv_ = inertia_.inverse();
   if (!inertia_inv_.allFinite()) throw std::invalid_argument("QuadrotorModel: singular inertia");
+  // A URDF's principal-axes inertia: the products with J and J^-1 are entry-wise, the same
+  // numbers (the off-diagonal terms are exact zeros) for a third of the rates' arithmetic.
+  diagonal_inertia_ = inertia_ == Eigen::Matrix3d(inertia_.diagonal().asDiagonal()) &&
+                      inertia_inv_ == Eigen::Matrix3d(inertia_inv_.diagonal().asDiagonal());
+  inertia_diag_ = inertia_.diagonal();
+  inertia_inv_diag_ = inertia_inv_.diagonal();
   // The step's response to a unit force from p = v = 0: the RK4 stages of p' = v,
   // v' = (1 - c v) / m, the force's path through step() (the attitude stages do not see it).
   const double h = dt_ / substeps_;
@@ -101,7 +107,11 @@ Vector12 QuadrotorModel::derivative(const RkStage& st, const Vector4& u, const V
   f[kRoll] = w[0] + sr * tp * w[1] + cr * tp * w[2];
   f[kPitch] = cr * w[1] - sr * w[2];
   f[kYaw] = (sr * w[1] + cr * w[2]) / cp;
-  f.segment<3>(kWx) = inertia_inv_ * (u.tail<3>() + d.tail<3>() - w.cross(inertia_ * w));
+  if (diagonal_inertia_)
+    f.segment<3>(kWx) = inertia_inv_diag_.cwiseProduct(
+        u.tail<3>() + d.tail<3>() - w.cross(inertia_diag_.cwiseProduct(w)));
+  else
+    f.segment<3>(kWx) = inertia_inv_ * (u.tail<3>() + d.tail<3>() - w.cross(inertia_ * w));
   return f;
 }
 
@@ -129,13 +139,20 @@ void QuadrotorModel::derivativeAdjoint(const RkStage& st, const Vector4& u, cons
   xb[kPitch] = a * dre3_dpitch.dot(lv) + s1 * sec2 * lr + s1 * sec * tp * ly;
   xb[kYaw] = a * dre3_dyaw.dot(lv);
   // w' = J^-1 (tau - w x Jw): with mu = J^-T lam_w, (d w'/dw)' lam_w = J (w x mu) - (J w) x mu.
-  const Eigen::Vector3d mu = inertia_inv_.transpose() * lam.segment<3>(kWx);
-  xb.segment<3>(kWx) = inertia_ * w.cross(mu) - (inertia_ * w).cross(mu);
+  if (diagonal_inertia_) {
+    const Eigen::Vector3d mu = inertia_inv_diag_.cwiseProduct(lam.segment<3>(kWx));
+    xb.segment<3>(kWx) =
+        inertia_diag_.cwiseProduct(w.cross(mu)) - inertia_diag_.cwiseProduct(w).cross(mu);
+    ub.tail<3>() = mu;
+  } else {
+    const Eigen::Vector3d mu = inertia_inv_.transpose() * lam.segment<3>(kWx);
+    xb.segment<3>(kWx) = inertia_ * w.cross(mu) - (inertia_ * w).cross(mu);
+    ub.tail<3>() = mu;
+  }
   xb[kWx] += lr;
   xb[kWy] += sr * tp * lr + cr * lp + sr * sec * ly;
   xb[kWz] += cr * tp * lr - sr * lp + cr * sec * ly;
   ub[0] = re3.dot(lv) / mass_;
-  ub.tail<3>() = mu;
 }
 
 void QuadrotorModel::derivativeJacobians(const Vector12& x, const Vector4& u, Vector12& f,

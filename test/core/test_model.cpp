@@ -122,9 +122,20 @@ TEST(Model, Rk4StepJacobiansMatchCentralDifferences) { checkStepJacobians(1); }
 TEST(Model, Rk4StepJacobiansWithSubstepsMatchCentralDifferences) { checkStepJacobians(3); }
 
 TEST(Model, StepAdjointEqualsTransposedJacobians) {
-  for (int substeps : {1, 3}) {
-    const QuadrotorModel model = shippedModel(substeps);
-    std::mt19937_64 rng(9 + substeps);
+  // The shipped vehicle (a diagonal inertia: the entry-wise products) and one whose inertia
+  // is not diagonal in the body axes (the general products); the Jacobians always use the
+  // general ones.
+  const NpeSettings s = loadSettings(kConfig);
+  const Eigen::Matrix3d turn = rotationFromEuler(0.2, -0.3, 0.5);
+  const Eigen::Matrix3d full = turn * s.vehicle.inertia_kgm2 * turn.transpose();
+  ASSERT_GT(std::fabs(full(0, 1)), 1e-5);
+  for (int variant = 0; variant < 4; ++variant) {
+    const int substeps = variant % 2 == 0 ? 1 : 3;
+    const QuadrotorModel model =
+        variant < 2 ? shippedModel(substeps)
+                    : QuadrotorModel(s.vehicle.mass_kg, full, s.model.gravity_mps2, s.model.dt_s,
+                                     substeps, s.model.drag_nspm);
+    std::mt19937_64 rng(9 + variant);
     std::vector<RkStage, Eigen::aligned_allocator<RkStage>> stages(4 * substeps);
     for (int trial = 0; trial < 100; ++trial) {
       const Vector12 x = randomState(rng);
