@@ -108,8 +108,8 @@ Vector12 QuadrotorModel::derivative(const RkStage& st, const Vector4& u, const V
   f[kPitch] = cr * w[1] - sr * w[2];
   f[kYaw] = (sr * w[1] + cr * w[2]) / cp;
   if (diagonal_inertia_)
-    f.segment<3>(kWx) = inertia_inv_diag_.cwiseProduct(
-        u.tail<3>() + d.tail<3>() - w.cross(inertia_diag_.cwiseProduct(w)));
+    f.segment<3>(kWx) = inertia_inv_diag_.cwiseProduct(u.tail<3>() + d.tail<3>() -
+                                                       w.cross(inertia_diag_.cwiseProduct(w)));
   else
     f.segment<3>(kWx) = inertia_inv_ * (u.tail<3>() + d.tail<3>() - w.cross(inertia_ * w));
   return f;

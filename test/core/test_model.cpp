@@ -131,10 +131,10 @@ TEST(Model, StepAdjointEqualsTransposedJacobians) {
   ASSERT_GT(std::fabs(full(0, 1)), 1e-5);
   for (int variant = 0; variant < 4; ++variant) {
     const int substeps = variant % 2 == 0 ? 1 : 3;
-    const QuadrotorModel model =
-        variant < 2 ? shippedModel(substeps)
-                    : QuadrotorModel(s.vehicle.mass_kg, full, s.model.gravity_mps2, s.model.dt_s,
-                                     substeps, s.model.drag_nspm);
+    const QuadrotorModel model = variant < 2
+                                     ? shippedModel(substeps)
+                                     : QuadrotorModel(s.vehicle.mass_kg, full, s.model.gravity_mps2,
+                                                      s.model.dt_s, substeps, s.model.drag_nspm);
     std::mt19937_64 rng(9 + variant);
     std::vector<RkStage, Eigen::aligned_allocator<RkStage>> stages(4 * substeps);
     for (int trial = 0; trial < 100; ++trial) {

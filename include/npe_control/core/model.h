@@ -121,11 +121,11 @@ class QuadrotorModel {
   double mass_, gravity_, dt_;
   int substeps_;
   Eigen::Matrix3d inertia_, inertia_inv_;
-  bool diagonal_inertia_ = false;                   // J and J^-1 diagonal (constructor)
+  bool diagonal_inertia_ = false;                    // J and J^-1 diagonal (constructor)
   Eigen::Vector3d inertia_diag_, inertia_inv_diag_;  // their diagonals
-  Eigen::Vector3d drag_;            // [N s/m]
-  Eigen::Vector3d drag_over_mass_;  // drag_ / mass_ [1/s]
-  Eigen::Vector3d bd_p_, bd_v_;     // position, velocity response of a step to a unit force
+  Eigen::Vector3d drag_;                             // [N s/m]
+  Eigen::Vector3d drag_over_mass_;                   // drag_ / mass_ [1/s]
+  Eigen::Vector3d bd_p_, bd_v_;  // position, velocity response of a step to a unit force
 };
 
 }  // namespace npe
