@@ -714,13 +714,16 @@ bool TableElement::screeningFinite() const {
   return true;
 }
 
-Eigen::VectorXd TableElement::nominalRefs() const {
-  const int N = static_cast<int>(refs.size()) / kRefPerStep;
+Eigen::VectorXd expandRefs(const Eigen::VectorXd& reduced) {
+  const int N = static_cast<int>(reduced.size()) / kRefPerStep;
   Eigen::VectorXd full = Eigen::VectorXd::Zero(kNx * N);
   for (int k = 0; k < N; ++k)
-    for (int j = 0; j < kRefPerStep; ++j) full[kNx * k + kRefIndex[j]] = refs[kRefPerStep * k + j];
+    for (int j = 0; j < kRefPerStep; ++j)
+      full[kNx * k + kRefIndex[j]] = reduced[kRefPerStep * k + j];
   return full;
 }
+
+Eigen::VectorXd TableElement::nominalRefs() const { return expandRefs(refs); }
 
 std::size_t TableElement::bytes() const {
   auto f = [](const auto& m) { return static_cast<std::size_t>(m.size()) * sizeof(m.data()[0]); };

@@ -139,20 +139,19 @@ void QuadrotorModel::derivativeAdjoint(const RkStage& st, const Vector4& u, cons
   xb[kPitch] = a * dre3_dpitch.dot(lv) + s1 * sec2 * lr + s1 * sec * tp * ly;
   xb[kYaw] = a * dre3_dyaw.dot(lv);
   // w' = J^-1 (tau - w x Jw): with mu = J^-T lam_w, (d w'/dw)' lam_w = J (w x mu) - (J w) x mu.
-  if (diagonal_inertia_) {
-    const Eigen::Vector3d mu = inertia_inv_diag_.cwiseProduct(lam.segment<3>(kWx));
+  const Eigen::Vector3d mu =
+      diagonal_inertia_ ? Eigen::Vector3d(inertia_inv_diag_.cwiseProduct(lam.segment<3>(kWx)))
+                        : Eigen::Vector3d(inertia_inv_.transpose() * lam.segment<3>(kWx));
+  if (diagonal_inertia_)
     xb.segment<3>(kWx) =
         inertia_diag_.cwiseProduct(w.cross(mu)) - inertia_diag_.cwiseProduct(w).cross(mu);
-    ub.tail<3>() = mu;
-  } else {
-    const Eigen::Vector3d mu = inertia_inv_.transpose() * lam.segment<3>(kWx);
+  else
     xb.segment<3>(kWx) = inertia_ * w.cross(mu) - (inertia_ * w).cross(mu);
-    ub.tail<3>() = mu;
-  }
   xb[kWx] += lr;
   xb[kWy] += sr * tp * lr + cr * lp + sr * sec * ly;
   xb[kWz] += cr * tp * lr - sr * lp + cr * sec * ly;
   ub[0] = re3.dot(lv) / mass_;
+  ub.tail<3>() = mu;
 }
 
 void QuadrotorModel::derivativeJacobians(const Vector12& x, const Vector4& u, Vector12& f,

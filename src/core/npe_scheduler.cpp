@@ -158,11 +158,7 @@ bool NpeScheduler::regionElement() {
   // whose other critical regions (other active sets) the parent's law does not cover; the
   // missed tick's theta lies in one of them. Its law costs a QP solve and a law instead of
   // an NLP, and it is kept only if it passes both validity tests at the missed tick.
-  const int N = problem_.horizon();
-  Eigen::VectorXd parent_refs = Eigen::VectorXd::Zero(kNx * N);  // the worker may allocate
-  for (int k = 0; k < N; ++k)
-    for (int j = 0; j < kRefPerStep; ++j)
-      parent_refs[kNx * k + kRefIndex[j]] = job_.parent_refs[kRefPerStep * k + j];
+  const Eigen::VectorXd parent_refs = expandRefs(job_.parent_refs);  // the worker may allocate
   computeTheta(job_.x0, job_.refs, job_.d, job_.parent_x0, job_.parent_refs, job_.parent_d,
                region_theta_);
   BuildInfo qp_info, info;

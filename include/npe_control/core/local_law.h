@@ -55,6 +55,10 @@ void computeTheta(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& r
                   const Eigen::Ref<const Eigen::VectorXd>& refs_nominal, const Vector6& d_nominal,
                   Eigen::Ref<Eigen::VectorXd> theta);
 
+/// Full references (12 N, zeros but for the kRefIndex entries) from reduced ones (7 N, as
+/// TableElement::refs). Allocates.
+Eigen::VectorXd expandRefs(const Eigen::VectorXd& reduced);
+
 /// The state rows (MpcProblem::stateRows) bound velocities, roll and pitch. With no position
 /// in the model's dynamics, those evolve with the 9 entries kVx..kWz alone (v, roll, pitch,
 /// yaw, w), and an element's slack map is a recursion over these (TableElement::lin).
