@@ -39,6 +39,7 @@ QuadrotorModel::QuadrotorModel(double mass_kg, const Eigen::Matrix3d& inertia, d
   if (!(drag_.array() >= 0.0).all() || !drag_.allFinite())
     throw std::invalid_argument("QuadrotorModel: drag must be finite and >= 0");
   drag_over_mass_ = drag_ / mass_;
+  inv_mass_ = 1.0 / mass_;
   inertia_inv_ = inertia_.inverse();
   if (!inertia_inv_.allFinite()) throw std::invalid_argument("QuadrotorModel: singular inertia");
   // A URDF's principal-axes inertia: the products with J and J^-1 are entry-wise, the same
@@ -87,6 +88,52 @@ void QuadrotorModel::stage(const Vector12& z, RkStage& st) const {
   st.sec = 1.0 / st.cp;
 }
 
+namespace {
+
+// sin(a + delta) and cos(a + delta) from s0 = sin a, c0 = cos a: the angle sums with the
+// Taylor series of sin delta and cos delta, cheaper than a libm sincos. The series stop where
+// the first omitted terms are below 3e-18 (so the result is within a few ulp of libm's):
+// at delta^9 / 9! and delta^10 / 10! for |delta| <= 0.03 rad (the rates of most flight),
+// at delta^13 / 13! and delta^14 / 14! for |delta| <= 0.25 rad. A larger delta (a rotation
+// faster than 12 rad/s over a 0.02 s step) takes the library call.
+inline void sinCosNear(double a, double delta, double s0, double c0, double& s, double& c) {
+  // Estrin's scheme (pairs of terms, then pairs of pairs): half Horner's chain of dependent
+  // operations, which bounds this function's time. Coefficients 1/n! with sign.
+  constexpr double s3 = -1.0 / 6, s5 = 1.0 / 120, s7 = -1.0 / 5040, s9 = 1.0 / 362880,
+                   s11 = -1.0 / 39916800;
+  constexpr double c2 = -1.0 / 2, c4 = 1.0 / 24, c6 = -1.0 / 720, c8 = 1.0 / 40320,
+                   c10 = -1.0 / 3628800, c12 = 1.0 / 479001600;
+  const double d2 = delta * delta, d4 = d2 * d2;
+  double sd, cd_minus_1;
+  if (std::fabs(delta) <= 0.03) {
+    sd = delta * ((1.0 + s3 * d2) + d4 * (s5 + s7 * d2));
+    cd_minus_1 = d2 * ((c2 + c4 * d2) + d4 * (c6 + c8 * d2));
+  } else if (std::fabs(delta) <= 0.25) {
+    const double d8 = d4 * d4;
+    sd = delta * (((1.0 + s3 * d2) + d4 * (s5 + s7 * d2)) + d8 * (s9 + s11 * d2));
+    cd_minus_1 = d2 * (((c2 + c4 * d2) + d4 * (c6 + c8 * d2)) + d8 * (c10 + c12 * d2));
+  } else {
+    s = std::sin(a + delta);
+    c = std::cos(a + delta);
+    return;
+  }
+  s = s0 + (s0 * cd_minus_1 + c0 * sd);
+  c = c0 + (c0 * cd_minus_1 - s0 * sd);
+}
+
+}  // namespace
+
+void QuadrotorModel::stageNear(const Vector12& k, double c, const RkStage& base,
+                               RkStage& st) const {
+  st.z = base.z + c * k;
+  const Vector12& z = st.z;
+  sinCosNear(base.z[kRoll], z[kRoll] - base.z[kRoll], base.sr, base.cr, st.sr, st.cr);
+  sinCosNear(base.z[kPitch], z[kPitch] - base.z[kPitch], base.sp, base.cp, st.sp, st.cp);
+  sinCosNear(base.z[kYaw], z[kYaw] - base.z[kYaw], base.sy, base.cy, st.sy, st.cy);
+  st.tp = st.sp / st.cp;
+  st.sec = 1.0 / st.cp;
+}
+
 Vector12 QuadrotorModel::derivative(const Vector12& x, const Vector4& u, const Vector6& d) const {
   RkStage st;
   stage(x, st);
@@ -99,11 +146,11 @@ Vector12 QuadrotorModel::derivative(const RkStage& st, const Vector4& u, const V
   const Eigen::Vector3d w = st.z.segment<3>(kWx);
   Vector12 f;
   f.segment<3>(kPx) = st.z.segment<3>(kVx);
-  const double a = u[0] / mass_;
+  const double a = u[0] * inv_mass_;
   const Eigen::Vector3d v = st.z.segment<3>(kVx);
-  f[kVx] = a * (cy * sp * cr + sy * sr) + (d[0] - drag_[0] * v[0]) / mass_;
-  f[kVy] = a * (sy * sp * cr - cy * sr) + (d[1] - drag_[1] * v[1]) / mass_;
-  f[kVz] = a * cp * cr - gravity_ + (d[2] - drag_[2] * v[2]) / mass_;
+  f[kVx] = a * (cy * sp * cr + sy * sr) + (d[0] - drag_[0] * v[0]) * inv_mass_;
+  f[kVy] = a * (sy * sp * cr - cy * sr) + (d[1] - drag_[1] * v[1]) * inv_mass_;
+  f[kVz] = a * cp * cr - gravity_ + (d[2] - drag_[2] * v[2]) * inv_mass_;
   f[kRoll] = w[0] + sr * tp * w[1] + cr * tp * w[2];
   f[kPitch] = cr * w[1] - sr * w[2];
   f[kYaw] = (sr * w[1] + cr * w[2]) / cp;
@@ -116,42 +163,57 @@ Vector12 QuadrotorModel::derivative(const RkStage& st, const Vector4& u, const V
 }
 
 void QuadrotorModel::derivativeAdjoint(const RkStage& st, const Vector4& u, const Vector12& lam,
-                                       Vector12& xb, Vector4& ub) const {
-  // The rows of derivativeJacobians' fx, fu, applied transposed to lam entry by entry.
+                                       double c, Vector12& xb, Vector12* g, Vector4& ub) const {
+  // The rows of derivativeJacobians' fx, fu, applied transposed to lam entry by entry; each
+  // entry z_i of fx' lam goes to xb_i and c z_i to g_i as a scalar, as lam's entries are read:
+  // a 2-entry load straddling two just-made scalar stores waits for both (no store
+  // forwarding): BM_ElementCheckNonlinear 3.0 -> 2.67 us against a z returned to the caller.
   const double cr = st.cr, sr = st.sr, cp = st.cp, sp = st.sp, cy = st.cy, sy = st.sy;
   const double tp = st.tp, sec = st.sec, sec2 = sec * sec;
-  const Eigen::Vector3d w = st.z.segment<3>(kWx);
-  const double a = u[0] / mass_;
-  const Eigen::Vector3d lv = lam.segment<3>(kVx);
+  const double w0 = st.z[kWx], w1 = st.z[kWy], w2 = st.z[kWz];
+  const double a = u[0] * inv_mass_;
+  const double lvx = lam[kVx], lvy = lam[kVy], lvz = lam[kVz];
   const double lr = lam[kRoll], lp = lam[kPitch], ly = lam[kYaw];
-  // v' = a R e3: its attitude columns and the thrust column.
-  const Eigen::Vector3d re3(cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr);
-  const Eigen::Vector3d dre3_droll(-cy * sp * sr + sy * cr, -sy * sp * sr - cy * cr, -cp * sr);
-  const Eigen::Vector3d dre3_dpitch(cy * cp * cr, sy * cp * cr, -sp * cr);
-  const Eigen::Vector3d dre3_dyaw(-sy * sp * cr + cy * sr, cy * sp * cr + sy * sr, 0.0);
-  const double s1 = sr * w[1] + cr * w[2], c1 = cr * w[1] - sr * w[2];
-  xb.segment<3>(kPx).setZero();
-  // p' = v and the drag of v'.
-  xb.segment<3>(kVx) = lam.segment<3>(kPx) - drag_over_mass_.cwiseProduct(lv);
+  auto put = [&](int i, double z) {
+    xb[i] += z;
+    if (g) (*g)[i] += c * z;
+  };
+  // p' = v (z = 0 for the positions) and the drag of v'.
+  put(kVx, lam[kPx] - drag_over_mass_[0] * lvx);
+  put(kVy, lam[kPy] - drag_over_mass_[1] * lvy);
+  put(kVz, lam[kPz] - drag_over_mass_[2] * lvz);
+  // v' = a R e3, R e3 = (cy sp cr + sy sr, sy sp cr - cy sr, cp cr): lam_v' times its
+  // attitude columns and its thrust column, through lam_v turned by the yaw (fw, sd), in
+  // 16 products instead of the 4 dot products' 40.
+  const double fw = cy * lvx + sy * lvy, sd = sy * lvx - cy * lvy;
+  const double up = sp * fw + cp * lvz;  // with cr: the thrust column's; with -sr: roll's
   // xi' = S(xi) w: fx(roll, roll) = c1 tp, fx(roll, pitch) = s1 sec^2, fx(pitch, roll) = -s1,
   // fx(yaw, roll) = c1 sec, fx(yaw, pitch) = s1 sec tp.
-  xb[kRoll] = a * dre3_droll.dot(lv) + c1 * tp * lr - s1 * lp + c1 * sec * ly;
-  xb[kPitch] = a * dre3_dpitch.dot(lv) + s1 * sec2 * lr + s1 * sec * tp * ly;
-  xb[kYaw] = a * dre3_dyaw.dot(lv);
+  const double s1 = sr * w1 + cr * w2, c1 = cr * w1 - sr * w2;
+  put(kRoll, a * (cr * sd - sr * up) + c1 * tp * lr - s1 * lp + c1 * sec * ly);
+  put(kPitch, a * (cr * (cp * fw - sp * lvz)) + s1 * sec2 * lr + s1 * sec * tp * ly);
+  put(kYaw, a * (sr * fw - sp * cr * sd));
   // w' = J^-1 (tau - w x Jw): with mu = J^-T lam_w, (d w'/dw)' lam_w = J (w x mu) - (J w) x mu.
-  const Eigen::Vector3d mu =
-      diagonal_inertia_ ? Eigen::Vector3d(inertia_inv_diag_.cwiseProduct(lam.segment<3>(kWx)))
-                        : Eigen::Vector3d(inertia_inv_.transpose() * lam.segment<3>(kWx));
-  if (diagonal_inertia_)
-    xb.segment<3>(kWx) =
-        inertia_diag_.cwiseProduct(w.cross(mu)) - inertia_diag_.cwiseProduct(w).cross(mu);
-  else
-    xb.segment<3>(kWx) = inertia_ * w.cross(mu) - (inertia_ * w).cross(mu);
-  xb[kWx] += lr;
-  xb[kWy] += sr * tp * lr + cr * lp + sr * sec * ly;
-  xb[kWz] += cr * tp * lr - sr * lp + cr * sec * ly;
-  ub[0] = re3.dot(lv) / mass_;
-  ub.tail<3>() = mu;
+  Eigen::Vector3d zw, mu;
+  if (diagonal_inertia_) {
+    const Eigen::Vector3d& j = inertia_diag_;
+    mu << inertia_inv_diag_[0] * lam[kWx], inertia_inv_diag_[1] * lam[kWy],
+        inertia_inv_diag_[2] * lam[kWz];
+    zw[0] = j[0] * (w1 * mu[2] - w2 * mu[1]) - (j[1] * w1 * mu[2] - j[2] * w2 * mu[1]);
+    zw[1] = j[1] * (w2 * mu[0] - w0 * mu[2]) - (j[2] * w2 * mu[0] - j[0] * w0 * mu[2]);
+    zw[2] = j[2] * (w0 * mu[1] - w1 * mu[0]) - (j[0] * w0 * mu[1] - j[1] * w1 * mu[0]);
+  } else {
+    const Eigen::Vector3d w(w0, w1, w2);
+    mu = inertia_inv_.transpose() * lam.segment<3>(kWx);
+    zw = inertia_ * w.cross(mu) - (inertia_ * w).cross(mu);
+  }
+  put(kWx, zw[0] + lr);
+  put(kWy, zw[1] + (sr * tp * lr + cr * lp + sr * sec * ly));
+  put(kWz, zw[2] + (cr * tp * lr - sr * lp + cr * sec * ly));
+  ub[0] += (cr * up + sr * sd) * inv_mass_;
+  ub[1] += mu[0];
+  ub[2] += mu[1];
+  ub[3] += mu[2];
 }
 
 void QuadrotorModel::derivativeJacobians(const Vector12& x, const Vector4& u, Vector12& f,
@@ -288,11 +350,11 @@ void QuadrotorModel::stepStages(const Vector12& x0, const Vector4& u, Vector12& 
     RkStage* st = stages + 4 * s;
     stage(x, st[0]);
     k1 = derivative(st[0], u, d);
-    stage(x + 0.5 * h * k1, st[1]);
+    stageNear(k1, 0.5 * h, st[0], st[1]);
     k2 = derivative(st[1], u, d);
-    stage(x + 0.5 * h * k2, st[2]);
+    stageNear(k2, 0.5 * h, st[0], st[2]);
     k3 = derivative(st[2], u, d);
-    stage(x + h * k3, st[3]);
+    stageNear(k3, h, st[0], st[3]);
     k4 = derivative(st[3], u, d);
     x += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
   }
@@ -303,35 +365,23 @@ void QuadrotorModel::stepAdjoint(const RkStage* stages, const Vector4& u, const 
                                  Vector12& x_bar, Vector4& u_bar) const {
   // Reverse mode through x+ = x + h/6 (k1 + 2 k2 + 2 k3 + k4), k_i = f(z_i, u) with
   // z1 = x, z2 = x + h/2 k1, z3 = x + h/2 k2, z4 = x + h k3; sub-steps in reverse order.
+  // Stage i's adjoint f_x' g_i adds to x_bar and, scaled by dz_i/dz_{i-1}'s h/2 or h, to
+  // g_{i-1}.
   const double h = dt_ / substeps_;
-  Vector12 adj = a, g1, g2, g3, g4, z;
-  Vector4 ub;
+  Vector12 g1, g2, g3, g4;
+  x_bar = a;
   u_bar.setZero();
   for (int s = substeps_ - 1; s >= 0; --s) {
     const RkStage* st = stages + 4 * s;
-    g4 = (h / 6.0) * adj;
-    g3 = (h / 3.0) * adj;
-    g2 = (h / 3.0) * adj;
-    g1 = (h / 6.0) * adj;
-    Vector12 xb = adj;
-    derivativeAdjoint(st[3], u, g4, z, ub);
-    u_bar += ub;
-    xb += z;
-    g3 += h * z;
-    derivativeAdjoint(st[2], u, g3, z, ub);
-    u_bar += ub;
-    xb += z;
-    g2 += (0.5 * h) * z;
-    derivativeAdjoint(st[1], u, g2, z, ub);
-    u_bar += ub;
-    xb += z;
-    g1 += (0.5 * h) * z;
-    derivativeAdjoint(st[0], u, g1, z, ub);
-    u_bar += ub;
-    xb += z;
-    adj = xb;
+    g4 = (h / 6.0) * x_bar;
+    g3 = (h / 3.0) * x_bar;
+    g2 = (h / 3.0) * x_bar;
+    g1 = (h / 6.0) * x_bar;
+    derivativeAdjoint(st[3], u, g4, h, x_bar, &g3, u_bar);
+    derivativeAdjoint(st[2], u, g3, 0.5 * h, x_bar, &g2, u_bar);
+    derivativeAdjoint(st[1], u, g2, 0.5 * h, x_bar, &g1, u_bar);
+    derivativeAdjoint(st[0], u, g1, 0.0, x_bar, nullptr, u_bar);
   }
-  x_bar = adj;
 }
 
 }  // namespace npe

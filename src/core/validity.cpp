@@ -119,6 +119,7 @@ ValidityChecker::ValidityChecker(const MpcProblem& p)
   U_.setZero(n);
   grad_.setZero(n);
   lam_rows_.setZero(m);
+  lam_nonzero_.assign(m, 0);
   diag_.setZero(n);
   kv_.setZero(n);
   z_.setZero(layout_.entries() * p.horizon());
@@ -404,6 +405,9 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
   const int na = static_cast<int>(e.active.size()), nl = static_cast<int>(theta_law_.size());
   for (int i = 0; i < na; ++i)
     lam_rows_[e.active[i]] = floatDot(e.L.row(i).data(), theta_law_.data(), nl) + e.l[i];
+  std::copy(e.active.begin(), e.active.end(), lam_nonzero_.begin());
+  std::sort(lam_nonzero_.begin(), lam_nonzero_.begin() + na);  // no allocation
+  lam_count_ = na;
   diag_ = e.diag_h.cast<double>();
   const bool valid = kktTest(x0, refs, d, report);
   // The gradient is complete unless the rollout was not finite (control()'s Newton step).
@@ -417,6 +421,9 @@ bool ValidityChecker::nonlinearTestAt(const Eigen::VectorXd& U, const Eigen::Vec
                                       const Vector6& d, KktReport& report) {
   U_ = U;
   lam_rows_ = lam_rows;
+  lam_count_ = 0;
+  for (int r = 0; r < lam_rows_.size(); ++r)
+    if (lam_rows_[r] != 0.0) lam_nonzero_[lam_count_++] = r;
   diag_ = diag_h;
   grad_of_ = nullptr;
   return kktTest(x0, refs, d, report);
@@ -442,18 +449,16 @@ bool ValidityChecker::kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::
   report.max_g = g_.maxCoeff();
   for (int i = 0; i < n; ++i)
     report.max_g = std::max({report.max_g, U_[i] - problem_.UMax()[i], problem_.UMin()[i] - U_[i]});
-  // Complementarity on every row.
+  // Complementarity on every row: |lam_r g_r|, zero on the rows without a multiplier.
   double comp = 0.0;
   int comp_row = -1;
-  for (int r = 0; r < ns; ++r) {
-    const double c = std::fabs(lam_rows_[r] * g_[r]);
+  for (int q = 0; q < lam_count_; ++q) {
+    const int r = lam_nonzero_[q];
+    const double g = r < ns       ? g_[r]
+                     : r < ns + n ? U_[r - ns] - problem_.UMax()[r - ns]
+                                  : problem_.UMin()[r - ns - n] - U_[r - ns - n];
+    const double c = std::fabs(lam_rows_[r] * g);
     if (c > comp) comp = c, comp_row = r;
-  }
-  for (int i = 0; i < n; ++i) {
-    const double cu = std::fabs(lam_rows_[ns + i] * (U_[i] - problem_.UMax()[i]));
-    const double cl = std::fabs(lam_rows_[ns + n + i] * (problem_.UMin()[i] - U_[i]));
-    if (cu > comp) comp = cu, comp_row = ns + i;
-    if (cl > comp) comp = cl, comp_row = ns + n + i;
   }
   report.complementarity = comp;
 
@@ -467,6 +472,8 @@ bool ValidityChecker::kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::
   Vector4 bp;
   double worst = 0.0;
   int worst_i = -1;
+  int q = lam_count_ - 1;  // the last state row with a multiplier, walked down with k
+  while (q >= 0 && lam_nonzero_[q] >= ns) --q;
   for (int k = N - 1; k >= 0; --k) {
     const Vector12 e_k = MpcProblem::stateError(xs_[k + 1], x_target_.segment<kNx>(kNx * k));
     // Q is diagonal; only the last step's Q + Pf is dense.
@@ -475,9 +482,10 @@ bool ValidityChecker::kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::
     else
       p.noalias() = problem_.weight(N) * e_k;
     p += ap;
-    for (int i = 0; i < per; ++i) {
-      const StateRow& row = problem_.stateRows()[i];
-      p[row.index] += row.sign * lam_rows_[k * per + i];
+    for (; q >= 0 && lam_nonzero_[q] >= k * per; --q) {
+      const int r = lam_nonzero_[q];
+      const StateRow& row = problem_.stateRows()[r - k * per];
+      p[row.index] += row.sign * lam_rows_[r];
     }
     // p is p[k+1]: A[k]' p (for p[k]) and B[k]' p (for dL/du[k]).
     model.stepAdjoint(&stages_[stages * k], U_.segment<kNu>(kNu * k), p, ap, bp);

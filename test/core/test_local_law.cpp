@@ -617,6 +617,67 @@ TEST_F(LawTest, NewtonRowsAreTheReducedInverseHessianOfTheActiveSet) {
   EXPECT_GE(with_active, 1);
 }
 
+// The nonlinear test's Lagrangian gradient is the central difference of the NLP's Lagrangian
+// L(U) = J(U) + sum_r lam_r g_r(U) over the state rows (the rollout's) and the input rows,
+// and its complementarity is max_r |lam_r g_r|: ground truth from the problem's cost and
+// constraints, for multipliers on a few state and input rows of several steps (the test's
+// sparse walk over the rows with a multiplier) and a disturbance.
+TEST_F(LawTest, TheNonlinearTestsGradientIsTheLagrangiansDifference) {
+  const int N = problem_.horizon(), n = problem_.numInputs(), ns = problem_.numStateRows();
+  const int m = ns + 2 * n;
+  std::mt19937_64 rng(17);
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  Vector6 d;
+  d << 0.3, -0.2, 0.5, 0.01, -0.02, 0.005;
+  for (int trial = 0; trial < 5; ++trial) {
+    Vector12 x0 = at(0.1 * trial, 1.5, 0.4);
+    x0[kRoll] = 0.2;
+    x0[kYaw] = 0.7 * trial;
+    x0.segment<3>(kWx) = Eigen::Vector3d(0.5, -0.3, 0.2);
+    const Eigen::VectorXd refs = problem_.constantReference(Eigen::Vector3d(1, -0.5, 2), 0.3);
+    Eigen::VectorXd U = problem_.UHover();
+    for (int j = 0; j < n; ++j)
+      U[j] += 0.2 * (u01(rng) - 0.5) * (problem_.UMax()[j] - problem_.UMin()[j]);
+    Eigen::VectorXd lam = Eigen::VectorXd::Zero(m);
+    for (int r : {3, ns / 2 + 1, ns - 1, ns + 5, ns + n + 9}) lam[r] = 0.5 + u01(rng);
+    const Eigen::VectorXd diag = Eigen::VectorXd::Ones(n);
+    KktReport report;
+    checker_.nonlinearTestAt(U, lam, diag, x0, refs, d, report);
+    ASSERT_NE(report.result, CheckResult::kNonFinite);
+    const Eigen::VectorXd grad = checker_.lastGradient();
+    Trajectory t(N);
+    Eigen::VectorXd g(ns);
+    auto lagrangian = [&](const Eigen::VectorXd& u, double* comp) {
+      rolloutStates(problem_.model(), x0, u, t.x, d);
+      problem_.stateConstraints(t.x, g);
+      double l = problem_.cost(t.x, refs, u, d), c = 0.0;
+      for (int r = 0; r < m; ++r) {
+        const double gr = r < ns ? g[r]
+                          : r < ns + n ? u[r - ns] - problem_.UMax()[r - ns]
+                                       : problem_.UMin()[r - ns - n] - u[r - ns - n];
+        l += lam[r] * gr;
+        c = std::max(c, std::fabs(lam[r] * gr));
+      }
+      if (comp) *comp = c;
+      return l;
+    };
+    double comp = 0.0;
+    lagrangian(U, &comp);
+    EXPECT_NEAR(report.complementarity, comp, 1e-12 * std::max(1.0, comp));
+    double worst = 0.0, largest = 0.0;
+    for (int j = 0; j < n; ++j) {
+      const double h = 1e-6 * (problem_.UMax()[j] - problem_.UMin()[j]);
+      Eigen::VectorXd up = U, um = U;
+      up[j] += h;
+      um[j] -= h;
+      const double fd = (lagrangian(up, nullptr) - lagrangian(um, nullptr)) / (2 * h);
+      worst = std::max(worst, std::fabs(fd - grad[j]));
+      largest = std::max(largest, std::fabs(grad[j]));
+    }
+    EXPECT_LT(worst, 1e-5 * std::max(1.0, largest)) << "trial " << trial;
+  }
+}
+
 // Away from an element's nominal point, the Newton step brings the command closer to the NLP
 // re-solved at that point (ground truth) than the law's input: at states perturbed in tilt,
 // rates and velocity (where the thrust that holds altitude curves like 1 / cos), every one

@@ -155,6 +155,30 @@ TEST(Model, StepAdjointEqualsTransposedJacobians) {
   }
 }
 
+// stepStages forms the later RK4 stages' sines and cosines from the first stage's by angle
+// sums and short series (three accuracy tiers by the angle's change over a stage, the last
+// the library call): at every body rate up to 40 rad/s (changes up to 0.8 rad per step) the
+// step agrees with stepJacobians' (the library's sin and cos at every stage) to rounding.
+TEST(Model, StagesAgreeWithTheLibraryTrigAtEveryRate) {
+  const QuadrotorModel model = shippedModel(1);
+  std::mt19937_64 rng(21);
+  std::vector<RkStage, Eigen::aligned_allocator<RkStage>> stages(4);
+  double worst = 0.0;
+  for (int trial = 0; trial < 3000; ++trial) {
+    Vector12 x = randomState(rng);
+    x.segment<3>(kWx) *= (trial % 100) / 10.0;  // |w_i| up to 4 * 9.9 rad/s
+    const Vector4 u = randomInput(rng);
+    Vector12 xn, xs;
+    Matrix12 A;
+    Matrix12x4 B;
+    model.stepJacobians(x, u, xn, A, B);
+    model.stepStages(x, u, xs, stages.data());
+    for (int i = 0; i < 12; ++i)
+      worst = std::max(worst, std::fabs(xs[i] - xn[i]) / std::max(1.0, std::fabs(xn[i])));
+  }
+  EXPECT_LT(worst, 1e-14);
+}
+
 TEST(Model, HoverIsAFixedPoint) {
   const QuadrotorModel model = shippedModel();
   Vector12 x = Vector12::Zero();

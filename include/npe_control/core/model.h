@@ -113,10 +113,14 @@ class QuadrotorModel {
 
  private:
   void stage(const Vector12& z, RkStage& st) const;  // z and its attitude's sines and cosines
+  // The same for z = base.z + c k, a later RK4 stage of one step, whose angles are near
+  // base's: its sines and cosines by the angle sums from base's (sinCosNear in model.cpp).
+  void stageNear(const Vector12& k, double c, const RkStage& base, RkStage& st) const;
   Vector12 derivative(const RkStage& st, const Vector4& u, const Vector6& d) const;
-  // lam' df/dx and lam' df/du at the stage (the transposed Jacobians of derivativeJacobians).
-  void derivativeAdjoint(const RkStage& st, const Vector4& u, const Vector12& lam, Vector12& x_bar,
-                         Vector4& u_bar) const;
+  // lam' df/dx and lam' df/du at the stage (the transposed Jacobians of derivativeJacobians),
+  // added: lam' df/dx to x_bar and, times c, to *g (if not null); lam' df/du to u_bar.
+  void derivativeAdjoint(const RkStage& st, const Vector4& u, const Vector12& lam, double c,
+                         Vector12& x_bar, Vector12* g, Vector4& u_bar) const;
 
   double mass_, gravity_, dt_;
   int substeps_;
@@ -125,6 +129,7 @@ class QuadrotorModel {
   Eigen::Vector3d inertia_diag_, inertia_inv_diag_;  // their diagonals
   Eigen::Vector3d drag_;                             // [N s/m]
   Eigen::Vector3d drag_over_mass_;                   // drag_ / mass_ [1/s]
+  double inv_mass_;              // 1 / mass_: products, not divisions, per stage
   Eigen::Vector3d bd_p_, bd_v_;  // position, velocity response of a step to a unit force
 };
 

@@ -100,6 +100,9 @@ class ValidityChecker {
   Vector6 d_cached_ = Vector6::Zero();
   bool targets_valid_ = false;
   Eigen::VectorXd theta_, lam_, ubar_, U_, lam_rows_, diag_, kv_, z_;
+  // The rows with a multiplier (lam_rows_ != 0 only there), ascending: the first lam_count_.
+  std::vector<int> lam_nonzero_;
+  int lam_count_ = 0;
   Eigen::VectorXd theta_law_;              // lawTheta(theta_), what K and L act on
   Eigen::VectorXd grad_;                   // dL/dU of the last kktTest()
   const TableElement* grad_of_ = nullptr;  // the element nonlinearTest() passed on theta_, or null
