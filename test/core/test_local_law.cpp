@@ -652,7 +652,7 @@ TEST_F(LawTest, TheNonlinearTestsGradientIsTheLagrangiansDifference) {
       problem_.stateConstraints(t.x, g);
       double l = problem_.cost(t.x, refs, u, d), c = 0.0;
       for (int r = 0; r < m; ++r) {
-        const double gr = r < ns ? g[r]
+        const double gr = r < ns       ? g[r]
                           : r < ns + n ? u[r - ns] - problem_.UMax()[r - ns]
                                        : problem_.UMin()[r - ns - n] - u[r - ns - n];
         l += lam[r] * gr;
