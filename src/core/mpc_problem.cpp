@@ -135,12 +135,24 @@ void MpcProblem::targets(const Eigen::Ref<const Eigen::VectorXd>& refs, int k, c
 void MpcProblem::horizonTargets(const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
                                 Eigen::Ref<Eigen::VectorXd> X,
                                 Eigen::Ref<Eigen::VectorXd> U) const {
-  Vector12 r;
-  Vector4 u;
-  for (int k = 0; k < horizon_; ++k) {
-    targets(refs, k + 1, d, r, u);
-    X.segment<kNx>(kNx * k) = r;
-    U.segment<kNu>(kNu * k) = u;
+  // Step k's target reads the velocities of steps lo, hi (accelSteps) and k and the yaw of
+  // step k: where these equal the previous step's (a reference at constant velocity and
+  // yaw, a hold), its target is the previous one, without the trigonometry.
+  StepTarget t;
+  int prev_lo = -1, prev_hi = -1, prev_k = -1;
+  for (int k = 1; k <= horizon_; ++k) {
+    int lo, hi;
+    accelSteps(k, lo, hi);
+    auto v = [&refs](int step) { return refs.segment<3>(kNx * (step - 1) + kVx); };
+    const bool same = prev_k > 0 && v(lo) == v(prev_lo) && v(hi) == v(prev_hi) &&
+                      v(k) == v(prev_k) &&
+                      refs[kNx * (k - 1) + kYaw] == refs[kNx * (prev_k - 1) + kYaw];
+    if (!same) t = stepTarget(refs, k, d);
+    prev_lo = lo, prev_hi = hi, prev_k = k;
+    X.segment<kNx>(kNx * (k - 1)) = refs.segment<kNx>(kNx * (k - 1));
+    X[kNx * (k - 1) + kRoll] += t.roll;
+    X[kNx * (k - 1) + kPitch] += t.pitch;
+    U.segment<kNu>(kNu * (k - 1)) << t.thrust, -d.tail<3>();
   }
 }
 

@@ -11,6 +11,7 @@
 #include "../common/numdiff.h"
 #include "../common/test_util.h"
 
+#include <cstring>
 #include <random>
 
 namespace npe {
@@ -415,6 +416,35 @@ TEST_F(NlpTest, StepTargetJacobianMatchesCentralDifferences) {
     }
   }
   EXPECT_LT(worst, 1e-6);
+}
+
+// horizonTargets reuses a step's target where the velocities and yaw it reads repeat (a hold,
+// a constant velocity): ground truth, MpcProblem::reference and inputTarget step by step, bit
+// for bit, on references that hold, cruise, accelerate and turn within one horizon.
+TEST_F(NlpTest, HorizonTargetsAreEveryStepsOwn) {
+  const int N = problem_.horizon();
+  Vector6 d;
+  d << 0.4, -0.3, -1.2, 0.01, 0.02, -0.01;
+  for (int variant = 0; variant < 4; ++variant) {
+    Eigen::VectorXd refs = problem_.constantReference(Eigen::Vector3d(1, 2, 1.5), 0.4);
+    for (int k = 0; k < N; ++k) {
+      const double t = 0.02 * k;
+      if (variant >= 1) refs.segment<3>(12 * k + kVx) = Eigen::Vector3d(1.0, -0.5, 0.2);
+      if (variant >= 2 && k >= N / 2) refs.segment<3>(12 * k + kVx) *= 1.0 + 5 * (t - 0.1);
+      if (variant >= 3 && k >= 3) refs[12 * k + kYaw] = 0.4 + 0.5 * (k - 2);
+      refs.segment<3>(12 * k + kPx) += refs.segment<3>(12 * k + kVx) * t;
+    }
+    Eigen::VectorXd X(12 * N), U(4 * N);
+    problem_.horizonTargets(refs, d, X, U);
+    for (int k = 1; k <= N; ++k) {
+      const Vector12 r = problem_.reference(refs, k, d);
+      const Vector4 u = problem_.inputTarget(refs, k, d);
+      EXPECT_EQ(std::memcmp(r.data(), X.data() + 12 * (k - 1), sizeof(double) * 12), 0)
+          << "variant " << variant << " step " << k;
+      EXPECT_EQ(std::memcmp(u.data(), U.data() + 4 * (k - 1), sizeof(double) * 4), 0)
+          << "variant " << variant << " step " << k;
+    }
+  }
 }
 
 TEST_F(NlpTest, WithoutFeedforwardTheStepTargetHoldsAgainstTheDisturbanceOnly) {
