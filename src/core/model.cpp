@@ -166,8 +166,8 @@ void QuadrotorModel::derivativeAdjoint(const RkStage& st, const Vector4& u, cons
                                        double c, Vector12& xb, Vector12* g, Vector4& ub) const {
   // The rows of derivativeJacobians' fx, fu, applied transposed to lam entry by entry; each
   // entry z_i of fx' lam goes to xb_i and c z_i to g_i as a scalar, as lam's entries are read:
-  // a 2-entry load straddling two just-made scalar stores waits for both (no store
-  // forwarding): BM_ElementCheckNonlinear 3.0 -> 2.67 us against a z returned to the caller.
+  // a 2-entry load straddling two just-made scalar stores would wait for both (no store
+  // forwarding), as it did when z was handed back to the caller as a vector.
   const double cr = st.cr, sr = st.sr, cp = st.cp, sp = st.sp, cy = st.cy, sy = st.sy;
   const double tp = st.tp, sec = st.sec, sec2 = sec * sec;
   const double w0 = st.z[kWx], w1 = st.z[kWy], w2 = st.z[kWz];
@@ -375,7 +375,7 @@ void QuadrotorModel::stepAdjoint(const RkStage* stages, const Vector4& u, const 
     const RkStage* st = stages + 4 * s;
     g4 = (h / 6.0) * x_bar;
     g3 = (h / 3.0) * x_bar;
-    g2 = (h / 3.0) * x_bar;
+    g2 = g3;
     g1 = (h / 6.0) * x_bar;
     derivativeAdjoint(st[3], u, g4, h, x_bar, &g3, u_bar);
     derivativeAdjoint(st[2], u, g3, 0.5 * h, x_bar, &g2, u_bar);

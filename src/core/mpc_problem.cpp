@@ -123,13 +123,22 @@ StepTarget MpcProblem::stepTarget(const Eigen::Ref<const Eigen::VectorXd>& refs,
   return t;
 }
 
-void MpcProblem::targets(const Eigen::Ref<const Eigen::VectorXd>& refs, int k, const Vector6& d,
-                         Vector12& r, Vector4& u) const {
-  const StepTarget t = stepTarget(refs, k, d);
+namespace {
+
+// Step k's reference state (the reference with the target's roll and pitch) and input target.
+void targetsOf(const StepTarget& t, const Eigen::Ref<const Eigen::VectorXd>& refs, int k,
+               const Vector6& d, Vector12& r, Vector4& u) {
   r = refs.segment<kNx>(kNx * (k - 1));
   r[kRoll] += t.roll;
   r[kPitch] += t.pitch;
   u << t.thrust, -d.tail<3>();
+}
+
+}  // namespace
+
+void MpcProblem::targets(const Eigen::Ref<const Eigen::VectorXd>& refs, int k, const Vector6& d,
+                         Vector12& r, Vector4& u) const {
+  targetsOf(stepTarget(refs, k, d), refs, k, d, r, u);
 }
 
 void MpcProblem::horizonTargets(const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
@@ -138,21 +147,23 @@ void MpcProblem::horizonTargets(const Eigen::Ref<const Eigen::VectorXd>& refs, c
   // Step k's target reads the velocities of steps lo, hi (accelSteps) and k and the yaw of
   // step k: where these equal the previous step's (a reference at constant velocity and
   // yaw, a hold), its target is the previous one, without the trigonometry.
+  auto v = [&refs](int step) { return refs.segment<3>(kNx * (step - 1) + kVx); };
+  auto yaw = [&refs](int step) { return refs[kNx * (step - 1) + kYaw]; };
   StepTarget t;
-  int prev_lo = -1, prev_hi = -1, prev_k = -1;
+  Vector12 r;
+  Vector4 u;
+  int lo_prev = 0, hi_prev = 0;
   for (int k = 1; k <= horizon_; ++k) {
     int lo, hi;
     accelSteps(k, lo, hi);
-    auto v = [&refs](int step) { return refs.segment<3>(kNx * (step - 1) + kVx); };
-    const bool same = prev_k > 0 && v(lo) == v(prev_lo) && v(hi) == v(prev_hi) &&
-                      v(k) == v(prev_k) &&
-                      refs[kNx * (k - 1) + kYaw] == refs[kNx * (prev_k - 1) + kYaw];
+    const bool same = k > 1 && v(lo) == v(lo_prev) && v(hi) == v(hi_prev) && v(k) == v(k - 1) &&
+                      yaw(k) == yaw(k - 1);
     if (!same) t = stepTarget(refs, k, d);
-    prev_lo = lo, prev_hi = hi, prev_k = k;
-    X.segment<kNx>(kNx * (k - 1)) = refs.segment<kNx>(kNx * (k - 1));
-    X[kNx * (k - 1) + kRoll] += t.roll;
-    X[kNx * (k - 1) + kPitch] += t.pitch;
-    U.segment<kNu>(kNu * (k - 1)) << t.thrust, -d.tail<3>();
+    lo_prev = lo;
+    hi_prev = hi;
+    targetsOf(t, refs, k, d, r, u);
+    X.segment<kNx>(kNx * (k - 1)) = r;
+    U.segment<kNu>(kNu * (k - 1)) = u;
   }
 }
 
