@@ -29,6 +29,9 @@ ControllerTable::ControllerTable(const MpcProblem& problem, int max_size)
   pool_b_.assign(slots, 0.0);
   pool_tol_.assign(slots, 0.0);
   pool_norm_.assign(slots, 0.0);
+  pool_gerr_.assign(slots, 0.0);
+  pool_gerr_at_.assign(slots, 0.0);
+  slack_g_.assign(nl, 0.0);
   point_law_ = Eigen::VectorXd::Zero(nl);
   point_f_.assign(nl, 0.0f);
   pool_armed_.assign(slots, 0);
@@ -79,7 +82,8 @@ bool ControllerTable::retest(int s, double& q, double& allowance) const {
           floatDotFloat(pool_g_.data() + static_cast<std::size_t>(s) * nl, point_f_.data(), nl)) +
       pool_b_[s];
   allowance = 2e-6 * pool_norm_[s] * point_f_norm_ +
-              1e-9 * (1.0 + std::fabs(q) + pool_norm_[s] * point_norm_);
+              1e-9 * (1.0 + std::fabs(q) + pool_norm_[s] * point_norm_) +
+              (pool_gerr_[s] * point_norm_ + pool_gerr_at_[s]);
   return true;
 }
 
@@ -93,7 +97,7 @@ void ControllerTable::arm(int s, const TableElement& e, const KktReport& report)
   if (nt != point_.size()) return;
   const int nl = static_cast<int>(point_law_.size());
   float* g = pool_g_.data() + static_cast<std::size_t>(s) * nl;
-  double sign = 1.0;
+  double sign = 1.0, gerr = 0.0;
   if (report.result == CheckResult::kNegativeMultiplier) {
     const auto it = std::find(e.active.begin(), e.active.end(), report.row);
     if (it == e.active.end()) return;
@@ -112,8 +116,20 @@ void ControllerTable::arm(int s, const TableElement& e, const KktReport& report)
     std::copy(e.K.row(row).data(), e.K.row(row).data() + nl, g);
     sign = upper ? -1.0 : 1.0;
     pool_tol_[s] = v.tol_primal;
+  } else if (report.result == CheckResult::kNegativeSlack && report.row >= 0 && report.row < ns) {
+    // A state row's slack, affine in lawTheta through the element's recursion: its gradient
+    // rounded to float, whose error (<= 2^-24 |g| per entry) the retest's allowance covers
+    // on both points' distance to the origin.
+    checker_.slackGradient(e, report.row, slack_g_.data());
+    double norm2 = 0.0;
+    for (int i = 0; i < nl; ++i) {
+      g[i] = static_cast<float>(slack_g_[i]);
+      norm2 += slack_g_[i] * slack_g_[i];
+    }
+    gerr = 6e-8 * std::sqrt(norm2);
+    pool_tol_[s] = v.tol_primal;
   } else {
-    return;  // a state row: its quantity needs the recursion; the full test runs again
+    return;
   }
   if (sign < 0.0)
     for (int i = 0; i < nl; ++i) g[i] = -g[i];
@@ -132,6 +148,8 @@ void ControllerTable::arm(int s, const TableElement& e, const KktReport& report)
   // The norm of the gradient in theta (the path's coordinates), >= |g|.
   pool_norm_[s] = lawRowNorm(g, N) * (1.0 + 1e-6);
   pool_b_[s] = report.value - floatDot(g, point_law_.data(), nl);
+  pool_gerr_[s] = gerr;
+  pool_gerr_at_[s] = gerr * point_norm_;
   pool_armed_[s] = 1;
 }
 

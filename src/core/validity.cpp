@@ -124,6 +124,8 @@ ValidityChecker::ValidityChecker(const MpcProblem& p)
   kv_.setZero(n);
   z_.setZero(layout_.entries() * p.horizon());
   pinned_.assign(n, 0);
+  slack_pinned_.assign(n, 0);
+  slack_cu_.setZero(n);
   input_screened_.assign(n, 0);
   state_screened_.assign(layout_.entries() * p.horizon(), 0);
   margin_u_.setZero(n);
@@ -389,6 +391,62 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     sc.lam[i] = bf16Down(anchorMargin(floatDot(e.L.row(i).data(), tl, nl) + e.l[i], kRounding));
   sc.anchored = true;
   return true;
+}
+
+void ValidityChecker::slackGradient(const TableElement& e, int row, double* g) {
+  const int N = problem_.horizon(), per = problem_.rowsPerStep(), n = problem_.numInputs();
+  const int nl = static_cast<int>(theta_law_.size()), nd0 = thetaDisturbanceOffset(N);
+  std::fill(g, g + nl, 0.0);
+  const int step = row / per, i_row = row % per;
+  const StateRow& sr = problem_.stateRows()[i_row];
+  // lam = d slack / d z[step + 1], then d slack / d z[j] going back; d slack / d Ubar[j] into
+  // slack_cu_, d slack / d (f_d, tau_d) into cd. The transpose of linearTest's recursion.
+  double lam[kLinStates] = {};
+  lam[layout_.entry_state[layout_.row_entry[i_row]] - kLinFirst] = -sr.sign;
+  double cd[kNd] = {};
+  for (int j = step; j >= 0; --j) {
+    const float* av = e.lin.data() + kLinFloatsPerStep * j;  // v rows, 10 each
+    const float* ae = av + 30;                               // euler rows, 8 each
+    const float* aw = av + 54;                               // w rows, 6 each
+    double cu[kNu] = {};
+    double ln[kLinStates] = {};
+    for (int i = 0; i < 3; ++i) {
+      const float* a = av + 10 * i;
+      const double l = lam[i];
+      for (int m = 0; m < kNu; ++m) cu[m] += l * static_cast<double>(a[6 + m]);
+      for (int c = 0; c < 6; ++c) ln[3 + c] += l * static_cast<double>(a[c]);
+      ln[i] += decay_[i] * l;
+      cd[i] += force_gain_[i] * l;
+    }
+    for (int i = 0; i < 3; ++i) {
+      const float* a = ae + 8 * i;
+      const double l = lam[3 + i];
+      ln[3] += l * static_cast<double>(a[0]);
+      ln[4] += l * static_cast<double>(a[1]);
+      for (int c = 0; c < 3; ++c) ln[6 + c] += l * static_cast<double>(a[2 + c]);
+      for (int m = 0; m < 3; ++m) cu[1 + m] += l * static_cast<double>(a[5 + m]);
+    }
+    ln[5] += lam[5];  // d yaw+ / d yaw = 1
+    for (int i = 0; i < 3; ++i) {
+      const float* a = aw + 6 * i;
+      const double l = lam[6 + i];
+      for (int c = 0; c < 3; ++c) ln[6 + c] += l * static_cast<double>(a[c]);
+      for (int m = 0; m < 3; ++m) cu[1 + m] += l * static_cast<double>(a[3 + m]);
+    }
+    for (int m = 0; m < 3; ++m) cd[3 + m] += cu[1 + m];  // tau_d adds to the torques
+    for (int m = 0; m < kNu; ++m) slack_cu_[kNu * j + m] = cu[m];
+    std::copy(ln, ln + kLinStates, lam);
+  }
+  for (int i = 0; i < kLinStates; ++i) g[kLinFirst - kLawThetaOffset + i] += lam[i];
+  for (int i = 0; i < kNd; ++i) g[nd0 - kLawThetaOffset + i] += cd[i];
+  pinnedInputs(e, problem_.numStateRows(), slack_pinned_);
+  for (int j = 0, r = 0; j < kNu * (step + 1) && j < n; ++j) {
+    if (slack_pinned_[j]) continue;  // Ubar_j = k_j: no theta in it
+    const float* kr = e.K.data() + static_cast<long>(r++) * nl;
+    const double c = slack_cu_[j];
+    if (c == 0.0) continue;
+    for (int col = 0; col < nl; ++col) g[col] += c * static_cast<double>(kr[col]);
+  }
 }
 
 bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,

@@ -412,6 +412,47 @@ TEST_F(LawTest, TheStoredSlackRecursionIsTheDenseSlackMap) {
   }
 }
 
+// A state row's slack gradient (ValidityChecker::slackGradient, the backward pass through the
+// float recursion that ControllerTable's retest dots with the query point) is the double law's
+// dense map's row S_i, mapped to theta (x0's position columns minus the sums of the reference
+// positions'), within the deviation bound of the float law (|g_float - g_double| <= dev_x: the
+// bound holds along every direction of theta). Elements with and without a disturbance and at
+// yaw 1 rad, so that every block of the recursion (drag, tilt, yaw, rates, f_d, tau_d) matters.
+TEST_F(LawTest, AStateRowsSlackGradientIsTheDenseSlackMapsRow) {
+  const std::vector<Nominal> points = {{"takeoff", at(0, 0), {0, 0, 1.5}},
+                                       {"lateral", at(0, 1.5), {2, 0, 1.5}},
+                                       {"diagonal", at(0, 1.0), {1.5, -1.5, 2.0}}};
+  const StateRowLayout layout(problem_);
+  const int N = problem_.horizon(), per = problem_.rowsPerStep(), ne = layout.entries();
+  const int nl = lawThetaSize(N);
+  Eigen::VectorXd g(nl), expanded;
+  int compared = 0;
+  for (const Nominal& pt : points) {
+    for (const double yaw : {0.0, 1.0}) {
+      SCOPED_TRACE(std::string(pt.name) + " yaw " + std::to_string(yaw));
+      DenseLaw law;
+      auto e = makeElement(pt.x0, pt.target, yaw, &law);
+      ASSERT_GT(law.S.rows(), 0);
+      for (int i = 0; i < law.S.rows(); ++i) {
+        const int r = law.inactive[i];
+        if (r >= problem_.numStateRows()) break;
+        checker_.slackGradient(*e, r, g.data());
+        expanded.setZero(e->thetaSize());
+        expanded.tail(nl) = g;
+        for (int k = 0; k < N; ++k)
+          for (int a = 0; a < 3; ++a)
+            expanded[kPx + a] -= g[kNx - kLawThetaOffset + kRefPerStep * k + a];
+        const int q = ne * (r / per) + layout.row_entry[r % per];
+        const double diff = (expanded - law.S.row(i).transpose()).norm();
+        ASSERT_LE(diff, e->dev_x[q] + 1e-9 * (1.0 + law.S.row(i).norm()))
+            << "row " << r << ": |S_i| " << law.S.row(i).norm();
+        ++compared;
+      }
+    }
+  }
+  EXPECT_GT(compared, 500);
+}
+
 TEST_F(LawTest, AThetaThatActivatesANewRowFailsTheLinearTest) {
   // Hover element at 1.5 m: nothing active. Pushing the reference down pulls vz towards
   // its bound; the re-solved QP gains active rows exactly where the linear test fails.

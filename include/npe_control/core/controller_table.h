@@ -59,11 +59,12 @@ class ControllerTable {
   /// one number, P_a + reach, and is passed over, unevaluated, while P is below it: a reject
   /// the full test would also make (the decisions are the full scan's; a yaw step across
   /// +-pi of an element's nominal yaw, where no element is valid, could only reject more).
-  /// When the bound runs out, the rejecting quantity alone is evaluated again if it was a
-  /// multiplier or an input (q = g' p + b in the query point's coordinates p, g and b kept in
-  /// a contiguous pool, one dot product): still failing, it renews the bound; else the full
-  /// tests run. Elements rejected by the nonlinear test, and passing ones, are evaluated
-  /// every query.
+  /// When the bound runs out, the rejecting quantity alone is evaluated again (q = g' p + b in
+  /// the query point's coordinates p, g and b kept in a contiguous pool, one dot product: a
+  /// multiplier's row of L, an input's of K, a state row's slack gradient through the
+  /// element's recursion, ValidityChecker::slackGradient): still failing, it renews the
+  /// bound; else the full tests run. Elements rejected by the nonlinear test, and passing
+  /// ones, are evaluated every query.
   ///
   /// With `exact_stationarity` > 0, a first valid element whose stationarity ratio is above
   /// it serves only until a later element is found valid with a ratio at or below it: that
@@ -148,12 +149,16 @@ class ControllerTable {
   std::vector<double> reject_until_;
   std::vector<int> slot_;
   std::vector<int> free_slots_;
-  /// Retest pool, per slot: the quantity's row g of K or L (lawThetaSize, float), q =
-  /// g' lawTheta(p) + b, its tolerance and its gradient's norm in theta (lawRowNorm), whether
-  /// armed, the element's nominal yaws (pool_yaw_).
+  /// Retest pool, per slot: the quantity's gradient g (a row of K or L, or a state row's slack
+  /// gradient; lawThetaSize, float), q = g' lawTheta(p) + b, its tolerance and its gradient's
+  /// norm in theta (lawRowNorm), whether armed, the element's nominal yaws (pool_yaw_).
   std::vector<float> pool_g_;
   std::vector<double> pool_yaw_;  ///< per slot: y*_0 (x0's yaw) and max_k |y*_k - y*_0|
   std::vector<double> pool_b_, pool_tol_, pool_norm_;
+  /// A state row's g is its slack's gradient rounded to float: q's error from that is at most
+  /// pool_gerr_ (|p| + |p at arming|); pool_gerr_at_ is its second term. 0 for rows of K, L.
+  std::vector<double> pool_gerr_, pool_gerr_at_;
+  std::vector<double> slack_g_;  ///< arm(): a state row's gradient in double (lawThetaSize)
   std::vector<char> pool_armed_;
   std::vector<char> pinned_;
   Eigen::VectorXd point_;  ///< the query point p in theta's coordinates (nominal 0)

@@ -82,6 +82,12 @@ class ValidityChecker {
   /// Multiplier and inactive state rows the last linearTest() evaluated (the others its
   /// screening cleared).
   int rowsEvaluated() const { return rows_evaluated_; }
+  /// The gradient of state row `row`'s slack, as linearTest evaluates it (the float law:
+  /// b - s (x_nom + z) with z by TableElement::lin from K's inputs), with respect to
+  /// lawTheta(theta): lawThetaSize(N) entries into g. The slack is affine in lawTheta(theta),
+  /// so one dot product evaluates it anywhere (ControllerTable's retest). A backward pass
+  /// through the recursion up to the row's step, then its inputs' rows of K. No allocation.
+  void slackGradient(const TableElement& e, int row, double* g);
 
  private:
   void updateTargets(const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d);
@@ -114,6 +120,8 @@ class ValidityChecker {
   std::vector<Vector12, Eigen::aligned_allocator<Vector12>> xs_;    // rollout x[0..N]
   std::vector<RkStage, Eigen::aligned_allocator<RkStage>> stages_;  // RK4 stages of the rollout
   Eigen::VectorXd g_;
+  Eigen::VectorXd slack_cu_;        // slackGradient: d slack / d Ubar (4N)
+  std::vector<char> slack_pinned_;  // slackGradient: the element's pinned inputs
 };
 
 }  // namespace npe
