@@ -467,7 +467,8 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
   std::sort(lam_nonzero_.begin(), lam_nonzero_.begin() + na);  // no allocation
   lam_count_ = na;
   diag_ = e.diag_h.cast<double>();
-  const bool valid = kktTest(x0, refs, d, report);
+  const ValiditySettings& v = problem_.settings().validity;
+  const bool valid = kktTest(x0, refs, d, report, std::max(v.eps, v.near_eps));
   // The gradient is complete unless the rollout was not finite (control()'s Newton step).
   grad_of_ = report.result != CheckResult::kNonFinite ? &e : nullptr;
   return valid;
@@ -484,11 +485,11 @@ bool ValidityChecker::nonlinearTestAt(const Eigen::VectorXd& U, const Eigen::Vec
     if (lam_rows_[r] != 0.0) lam_nonzero_[lam_count_++] = r;
   diag_ = diag_h;
   grad_of_ = nullptr;
-  return kktTest(x0, refs, d, report);
+  return kktTest(x0, refs, d, report, std::numeric_limits<double>::infinity());
 }
 
 bool ValidityChecker::kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
-                              const Vector6& d, KktReport& report) {
+                              const Vector6& d, KktReport& report, double give_up) {
   report = KktReport();
   const ValiditySettings& v = problem_.settings().validity;
   const int N = problem_.horizon(), n = problem_.numInputs(), ns = problem_.numStateRows();
@@ -530,6 +531,8 @@ bool ValidityChecker::kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::
   Vector4 bp;
   double worst = 0.0;
   int worst_i = -1;
+  // A ratio above give_up decides nothing more (KktReport::stationarity): the pass stops at
+  // the first step whose inputs exceed it.
   int q = lam_count_ - 1;  // the last state row with a multiplier, walked down with k
   while (q >= 0 && lam_nonzero_[q] >= ns) --q;
   for (int k = N - 1; k >= 0; --k) {
@@ -556,6 +559,13 @@ bool ValidityChecker::kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::
       const double scale = diag_[j] * (problem_.UMax()[j] - problem_.UMin()[j]);
       const double ratio = std::fabs(dl[i]) / scale;
       if (ratio > worst) worst = ratio, worst_i = j;
+    }
+    if (worst > give_up) {
+      report.stationarity = worst;
+      report.result = CheckResult::kStationarity;
+      report.row = worst_i;
+      report.value = worst;
+      return false;
     }
   }
   // A NaN in the gradient would pass the comparisons above unseen (a corrupt element, a

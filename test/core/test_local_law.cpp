@@ -620,6 +620,55 @@ TEST_F(LawTest, NonlinearTestPassesNearAndFailsFar) {
   EXPECT_EQ(report.result, CheckResult::kComplementarity);
 }
 
+// The nonlinear test stops its backward pass once the stationarity ratio exceeds max(eps,
+// near_eps): at points from the nominal one to far off, its result is that of the complete
+// pass (a checker whose give-up ratio no point reaches, eps = near_eps = 1e9), its ratio the
+// complete one's
+// wherever that is at most the shipped give-up, and above it otherwise, at most the complete.
+TEST_F(LawTest, TheNonlinearTestStopsOnlyWhereItsRatioDecidesNothing) {
+  const Vector12 x0 = at(0, 1.5);
+  const Eigen::Vector3d target(2, 0, 1.5);
+  auto e = makeElement(x0, target);
+  const Eigen::VectorXd refs = problem_.constantReference(target, 0.0);
+  const ValiditySettings& v = settings_.validity;
+  const double give_up = std::max(v.eps, v.near_eps);
+  NpeSettings full = settings_;
+  full.validity.eps = 1e9;
+  full.validity.near_eps = 1e9;
+  const MpcProblem full_problem(full, full.model.horizon);
+  ValidityChecker full_checker(full_problem);
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  int below = 0, above = 0;
+  for (int trial = 0; trial < 200; ++trial) {
+    const double scale = 0.5 * std::pow(trial / 200.0, 2);  // inside to far outside the region
+    Vector12 x = x0;
+    for (int i = kVx; i < kNx; ++i) x[i] += scale * n01(rng);
+    KktReport fast, complete;
+    checker_.theta(*e, x, refs, Vector6::Zero());
+    const bool ok = checker_.nonlinearTest(*e, x, refs, Vector6::Zero(), fast);
+    full_checker.theta(*e, x, refs, Vector6::Zero());
+    full_checker.nonlinearTest(*e, x, refs, Vector6::Zero(), complete);
+    if (complete.result == CheckResult::kNonFinite) continue;
+    ASSERT_LE(complete.stationarity, 1e9) << trial;  // the reference pass ran to the end
+    if (complete.stationarity <= give_up) {
+      ++below;
+      EXPECT_DOUBLE_EQ(fast.stationarity, complete.stationarity) << trial;
+      EXPECT_EQ(ok, complete.stationarity <= v.eps && complete.complementarity <= v.delta &&
+                        complete.max_g <= v.tol_g)
+          << trial;
+    } else {
+      ++above;
+      EXPECT_FALSE(ok) << trial;
+      EXPECT_EQ(fast.result, CheckResult::kStationarity) << trial;
+      EXPECT_GT(fast.stationarity, give_up) << trial;
+      EXPECT_LE(fast.stationarity, complete.stationarity) << trial;
+    }
+  }
+  EXPECT_GT(below, 20);
+  EXPECT_GT(above, 20);
+}
+
 // The Newton rows are the first input's rows of Z (Z' H Z)^-1 Z', Z a basis of the null space
 // of the active rows (formed here densely from the local QP, without the builder's factors):
 // the double law's to 1e-9, the element's (float) to its rounding.

@@ -28,9 +28,12 @@ const char* toString(CheckResult result);
 /// Diagnostics of one check: which test decided and by how much.
 struct KktReport {
   CheckResult result = CheckResult::kValid;
-  int row = -1;                  ///< offending row (local QP row index) or input entry
-  double value = 0.0;            ///< the offending quantity (multiplier, slack, ratio, ...)
-  double stationarity = 0.0;     ///< max_i |dL/du_i| / (H_ii range_i), when test 2 ran
+  int row = -1;        ///< offending row (local QP row index) or input entry
+  double value = 0.0;  ///< the offending quantity (multiplier, slack, ratio, ...)
+  /// max_i |dL/du_i| / (H_ii range_i), when test 2 ran. Above max(eps, near_eps), where it
+  /// decides nothing more, nonlinearTest's is the max over the steps its backward pass reached
+  /// (it stops there); nonlinearTestAt's is always complete.
+  double stationarity = 0.0;
   double complementarity = 0.0;  ///< max_j |lam_j g_j|, when test 2 ran
   double max_g = 0.0;            ///< max g of the rollout, when test 2 ran
   /// Linear-test rejections: the distance |theta' - theta|_2 within which the rejecting
@@ -75,7 +78,8 @@ class ValidityChecker {
   const Eigen::VectorXd& lastTheta() const { return theta_; }
   /// The law's inputs U* + Ubar(theta) over the horizon (4N) of the last nonlinearTest().
   const Eigen::VectorXd& lastInputs() const { return U_; }
-  /// dL/dU (4N) of the last nonlinear test, the Newton step's gradient (tests).
+  /// dL/dU (4N) of the last nonlinear test, the Newton step's gradient (tests); complete after
+  /// nonlinearTestAt, or a nonlinearTest whose stationarity ratio is at most max(eps, near_eps).
   const Eigen::VectorXd& lastGradient() const { return grad_; }
   /// Ubar = K theta + k of `e` for the last theta() (4N; pinned inputs k_j). No allocation.
   const Eigen::VectorXd& inputDeviation(const TableElement& e);
@@ -93,9 +97,10 @@ class ValidityChecker {
   void updateTargets(const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d);
   // Ubar into ubar_ (ubar_valid_).
   void computeUbar(const TableElement& e);
-  // The test on U_, lam_rows_ and diag_ (nonlinearTest, nonlinearTestAt).
+  // The test on U_, lam_rows_ and diag_ (nonlinearTest, nonlinearTestAt). The backward pass
+  // stops once the stationarity ratio exceeds give_up (a rejection then, whatever follows).
   bool kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
-               KktReport& report);
+               KktReport& report, double give_up);
 
   const MpcProblem& problem_;
   const StateRowLayout layout_;
