@@ -80,6 +80,44 @@ float anchorMargin(double m, double allowance) {
   return f;
 }
 
+// |P (theta - a)|^2 in double, a (float) an anchor, P the projection that removes the common
+// translation of x0's position and every reference position (the per-axis mean of those N + 1
+// entries of the difference): no tested quantity changes under that translation (lawTheta),
+// so each one's gradient g has g' d = g' P d, and |g' d| <= |g| |P d|.
+double translationFreeDistanceSquared(const float* a, const double* theta, int horizon) {
+  const int nt = thetaSize(horizon);
+  double mean[3];
+  for (int ax = 0; ax < 3; ++ax) {
+    double sum = theta[kPx + ax] - static_cast<double>(a[kPx + ax]);
+    for (int k = 0; k < horizon; ++k) {
+      const int i = kNx + kRefPerStep * k + ax;
+      sum += theta[i] - static_cast<double>(a[i]);
+    }
+    mean[ax] = sum / (horizon + 1);
+  }
+  double r = 0.0;
+  for (int ax = 0; ax < 3; ++ax) {
+    const double dp = theta[kPx + ax] - static_cast<double>(a[kPx + ax]) - mean[ax];
+    r += dp * dp;
+  }
+  for (int i = kPz + 1; i < kNx; ++i) {
+    const double d = theta[i] - static_cast<double>(a[i]);
+    r += d * d;
+  }
+  for (int k = 0; k < horizon; ++k) {
+    const int base = kNx + kRefPerStep * k;
+    for (int j = 0; j < kRefPerStep; ++j) {
+      const double d = theta[base + j] - static_cast<double>(a[base + j]) - (j < 3 ? mean[j] : 0.0);
+      r += d * d;
+    }
+  }
+  for (int i = thetaDisturbanceOffset(horizon); i < nt; ++i) {
+    const double d = theta[i] - static_cast<double>(a[i]);
+    r += d * d;
+  }
+  return r;
+}
+
 }  // namespace
 
 const char* toString(CheckResult r) {
@@ -211,14 +249,16 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   };
   // Bound screening (TableElement::Screening): the margin m at the anchor (less its own
   // rounding allowance) bounds the quantity's margin here from below by m - g reach, g its
-  // gradient norm, reach >= |theta - theta at anchoring|; a quantity passes unevaluated if
+  // gradient norm, reach >= |P (theta - theta at anchoring)| (P: less the translation of x0's
+  // and the reference positions, translationFreeDistanceSquared); a quantity passes unevaluated if
   // m - tol >= g reach' + dev rho, reach' = reach (1 + 2e-10) + 2e-10 |theta| covering the
   // rounding allowance of the larger |theta|. Every decision is the full evaluation's.
   TableElement::Screening& sc = e.screen;
   const bool screened = sc.anchored;
   double reach = 0.0;
   if (screened) {
-    reach = std::sqrt(floatDistanceSquared(sc.theta.data(), theta_.data(), nt)) * (1.0 + 1e-12) +
+    reach = std::sqrt(translationFreeDistanceSquared(sc.theta.data(), theta_.data(), N)) *
+                (1.0 + 1e-12) +
             sc.theta_offset + 1e-12 * (1.0 + tn + sc.theta_norm);
     reach = reach * (1.0 + 2.0 * kRounding) + 2.0 * kRounding * tn;
   }
