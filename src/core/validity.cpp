@@ -80,10 +80,8 @@ float anchorMargin(double m, double allowance) {
   return f;
 }
 
-// |P (theta - a)|^2 in double, a (float) an anchor, P the projection that removes the common
-// translation of x0's position and every reference position (the per-axis mean of those N + 1
-// entries of the difference): no tested quantity changes under that translation (lawTheta),
-// so each one's gradient g has g' d = g' P d, and |g' d| <= |g| |P d|.
+}  // namespace
+
 double translationFreeDistanceSquared(const float* a, const double* theta, int horizon) {
   const int nt = thetaSize(horizon);
   double mean[3];
@@ -117,8 +115,6 @@ double translationFreeDistanceSquared(const float* a, const double* theta, int h
   }
   return r;
 }
-
-}  // namespace
 
 const char* toString(CheckResult r) {
   switch (r) {

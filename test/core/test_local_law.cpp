@@ -453,6 +453,84 @@ TEST_F(LawTest, AStateRowsSlackGradientIsTheDenseSlackMapsRow) {
   EXPECT_GT(compared, 500);
 }
 
+// What the bound screening's translation-free distance rests on: moving x0's position and
+// every reference position by one vector t changes no tested quantity (the multipliers, the
+// inputs, the state rows' slacks: the linear test decides alike and evaluates the same
+// values, the nonlinear test's ratios are equal), and translationFreeDistanceSquared is the
+// distance to the nearest translate (below |d - T(t)|^2 for every t, equal at the per-axis
+// mean, unchanged by a translation of theta).
+TEST_F(LawTest, NoTestedQuantitySeesACommonTranslation) {
+  const Vector12 x0 = at(0, 1.5);
+  const Eigen::Vector3d target(2, 0, 1.5);
+  DenseLaw law;
+  auto e = makeElement(x0, target, 0.4, &law);
+  const Eigen::VectorXd refs0 = problem_.constantReference(target, 0.4);
+  const int N = problem_.horizon(), nt = e->thetaSize();
+  std::mt19937_64 rng(5);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  ValidityChecker other(problem_);
+  int passed = 0;
+  for (int trial = 0; trial < 30; ++trial) {
+    Vector12 x = x0;
+    for (int i = 0; i < kNx; ++i) x[i] += 0.01 * n01(rng);
+    Eigen::VectorXd refs = refs0;
+    for (int k = 0; k < N; ++k)
+      refs.segment<3>(kNx * k) += 0.03 * Eigen::Vector3d(n01(rng), n01(rng), n01(rng));
+    const Eigen::Vector3d t(3.0 * n01(rng), 3.0 * n01(rng), n01(rng));
+    Vector12 xt = x;
+    xt.head<3>() += t;
+    Eigen::VectorXd refs_t = refs;
+    for (int k = 0; k < N; ++k) refs_t.segment<3>(kNx * k) += t;
+    e->screen.anchored = false;
+    KktReport a, b;
+    checker_.theta(*e, x, refs, Vector6::Zero());
+    const bool pass_a = checker_.linearTest(*e, a);
+    e->screen.anchored = false;
+    other.theta(*e, xt, refs_t, Vector6::Zero());
+    const bool pass_b = other.linearTest(*e, b);
+    ASSERT_EQ(pass_a, pass_b) << trial;
+    EXPECT_EQ(a.result, b.result);
+    EXPECT_EQ(a.row, b.row);
+    EXPECT_NEAR(a.value, b.value, 1e-12 * (1.0 + std::fabs(a.value)));
+    const Eigen::VectorXd ua = checker_.inputDeviation(*e), ub = other.inputDeviation(*e);
+    EXPECT_LT((ua - ub).cwiseAbs().maxCoeff(), 1e-12 * (1.0 + ua.cwiseAbs().maxCoeff()));
+    if (pass_a) {
+      ++passed;
+      checker_.nonlinearTest(*e, x, refs, Vector6::Zero(), a);
+      other.nonlinearTest(*e, xt, refs_t, Vector6::Zero(), b);
+      EXPECT_EQ(a.result, b.result);
+      EXPECT_NEAR(a.stationarity, b.stationarity, 1e-9 * (1.0 + a.stationarity));
+    }
+    // The distance from theta (of x) to an anchor (theta of another point, in float).
+    const Eigen::VectorXd theta = checker_.lastTheta();
+    Eigen::VectorXf anchor(nt);
+    for (int i = 0; i < nt; ++i) anchor[i] = static_cast<float>(0.2 * n01(rng));
+    const double d2 = translationFreeDistanceSquared(anchor.data(), theta.data(), N);
+    auto shifted = [&](const Eigen::Vector3d& s) {  // |theta - (anchor + T(s))|^2
+      Eigen::VectorXd diff = theta - anchor.cast<double>();
+      diff.head<3>() -= s;
+      for (int k = 0; k < N; ++k) diff.segment<3>(kNx + kRefPerStep * k) -= s;
+      return diff.squaredNorm();
+    };
+    Eigen::Vector3d mean = (theta - anchor.cast<double>()).head<3>();
+    for (int k = 0; k < N; ++k)
+      mean += (theta - anchor.cast<double>()).segment<3>(kNx + kRefPerStep * k);
+    mean /= N + 1;
+    EXPECT_NEAR(d2, shifted(mean), 1e-12 * (1.0 + d2));
+    for (int j = 0; j < 20; ++j) {
+      const Eigen::Vector3d s = mean + 0.1 * Eigen::Vector3d(n01(rng), n01(rng), n01(rng));
+      EXPECT_LE(d2, shifted(s) * (1.0 + 1e-12));
+    }
+    Eigen::VectorXd moved = theta;
+    moved.head<3>() += t;
+    for (int k = 0; k < N; ++k) moved.segment<3>(kNx + kRefPerStep * k) += t;
+    EXPECT_NEAR(translationFreeDistanceSquared(anchor.data(), moved.data(), N), d2,
+                1e-9 * (1.0 + d2));
+  }
+  EXPECT_GT(passed, 5);
+  EXPECT_LT(passed, 30);  // and rejections, whose reported row and value agree
+}
+
 TEST_F(LawTest, AThetaThatActivatesANewRowFailsTheLinearTest) {
   // Hover element at 1.5 m: nothing active. Pushing the reference down pulls vz towards
   // its bound; the re-solved QP gains active rows exactly where the linear test fails.

@@ -42,6 +42,14 @@ struct KktReport {
   double reject_reach = 0.0;
 };
 
+/// |P (theta - a)|^2 in double for an anchor a (float, theta's layout for horizon N), P the
+/// projection that removes the common translation of x0's position and every reference
+/// position (the per-axis mean of those N + 1 entries of the difference), i.e. the squared
+/// distance from theta to the nearest translate of a. No tested quantity changes under that
+/// translation (lawTheta), so each one's gradient g has g' d = g' P d and |g' d| <= |g| |P d|
+/// (the linear test's bound screening). No allocation.
+double translationFreeDistanceSquared(const float* a, const double* theta, int horizon);
+
 /// Runs the checks with preallocated workspaces. Real-time safe: no allocation, no throw.
 /// One instance per thread (query thread).
 class ValidityChecker {
