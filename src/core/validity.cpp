@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <limits>
 
@@ -69,12 +70,23 @@ float anchorFloat(double x) {
   return std::fabs(f) < std::numeric_limits<float>::min() ? 0.0f : f;
 }
 
+// The float next below f (not NaN), as std::nextafter(f, -inf) gives it, without the call.
+float floatBelow(float f) {
+  if (f == 0.0f) return -std::numeric_limits<float>::denorm_min();
+  std::uint32_t bits;
+  std::memcpy(&bits, &f, sizeof(bits));
+  bits = f > 0.0f ? bits - 1u : bits + 1u;  // sign and magnitude: down for +, up for -
+  std::memcpy(&f, &bits, sizeof(f));
+  return f;
+}
+
 // A float <= m - allowance (1 + |m|): an anchor margin (TableElement::Screening), rounded
-// down and never subnormal.
+// down and never subnormal. Non-decreasing in m: the margin of the smaller of two slacks is
+// the smaller margin.
 float anchorMargin(double m, double allowance) {
   const double x = m - allowance * (1.0 + std::fabs(m));
   float f = static_cast<float>(x);
-  if (static_cast<double>(f) > x) f = std::nextafter(f, -std::numeric_limits<float>::infinity());
+  if (static_cast<double>(f) > x) f = floatBelow(f);
   if (std::fabs(f) < std::numeric_limits<float>::min())
     f = f > 0.0f ? 0.0f : -std::numeric_limits<float>::min();
   return f;
@@ -162,8 +174,8 @@ ValidityChecker::ValidityChecker(const MpcProblem& p)
   slack_cu_.setZero(n);
   input_screened_.assign(n, 0);
   state_screened_.assign(layout_.entries() * p.horizon(), 0);
-  margin_u_.setZero(n);
-  margin_x_.setZero(layout_.entries() * p.horizon());
+  slack_u_.setZero(n);
+  slack_x_.setZero(layout_.entries() * p.horizon());
   row_active_.assign(m, 0);
   g_.setZero(p.numStateRows());
   refs_cached_.setZero(kNx * p.horizon());
@@ -343,7 +355,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   // Step by step: Ubar of step k (its rows of K), the inputs of step k, then the recursion
   // to step k + 1 and its inactive state rows, so that a rejection at step k evaluates no
   // later step. The margins go to the anchor (lowest margin of each quantity).
-  for (int q = 0; q < ne * N; ++q) margin_x_[q] = std::numeric_limits<float>::max();
+  for (int q = 0; q < ne * N; ++q) slack_x_[q] = std::numeric_limits<double>::infinity();
   double z[kLinStates];
   for (int i = 0; i < kLinStates; ++i) z[i] = theta_[kLinFirst + i];
   const double* fd = theta_.data() + nd0;  // f_d (3), tau_d (3)
@@ -363,7 +375,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
         report.reject_reach = rejectReach(report.value, fromBf16(sc.unorm[j]), v.tol_primal);
         return false;
       }
-      margin_u_[j] = std::min(anchorMargin(s_up, kRounding), anchorMargin(s_lo, kRounding));
+      slack_u_[j] = std::min(s_up, s_lo);
     }
     // The state rows' recursion (TableElement::lin) on the entries kLinFirst.., in double.
     const float* a = e.lin.data() + kLinFloatsPerStep * k;
@@ -411,7 +423,7 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
         report.reject_reach = rejectReach(s, fromBf16(sc.xnorm[q]), v.tol_primal);
         return false;
       }
-      margin_x_[q] = std::min(margin_x_[q], anchorMargin(s, kRounding));
+      slack_x_[q] = std::min(slack_x_[q], s);
     }
   }
   ubar_valid_ = true;
@@ -421,8 +433,12 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
   sc.theta_offset =
       std::sqrt(floatDistanceSquared(sc.theta.data(), theta_.data(), nt)) * (1.0 + 1e-12) + 1e-300;
   sc.theta_norm = sc.theta.cast<double>().norm();
-  for (int j = 0; j < n; ++j) sc.ubar[j] = bf16Down(margin_u_[j]);
-  for (int q = 0; q < ne * N; ++q) sc.x[q] = bf16Down(margin_x_[q]);
+  for (int j = 0; j < n; ++j) sc.ubar[j] = bf16Down(anchorMargin(slack_u_[j], kRounding));
+  // An entry whose rows are all active has no margin to keep (the largest float).
+  for (int q = 0; q < ne * N; ++q)
+    sc.x[q] = bf16Down(slack_x_[q] == std::numeric_limits<double>::infinity()
+                           ? std::numeric_limits<float>::max()
+                           : anchorMargin(slack_x_[q], kRounding));
   for (int i = 0; i < na; ++i)
     sc.lam[i] = bf16Down(anchorMargin(floatDot(e.L.row(i).data(), tl, nl) + e.l[i], kRounding));
   sc.anchored = true;

@@ -125,8 +125,10 @@ class ValidityChecker {
   Eigen::VectorXd theta_law_;              // lawTheta(theta_), what K and L act on
   Eigen::VectorXd grad_;                   // dL/dU of the last kktTest()
   const TableElement* grad_of_ = nullptr;  // the element nonlinearTest() passed on theta_, or null
-  Eigen::VectorXf margin_u_, margin_x_;    // the anchor's margins, kept if the element passes
-  bool ubar_valid_ = false;                // ubar_ = K theta + k for the current theta_ and element
+  // The smallest slack of each input's and state entry's rows (the anchor's margins, made
+  // if the element passes).
+  Eigen::VectorXd slack_u_, slack_x_;
+  bool ubar_valid_ = false;  // ubar_ = K theta + k for the current theta_ and element
   int rows_evaluated_ = 0;
   std::vector<char> pinned_, row_active_, input_screened_;          // of the element being checked
   std::vector<char> state_screened_;                                // its state entries' screening
