@@ -95,37 +95,21 @@ float anchorMargin(double m, double allowance) {
 }  // namespace
 
 double translationFreeDistanceSquared(const float* a, const double* theta, int horizon) {
-  const int nt = thetaSize(horizon);
-  double mean[3];
+  // |P d|^2 = |d|^2 - (N + 1) |mean|^2 (P d is d less its projection on the translations),
+  // with the float-to-double distance for |d|^2. The difference cancels where the
+  // translation is most of d: the rounding of both terms (below 2e-14 |d|^2 for theta's
+  // entries at N <= 30) is added back 5 times over, so the result never falls short.
+  double mean2 = 0.0;
   for (int ax = 0; ax < 3; ++ax) {
     double sum = theta[kPx + ax] - static_cast<double>(a[kPx + ax]);
     for (int k = 0; k < horizon; ++k) {
       const int i = kNx + kRefPerStep * k + ax;
       sum += theta[i] - static_cast<double>(a[i]);
     }
-    mean[ax] = sum / (horizon + 1);
+    mean2 += sum * sum;
   }
-  double r = 0.0;
-  for (int ax = 0; ax < 3; ++ax) {
-    const double dp = theta[kPx + ax] - static_cast<double>(a[kPx + ax]) - mean[ax];
-    r += dp * dp;
-  }
-  for (int i = kPz + 1; i < kNx; ++i) {
-    const double d = theta[i] - static_cast<double>(a[i]);
-    r += d * d;
-  }
-  for (int k = 0; k < horizon; ++k) {
-    const int base = kNx + kRefPerStep * k;
-    for (int j = 0; j < kRefPerStep; ++j) {
-      const double d = theta[base + j] - static_cast<double>(a[base + j]) - (j < 3 ? mean[j] : 0.0);
-      r += d * d;
-    }
-  }
-  for (int i = thetaDisturbanceOffset(horizon); i < nt; ++i) {
-    const double d = theta[i] - static_cast<double>(a[i]);
-    r += d * d;
-  }
-  return r;
+  const double d2 = floatDistanceSquared(a, theta, thetaSize(horizon));
+  return std::max(d2 - mean2 / (horizon + 1), 0.0) + 1e-13 * d2;
 }
 
 const char* toString(CheckResult r) {
