@@ -504,9 +504,12 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
   lam_count_ = na;
   diag_ = e.diag_h.cast<double>();
   const ValiditySettings& v = problem_.settings().validity;
-  const bool valid = kktTest(x0, refs, d, report, std::max(v.eps, v.near_eps));
-  // The gradient is complete unless the rollout was not finite (control()'s Newton step).
-  grad_of_ = report.result != CheckResult::kNonFinite ? &e : nullptr;
+  const double give_up = std::max(v.eps, v.near_eps);
+  const bool valid = kktTest(x0, refs, d, report, give_up);
+  // The gradient (control()'s Newton step) is complete unless the rollout was not finite or
+  // the backward pass stopped early; ubar_ is e's on this theta either way.
+  grad_of_ =
+      report.result != CheckResult::kNonFinite && report.stationarity <= give_up ? &e : nullptr;
   return valid;
 }
 
@@ -641,18 +644,22 @@ bool ValidityChecker::check(const TableElement& e, const Vector12& x0,
 }
 
 Vector4 ValidityChecker::control(const TableElement& e) const {
-  // The first input's rows as computeUbar() forms them (K's rows are the free inputs').
-  const int ns = problem_.numStateRows(), n = problem_.numInputs();
-  const int nl = static_cast<int>(theta_law_.size());
-  bool pinned[kNu] = {false, false, false, false};
-  for (int r : e.active) {
-    const int j = r - ns;
-    if (j >= 0 && (j < n ? j : j - n) < kNu) pinned[j < n ? j : j - n] = true;
-  }
   Vector4 u;
-  for (int j = 0, row = 0; j < kNu; ++j) {
-    const double kv = pinned[j] ? 0.0 : floatDot(e.K.row(row++).data(), theta_law_.data(), nl);
-    u[j] = e.U[j] + (kv + e.k[j]);
+  if (grad_of_ == &e) {  // the nonlinear test's Ubar: the same sums, formed already
+    for (int j = 0; j < kNu; ++j) u[j] = e.U[j] + ubar_[j];
+  } else {
+    // The first input's rows as computeUbar() forms them (K's rows are the free inputs').
+    const int ns = problem_.numStateRows(), n = problem_.numInputs();
+    const int nl = static_cast<int>(theta_law_.size());
+    bool pinned[kNu] = {false, false, false, false};
+    for (int r : e.active) {
+      const int j = r - ns;
+      if (j >= 0 && (j < n ? j : j - n) < kNu) pinned[j < n ? j : j - n] = true;
+    }
+    for (int j = 0, row = 0; j < kNu; ++j) {
+      const double kv = pinned[j] ? 0.0 : floatDot(e.K.row(row++).data(), theta_law_.data(), nl);
+      u[j] = e.U[j] + (kv + e.k[j]);
+    }
   }
   // The law is the first-order expansion of the NLP's solution about theta = 0; away from 0
   // its input leaves a Lagrangian gradient (the one the stationarity test bounds), and its

@@ -122,9 +122,11 @@ class ValidityChecker {
   // The rows with a multiplier (lam_rows_ != 0 only there), ascending: the first lam_count_.
   std::vector<int> lam_nonzero_;
   int lam_count_ = 0;
-  Eigen::VectorXd theta_law_;              // lawTheta(theta_), what K and L act on
-  Eigen::VectorXd grad_;                   // dL/dU of the last kktTest()
-  const TableElement* grad_of_ = nullptr;  // the element nonlinearTest() passed on theta_, or null
+  Eigen::VectorXd theta_law_;  // lawTheta(theta_), what K and L act on
+  Eigen::VectorXd grad_;       // dL/dU of the last kktTest()
+  // The element whose complete gradient (and Ubar) the last nonlinearTest() left for
+  // theta_, or null.
+  const TableElement* grad_of_ = nullptr;
   // The smallest slack of each input's and state entry's rows (the anchor's margins, made
   // if the element passes).
   Eigen::VectorXd slack_u_, slack_x_;
