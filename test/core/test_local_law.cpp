@@ -462,8 +462,7 @@ TEST_F(LawTest, AStateRowsSlackGradientIsTheDenseSlackMapsRow) {
 TEST_F(LawTest, NoTestedQuantitySeesACommonTranslation) {
   const Vector12 x0 = at(0, 1.5);
   const Eigen::Vector3d target(2, 0, 1.5);
-  DenseLaw law;
-  auto e = makeElement(x0, target, 0.4, &law);
+  auto e = makeElement(x0, target, 0.4);
   const Eigen::VectorXd refs0 = problem_.constantReference(target, 0.4);
   const int N = problem_.horizon(), nt = e->thetaSize();
   std::mt19937_64 rng(5);

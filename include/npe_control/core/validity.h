@@ -42,10 +42,11 @@ struct KktReport {
   double reject_reach = 0.0;
 };
 
-/// |P (theta - a)|^2 in double for an anchor a (float, theta's layout for horizon N), P the
+/// |P (theta - a)|^2 for an anchor a (float, theta's layout for horizon N <= 30), P the
 /// projection that removes the common translation of x0's position and every reference
 /// position (the per-axis mean of those N + 1 entries of the difference), i.e. the squared
-/// distance from theta to the nearest translate of a. No tested quantity changes under that
+/// distance from theta to the nearest translate of a; rounded up: never below it, above by
+/// at most 1.2e-13 |theta - a|^2. No tested quantity changes under that
 /// translation (lawTheta), so each one's gradient g has g' d = g' P d and |g' d| <= |g| |P d|
 /// (the linear test's bound screening). No allocation.
 double translationFreeDistanceSquared(const float* a, const double* theta, int horizon);
