@@ -31,8 +31,8 @@ struct KktReport {
   int row = -1;        ///< offending row (local QP row index) or input entry
   double value = 0.0;  ///< the offending quantity (multiplier, slack, ratio, ...)
   /// max_i |dL/du_i| / (H_ii range_i), when test 2 ran. Above max(eps, near_eps), where it
-  /// decides nothing more, nonlinearTest's is the max over the steps its backward pass reached
-  /// (it stops there); nonlinearTestAt's is always complete.
+  /// decides nothing more, nonlinearTest's is the max over the steps its backward pass
+  /// reached (it stops there); nonlinearTestAt's is always complete.
   double stationarity = 0.0;
   double complementarity = 0.0;  ///< max_j |lam_j g_j|, when test 2 ran
   double max_g = 0.0;            ///< max g of the rollout, when test 2 ran
@@ -46,9 +46,9 @@ struct KktReport {
 /// projection that removes the common translation of x0's position and every reference
 /// position (the per-axis mean of those N + 1 entries of the difference), i.e. the squared
 /// distance from theta to the nearest translate of a; rounded up: never below it, above by
-/// at most 1.2e-13 |theta - a|^2. No tested quantity changes under that
-/// translation (lawTheta), so each one's gradient g has g' d = g' P d and |g' d| <= |g| |P d|
-/// (the linear test's bound screening). No allocation.
+/// at most 1.2e-13 |theta - a|^2. No tested quantity changes under that translation
+/// (lawTheta), so each one's gradient g has g' d = g' P d and |g' d| <= |g| |P d| (the
+/// linear test's bound screening). No allocation.
 double translationFreeDistanceSquared(const float* a, const double* theta, int horizon);
 
 /// Runs the checks with preallocated workspaces. Real-time safe: no allocation, no throw.
