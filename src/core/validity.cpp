@@ -599,17 +599,11 @@ bool ValidityChecker::kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::
       const double ratio = std::fabs(dl[i]) / scale;
       if (ratio > worst) worst = ratio, worst_i = j;
     }
-    if (worst > give_up) {
-      report.stationarity = worst;
-      report.result = CheckResult::kStationarity;
-      report.row = worst_i;
-      report.value = worst;
-      return false;
-    }
+    if (worst > give_up) break;  // rejected below on stationarity (give_up >= eps)
   }
   // A NaN in the gradient would pass the comparisons above unseen (a corrupt element, a
-  // fuzz find): not valid.
-  if (!allFiniteFast(grad_)) {
+  // fuzz find): not valid. After a stop part of grad_ is an earlier test's.
+  if (!(worst > give_up) && !allFiniteFast(grad_)) {
     report.result = CheckResult::kNonFinite;
     return false;
   }

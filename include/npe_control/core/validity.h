@@ -107,7 +107,8 @@ class ValidityChecker {
   // Ubar into ubar_ (ubar_valid_).
   void computeUbar(const TableElement& e);
   // The test on U_, lam_rows_ and diag_ (nonlinearTest, nonlinearTestAt). The backward pass
-  // stops once the stationarity ratio exceeds give_up (a rejection then, whatever follows).
+  // stops once the stationarity ratio exceeds give_up (>= eps: a rejection then, whatever
+  // follows).
   bool kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
                KktReport& report, double give_up);
 
