@@ -1,5 +1,7 @@
 #include "npe_control/core/local_qp.h"
 
+#include <cmath>
+
 namespace npe {
 
 void LocalQp::resize(const MpcProblem& p) {
@@ -37,9 +39,11 @@ void buildLocalQp(const MpcProblem& p, const Vector12& x0, const Eigen::VectorXd
   qp.h0.setZero();
   qp.Hx.setZero();
   qp.Hd.setZero();
+  const double yaw_n = MpcProblem::terminalYaw(refs);
+  const Matrix12 w_n = p.terminalWeight(yaw_n);
   for (int k = 0; k < N; ++k) {
     const int c = kNu * (k + 1);
-    const Matrix12& w = p.weight(k + 1);
+    const Matrix12& w = k + 1 < N ? p.weight(k + 1) : w_n;
     const auto bb_k = qp.BB.block(kNx * k, 0, kNx, c);
     auto hr_k = qp.Hr.block(0, kNx * k, c, kNx);
     // W_k = Q is diagonal before the last step (Q + Pf is not): a column scaling then, which
@@ -57,6 +61,11 @@ void buildLocalQp(const MpcProblem& p, const Vector12& x0, const Eigen::VectorXd
     qp.Hx.topRows(c).noalias() -= hr_k * qp.AA.middleRows<kNx>(kNx * k);
     qp.Hd.topRows(c).noalias() -= hr_k * qp.DD.middleRows<kNx>(kNx * k);
     qp.H.topLeftCorner(c, c).triangularView<Eigen::Lower>() -= hr_k * bb_k;
+    // W_N turns with the last reference's yaw: dh/d yaw_N = BB_N' (dW_N / d yaw_N) e_N too.
+    if (k + 1 == N)
+      qp.Hr.col(kNx * k + kYaw).noalias() +=
+          bb_k.transpose() *
+          p.terminalWeightYawDerivativeTimes(e_k, std::cos(yaw_n), std::sin(yaw_n));
   }
   qp.H.diagonal() += p.rDiag().replicate(N, 1);
   for (int j = 1; j < n; ++j)

@@ -43,6 +43,51 @@ MpcProblem::MpcProblem(const NpeSettings& s, int horizon)
   QN_ = Q_ + Pf_;
 }
 
+namespace {
+
+// T v: the position and velocity parts of v turned into the frame yawed by the yaw whose
+// cosine and sine are c, s (Rz(yaw)' per part). With `derivative`, dT/dyaw v = J T v (J (a, b)
+// = (b, -a) per part, zero elsewhere: T turns nothing else).
+Vector12 toYawFrame(const Vector12& v, double c, double s, bool derivative = false) {
+  Vector12 t = derivative ? Vector12::Zero() : v;
+  for (const int i : {kPx, kVx}) {
+    const double a = c * v[i] + s * v[i + 1], b = -s * v[i] + c * v[i + 1];
+    t[i] = derivative ? b : a;
+    t[i + 1] = derivative ? -a : b;
+  }
+  return t;
+}
+
+// T' v, the inverse; with `derivative`, dT'/dyaw v = T' J' v (J' (a, b) = (-b, a)).
+Vector12 fromYawFrame(const Vector12& v, double c, double s, bool derivative = false) {
+  Vector12 t = derivative ? Vector12::Zero() : v;
+  for (const int i : {kPx, kVx}) {
+    const double a = derivative ? -v[i + 1] : v[i], b = derivative ? v[i] : v[i + 1];
+    t[i] = c * a - s * b;
+    t[i + 1] = s * a + c * b;
+  }
+  return t;
+}
+
+}  // namespace
+
+Matrix12 MpcProblem::terminalWeight(double yaw_n) const {
+  const double c = std::cos(yaw_n), s = std::sin(yaw_n);
+  Matrix12 w;
+  for (int j = 0; j < kNx; ++j) w.col(j) = terminalWeightTimes(Vector12::Unit(j), c, s);
+  return w;
+}
+
+Vector12 MpcProblem::terminalWeightTimes(const Vector12& e, double c, double s) const {
+  return qDiag().cwiseProduct(e) + fromYawFrame(Pf_ * toYawFrame(e, c, s), c, s);
+}
+
+Vector12 MpcProblem::terminalWeightYawDerivativeTimes(const Vector12& e, double c, double s) const {
+  // d/dyaw (T' Pf T) e = T' J' Pf T e + T' Pf J T e.
+  const Vector12 te = toYawFrame(e, c, s);
+  return fromYawFrame(Pf_ * te, c, s, true) + fromYawFrame(Pf_ * toYawFrame(e, c, s, true), c, s);
+}
+
 void MpcProblem::accelSteps(int k, int& lo, int& hi) const {
   if (!settings_.weights.reference_feedforward || horizon_ < 2) {
     lo = hi = k;
@@ -195,11 +240,13 @@ double MpcProblem::cost(const std::vector<Vector12, Eigen::aligned_allocator<Vec
   double j = 0.0;
   Vector12 r;
   Vector4 u_target;
+  const double yaw_n = terminalYaw(refs), c = std::cos(yaw_n), s = std::sin(yaw_n);
   for (int k = 0; k < horizon_; ++k) {
     targets(refs, k + 1, d, r, u_target);
     const Vector12 e = stateError(x[k + 1], r);
     const Vector4 du = U.segment<kNu>(kNu * k) - u_target;
-    j += 0.5 * e.dot(weight(k + 1) * e) + 0.5 * du.dot(r_.cwiseProduct(du));
+    const Vector12 we = k + 1 < horizon_ ? Vector12(Q_ * e) : terminalWeightTimes(e, c, s);
+    j += 0.5 * e.dot(we) + 0.5 * du.dot(r_.cwiseProduct(du));
   }
   return j;
 }

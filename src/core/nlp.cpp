@@ -71,6 +71,7 @@ NlpSolver::NlpSolver(const MpcProblem& problem)
   X_target_.setZero(kNx * N);
   u_cached_.setZero(n);
   s_cached_.setZero(n);
+  terminal_weight_ = problem.weight(N);
   AA_.setZero(kNx * N, kNx);
   BB_.setZero(kNx * N, n);
   qe_.setZero(kNx * N);
@@ -94,7 +95,7 @@ void NlpSolver::evaluate(const double* s) {
   for (int k = 0; k < N; ++k) {
     const Vector12 e = MpcProblem::stateError(traj_.x[k + 1], X_target_.segment<kNx>(kNx * k));
     auto qe = qe_.segment<kNx>(kNx * k);
-    qe.noalias() = problem_.weight(k + 1) * e;
+    qe.noalias() = (k + 1 < N ? problem_.weight(k + 1) : terminal_weight_) * e;
     const Vector4 du = U.segment<kNu>(kNu * k) - U_target_.segment<kNu>(kNu * k);
     cost_ += 0.5 * e.dot(qe) + 0.5 * du.dot(problem_.rDiag().cwiseProduct(du));
   }
@@ -252,6 +253,7 @@ NlpStatus NlpSolver::solve(const Vector12& x0, const Eigen::VectorXd& refs,
   d_ = d;
   // The step targets depend on the references and d only: once per solve, not per evaluation.
   problem_.horizonTargets(refs, d, X_target_, U_target_);
+  terminal_weight_ = problem_.terminalWeight(MpcProblem::terminalYaw(refs));
   refs_ = refs;
   cache_valid_ = false;
   const Eigen::VectorXd u0 = U_init.cwiseMax(problem_.UMin()).cwiseMin(problem_.UMax());

@@ -17,6 +17,10 @@ namespace npe {
 namespace {
 
 constexpr char kMagic[8] = {'N', 'P', 'E', 'T', 'A', 'B', 'L', 'E'};
+// What the laws solve beyond the settings, in the signature: 1 = the terminal cost turned by
+// the last reference's yaw (MpcProblem::terminalWeight). A law of another revision solves
+// another problem, so its table is refused like one of another configuration.
+constexpr double kFormulationRevision = 1.0;
 
 class Writer {
  public:
@@ -133,6 +137,7 @@ std::uint64_t tableSignature(const MpcProblem& p) {
   for (int i = 0; i < 12; ++i) mix(s.weights.q[i]);
   for (int i = 0; i < 4; ++i) mix(s.weights.r[i]);
   mix(s.weights.terminal_cost ? 1.0 : 0.0);
+  mix(kFormulationRevision);
   mix(s.weights.reference_feedforward ? 1.0 : 0.0);
   for (int i = 0; i < 2; ++i) mix(s.weights.feedforward_accel_max_mps2[i]);
   for (int i = 0; i < 3; ++i) mix(s.bounds.velocity_max_mps[i]);
@@ -235,9 +240,10 @@ bool loadTable(const std::string& path, const MpcProblem& p,
   r.get(count);
   r.get(next_id);
   if (signature != tableSignature(p))
-    return setError(error, path +
-                               ": built with another configuration or vehicle (signature "
-                               "mismatch); delete it or use the matching config");
+    return setError(error,
+                    path +
+                        ": built with another configuration, vehicle or formulation (signature "
+                        "mismatch); delete it or use the matching config");
   const int n = p.numInputs();
   const std::uint32_t m_expected = p.numStateRows() + 2 * n;
   if (static_cast<int>(N) != p.horizon() || static_cast<int>(nt) != thetaSize(p.horizon()) ||

@@ -561,10 +561,12 @@ bool ValidityChecker::kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::
   report.complementarity = comp;
 
   // One backward pass for the Lagrangian gradient (doc/formulation.md "Validity"):
-  //   p[N] = (Q+Pf) e[N] + Gx[N]' lam_x[N],  dL/du[k] = B[k]' p[k+1] + R (u[k]-u_h) + lam_u,
+  //   p[N] = W_N e[N] + Gx[N]' lam_x[N],  dL/du[k] = B[k]' p[k+1] + R (u[k]-u_h) + lam_u,
   //   p[k] = A[k]' p[k+1] + Q e[k] + Gx[k]' lam_x[k],
   // with A[k]' p and B[k]' p as adjoint products through step k's RK4 stages.
   updateTargets(refs, d);
+  const double yaw_n = MpcProblem::terminalYaw(refs);
+  const double cos_n = std::cos(yaw_n), sin_n = std::sin(yaw_n);
   Vector12 ap = Vector12::Zero();  // A[k+1]' p[k+2] from the previous iteration
   Vector12 p;
   Vector4 bp;
@@ -576,11 +578,11 @@ bool ValidityChecker::kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::
   while (q >= 0 && lam_nonzero_[q] >= ns) --q;
   for (int k = N - 1; k >= 0; --k) {
     const Vector12 e_k = MpcProblem::stateError(xs_[k + 1], x_target_.segment<kNx>(kNx * k));
-    // Q is diagonal; only the last step's Q + Pf is dense.
+    // Q is diagonal; only the last step's W_N is dense.
     if (k + 1 < N)
       p = problem_.qDiag().cwiseProduct(e_k);
     else
-      p.noalias() = problem_.weight(N) * e_k;
+      p = problem_.terminalWeightTimes(e_k, cos_n, sin_n);
     p += ap;
     for (; q >= 0 && lam_nonzero_[q] >= k * per; --q) {
       const int r = lam_nonzero_[q];

@@ -144,7 +144,8 @@ void checkSignature(const std::string& path, const TableHeader& h, const MpcProb
   const std::uint64_t want = tableSignature(problem);
   if (h.signature != want)
     fail(path + ": signature " + signatureHex(h.signature) + " does not match " + config + "'s " +
-         signatureHex(want) + " (built with another configuration or vehicle; pass --config)");
+         signatureHex(want) +
+         " (built with another configuration, vehicle or formulation; pass --config)");
 }
 
 // The header of `path`, refused unless it is a table of this build's version whose
@@ -334,7 +335,7 @@ int merge(const Args& a, const MpcProblem& problem) {
     if (!headers.empty() && h.signature != headers[0].signature)
       fail(path + ": signature " + signatureHex(h.signature) + " differs from " + a.files[0] +
            "'s " + signatureHex(headers[0].signature) +
-           " (built with another configuration or vehicle)");
+           " (built with another configuration, vehicle or formulation)");
     headers.push_back(h);
   }
   for (std::size_t i = 0; i < a.files.size(); ++i)

@@ -58,6 +58,20 @@ class LawTest : public ::testing::Test {
     return s;
   }
 
+  // The cost's weight of predicted state k from its definition (doc/formulation.md "NLP"):
+  // Q, and at k = N Q + T' Pf T with T = blkdiag(Rz(yaw_N)', Rz(yaw_N)', I6), yaw_N the last
+  // reference's yaw.
+  Matrix12 stepWeight(int k, const Eigen::VectorXd& refs) const {
+    if (k < problem_.horizon()) return problem_.Q();
+    const double yaw = refs[refs.size() - 12 + kYaw];
+    Eigen::Matrix2d rz;
+    rz << std::cos(yaw), -std::sin(yaw), std::sin(yaw), std::cos(yaw);
+    Matrix12 t = Matrix12::Identity();
+    t.block<2, 2>(kPx, kPx) = rz.transpose();
+    t.block<2, 2>(kVx, kVx) = rz.transpose();
+    return problem_.Q() + t.transpose() * problem_.Pf() * t;
+  }
+
   // NLP + element at a nominal point; fails the test if either fails.
   // With `dense`, also the law in double precision.
   std::unique_ptr<TableElement> makeElement(const Vector12& x0, const Eigen::Vector3d& target,
@@ -200,7 +214,7 @@ TEST_F(LawTest, TheLawIsAffineInTheDisturbanceAndEqualsTheResolvedQp) {
     Eigen::VectorXd E(12 * N);
     for (int k = 0; k < N; ++k)
       E.segment<12>(12 * k) =
-          problem_.weight(k + 1) *
+          stepWeight(k + 1, refs0) *
           MpcProblem::stateError(t.x[k + 1], problem_.reference(refs0, k + 1, dd));
     return E;
   };
@@ -267,7 +281,7 @@ TEST_F(LawTest, OnAnAcceleratingReferenceTheLawFollowsTheStepTargets) {
     Eigen::VectorXd qe(12 * N), ru(n);
     for (int k = 0; k < N; ++k) {
       qe.segment<12>(12 * k) =
-          problem_.weight(k + 1) *
+          stepWeight(k + 1, refs) *
           MpcProblem::stateError(traj.x[k + 1], problem_.reference(refs, k + 1, d_nom));
       ru.segment<4>(4 * k) =
           problem_.rDiag().cwiseProduct(problem_.inputTarget(refs, k + 1, d_nom));

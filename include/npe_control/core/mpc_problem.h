@@ -56,11 +56,25 @@ class MpcProblem {
   const std::vector<StateRow>& stateRows() const { return rows_; }
 
   const Matrix12& Q() const { return Q_; }
-  /// Terminal cost Pf (zero if weights.terminal_cost is false). The last step is weighted
-  /// by Q + Pf.
+  /// Terminal cost Pf at yaw 0 (zero if weights.terminal_cost is false).
   const Matrix12& Pf() const { return Pf_; }
-  /// Weight of predicted state k (1..N): Q, or Q + Pf for k = N.
+  /// Weight of predicted state k (1..N) at yaw 0: Q, or Q + Pf for k = N. The linear MPCs,
+  /// which solve in the frame yawed by x0's yaw, use it as it is.
   const Matrix12& weight(int k) const { return k == horizon_ ? QN_ : Q_; }
+  /// The last state's weight of the NLP and the local QP, W_N = Q + T' Pf T, with T turning
+  /// the position and velocity errors into the frame yawed by yaw_n, the last reference's
+  /// yaw (terminalYaw()); roll, pitch and body rates are in that frame already. Pf is the
+  /// cost-to-go of the hover linearisation at yaw 0, which couples x with pitch and y with
+  /// roll: unturned, it asks a vehicle headed elsewhere to correct x by the wrong tilt
+  /// (doc/formulation.md "NLP"). At yaw_n = 0, weight(N).
+  Matrix12 terminalWeight(double yaw_n) const;
+  /// W_N e and (d W_N / d yaw_n) e without forming a matrix; c, s = cos, sin of yaw_n.
+  Vector12 terminalWeightTimes(const Vector12& e, double c, double s) const;
+  Vector12 terminalWeightYawDerivativeTimes(const Vector12& e, double c, double s) const;
+  /// The yaw of the last of the references (12N) that terminalWeight() is turned by.
+  static double terminalYaw(const Eigen::Ref<const Eigen::VectorXd>& refs) {
+    return refs[refs.size() - kNx + kYaw];
+  }
   const Vector12& qDiag() const { return settings_.weights.q; }  ///< Q = diag(qDiag())
   const Vector4& rDiag() const { return r_; }
   const Vector4& uHover() const { return u_hover_; }

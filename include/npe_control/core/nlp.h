@@ -94,6 +94,7 @@ class NlpSolver {
   Vector6 d_ = Vector6::Zero();
   Eigen::VectorXd U_target_;  // inputTarget(refs_, k, d_) of every step (4N)
   Eigen::VectorXd X_target_;  // reference(refs_, k, d_) of every step (12N)
+  Matrix12 terminal_weight_;  // problem_.terminalWeight() at refs_' last yaw
   Eigen::VectorXd refs_, U_, u_cached_, s_cached_, scale_;
   bool cache_valid_ = false;
   Trajectory traj_;
