@@ -150,7 +150,10 @@ TEST(Eval, TheObserverMakesTheMismatchFlightOffsetFree) {
 }
 
 // Holds at yaw far from 0: NPE's steady-state error within 0.5 cm of the ideal NMPC's (the
-// first two holds of yaw_turns: 1.5 rad, then 3.0 rad).
+// first two holds of yaw_turns: 1.5 rad, then 3.0 rad), and both within 0.2 mm: with the
+// terminal cost turned by the reference's yaw a hold is the same problem at every heading
+// (0.01 / 0.08 mm; unturned, Pf's x-pitch coupling left 0.55 / 0.46 mm here and 4.0 / 3.6 mm
+// at the whole flight's worst hold).
 TEST(Eval, NpeHoldsYawTurnsAsTheIdealNmpcDoes) {
   const std::string args = "--scenario " + scenario("yaw_turns") + " --quiet --duration 12.5";
   const ToolRun npe = run(args + " --controller npe --latency-ticks 2");
@@ -160,6 +163,8 @@ TEST(Eval, NpeHoldsYawTurnsAsTheIdealNmpcDoes) {
   EXPECT_EQ(jsonNumber(npe.out, "holds"), 2);
   EXPECT_LE(jsonNumber(npe.out, "max_m"), jsonNumber(nmpc.out, "max_m") + 0.005)
       << npe.out << nmpc.out;
+  EXPECT_LE(jsonNumber(npe.out, "max_m"), 2e-4) << npe.out;
+  EXPECT_LE(jsonNumber(nmpc.out, "max_m"), 2e-4) << nmpc.out;
 }
 
 // Odometry 20 ms late (sim.odometry_delay_s): predicted to the tick, NPE flies figure8_fast
