@@ -17,10 +17,6 @@ namespace npe {
 namespace {
 
 constexpr char kMagic[8] = {'N', 'P', 'E', 'T', 'A', 'B', 'L', 'E'};
-// What the laws solve beyond the settings, in the signature: 1 = the terminal cost turned by
-// the last reference's yaw (MpcProblem::terminalWeight). A law of another revision solves
-// another problem, so its table is refused like one of another configuration.
-constexpr double kFormulationRevision = 1.0;
 
 class Writer {
  public:
@@ -137,7 +133,7 @@ std::uint64_t tableSignature(const MpcProblem& p) {
   for (int i = 0; i < 12; ++i) mix(s.weights.q[i]);
   for (int i = 0; i < 4; ++i) mix(s.weights.r[i]);
   mix(s.weights.terminal_cost ? 1.0 : 0.0);
-  mix(kFormulationRevision);
+  mix(static_cast<double>(kFormulationRevision));
   mix(s.weights.reference_feedforward ? 1.0 : 0.0);
   for (int i = 0; i < 2; ++i) mix(s.weights.feedforward_accel_max_mps2[i]);
   for (int i = 0; i < 3; ++i) mix(s.bounds.velocity_max_mps[i]);

@@ -214,6 +214,7 @@ std::string settingsText(const NpeSettings& s, int horizon, bool json) {
       {"q", vec(s.weights.q.data(), 12)},
       {"r", vec(s.weights.r.data(), 4)},
       {"terminal_cost", s.weights.terminal_cost ? "true" : "false"},
+      {"formulation_revision", std::to_string(kFormulationRevision)},
       {"reference_feedforward", s.weights.reference_feedforward ? "true" : "false"},
       {"feedforward_accel_max_mps2", vec(s.weights.feedforward_accel_max_mps2.data(), 2)},
       {"velocity_max_mps", vec(s.bounds.velocity_max_mps.data(), 3)},

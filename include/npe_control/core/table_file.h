@@ -21,9 +21,15 @@ namespace npe {
 /// maps only the inactive state rows; 1: all inactive rows).
 constexpr std::uint32_t kTableFileVersion = 7;
 
+/// What the laws solve beyond the settings, in the signature: 1 = the terminal cost turned
+/// by the last reference's yaw (MpcProblem::terminalWeight); tables before it carry none. A
+/// law of another revision solves another problem, so its table is refused like one of
+/// another configuration.
+constexpr int kFormulationRevision = 1;
+
 /// FNV-1a signature over everything that shapes an element: horizon, dt, substeps,
-/// gravity, vehicle mass and inertia, weights, terminal cost, bounds. Two problems with
-/// equal signatures build interchangeable elements.
+/// gravity, vehicle mass and inertia, weights, terminal cost, the formulation's revision,
+/// bounds. Two problems with equal signatures build interchangeable elements.
 std::uint64_t tableSignature(const MpcProblem& problem);
 
 /// Writes the table's elements (LRU order kept) atomically. Returns false with a one-line
