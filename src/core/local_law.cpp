@@ -71,6 +71,61 @@ bool hasLinStructure(const Matrix12& A, const Matrix12x4& B, const Eigen::Vector
          A(kRoll, kYaw) == 0.0 && A(kPitch, kYaw) == 0.0 && A(kYaw, kYaw) == 1.0;
 }
 
+// Bounds dev on |row of (float law's entry map - double law's)| per entry (dev_x) from the
+// float recursion alone, without the double law's map. With D_k = z_k - z*_k (the two
+// recursions of linEntryMap, float and double), A, B the double law's steps on the 9 entries
+// and dA, dB the float steps less them, dW the float law's [K k] less the double law's:
+//   D_0 = 0,  D_{k+1} = A D_k + dA z_k + B dW_k + dB (W_k + the unit columns of tau_d),
+// so that row by row |D_{k+1} i| <= sum_j |A_ij| |D_k j| + |dA_ij| |z_k j| + sum_l |B_il|
+// |dW_k l| + |dB_il| (|W_k l| + 1) (the triangle inequality; f_d's gain is the same in both).
+// |dW row| is the inputs' deviation du (dev_u before rounding up), zn the float recursion's
+// row norms (linEntryMap's row_norms), w the float law's [K k]. x_nom's rounding adds to the
+// constant column.
+void floatMapDeviation(const Eigen::VectorXd& lin, const Eigen::VectorXd& lin_float,
+                       const StateRowLayout& layout, const Eigen::VectorXd& du,
+                       const TableElement::RowMatrix& w, const Eigen::VectorXd& zn,
+                       const Eigen::VectorXd& x_nom, const Eigen::VectorXd& x_nom_float,
+                       Eigen::VectorXf& dev) {
+  const int N = static_cast<int>(lin.size()) / kLinFloatsPerStep, ne = layout.entries();
+  double d[kLinStates] = {}, dn[kLinStates];
+  for (int k = 0; k < N; ++k) {
+    const double* a = lin.data() + kLinFloatsPerStep * k;
+    const double* af = lin_float.data() + kLinFloatsPerStep * k;
+    const double* z = zn.data() + kLinStates * k;
+    double wn[kNu];
+    for (int l = 0; l < kNu; ++l) wn[l] = w.row(kNu * k + l).norm() + 1.0;  // + tau_d's column
+    const double* dw = du.data() + kNu * k;
+    // Coefficient c (double a[c], float af[c]) on a row of norms |D| (dz) and |z| (zz).
+    auto term = [&](int c, double dz, double zz) {
+      return std::fabs(a[c]) * dz + std::fabs(af[c] - a[c]) * zz;
+    };
+    for (int i = 0; i < 3; ++i, a += 10, af += 10) {  // v: decay, [euler w] 3..8, u0..u3
+      double t = layout.velocity_decay[i] * d[i] +
+                 std::fabs(layout.velocity_decay_float[i] - layout.velocity_decay[i]) * z[i];
+      for (int j = 0; j < 6; ++j) t += term(j, d[3 + j], z[3 + j]);
+      for (int l = 0; l < kNu; ++l) t += term(6 + l, dw[l], wn[l]);
+      dn[i] = t;
+    }
+    for (int i = 0; i < 3; ++i, a += 8, af += 8) {  // euler: roll, pitch (yaw: 1), w, u1..u3
+      double t = term(0, d[3], z[3]) + term(1, d[4], z[4]) + (i == 2 ? d[5] : 0.0);
+      for (int j = 0; j < 3; ++j) t += term(2 + j, d[6 + j], z[6 + j]);
+      for (int l = 0; l < 3; ++l) t += term(5 + l, dw[1 + l], wn[1 + l]);
+      dn[3 + i] = t;
+    }
+    for (int i = 0; i < 3; ++i, a += 6, af += 6) {  // w: w, u1..u3
+      double t = 0.0;
+      for (int j = 0; j < 3; ++j) t += term(j, d[6 + j], z[6 + j]);
+      for (int l = 0; l < 3; ++l) t += term(3 + l, dw[1 + l], wn[1 + l]);
+      dn[6 + i] = t;
+    }
+    std::copy(dn, dn + kLinStates, d);
+    for (int q = 0; q < ne; ++q) {
+      const int i = ne * k + q;
+      dev[i] = roundUp(d[layout.entry_state[q] - kLinFirst] + std::fabs(x_nom_float[i] - x_nom[i]));
+    }
+  }
+}
+
 }  // namespace
 
 const char* toString(BuildStatus s) {
@@ -361,15 +416,17 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   Eigen::RowVectorXd expanded(nt);
   e.K.resize(free_inputs, nl);
   e.dev_u.resize(n);
+  du_.resize(n);
   for (int j = 0, row = 0; j < n; ++j) {
     if (pinned[j]) {
-      e.dev_u[j] = roundUp(u_all_.row(j).head(nt).norm());
-      continue;
+      du_[j] = u_all_.row(j).head(nt).norm();
+    } else {
+      for (int c = 0; c < nl; ++c) e.K(row, c) = toFloat(u_all_(j, kLawThetaOffset + c));
+      expandLawRow(e.K.row(row).data(), N, expanded.data());
+      du_[j] = (u_all_.row(j).head(nt) - expanded).norm();
+      ++row;
     }
-    for (int c = 0; c < nl; ++c) e.K(row, c) = toFloat(u_all_(j, kLawThetaOffset + c));
-    expandLawRow(e.K.row(row).data(), N, expanded.data());
-    e.dev_u[j] = roundUp((u_all_.row(j).head(nt) - expanded).norm());
-    ++row;
+    e.dev_u[j] = roundUp(du_[j]);
   }
   e.L.resize(na, nl);
   for (int i = 0; i < na; ++i)
@@ -395,11 +452,11 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   e.newton.resize(kNu, n);
   for (int i = 0; i < kNu; ++i)
     for (int c = 0; c < n; ++c) e.newton(i, c) = toFloat(newton_(n - 1 - c, i));
-  // The entry values' maps of the double law (the exact A[k], B[k] on the 9 entries, K, k, x*)
-  // and of the float law; their difference bounds the float law's error per entry. The
-  // exact A[k], B[k] have the zero blocks that TableElement::lin leaves out and a diagonal
-  // dv+/dv (checked bit for bit), so both maps take the same recursion; else the double
-  // law's takes the dense one.
+  // The float law's deviation from the double law (the exact A[k], B[k] on the 9 entries,
+  // K, k, x*) per state entry. The exact A[k], B[k] have the zero blocks that
+  // TableElement::lin leaves out and a diagonal dv+/dv (checked bit for bit): then a bound
+  // from the float recursion alone (floatMapDeviation); else the double law's entry map by
+  // the dense recursion, and its difference from the float law's.
   const Eigen::Vector3d fg = forceGain(problem_.model());
   lin_exact_.resize(kLinFloatsPerStep * N);
   bool structured = true;
@@ -411,10 +468,13 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   x_nom_.resize(ne * N);
   for (int k = 0; k < N; ++k)
     for (int i = 0; i < ne; ++i) x_nom_[ne * k + i] = q.nominal.x[k + 1][layout_.entry_state[i]];
-  w_rec_ = u_all_;
+  e.dev_x.resize(ne * N);
   if (structured) {
-    linEntryMap(lin_exact_.data(), N, w_rec_, x_nom_, fg, layout_.velocity_decay, layout_, t_,
-                z_rec_, z_next_);
+    zn_.resize(kLinStates * (N + 1));
+    floatEntryMap(e, layout_, fg, t_float_, z_rec_, z_next_, w_rec_, lin_float_, x_nom_float_,
+                  zn_.data());
+    floatMapDeviation(lin_exact_, lin_float_, layout_, du_, w_rec_, zn_, x_nom_, x_nom_float_,
+                      e.dev_x);
   } else {
     a9_.resize(N);
     b9_.resize(N);
@@ -422,11 +482,11 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
       a9_[k] = q.nominal.A[k].block<kLinStates, kLinStates>(kLinFirst, kLinFirst);
       b9_[k] = q.nominal.B[k].middleRows<kLinStates>(kLinFirst);
     }
+    w_rec_ = u_all_;
     entryMap(a9_, b9_, w_rec_, x_nom_, fg, layout_, t_, z_rec_, z_next_);
+    floatEntryMap(e, layout_, fg, t_float_, z_rec_, z_next_, w_rec_, lin_float_, x_nom_float_);
+    for (int i = 0; i < ne * N; ++i) e.dev_x[i] = roundUp((t_float_.row(i) - t_.row(i)).norm());
   }
-  floatEntryMap(e, layout_, fg, t_float_, z_rec_, z_next_, w_rec_, lin_exact_, x_nom_);
-  e.dev_x.resize(ne * N);
-  for (int i = 0; i < ne * N; ++i) e.dev_x[i] = roundUp((t_float_.row(i) - t_.row(i)).norm());
 
   e.screen = TableElement::Screening();
   e.screen.lnorm.resize(na);
@@ -555,7 +615,8 @@ void pinnedInputs(const TableElement& e, int num_state_rows, std::vector<char>& 
 void floatEntryMap(const TableElement& e, const StateRowLayout& layout,
                    const Eigen::Vector3d& force_gain, TableElement::RowMatrix& map,
                    TableElement::RowMatrix& z, TableElement::RowMatrix& z_next,
-                   TableElement::RowMatrix& w, Eigen::VectorXd& lin, Eigen::VectorXd& x_nom) {
+                   TableElement::RowMatrix& w, Eigen::VectorXd& lin, Eigen::VectorXd& x_nom,
+                   double* row_norms) {
   const int n = static_cast<int>(e.U.size()), nt = e.thetaSize();
   // The stored law's inputs [K k] in theta (pinned inputs: [0 k]) and linearisation, in
   // double.
@@ -572,7 +633,7 @@ void floatEntryMap(const TableElement& e, const StateRowLayout& layout,
   lin = e.lin.cast<double>();
   x_nom = e.x_nom.cast<double>();
   linEntryMap(lin.data(), e.horizon(), w, x_nom, force_gain, layout.velocity_decay_float, layout,
-              map, z, z_next);
+              map, z, z_next, row_norms);
 }
 
 namespace {
@@ -596,11 +657,16 @@ void linEntryMap(const double* lin, int N, const TableElement::RowMatrix& w,
                  const Eigen::VectorXd& x_nom, const Eigen::Vector3d& force_gain,
                  const Eigen::Vector3d& velocity_decay, const StateRowLayout& layout,
                  TableElement::RowMatrix& map, TableElement::RowMatrix& z,
-                 TableElement::RowMatrix& z_next) {
+                 TableElement::RowMatrix& z_next, double* row_norms) {
   const int nt = static_cast<int>(w.cols()) - 1, nd0 = thetaDisturbanceOffset(N);
   startRecursion(nt, z);
   z_next.resize(kLinStates, nt + 1);
   map.resize(layout.entries() * N, nt + 1);
+  auto storeNorms = [&](int k) {
+    if (row_norms)
+      for (int i = 0; i < kLinStates; ++i) row_norms[kLinStates * k + i] = z.row(i).norm();
+  };
+  storeNorms(0);
   for (int k = 0; k < N; ++k) {
     // Step k's inputs: its rows of w = [K k], plus tau_d (theta's last three entries), which
     // acts as the torque inputs do.
@@ -633,6 +699,7 @@ void linEntryMap(const double* lin, int N, const TableElement::RowMatrix& w,
     }
     z.swap(z_next);
     storeEntries(z, k, x_nom, layout, map);
+    storeNorms(k + 1);
   }
 }
 

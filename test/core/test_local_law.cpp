@@ -408,6 +408,17 @@ TEST_F(LawTest, TheStoredSlackRecursionIsTheDenseSlackMap) {
     Eigen::VectorXd lin, x_nom;
     floatEntryMap(*e, layout, forceGain(problem_.model()), map, z, z_next, w, lin, x_nom);
     ASSERT_EQ(map.rows(), ne * N);
+    // The bound along every direction of (theta, 1): the rows' difference itself.
+    const int nt = e->thetaSize();
+    for (int i = 0; i < law.S.rows(); ++i) {
+      const int r = law.inactive[i], k = r / per;
+      const StateRow& row = problem_.stateRows()[r % per];
+      const int q = ne * k + layout.row_entry[r % per];
+      Eigen::RowVectorXd diff = -row.sign * map.row(q);
+      diff.head(nt) -= law.S.row(i);
+      diff[nt] += row.bound - law.s0[i];
+      ASSERT_LE(diff.norm(), e->dev_x[q] + 1e-9 * (1.0 + law.S.row(i).norm())) << "row " << r;
+    }
     for (int trial = 0; trial < 20; ++trial) {
       Eigen::VectorXd theta1(e->thetaSize() + 1);
       for (int c = 0; c < e->thetaSize(); ++c) theta1[c] = 0.1 * n01(rng);

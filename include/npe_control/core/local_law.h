@@ -305,7 +305,9 @@ class ElementBuilder {
                const Eigen::VectorXd& U);  // into qp_data_, unless it holds that point already
   std::vector<Matrix9, Eigen::aligned_allocator<Matrix9>> a9_;      // A[k] on the 9 entries
   std::vector<Matrix9x4, Eigen::aligned_allocator<Matrix9x4>> b9_;  // B[k] on the 9 entries
-  Eigen::VectorXd x_nom_, lin_exact_;       // x*[k+1] of the entries, A[k], B[k] as in lin
+  Eigen::VectorXd x_nom_, lin_exact_;        // x*[k+1] of the entries, A[k], B[k] as in lin
+  Eigen::VectorXd x_nom_float_, lin_float_;  // the same as the element stores them
+  Eigen::VectorXd du_, zn_;  // |[K k] row| deviation of the float law; float recursion's row norms
   TableElement::RowMatrix t_, t_float_;     // entry values' maps [T c] of the double and float laws
   TableElement::RowMatrix z_rec_, z_next_;  // recursion workspaces
   TableElement::RowMatrix w_rec_;           // [K k] of the double or float law
@@ -316,12 +318,14 @@ class ElementBuilder {
 /// The entry values' affine map [T c] (entries N x ntheta + 1, step-major) of the recursion
 /// of TableElement::lin, in double: steps `lin` (kLinFloatsPerStep N, the layout of
 /// TableElement::lin) with dv+/dv = velocity_decay, input maps w = [K k] (4N x ntheta + 1),
-/// entry offsets x_nom. z, z_next: workspaces.
+/// entry offsets x_nom. z, z_next: workspaces. row_norms (optional, kLinStates (N + 1)):
+/// the norms |z_k row i| (all ntheta + 1 columns) of the recursion's 9 rows at steps 0..N,
+/// at row_norms[kLinStates k + i].
 void linEntryMap(const double* lin, int horizon, const TableElement::RowMatrix& w,
                  const Eigen::VectorXd& x_nom, const Eigen::Vector3d& force_gain,
                  const Eigen::Vector3d& velocity_decay, const StateRowLayout& layout,
                  TableElement::RowMatrix& map, TableElement::RowMatrix& z,
-                 TableElement::RowMatrix& z_next);
+                 TableElement::RowMatrix& z_next, double* row_norms = nullptr);
 /// The same map with dense steps a[k], b[k] on the 9 entries (any A, B).
 void entryMap(const std::vector<Matrix9, Eigen::aligned_allocator<Matrix9>>& a,
               const std::vector<Matrix9x4, Eigen::aligned_allocator<Matrix9x4>>& b,
@@ -331,11 +335,12 @@ void entryMap(const std::vector<Matrix9, Eigen::aligned_allocator<Matrix9>>& a,
               TableElement::RowMatrix& z_next);
 /// linEntryMap() of an element's stored (float) law: what its checks compute, in exact
 /// arithmetic on the stored numbers. w, lin, x_nom: workspaces. Allocates on the first
-/// call (worker, file loading).
+/// call (worker, file loading). row_norms: as linEntryMap's.
 void floatEntryMap(const TableElement& e, const StateRowLayout& layout,
                    const Eigen::Vector3d& force_gain, TableElement::RowMatrix& map,
                    TableElement::RowMatrix& z, TableElement::RowMatrix& z_next,
-                   TableElement::RowMatrix& w, Eigen::VectorXd& lin, Eigen::VectorXd& x_nom);
+                   TableElement::RowMatrix& w, Eigen::VectorXd& lin, Eigen::VectorXd& x_nom,
+                   double* row_norms = nullptr);
 
 /// Whether input j of `e` is pinned (an active bound row), for every j: `pinned` (4N; no
 /// allocation once it has the capacity).
