@@ -5,6 +5,10 @@
 
 #include <Eigen/Dense>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -126,6 +130,121 @@ void floatMapDeviation(const Eigen::VectorXd& lin, const Eigen::VectorXd& lin_fl
   }
 }
 
+// M X = B in place for the rows r0..n-1 of a lower triangular M and columns [c0, c0 + cols)
+// of X, rows x + row * ldx (ldx < 0 walks the rows backwards), reading only M's rows and
+// columns from r0: forward substitution, each row of X from the rows above it. M is packed
+// row-major with each entry twice (m2[2 (n i + j)] = m2[2 (n i + j) + 1] = M_ij, j <= i: an
+// entry times two columns is one product), inv_diag[i] = 1 / M_ii. Four rows and four
+// columns at a time keep eight pairs of sums in registers (Eigen's blocked solve spends more
+// on packing than on arithmetic at these sizes: n = 4 N rows, ~90 columns).
+void solveLowerRows(const double* m2, const double* inv_diag, int n, int r0, double* x, long ldx,
+                    int c0, int cols) {
+  auto at = [m2, n](int i, int j) { return m2 + 2 * (static_cast<long>(n) * i + j); };
+  int i = r0;
+#if defined(__SSE2__)
+  for (; i + 4 <= n; i += 4) {
+    double* xi[4] = {x + ldx * i + c0, x + ldx * (i + 1) + c0, x + ldx * (i + 2) + c0,
+                     x + ldx * (i + 3) + c0};
+    const double* mi[4] = {at(i, 0), at(i + 1, 0), at(i + 2, 0), at(i + 3, 0)};
+    // Row r's block after the sums: (x - acc - sum_q<r M_{i+r, i+q} v_q) / M_{i+r, i+r}.
+    auto finish = [&](int r, int c, __m128d acc, const __m128d* v_prev, int stride) {
+      __m128d t = _mm_sub_pd(_mm_loadu_pd(xi[r] + c), acc);
+      for (int q = 0; q < r; ++q)
+        t = _mm_sub_pd(t, _mm_mul_pd(_mm_load_pd(mi[r] + 2 * (i + q)), v_prev[q * stride]));
+      const __m128d v = _mm_mul_pd(t, _mm_set1_pd(inv_diag[i + r]));
+      _mm_storeu_pd(xi[r] + c, v);
+      return v;
+    };
+    int c = 0;
+    for (; c + 4 <= cols; c += 4) {
+      __m128d acc[4][2];
+      for (auto& a : acc) a[0] = a[1] = _mm_setzero_pd();
+      for (int j = r0; j < i; ++j) {
+        const double* xj = x + ldx * j + c0 + c;
+        const __m128d y0 = _mm_loadu_pd(xj), y1 = _mm_loadu_pd(xj + 2);
+        for (int r = 0; r < 4; ++r) {
+          acc[r][0] = _mm_add_pd(acc[r][0], _mm_mul_pd(_mm_load_pd(mi[r] + 2 * j), y0));
+          acc[r][1] = _mm_add_pd(acc[r][1], _mm_mul_pd(_mm_load_pd(mi[r] + 2 * j), y1));
+        }
+      }
+      __m128d v[4][2];
+      for (int r = 0; r < 4; ++r)
+        for (int h = 0; h < 2; ++h) v[r][h] = finish(r, c + 2 * h, acc[r][h], &v[0][h], 2);
+    }
+    for (; c + 2 <= cols; c += 2) {
+      __m128d acc[4] = {_mm_setzero_pd(), _mm_setzero_pd(), _mm_setzero_pd(), _mm_setzero_pd()};
+      for (int j = r0; j < i; ++j) {
+        const __m128d y = _mm_loadu_pd(x + ldx * j + c0 + c);
+        for (int r = 0; r < 4; ++r)
+          acc[r] = _mm_add_pd(acc[r], _mm_mul_pd(_mm_load_pd(mi[r] + 2 * j), y));
+      }
+      __m128d v[4];
+      for (int r = 0; r < 4; ++r) v[r] = finish(r, c, acc[r], v, 1);
+    }
+    for (; c < cols; ++c) {
+      double acc[4] = {0.0, 0.0, 0.0, 0.0};
+      for (int j = r0; j < i; ++j) {
+        const double y = x[ldx * j + c0 + c];
+        for (int r = 0; r < 4; ++r) acc[r] += mi[r][2 * j] * y;
+      }
+      double v[4];
+      for (int r = 0; r < 4; ++r) {
+        double t = xi[r][c] - acc[r];
+        for (int q = 0; q < r; ++q) t -= mi[r][2 * (i + q)] * v[q];
+        v[r] = t * inv_diag[i + r];
+        xi[r][c] = v[r];
+      }
+    }
+  }
+#endif
+  for (; i < n; ++i) {
+    double* xi = x + ldx * i + c0;
+    for (int c = 0; c < cols; ++c) {
+      double t = xi[c];
+      for (int j = r0; j < i; ++j) t -= *at(i, j) * x[ldx * j + c0 + c];
+      xi[c] = t * inv_diag[i];
+    }
+  }
+}
+
+// sum_k<len a[k] b[k].
+double dotPrefix(const double* a, const double* b, int len) {
+  int k = 0;
+  double sum = 0.0;
+#if defined(__SSE2__)
+  __m128d s0 = _mm_setzero_pd(), s1 = _mm_setzero_pd();
+  for (; k + 4 <= len; k += 4) {
+    s0 = _mm_add_pd(s0, _mm_mul_pd(_mm_loadu_pd(a + k), _mm_loadu_pd(b + k)));
+    s1 = _mm_add_pd(s1, _mm_mul_pd(_mm_loadu_pd(a + k + 2), _mm_loadu_pd(b + k + 2)));
+  }
+  s0 = _mm_add_pd(s0, s1);
+  sum = _mm_cvtsd_f64(s0) + _mm_cvtsd_f64(_mm_unpackhi_pd(s0, s0));
+#endif
+  for (; k < len; ++k) sum += a[k] * b[k];
+  return sum;
+}
+
+// The lower Cholesky factor of P H P (P: the reversal of the variable order) into l (n x n
+// row-major; entries above the diagonal are not written), column by column: the entries
+// below a pivot are independent dot products of row prefixes already done. False if P H P
+// is not positive definite (a pivot not > 0).
+bool reversedCholesky(const Eigen::MatrixXd& h, double* l) {
+  const int n = static_cast<int>(h.rows());
+  auto row = [l, n](int i) { return l + static_cast<long>(n) * i; };
+  for (int j = 0; j < n; ++j) {
+    double* lj = row(j);
+    const double s = h(n - 1 - j, n - 1 - j) - dotPrefix(lj, lj, j);
+    if (!(s > 0.0) || !std::isfinite(s)) return false;
+    lj[j] = std::sqrt(s);
+    const double inv = 1.0 / lj[j];
+    for (int i = j + 1; i < n; ++i) {
+      double* li = row(i);
+      li[j] = (h(n - 1 - i, n - 1 - j) - dotPrefix(li, lj, j)) * inv;
+    }
+  }
+  return true;
+}
+
 }  // namespace
 
 const char* toString(BuildStatus s) {
@@ -185,11 +304,15 @@ void lawTheta(const double* theta, int horizon, double* out) {
 
 namespace {
 
-// Sum of a law row's reference-position columns of axis a: minus its column of x0's position.
-double referencePositionSum(const float* row, int horizon, int a) {
-  double sum = 0.0;
-  for (int k = 0; k < horizon; ++k) sum += row[kNx - kLawThetaOffset + kRefPerStep * k + a];
-  return sum;
+// Sums of a law row's reference-position columns per axis: minus its columns of x0's position.
+void referencePositionSums(const float* row, int horizon, double sum[3]) {
+  sum[0] = sum[1] = sum[2] = 0.0;
+  for (int k = 0; k < horizon; ++k) {
+    const float* r = row + kNx - kLawThetaOffset + kRefPerStep * k;
+    sum[0] += r[0];
+    sum[1] += r[1];
+    sum[2] += r[2];
+  }
 }
 
 }  // namespace
@@ -197,17 +320,30 @@ double referencePositionSum(const float* row, int horizon, int a) {
 void expandLawRow(const float* row, int horizon, double* out) {
   const int nl = lawThetaSize(horizon);
   for (int c = 0; c < nl; ++c) out[c + kLawThetaOffset] = row[c];
-  for (int a = 0; a < 3; ++a) out[kPx + a] = -referencePositionSum(row, horizon, a);
+  double sum[3];
+  referencePositionSums(row, horizon, sum);
+  for (int a = 0; a < 3; ++a) out[kPx + a] = -sum[a];
 }
 
 double lawRowNorm(const float* row, int horizon) {
   const int nl = lawThetaSize(horizon);
   double n2 = 0.0;
-  for (int c = 0; c < nl; ++c) n2 += static_cast<double>(row[c]) * row[c];
-  for (int a = 0; a < 3; ++a) {
-    const double sum = referencePositionSum(row, horizon, a);
-    n2 += sum * sum;
+  int c = 0;
+#if defined(__SSE2__)
+  __m128d s0 = _mm_setzero_pd(), s1 = _mm_setzero_pd();
+  for (; c + 4 <= nl; c += 4) {
+    const __m128 f = _mm_loadu_ps(row + c);
+    const __m128d lo = _mm_cvtps_pd(f), hi = _mm_cvtps_pd(_mm_movehl_ps(f, f));
+    s0 = _mm_add_pd(s0, _mm_mul_pd(lo, lo));
+    s1 = _mm_add_pd(s1, _mm_mul_pd(hi, hi));
   }
+  s0 = _mm_add_pd(s0, s1);
+  n2 = _mm_cvtsd_f64(s0) + _mm_cvtsd_f64(_mm_unpackhi_pd(s0, s0));
+#endif
+  for (; c < nl; ++c) n2 += static_cast<double>(row[c]) * row[c];
+  double sum[3];
+  referencePositionSums(row, horizon, sum);
+  for (int a = 0; a < 3; ++a) n2 += sum[a] * sum[a];
   return std::sqrt(n2);
 }
 
@@ -278,17 +414,30 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   //   lam = -(Z' Z)^-1 (gamma_a + Z' Y),  U = -P Lr^-T (Y + Z lam),
   // the KKT of the active rows (H U + Ga' lam = -h(theta), Ga U = gamma_a(theta)) with
   // Z' Z = Ga H^-1 Ga' and Z' Y = Ga H^-1 h_theta.
-  hrev_ = q.H.reverse();
-  llt_.compute(hrev_);
-  if (llt_.info() != Eigen::Success) {
+  factor_.resize(n * n);
+  if (!reversedCholesky(q.H, factor_.data())) {
     info.status = BuildStatus::kSingular;
     return false;
   }
-  const auto lr = llt_.matrixL();
-  const Eigen::MatrixXd& lr_dense = llt_.matrixLLT();
+  // Lr and Lr' (rows and columns reversed: the back substitution as a forward one on Y's
+  // rows in reverse order) packed for solveLowerRows.
+  lower_.resize(2 * n * n);
+  upper_.resize(2 * n * n);
+  lower_inv_.resize(n);
+  upper_inv_.resize(n);
+  auto lr = [&](int i, int j) { return factor_[n * i + j]; };
+  for (int i = 0; i < n; ++i) {
+    for (int j = 0; j <= i; ++j) {
+      lower_[2 * (n * i + j)] = lower_[2 * (n * i + j) + 1] = lr(i, j);
+      upper_[2 * (n * i + j)] = upper_[2 * (n * i + j) + 1] = lr(n - 1 - j, n - 1 - i);
+    }
+    lower_inv_[i] = 1.0 / lr(i, i);
+    upper_inv_[n - 1 - i] = lower_inv_[i];
+  }
   // Columns of Y: [x0 (12) | r (7 per step) | d (6) | constant], as theta plus the constant
   // part.
   y_.resize(n, nt + 1);
+  const long ld = y_.outerStride();
   y_.leftCols<kNx>() = q.Hx.colwise().reverse();
   y_.middleCols<kNd>(nd0) = q.Hd.colwise().reverse();
   y_.col(nt) = q.h0.reverse();
@@ -297,25 +446,29 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
     y_.block(0, col, n - c, kRefPerStep).setZero();
     for (int j = 0; j < kRefPerStep; ++j)
       y_.col(col + j).tail(c) = q.Hr.col(kNx * k + kRefIndex[j]).head(c).reverse();
-    lr_dense.bottomRightCorner(c, c).triangularView<Eigen::Lower>().solveInPlace(
-        y_.block(n - c, col, c, kRefPerStep));
   }
-  lr.solveInPlace(y_.leftCols<kNx>());
-  lr.solveInPlace(y_.middleCols<kNd>(nd0));
-  lr.solveInPlace(y_.col(nt));
+  // Two steps' blocks (14 columns) at a time from the later one's first nonzero row: the
+  // earlier one's rows above its own are zero and stay zero.
+  for (int k = 0; k < N; k += 2) {
+    const int blocks = std::min(2, N - k), c = std::min(kNu * (k + blocks + 1), n);
+    solveLowerRows(lower_.data(), lower_inv_.data(), n, n - c, y_.data(), ld, kNx + kRefPerStep * k,
+                   kRefPerStep * blocks);
+  }
+  solveLowerRows(lower_.data(), lower_inv_.data(), n, 0, y_.data(), ld, 0, kNx);
+  solveLowerRows(lower_.data(), lower_inv_.data(), n, 0, y_.data(), ld, nd0, kNd + 1);
 
   std::vector<int> active = active_set ? *active_set : qp_.activeSet();
-  Eigen::MatrixXd& z = z_;
+  TableElement::RowMatrix& z = z_;
   Eigen::LDLT<Eigen::MatrixXd>& mf = mf_;
   auto factorActive = [&]() {
     const int na = static_cast<int>(active.size());
-    if (na == 0) {  // Eigen's triangular solve takes &rhs(0, 0) even of an empty rhs (UBSan)
+    if (na == 0) {
       z.resize(n, 0);
       return true;
     }
     z.resize(n, na);
     for (int i = 0; i < na; ++i) z.col(i) = q.Gamma.row(active[i]).reverse().transpose();
-    lr.solveInPlace(z);
+    solveLowerRows(lower_.data(), lower_inv_.data(), n, 0, z.data(), na, 0, na);
     m_.resize(na, na);
     m_.noalias() = z.transpose() * z;
     mf.compute(m_);
@@ -362,7 +515,7 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
     lam_ = -lam_;
     y_.noalias() += z * lam_;
   }
-  llt_.matrixU().solveInPlace(y_);
+  solveLowerRows(upper_.data(), upper_inv_.data(), n, 0, y_.data() + (n - 1) * ld, -ld, 0, nt + 1);
   u_all_ = -y_.colwise().reverse();
   if (!allFiniteFast(u_all_) || !allFiniteFast(lam_)) {
     info.status = BuildStatus::kNonFinite;
@@ -382,13 +535,14 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   // vectors e_{n-1-j}, through the same factors as the law's columns.
   newton_.setZero(n, kNu);
   for (int j = 0; j < kNu; ++j) newton_(n - 1 - j, j) = 1.0;
-  lr.solveInPlace(newton_);
+  solveLowerRows(lower_.data(), lower_inv_.data(), n, n - kNu, newton_.data(), kNu, 0, kNu);
   if (na > 0) {
     nz_.noalias() = z.transpose() * newton_;
     mf.solveInPlace(nz_);
     newton_.noalias() -= z * nz_;
   }
-  llt_.matrixU().solveInPlace(newton_);
+  solveLowerRows(upper_.data(), upper_inv_.data(), n, 0, newton_.data() + (n - 1) * kNu, -kNu, 0,
+                 kNu);
 
   if (!allFiniteFast(newton_)) {
     info.status = BuildStatus::kNonFinite;

@@ -281,15 +281,17 @@ class ElementBuilder {
   QpSolver qp_;
   bool inject_infeasible_ = false;
   // Workspaces of the law (build()), kept to avoid re-allocating them per element.
-  Eigen::MatrixXd hrev_;             // P H P, P = reversal of the variable order
-  Eigen::LLT<Eigen::MatrixXd> llt_;  // of hrev_
+  // Lr Lr' = P H P (P: the reversal of the variable order), row-major; Lr and the reversed
+  // Lr' as solveLowerRows (local_law.cpp) takes them, and their diagonals' inverses.
+  Eigen::VectorXd factor_, lower_, upper_, lower_inv_, upper_inv_;
   TableElement::RowMatrix y_;        // Lr^-1 P h_theta, then P U (n x (ntheta + 1))
-  Eigen::MatrixXd z_;                // Lr^-1 P Ga' (n x na)
+  TableElement::RowMatrix z_;        // Lr^-1 P Ga' (n x na)
   Eigen::MatrixXd m_;                // Ga H^-1 Ga' = z_' z_
   Eigen::LDLT<Eigen::MatrixXd> mf_;  // of m_
   Eigen::MatrixXd lam_;              // [L l]
-  Eigen::MatrixXd newton_, nz_;      // TableElement::newton transposed, reversed; Z' of it
-  Eigen::MatrixXd u_all_;            // [K k]
+  TableElement::RowMatrix newton_;   // TableElement::newton transposed, reversed
+  Eigen::MatrixXd nz_;               // Z' newton_
+  TableElement::RowMatrix u_all_;    // [K k]
   Eigen::MatrixXd bbu_;              // BB [K k] on the constrained state entries (denseLaw)
   std::vector<char> pinned_;         // inputs with an active bound row
   Eigen::VectorXd h_at_, gamma_at_;  // the local QP's h(theta), gamma(theta) (regionActiveSet)
