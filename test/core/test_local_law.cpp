@@ -178,6 +178,30 @@ TEST_F(LawTest, AtItsNominalPointTheLawIsTheNlpInputAndValid) {
   }
 }
 
+// The law's factorisation refuses a local QP whose Hessian is not positive definite (given an
+// active set, so that no QP solve comes first; a hover, so that no active row's factorisation
+// comes after): kSingular, and the QP as it was gives the element back.
+TEST_F(LawTest, AHessianThatIsNotPositiveDefiniteHasNoLaw) {
+  const Vector12 x0 = at(0, 1.0);
+  auto e = makeElement(x0, {0, 0, 1.0});
+  ASSERT_TRUE(e->active.empty());
+  const Eigen::VectorXd refs = e->nominalRefs();
+  LocalQp qp = builder_.localQp();
+  TableElement again;
+  BuildInfo info;
+  for (const int i : {0, static_cast<int>(qp.H.rows()) - 1}) {  // the last pivot, the first
+    LocalQp bad = qp;
+    bad.H(i, i) = -1.0;
+    EXPECT_FALSE(
+        builder_.build(x0, refs, Vector6::Zero(), e->U, again, info, nullptr, &bad, &e->active));
+    EXPECT_EQ(info.status, BuildStatus::kSingular) << toString(info.status);
+  }
+  ASSERT_TRUE(
+      builder_.build(x0, refs, Vector6::Zero(), e->U, again, info, nullptr, &qp, &e->active));
+  EXPECT_EQ(again.K, e->K);
+  EXPECT_EQ(again.k, e->k);
+}
+
 TEST_F(LawTest, InsideTheLinearRegionTheLawEqualsTheResolvedQp) {
   const Vector12 x0 = at(0, 0);
   const Eigen::Vector3d target(0, 0, 1.5);
