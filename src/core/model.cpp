@@ -134,6 +134,15 @@ void QuadrotorModel::stageNear(const Vector12& k, double c, const RkStage& base,
   st.sec = 1.0 / st.cp;
 }
 
+void QuadrotorModel::stageFrom(const Vector12& z, const RkStage& base, RkStage& st) const {
+  st.z = z;
+  sinCosNear(base.z[kRoll], z[kRoll] - base.z[kRoll], base.sr, base.cr, st.sr, st.cr);
+  sinCosNear(base.z[kPitch], z[kPitch] - base.z[kPitch], base.sp, base.cp, st.sp, st.cp);
+  sinCosNear(base.z[kYaw], z[kYaw] - base.z[kYaw], base.sy, base.cy, st.sy, st.cy);
+  st.tp = st.sp / st.cp;
+  st.sec = 1.0 / st.cp;
+}
+
 Vector12 QuadrotorModel::derivative(const Vector12& x, const Vector4& u, const Vector6& d) const {
   RkStage st;
   stage(x, st);
@@ -343,12 +352,15 @@ void QuadrotorModel::disturbanceJacobian(const Matrix12x4& B, Matrix12x6& Bd) co
 }
 
 void QuadrotorModel::stepStages(const Vector12& x0, const Vector4& u, Vector12& x_next,
-                                RkStage* stages, const Vector6& d) const {
+                                RkStage* stages, const Vector6& d, const RkStage* previous) const {
   const double h = dt_ / substeps_;
   Vector12 x = x0, k1, k2, k3, k4;
   for (int s = 0; s < substeps_; ++s) {
     RkStage* st = stages + 4 * s;
-    stage(x, st[0]);
+    if (previous)
+      stageFrom(x, s == 0 ? *previous : st[-4], st[0]);
+    else
+      stage(x, st[0]);
     k1 = derivative(st[0], u, d);
     stageNear(k1, 0.5 * h, st[0], st[1]);
     k2 = derivative(st[1], u, d);

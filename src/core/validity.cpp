@@ -538,7 +538,8 @@ bool ValidityChecker::kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::
   const int stages = 4 * model.substeps();
   xs_[0] = x0;
   for (int k = 0; k < N; ++k)
-    model.stepStages(xs_[k], U_.segment<kNu>(kNu * k), xs_[k + 1], &stages_[stages * k], d);
+    model.stepStages(xs_[k], U_.segment<kNu>(kNu * k), xs_[k + 1], &stages_[stages * k], d,
+                     k > 0 ? &stages_[stages * k - 4] : nullptr);
   problem_.stateConstraints(xs_, g_);
   if (!xs_[N].allFinite()) {
     report.result = CheckResult::kNonFinite;

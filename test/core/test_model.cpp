@@ -179,6 +179,51 @@ TEST(Model, StagesAgreeWithTheLibraryTrigAtEveryRate) {
   EXPECT_LT(worst, 1e-14);
 }
 
+// A rollout whose steps take their first stage's sines and cosines from the step before
+// (stepStages' `previous`, the validity test's rollout) stays with the library's: over 10
+// steps from body rates up to 40 rad/s the first stages' sines and cosines within 1e-15 of
+// sin and cos, and each step within 5e-14 of stepJacobians' from the same state (the
+// library's sin and cos at every stage) at rates up to 20 rad/s and away from the Euler
+// angles' singularity (|cos pitch| >= 0.1): the random tumbles reach both, where tan, sec
+// and the rates magnify any rounding.
+TEST(Model, ChainedStagesAgreeWithTheLibraryTrigOverARollout) {
+  const QuadrotorModel model = shippedModel(1);
+  std::mt19937_64 rng(23);
+  constexpr int kSteps = 10;
+  std::vector<RkStage, Eigen::aligned_allocator<RkStage>> stages(4 * kSteps);
+  double worst_step = 0.0, worst_trig = 0.0;
+  int compared = 0;
+  for (int trial = 0; trial < 500; ++trial) {
+    Vector12 x = randomState(rng);
+    x.segment<3>(kWx) *= (trial % 100) / 10.0;
+    for (int k = 0; k < kSteps; ++k) {
+      const Vector4 u = randomInput(rng);
+      Vector12 xn, xs;
+      Matrix12 A;
+      Matrix12x4 B;
+      model.stepJacobians(x, u, xn, A, B);  // the same step from the same state
+      model.stepStages(x, u, xs, &stages[4 * k], Vector6::Zero(),
+                       k > 0 ? &stages[4 * (k - 1)] : nullptr);
+      const RkStage& f = stages[4 * k];
+      for (const double e :
+           {f.sr - std::sin(x[kRoll]), f.cr - std::cos(x[kRoll]), f.sp - std::sin(x[kPitch]),
+            f.cp - std::cos(x[kPitch]), f.sy - std::sin(x[kYaw]), f.cy - std::cos(x[kYaw])})
+        worst_trig = std::max(worst_trig, std::fabs(e));
+      if (std::fabs(std::cos(x[kPitch])) >= 0.1 &&
+          x.segment<3>(kWx).cwiseAbs().maxCoeff() <= 20.0) {
+        for (int i = 0; i < 12; ++i)
+          worst_step =
+              std::max(worst_step, std::fabs(xs[i] - xn[i]) / std::max(1.0, std::fabs(xn[i])));
+        ++compared;
+      }
+      x = xs;
+    }
+  }
+  EXPECT_LT(worst_trig, 1e-15);
+  EXPECT_LT(worst_step, 5e-14);
+  EXPECT_GT(compared, 3000);
+}
+
 TEST(Model, HoverIsAFixedPoint) {
   const QuadrotorModel model = shippedModel();
   Vector12 x = Vector12::Zero();

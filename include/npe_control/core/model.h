@@ -92,9 +92,13 @@ class QuadrotorModel {
 
   /// Phi(x, u, d) recording every RK4 stage (4 per sub-step: `stages` must point to
   /// 4 * substeps() entries), for adjoint products with stepAdjoint() at a fraction of the
-  /// cost of forming A and B. No allocation.
+  /// cost of forming A and B. No allocation. `previous`: the first stage of the sub-step
+  /// before x (a rollout's previous step), or null; given, each sub-step's first stage takes
+  /// its sines and cosines by the angle sums from the one before, as the later stages do
+  /// (a rollout of N steps then calls the library's sin and cos about once instead of N
+  /// times; within 1e-14 of it).
   void stepStages(const Vector12& x, const Vector4& u, Vector12& x_next, RkStage* stages,
-                  const Vector6& d = Vector6::Zero()) const;
+                  const Vector6& d = Vector6::Zero(), const RkStage* previous = nullptr) const;
   /// Vector-Jacobian products of one step from its stages: x_bar = A' a, u_bar = B' a
   /// (reverse mode through the RK4 stages, each stage's f_x' and f_u' applied without
   /// forming them; equal to stepJacobians' A, B to rounding).
@@ -116,6 +120,8 @@ class QuadrotorModel {
   // The same for z = base.z + c k, a later RK4 stage of one step, whose angles are near
   // base's: its sines and cosines by the angle sums from base's (sinCosNear in model.cpp).
   void stageNear(const Vector12& k, double c, const RkStage& base, RkStage& st) const;
+  // The same for a given z near base.z (the next step's first stage).
+  void stageFrom(const Vector12& z, const RkStage& base, RkStage& st) const;
   Vector12 derivative(const RkStage& st, const Vector4& u, const Vector6& d) const;
   // lam' df/dx and lam' df/du at the stage (the transposed Jacobians of derivativeJacobians),
   // added: lam' df/dx to x_bar and, times c, to *g (if not null); lam' df/du to u_bar.
