@@ -81,7 +81,8 @@ bool hasLinStructure(const Matrix12& A, const Matrix12x4& B, const Eigen::Vector
 // and dA, dB the float steps less them, dW the float law's [K k] less the double law's:
 //   D_0 = 0,  D_{k+1} = A D_k + dA z_k + B dW_k + dB (W_k + the unit columns of tau_d),
 // so that row by row |D_{k+1} i| <= sum_j |A_ij| |D_k j| + |dA_ij| |z_k j| + sum_l |B_il|
-// |dW_k l| + |dB_il| (|W_k l| + 1) (the triangle inequality; f_d's gain is the same in both).
+// |dW_k l| + |dB_il| (|W_k l| + [l a torque]) (the triangle inequality; f_d's gain is the
+// same in both).
 // |dW row| is the inputs' deviation du (dev_u before rounding up), zn the float recursion's
 // row norms (linEntryMap's row_norms), w the float law's [K k]. x_nom's rounding adds to the
 // constant column.
@@ -97,14 +98,15 @@ void floatMapDeviation(const Eigen::VectorXd& lin, const Eigen::VectorXd& lin_fl
     const double* af = lin_float.data() + kLinFloatsPerStep * k;
     const double* z = zn.data() + kLinStates * k;
     double wn[kNu];
-    for (int l = 0; l < kNu; ++l) wn[l] = w.row(kNu * k + l).norm() + 1.0;  // + tau_d's column
+    // |W_k l| (+ 1 for tau_d's unit column on the torques).
+    for (int l = 0; l < kNu; ++l) wn[l] = w.row(kNu * k + l).norm() + (l > 0 ? 1.0 : 0.0);
     const double* dw = du.data() + kNu * k;
     // Coefficient c (double a[c], float af[c]) on a row of norms |D| (dz) and |z| (zz).
     auto term = [&](int c, double dz, double zz) {
       return std::fabs(a[c]) * dz + std::fabs(af[c] - a[c]) * zz;
     };
     for (int i = 0; i < 3; ++i, a += 10, af += 10) {  // v: decay, [euler w] 3..8, u0..u3
-      double t = layout.velocity_decay[i] * d[i] +
+      double t = std::fabs(layout.velocity_decay[i]) * d[i] +
                  std::fabs(layout.velocity_decay_float[i] - layout.velocity_decay[i]) * z[i];
       for (int j = 0; j < 6; ++j) t += term(j, d[3 + j], z[3 + j]);
       for (int l = 0; l < kNu; ++l) t += term(6 + l, dw[l], wn[l]);
