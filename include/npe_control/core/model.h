@@ -95,8 +95,8 @@ class QuadrotorModel {
   /// cost of forming A and B. No allocation. `previous`: the first stage of the sub-step
   /// before x (a rollout's previous step), or null; given, each sub-step's first stage takes
   /// its sines and cosines by the angle sums from the one before, as the later stages do
-  /// (a rollout of N steps then calls the library's sin and cos about once instead of N
-  /// times; within 1e-14 of it).
+  /// (a rollout of N steps then calls the library's sin and cos once instead of N times;
+  /// over 10 steps the sines and cosines stay within 1e-15 of the library's, test_model).
   void stepStages(const Vector12& x, const Vector4& u, Vector12& x_next, RkStage* stages,
                   const Vector6& d = Vector6::Zero(), const RkStage* previous = nullptr) const;
   /// Vector-Jacobian products of one step from its stages: x_bar = A' a, u_bar = B' a
