@@ -101,8 +101,25 @@ void MpcProblem::accelSteps(int k, int& lo, int& hi) const {
   lo = hi - 1;
 }
 
+namespace {
+
+// atan2(y, x), given a0 = atan2(y0, x0) of a direction within 0.03 rad of (x0, y0): a0 plus
+// the series of atan t, t = tan of the angle between them, to t^9 (the first omitted term
+// t^11 / 11 < 2e-18), in place of the library call; else the library's atan2.
+double atan2Near(double y, double x, double a0, double y0, double x0) {
+  const double dot = x * x0 + y * y0, cross = y * x0 - x * y0;
+  if (dot > 0.0 && std::fabs(cross) <= 0.03 * dot) {
+    const double t = cross / dot, t2 = t * t, t4 = t2 * t2;
+    return a0 + t * ((1.0 - t2 / 3.0) + t4 * ((1.0 / 5.0 - t2 / 7.0) + t4 / 9.0));
+  }
+  return std::atan2(y, x);
+}
+
+}  // namespace
+
 StepTarget MpcProblem::stepTarget(const Eigen::Ref<const Eigen::VectorXd>& refs, int k,
-                                  const Vector6& d, StepTargetJacobian* jac) const {
+                                  const Vector6& d, StepTargetJacobian* jac,
+                                  const StepTarget* near) const {
   StepTarget t;
   int lo, hi;
   accelSteps(k, lo, hi);
@@ -144,10 +161,18 @@ StepTarget MpcProblem::stepTarget(const Eigen::Ref<const Eigen::VectorXd>& refs,
   const bool lift_clamped = w + f[2] < 0.1 * w;
   const double Z = lift_clamped ? 0.1 * w : w + f[2];
   const double rho2 = X * X + Z * Z, rho = std::sqrt(rho2), f2 = rho2 + Y * Y;
-  t.pitch = std::atan2(X, Z);
-  t.roll = std::atan2(-Y, rho);
+  if (near) {
+    t.pitch = atan2Near(X, Z, near->pitch, near->x, near->lift);
+    t.roll = atan2Near(-Y, rho, near->roll, -near->y,
+                       std::sqrt(near->x * near->x + near->lift * near->lift));
+  } else {
+    t.pitch = std::atan2(X, Z);
+    t.roll = std::atan2(-Y, rho);
+  }
   t.thrust = std::sqrt(f2);
   t.lift = Z;
+  t.x = X;
+  t.y = Y;
   if (jac) {
     jac->lo = lo;
     jac->hi = hi;
@@ -203,7 +228,7 @@ void MpcProblem::horizonTargets(const Eigen::Ref<const Eigen::VectorXd>& refs, c
     accelSteps(k, lo, hi);
     const bool same = k > 1 && v(lo) == v(lo_prev) && v(hi) == v(hi_prev) && v(k) == v(k - 1) &&
                       yaw(k) == yaw(k - 1);
-    if (!same) t = stepTarget(refs, k, d);
+    if (!same) t = stepTarget(refs, k, d, nullptr, k > 1 ? &t : nullptr);
     lo_prev = lo;
     hi_prev = hi;
     targetsOf(t, refs, k, d, r, u);

@@ -419,19 +419,25 @@ TEST_F(NlpTest, StepTargetJacobianMatchesCentralDifferences) {
 }
 
 // horizonTargets reuses a step's target where the velocities and yaw it reads repeat (a hold,
-// a constant velocity): ground truth, MpcProblem::reference and inputTarget step by step, bit
-// for bit, on references that hold, cruise, accelerate and turn within one horizon.
+// a constant velocity) and takes the others' angles from the step before's (a series in
+// place of atan2): ground truth, MpcProblem::reference and inputTarget step by step (the
+// library's atan2), within 1e-15 rad, on references that hold, cruise, accelerate, curve
+// and turn within one horizon.
 TEST_F(NlpTest, HorizonTargetsAreEveryStepsOwn) {
   const int N = problem_.horizon();
   Vector6 d;
   d << 0.4, -0.3, -1.2, 0.01, 0.02, -0.01;
-  for (int variant = 0; variant < 4; ++variant) {
+  double worst = 0.0;
+  for (int variant = 0; variant < 5; ++variant) {
     Eigen::VectorXd refs = problem_.constantReference(Eigen::Vector3d(1, 2, 1.5), 0.4);
     for (int k = 0; k < N; ++k) {
       const double t = 0.02 * k;
       if (variant >= 1) refs.segment<3>(12 * k + kVx) = Eigen::Vector3d(1.0, -0.5, 0.2);
       if (variant >= 2 && k >= N / 2) refs.segment<3>(12 * k + kVx) *= 1.0 + 5 * (t - 0.1);
       if (variant >= 3 && k >= 3) refs[12 * k + kYaw] = 0.4 + 0.5 * (k - 2);
+      if (variant == 4)  // a curve at 2 m/s, 2 rad/s: the series on every step
+        refs.segment<3>(12 * k + kVx) =
+            Eigen::Vector3d(2 * std::cos(2 * t), 2 * std::sin(2 * t), 0);
       refs.segment<3>(12 * k + kPx) += refs.segment<3>(12 * k + kVx) * t;
     }
     Eigen::VectorXd X(12 * N), U(4 * N);
@@ -439,12 +445,19 @@ TEST_F(NlpTest, HorizonTargetsAreEveryStepsOwn) {
     for (int k = 1; k <= N; ++k) {
       const Vector12 r = problem_.reference(refs, k, d);
       const Vector4 u = problem_.inputTarget(refs, k, d);
-      EXPECT_EQ(std::memcmp(r.data(), X.data() + 12 * (k - 1), sizeof(double) * 12), 0)
-          << "variant " << variant << " step " << k;
+      // Only roll and pitch are taken otherwise; the rest is the same arithmetic.
+      for (int i = 0; i < 12; ++i) {
+        if (i == kRoll || i == kPitch)
+          worst = std::max(worst, std::fabs(r[i] - X[12 * (k - 1) + i]));
+        else
+          EXPECT_EQ(r[i], X[12 * (k - 1) + i]) << "variant " << variant << " step " << k;
+      }
       EXPECT_EQ(std::memcmp(u.data(), U.data() + 4 * (k - 1), sizeof(double) * 4), 0)
           << "variant " << variant << " step " << k;
     }
   }
+  EXPECT_LT(worst, 1e-15);
+  EXPECT_GT(worst, 0.0);  // the series ran: not the library's result on every step
 }
 
 TEST_F(NlpTest, WithoutFeedforwardTheStepTargetHoldsAgainstTheDisturbanceOnly) {

@@ -25,6 +25,7 @@ struct StepTarget {
   double roll = 0.0, pitch = 0.0;  ///< [rad] attitude that points the thrust along f
   double thrust = 0.0;             ///< |f + m g e3| [N], the input target's thrust
   double lift = 0.0;               ///< its vertical part m g + f_z [N], kept >= 0.1 m g
+  double x = 0.0, y = 0.0;         ///< its horizontal parts [N] in the reference yaw's frame
   Eigen::Vector3d accel = Eigen::Vector3d::Zero();  ///< a_k after the clamp [m/s^2], world
 };
 
@@ -90,9 +91,12 @@ class MpcProblem {
   /// the state's roll and pitch (reference()), its thrust and -tau_d the input target
   /// (inputTarget()). Without them the cost trades tracking for input effort whenever the
   /// vehicle must tilt or push: a steady offset under a disturbance, a lag on a turn.
-  /// jac (optional) receives the derivatives. No allocation.
+  /// jac (optional) receives the derivatives. near (optional): a target whose force points
+  /// nearly the same way (the previous step's): roll and pitch by their differences from
+  /// its, with a short series in place of the library's atan2 (within a few ulp of it).
+  /// No allocation.
   StepTarget stepTarget(const Eigen::Ref<const Eigen::VectorXd>& refs, int k, const Vector6& d,
-                        StepTargetJacobian* jac = nullptr) const;
+                        StepTargetJacobian* jac = nullptr, const StepTarget* near = nullptr) const;
   /// Reference of step k (1-based, refs holds 12N) with the step target's roll and pitch
   /// added (the given references' roll and pitch are 0).
   Vector12 reference(const Eigen::Ref<const Eigen::VectorXd>& refs, int k, const Vector6& d) const;
@@ -102,8 +106,8 @@ class MpcProblem {
   /// reference() and inputTarget() of step k at once (one stepTarget()).
   void targets(const Eigen::Ref<const Eigen::VectorXd>& refs, int k, const Vector6& d, Vector12& r,
                Vector4& u) const;
-  /// targets() of every step, stacked: X (12N) the references, U (4N) the input targets. No
-  /// allocation.
+  /// targets() of every step, stacked: X (12N) the references, U (4N) the input targets,
+  /// each step's angles from the step before's (stepTarget's `near`). No allocation.
   void horizonTargets(const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
                       Eigen::Ref<Eigen::VectorXd> X, Eigen::Ref<Eigen::VectorXd> U) const;
   /// The reference steps (1-based) whose velocities give a_k = (v_hi - v_lo) / dt (a
