@@ -123,17 +123,6 @@ inline void sinCosNear(double a, double delta, double s0, double c0, double& s, 
 
 }  // namespace
 
-void QuadrotorModel::stageNear(const Vector12& k, double c, const RkStage& base,
-                               RkStage& st) const {
-  st.z = base.z + c * k;
-  const Vector12& z = st.z;
-  sinCosNear(base.z[kRoll], z[kRoll] - base.z[kRoll], base.sr, base.cr, st.sr, st.cr);
-  sinCosNear(base.z[kPitch], z[kPitch] - base.z[kPitch], base.sp, base.cp, st.sp, st.cp);
-  sinCosNear(base.z[kYaw], z[kYaw] - base.z[kYaw], base.sy, base.cy, st.sy, st.cy);
-  st.tp = st.sp / st.cp;
-  st.sec = 1.0 / st.cp;
-}
-
 void QuadrotorModel::stageFrom(const Vector12& z, const RkStage& base, RkStage& st) const {
   st.z = z;
   sinCosNear(base.z[kRoll], z[kRoll] - base.z[kRoll], base.sr, base.cr, st.sr, st.cr);
@@ -141,6 +130,11 @@ void QuadrotorModel::stageFrom(const Vector12& z, const RkStage& base, RkStage& 
   sinCosNear(base.z[kYaw], z[kYaw] - base.z[kYaw], base.sy, base.cy, st.sy, st.cy);
   st.tp = st.sp / st.cp;
   st.sec = 1.0 / st.cp;
+}
+
+void QuadrotorModel::stageNear(const Vector12& k, double c, const RkStage& base,
+                               RkStage& st) const {
+  stageFrom(base.z + c * k, base, st);
 }
 
 Vector12 QuadrotorModel::derivative(const Vector12& x, const Vector4& u, const Vector6& d) const {

@@ -117,11 +117,11 @@ class QuadrotorModel {
 
  private:
   void stage(const Vector12& z, RkStage& st) const;  // z and its attitude's sines and cosines
-  // The same for z = base.z + c k, a later RK4 stage of one step, whose angles are near
-  // base's: its sines and cosines by the angle sums from base's (sinCosNear in model.cpp).
-  void stageNear(const Vector12& k, double c, const RkStage& base, RkStage& st) const;
-  // The same for a given z near base.z (the next step's first stage).
+  // The same for z whose angles are near base's: its sines and cosines by the angle sums
+  // from base's (sinCosNear in model.cpp).
   void stageFrom(const Vector12& z, const RkStage& base, RkStage& st) const;
+  // stageFrom(base.z + c k): a later RK4 stage of one step.
+  void stageNear(const Vector12& k, double c, const RkStage& base, RkStage& st) const;
   Vector12 derivative(const RkStage& st, const Vector4& u, const Vector6& d) const;
   // lam' df/dx and lam' df/du at the stage (the transposed Jacobians of derivativeJacobians),
   // added: lam' df/dx to x_bar and, times c, to *g (if not null); lam' df/du to u_bar.
