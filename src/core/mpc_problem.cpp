@@ -163,8 +163,7 @@ StepTarget MpcProblem::stepTarget(const Eigen::Ref<const Eigen::VectorXd>& refs,
   const double rho2 = X * X + Z * Z, rho = std::sqrt(rho2), f2 = rho2 + Y * Y;
   if (near) {
     t.pitch = atan2Near(X, Z, near->pitch, near->x, near->lift);
-    t.roll = atan2Near(-Y, rho, near->roll, -near->y,
-                       std::sqrt(near->x * near->x + near->lift * near->lift));
+    t.roll = atan2Near(-Y, rho, near->roll, -near->y, near->xz);
   } else {
     t.pitch = std::atan2(X, Z);
     t.roll = std::atan2(-Y, rho);
@@ -173,6 +172,7 @@ StepTarget MpcProblem::stepTarget(const Eigen::Ref<const Eigen::VectorXd>& refs,
   t.lift = Z;
   t.x = X;
   t.y = Y;
+  t.xz = rho;
   if (jac) {
     jac->lo = lo;
     jac->hi = hi;

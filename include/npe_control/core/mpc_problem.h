@@ -26,6 +26,7 @@ struct StepTarget {
   double thrust = 0.0;             ///< |f + m g e3| [N], the input target's thrust
   double lift = 0.0;               ///< its vertical part m g + f_z [N], kept >= 0.1 m g
   double x = 0.0, y = 0.0;         ///< its horizontal parts [N] in the reference yaw's frame
+  double xz = 0.0;                 ///< |(x, lift)| [N]
   Eigen::Vector3d accel = Eigen::Vector3d::Zero();  ///< a_k after the clamp [m/s^2], world
 };
 
