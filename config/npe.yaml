@@ -95,6 +95,9 @@ table:
                            # of its critical region at the missed theta (no NLP), kept if both
                            # validity tests pass there. takeoff_land NLPs 45 -> 1, line_laps
                            # 172 -> 95 (+ 84 such elements), rms 0.0783 -> 0.0788 m
+  successor_links: 2       # [0, 4] per element: the elements that took over when it last failed
+                           # are tested first when it fails again (0: LRU order only). Laps hand
+                           # over as before: figure8_fast control-step p99 59 -> 24-29 us
 
 intermediate:              # soft-constrained linear MPC about hover (paper eqs. 12-13)
   horizon: 10              # Nt [1, model.horizon]. 10 = N: with our QP the intermediate costs what

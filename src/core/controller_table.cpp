@@ -35,6 +35,10 @@ ControllerTable::ControllerTable(const MpcProblem& problem, int max_size)
   point_law_ = Eigen::VectorXd::Zero(nl);
   point_f_.assign(nl, 0.0f);
   pool_armed_.assign(slots, 0);
+  links_ = std::min(std::max(problem.settings().table.successor_links, 0), kMaxLinks);
+  succ_slot_.assign(static_cast<std::size_t>(slots) * std::max(links_, 1), -1);
+  succ_gen_.assign(succ_slot_.size(), 0);
+  slot_gen_.assign(slots, 0);
   pinned_.assign(problem.numInputs(), 0);
   point_ = Eigen::VectorXd::Zero(nt);
   near_U_ = problem.UHover();
@@ -211,13 +215,36 @@ QueryResult ControllerTable::query(const Vector12& x0,
   QueryResult res;
   advancePath(x0, refs, d);
   const int n = size();
+  hint_rejected_count_ = 0;
+  // The last tick's server: at the front, or a few places behind it when elements arrived
+  // since. Once the scan is past it, it failed, and its successors are tested before the rest.
+  int server = -1;
+  if (links_ > 0 && server_slot_ >= 0) {
+    const auto end = slot_.begin() + std::min(n, kServerSearch);
+    const auto it = std::find(slot_.begin(), end, server_slot_);
+    if (it != end) server = static_cast<int>(it - slot_.begin());
+  }
+  server_slot_ = -1;
   // Alg. 1 lines 7-15: the first valid element in LRU order.
   int i = nextCandidate(0, res);
-  for (; i < n; i = nextCandidate(i + 1, res)) {
+  for (;; i = nextCandidate(i + 1, res)) {
+    if (server >= 0 && i > server) {
+      left_slot_ = slot_[server];
+      left_gen_ = slot_gen_[left_slot_];
+      const int j = testSuccessors(server, x0, refs, d, exact_stationarity, res);
+      server = -1;
+      if (j >= 0) {
+        i = j;
+        res.successor = true;
+        break;
+      }
+    }
+    if (i >= n) break;
+    if (successorRejected(i)) continue;
     const Visit v = visit(i, x0, refs, d, res);
     if (v == Visit::kValid) break;
   }
-  if (i == n) {
+  if (i >= n) {
     search_for_ = 0;
     return res;
   }
@@ -241,6 +268,10 @@ QueryResult ControllerTable::query(const Vector12& x0,
   int budget = kSearchBudget;
   int j = from;
   while (budget > 0 && (j = nextCandidate(j, res)) < n) {
+    if (successorRejected(j)) {
+      ++j;
+      continue;
+    }
     const int checked = res.checked, nonlinear = res.nonlinear_checked;
     const Visit v = visit(j, x0, refs, d, res);
     budget -= (res.checked - checked) + kNonlinearCost * (res.nonlinear_checked - nonlinear);
@@ -262,6 +293,28 @@ QueryResult ControllerTable::query(const Vector12& x0,
   return use(res, now_s);
 }
 
+int ControllerTable::testSuccessors(int after, const Vector12& x0,
+                                    const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
+                                    double exact_stationarity, QueryResult& res) {
+  const std::size_t base = static_cast<std::size_t>(left_slot_) * links_;
+  for (int m = 0; m < links_; ++m) {
+    const int s = succ_slot_[base + m];
+    if (s < 0 || succ_gen_[base + m] != slot_gen_[s]) continue;
+    // Positions up to `after` were tested (or passed over) on this query already.
+    const auto it = std::find(slot_.begin() + after + 1, slot_.end(), s);
+    if (it == slot_.end()) continue;
+    const int j = static_cast<int>(it - slot_.begin());
+    if (path_ < reject_until_[j]) continue;  // its rejection bound still passes over it
+    ++res.successor_tests;
+    if (visit(j, x0, refs, d, res) == Visit::kValid) {
+      if (exact_stationarity > 0.0 && res.last_report.stationarity > exact_stationarity) return -1;
+      return j;
+    }
+    hint_rejected_[hint_rejected_count_++] = j;
+  }
+  return -1;
+}
+
 int ControllerTable::nextCandidate(int from, QueryResult& res) const {
   // Most elements of a large table are passed over by their bound: a tight loop over the
   // bounds alone, not a visit() each.
@@ -269,6 +322,9 @@ int ControllerTable::nextCandidate(int from, QueryResult& res) const {
   int i = from;
   while (i < n && path_ < reject_until_[i]) ++i;
   res.skipped += i - from;
+  // A successor rejected on this query is counted once, where it was tested.
+  for (int h = 0; h < hint_rejected_count_; ++h)
+    res.skipped -= hint_rejected_[h] >= from && hint_rejected_[h] < i;
   return i;
 }
 
@@ -314,6 +370,19 @@ ControllerTable::Visit ControllerTable::visit(int i, const Vector12& x0,
 QueryResult ControllerTable::use(QueryResult& res, double now_s) {
   const int i = res.position;
   order_[i]->last_used_s = now_s;
+  const int s = slot_[i];
+  server_slot_ = s;
+  // The hand-over from the last server that failed: s becomes its most recent successor.
+  if (left_slot_ >= 0 && left_slot_ != s && slot_gen_[left_slot_] == left_gen_ && links_ > 0) {
+    int* succ = succ_slot_.data() + static_cast<std::size_t>(left_slot_) * links_;
+    std::uint32_t* gen = succ_gen_.data() + static_cast<std::size_t>(left_slot_) * links_;
+    int m = 0;
+    while (m < links_ - 1 && !(succ[m] == s && gen[m] == slot_gen_[s])) ++m;
+    for (; m > 0; --m) succ[m] = succ[m - 1], gen[m] = gen[m - 1];
+    succ[0] = s;
+    gen[0] = slot_gen_[s];
+  }
+  left_slot_ = -1;
   // Move to the front, keeping the others' order (pointer moves only).
   std::rotate(order_.begin(), order_.begin() + i, order_.begin() + i + 1);
   std::rotate(reject_until_.begin(), reject_until_.begin() + i, reject_until_.begin() + i + 1);
@@ -334,7 +403,7 @@ ControllerTable::ElementPtr ControllerTable::insert(ElementPtr element, double n
     evicted = std::move(order_.back());
     order_.pop_back();
     reject_until_.pop_back();
-    free_slots_.push_back(slot_.back());
+    freeSlot(slot_.back());
     slot_.pop_back();
     ++evictions_;
   }
@@ -346,6 +415,8 @@ ControllerTable::ElementPtr ControllerTable::insert(ElementPtr element, double n
   const int s = free_slots_.back();
   free_slots_.pop_back();
   pool_armed_[s] = 0;
+  if (links_ > 0)
+    std::fill_n(succ_slot_.begin() + static_cast<std::ptrdiff_t>(s) * links_, links_, -1);
   slot_.insert(slot_.begin(), s);
   search_for_ = 0;
   return evicted;

@@ -361,6 +361,7 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
     out.u = q.u;
     out.controller_id = q.id;
     ++counters_.table_ticks;
+    counters_.successor_ticks += q.successor;
     // Refinement (not in the paper): a law used near the edge of its region is valid but not
     // optimal, and during a hold it stays valid forever, leaving a steady offset. The worker
     // is idle then, so it solves the NLP here; the new element, exact at this point, goes to

@@ -82,6 +82,7 @@ void NpeSettings::validate() const {
   checkPositive("validity.refine_max_rate_radps", validity.refine_max_rate_radps);
   checkRange("validity.near_eps", validity.near_eps, 0.0, 1.0);
   checkRange("table.max_size", table.max_size, 1, 10000);
+  checkRange("table.successor_links", table.successor_links, 0, 4);
   checkRange("intermediate.horizon", intermediate.horizon, 1, model.horizon);
   checkPositive("intermediate.slack_quadratic", intermediate.slack_quadratic);
   checkNonNegative("intermediate.slack_linear", intermediate.slack_linear);
@@ -202,12 +203,14 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
       yaml::readBool(n, "validity", "newton_step", s.validity.newton_step);
     }
     if (const YAML::Node n = root["table"]) {
-      yaml::requireKnownKeys(n, "table",
-                             {"max_size", "backfill_misses", "solve_ahead", "neighbour_regions"});
+      yaml::requireKnownKeys(
+          n, "table",
+          {"max_size", "backfill_misses", "solve_ahead", "neighbour_regions", "successor_links"});
       yaml::readInt(n, "table", "max_size", s.table.max_size);
       yaml::readBool(n, "table", "backfill_misses", s.table.backfill_misses);
       yaml::readBool(n, "table", "solve_ahead", s.table.solve_ahead);
       yaml::readBool(n, "table", "neighbour_regions", s.table.neighbour_regions);
+      yaml::readInt(n, "table", "successor_links", s.table.successor_links);
     }
     if (const YAML::Node n = root["intermediate"]) {
       yaml::requireKnownKeys(

@@ -63,17 +63,22 @@ TEST(Settings, EmptyDocumentGivesDefaults) {
   EXPECT_FALSE(s.table.backfill_misses);
   EXPECT_FALSE(s.table.solve_ahead);
   EXPECT_TRUE(s.table.neighbour_regions);
+  EXPECT_EQ(s.table.successor_links, 2);
   EXPECT_DOUBLE_EQ(s.validity.near_eps, 0.2);
   const NpeSettings shipped = loadSettings(kConfigDir + "/npe.yaml");
   EXPECT_EQ(shipped.table.backfill_misses, s.table.backfill_misses);
   EXPECT_EQ(shipped.table.solve_ahead, s.table.solve_ahead);
   EXPECT_EQ(shipped.table.neighbour_regions, s.table.neighbour_regions);
+  EXPECT_EQ(shipped.table.successor_links, s.table.successor_links);
   EXPECT_EQ(shipped.validity.near_eps, s.validity.near_eps);
   const NpeSettings set = parseSettings(
-      "table: {backfill_misses: true, solve_ahead: true, neighbour_regions: false}\n"
+      "table: {backfill_misses: true, solve_ahead: true, neighbour_regions: false, "
+      "successor_links: 0}\n"
       "validity: {near_eps: 0}",
       kConfigDir, "test.yaml");
   EXPECT_FALSE(set.table.neighbour_regions);
+  EXPECT_EQ(set.table.successor_links, 0);
+  expectConfigError("table: {successor_links: 5}", "table.successor_links");
   EXPECT_TRUE(set.table.backfill_misses);
   EXPECT_TRUE(set.table.solve_ahead);
   EXPECT_EQ(set.validity.near_eps, 0.0);

@@ -188,6 +188,93 @@ TEST_F(TableQueryTest, TheExactSearchIsSpreadOverTicks) {
   EXPECT_EQ(table.elements()[0]->id, 1u);
 }
 
+// Successor links: the element that took over from a failing server is tested first the
+// next time that server fails, ahead of elements used more recently; the one that serves is
+// valid by an independent check; without links (or once the successor is evicted and its slot
+// holds another element) the LRU order decides.
+TEST_F(TableQueryTest, AFailingServerHandsOverToItsLastSuccessorFirst) {
+  const Vector12 hover = test::hoverState({0.0, 0.0, 1.0}, 0.0);
+  const Eigen::VectorXd refs = problem_.constantReference({0.0, 0.0, 1.0}, 0.0);
+  Vector12 fast = hover;  // a point the hover element does not cover
+  fast[kVx] = 2.0;
+  fast[kPitch] = 0.3;
+  ASSERT_EQ(settings_.table.successor_links, 2);
+  auto fill = [&](ControllerTable& table) {
+    table.insert(makeElement(fast, refs), 1.0);  // id 1: B, the successor
+    for (int m = 0; m < 4; ++m) {                // ids 2-5: flying sideways, valid at neither point
+      Vector12 side = hover;
+      side[kVy] = 1.2 + 0.4 * m;
+      side[kRoll] = -0.25;
+      table.insert(makeElement(side, refs), 1.0);
+    }
+    table.insert(makeElement(hover, refs), 1.0);  // id 6: A, serves at the hover
+  };
+  ControllerTable table(problem_, 6);
+  fill(table);
+  // Ground truth at both points: at `fast` only B is valid, at the hover only A.
+  for (const auto& e : table.elements()) {
+    KktReport r;
+    EXPECT_EQ(checker_.check(*e, fast, refs, Vector6::Zero(), r), e->id == 1u) << e->id;
+    EXPECT_EQ(checker_.check(*e, hover, refs, Vector6::Zero(), r), e->id == 6u) << e->id;
+  }
+  QueryResult q = table.query(hover, refs, Vector6::Zero(), 2.0);
+  ASSERT_EQ(q.id, 6u);
+  q = table.query(fast, refs, Vector6::Zero(), 2.1);  // A fails: the scan finds B at the back
+  ASSERT_EQ(q.id, 1u);
+  EXPECT_FALSE(q.successor);
+  EXPECT_EQ(q.successor_tests, 0);
+  q = table.query(hover, refs, Vector6::Zero(), 2.2);  // B fails: A (next in LRU order)
+  ASSERT_EQ(q.id, 6u);
+  table.moveToBack(1);  // B behind the four again
+  ASSERT_EQ(table.elements().back()->id, 1u);
+  q = table.query(fast, refs, Vector6::Zero(), 2.3);
+  EXPECT_EQ(q.id, 1u);
+  EXPECT_TRUE(q.successor);
+  EXPECT_EQ(q.successor_tests, 1);
+  EXPECT_EQ(q.checked + q.retested, 2);  // A, then B: none of the four in between
+
+  // Links off: the same sequence tests every element between A and B.
+  NpeSettings off = settings_;
+  off.table.successor_links = 0;
+  MpcProblem off_problem(off, off.model.horizon);
+  ControllerTable lru(off_problem, 6);
+  fill(lru);
+  lru.query(hover, refs, Vector6::Zero(), 2.0);
+  lru.query(fast, refs, Vector6::Zero(), 2.1);
+  lru.query(hover, refs, Vector6::Zero(), 2.2);
+  lru.moveToBack(1);
+  q = lru.query(fast, refs, Vector6::Zero(), 2.3);
+  EXPECT_EQ(q.id, 1u);
+  EXPECT_FALSE(q.successor);
+  EXPECT_EQ(q.successor_tests, 0);
+  EXPECT_EQ(q.examined(), 6);  // A, the four (tested or passed over by their bound), B
+
+  // B evicted and its slot given to a new element: the stale link is not followed.
+  q = table.query(hover, refs, Vector6::Zero(), 2.4);
+  ASSERT_EQ(q.id, 6u);
+  table.moveToBack(1);
+  ASSERT_EQ(table.elements().back()->id, 1u);
+  Vector12 back = hover;
+  back[kVy] = -1.5;
+  back[kRoll] = 0.25;
+  table.insert(makeElement(back, refs), 3.0);  // evicts B (the least recently used), takes its slot
+  for (const auto& e : table.elements()) {
+    EXPECT_NE(e->id, 1u);
+    KktReport r;
+    EXPECT_FALSE(checker_.check(*e, fast, refs, Vector6::Zero(), r)) << e->id;
+  }
+  q = table.query(hover, refs, Vector6::Zero(), 2.5);  // the new one fails, A serves
+  ASSERT_EQ(q.id, 6u);
+  g_allocations = 0;
+  g_count_allocations = true;
+  q = table.query(fast, refs, Vector6::Zero(), 2.6);
+  g_count_allocations = false;
+  EXPECT_EQ(g_allocations.load(), 0) << "the query allocated";
+  EXPECT_FALSE(q.found);
+  EXPECT_EQ(q.successor_tests, 0);
+  EXPECT_EQ(q.examined(), 6);
+}
+
 // A non-finite query point drops every bound (nothing is known about the path), and the next
 // finite query decides as a fresh table would.
 TEST_F(TableQueryTest, ANonFinitePointDropsTheBounds) {

@@ -158,15 +158,16 @@ TEST(ScreeningFlights, ScreenedLinearTestDecidesAsTheFullEvaluationInEveryScenar
   EXPECT_LT(nonlinear_disagreements, nonlinear_checks / 100 + 1);
 }
 
-// ControllerTable::query() with its rejection bounds and retests against the full scan (every
-// element's linear and nonlinear test, unscreened, in LRU order), on the query points of real
-// flights: NPE flies every scenario (20 s), then its final table is queried at every
-// recorded tick's point, and both must serve the same element (or none) at every tick.
+// ControllerTable::query() with its rejection bounds, retests and successor links against the
+// full scan (every element's linear and nonlinear test, unscreened, in LRU order), on the query
+// points of real flights: NPE flies every scenario (20 s), then its final table is queried at
+// every recorded tick's point. Both must find an element on the same ticks; the query serves
+// the full scan's element, or, where a successor link served, one the unscreened tests pass.
 TEST(ScreeningFlights, TableQueryServesWhatTheFullScanServesInEveryScenario) {
   const NpeSettings settings = test::shipped();
   const std::vector<std::string> files = scenarioFiles();
   ASSERT_GE(files.size(), 7u);
-  long queries = 0, hits = 0, skipped = 0, retested = 0, examined = 0;
+  long queries = 0, hits = 0, skipped = 0, retested = 0, examined = 0, successors = 0;
   for (const std::string& file : files) {
     SCOPED_TRACE(file);
     const Scenario scenario = loadScenario(file);
@@ -208,7 +209,18 @@ TEST(ScreeningFlights, TableQueryServesWhatTheFullScanServesInEveryScenario) {
         }
       }
       const QueryResult q = table.query(p.x0, p.refs, p.d, static_cast<double>(i) * kDt);
-      ASSERT_EQ(q.found ? q.id : 0u, expected) << "tick " << i;
+      ASSERT_EQ(q.found, expected != 0u) << "tick " << i;
+      if (q.successor) {
+        ++successors;
+        const auto it = std::find_if(table.elements().begin(), table.elements().end(),
+                                     [&](const auto& e) { return e->id == q.id; });
+        ASSERT_NE(it, table.elements().end());
+        (*it)->screen.anchored = false;
+        KktReport r;
+        ASSERT_TRUE(reference.check(**it, p.x0, p.refs, p.d, r)) << "tick " << i;
+      } else {
+        ASSERT_EQ(q.found ? q.id : 0u, expected) << "tick " << i;
+      }
       ++queries;
       hits += q.found;
       skipped += q.skipped;
@@ -217,14 +229,15 @@ TEST(ScreeningFlights, TableQueryServesWhatTheFullScanServesInEveryScenario) {
     }
   }
   std::printf(
-      "%ld queries on flight points, %ld served; %ld element visits, %ld passed over by their "
-      "rejection bound, %ld rejected again by one quantity\n",
-      queries, hits, examined, skipped, retested);
+      "%ld queries on flight points, %ld served (%ld by a successor link); %ld element visits, "
+      "%ld passed over by their rejection bound, %ld rejected again by one quantity\n",
+      queries, hits, successors, examined, skipped, retested);
   EXPECT_GT(queries, 20000);
   EXPECT_GT(hits, queries / 2);
   EXPECT_GT(queries - hits, 0);  // and misses
   EXPECT_GT(skipped, 0);
   EXPECT_GT(retested, 0);
+  EXPECT_GT(successors, 0);
 }
 
 }  // namespace

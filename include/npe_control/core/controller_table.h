@@ -23,6 +23,10 @@ struct QueryResult {
   int nonlinear_checked = 0;  ///< elements that reached the nonlinear test
   /// Elements the query looked at: each was skipped, retested or checked (one of the three).
   int examined() const { return checked + skipped + retested; }
+  /// Elements tested ahead of the LRU order as successors of the last tick's failing element
+  /// (TableSettings::successor_links), and whether one of them serves.
+  int successor_tests = 0;
+  bool successor = false;
   bool exact_search = false;  ///< the scan went on past a valid element (exact_stationarity)
   /// The search for an exact element reached the table's end (this tick or, resumed, over
   /// the last ticks) and found none: only then is a new NLP at this point worth solving.
@@ -66,6 +70,13 @@ class ControllerTable {
   /// bound; else the full tests run. Elements rejected by the nonlinear test, and passing
   /// ones, are evaluated every query.
   ///
+  /// Successor links (TableSettings::successor_links, not in the paper): when the element that
+  /// served the last query fails, the elements that served after it the last times it failed
+  /// are tested next, ahead of the LRU order; the first of them valid serves. The links are
+  /// learnt from the query's own hand-overs (also across a run of misses) and dropped with
+  /// their element. They change which valid element serves where several are, never whether
+  /// one is valid.
+  ///
   /// With `exact_stationarity` > 0, a first valid element whose stationarity ratio is above
   /// it serves only until a later element is found valid with a ratio at or below it: that
   /// one serves instead (both pass the tests; the later one is the better law here, e.g. an
@@ -97,9 +108,10 @@ class ControllerTable {
     for (auto& e : order_) sink(std::move(e));
     order_.clear();
     reject_until_.clear();
-    for (int s : slot_) free_slots_.push_back(s);
+    for (int s : slot_) freeSlot(s);
     slot_.clear();
     search_for_ = 0;
+    server_slot_ = left_slot_ = -1;
   }
 
   int size() const { return static_cast<int>(order_.size()); }
@@ -133,6 +145,22 @@ class ControllerTable {
   int nextCandidate(int from, QueryResult& res) const;
   /// Makes the element at res.position the served one (importance, front). Returns res.
   QueryResult use(QueryResult& res, double now_s);
+  /// Tests the successors of left_slot_ at positions after `after` (skipping the ones their
+  /// bound passes over); the position of the first valid one, or -1 (the rejected ones'
+  /// positions are kept in hint_rejected_). A valid one whose stationarity ratio is above
+  /// exact_stationarity (> 0) is not taken: the scan finds it again in its turn.
+  int testSuccessors(int after, const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
+                     const Vector6& d, double exact_stationarity, QueryResult& res);
+  bool successorRejected(int position) const {
+    for (int h = 0; h < hint_rejected_count_; ++h)
+      if (hint_rejected_[h] == position) return true;
+    return false;
+  }
+  /// Returns slot s to the free list; links to it are stale from then on (its generation).
+  void freeSlot(int s) {
+    ++slot_gen_[s];
+    free_slots_.push_back(s);
+  }
   /// Adds the step from the last query point to (x0, refs, d) to path_ (the first query,
   /// or one after a non-finite point, drops every bound instead), and sets point_.
   void advancePath(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
@@ -149,6 +177,20 @@ class ControllerTable {
   std::vector<double> reject_until_;
   std::vector<int> slot_;
   std::vector<int> free_slots_;
+  /// Successor links, links_ per slot, most recent first: a slot and its generation then
+  /// (slot_gen_, bumped when a slot is freed); -1: none.
+  int links_ = 0;
+  std::vector<int> succ_slot_;
+  std::vector<std::uint32_t> succ_gen_, slot_gen_;
+  int server_slot_ = -1;  ///< slot of the element that served the last query (-1: a miss)
+  int left_slot_ = -1;    ///< slot of the last server that failed, until a successor serves
+  std::uint32_t left_gen_ = 0;
+  static constexpr int kMaxLinks = 4;
+  /// Positions searched for the last tick's server (it is behind the front only by the
+  /// elements inserted since).
+  static constexpr int kServerSearch = 8;
+  int hint_rejected_[kMaxLinks] = {-1, -1, -1, -1};  ///< this query's rejected successors
+  int hint_rejected_count_ = 0;
   /// Retest pool, per slot: the quantity's gradient g (a row of K or L, or a state row's slack
   /// gradient; lawThetaSize, float), q = g' lawTheta(p) + b, its tolerance and its gradient's
   /// norm in theta (lawRowNorm), whether armed, the element's nominal yaws (pool_yaw_).

@@ -86,6 +86,8 @@ struct SchedulerCounters {
   long ticks = 0, table_ticks = 0, intermediate_ticks = 0;
   /// Of table_ticks, the misses flown by a nearly valid element (ValiditySettings::near_eps).
   long near_ticks = 0;
+  /// Of table_ticks, those served by a successor link (TableSettings::successor_links).
+  long successor_ticks = 0;
   long jobs = 0, nlp_solves = 0, nlp_failures = 0, build_failures = 0;
   /// Jobs whose element is a neighbouring region's law of an earlier element's local QP
   /// (TableSettings::neighbour_regions): no NLP was solved for them (not in nlp_solves).

@@ -122,6 +122,13 @@ struct TableSettings {
   /// passes both validity tests at the missed tick, else the NLP is solved as before. Not
   /// for jobs solved ahead (solve_ahead), refinements or backfills: those solve the NLP.
   bool neighbour_regions = true;
+  /// Successor links per element, [0, 4]; 0: off. When the element that served the last
+  /// tick fails, the elements that took over from it the last times it failed are tested
+  /// first, before the rest of the LRU order: a lap flown again hands over from element to
+  /// element as the last lap did, without testing every element used since (each one that
+  /// passes the linear test and fails the nonlinear costs ~2.4 us). Only the order changes:
+  /// the element that serves passes both validity tests as before.
+  int successor_links = 2;
 };
 
 /// Intermediate controller (paper eqs. 12-13) and the linear MPC baseline.
