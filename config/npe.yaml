@@ -97,7 +97,7 @@ table:
                            # 172 -> 95 (+ 84 such elements), rms 0.0783 -> 0.0788 m
   successor_links: 2       # [0, 4] per element: the elements that took over when it last failed
                            # are tested first when it fails again (0: LRU order only). Laps hand
-                           # over as before: figure8_fast control-step p99 59 -> 24-29 us
+                           # over as before: figure8_fast control-step p99 39-42 -> 22-24 us
 
 intermediate:              # soft-constrained linear MPC about hover (paper eqs. 12-13)
   horizon: 10              # Nt [1, model.horizon]. 10 = N: with our QP the intermediate costs what
