@@ -290,13 +290,6 @@ std::uint16_t bf16Up(float x) {
   return (bits & 0xFFFFu) != 0 && !(x < 0.0f) ? static_cast<std::uint16_t>(h + 1) : h;
 }
 
-std::uint16_t bf16Down(float x) {
-  std::uint32_t bits;
-  std::memcpy(&bits, &x, sizeof(bits));
-  const std::uint16_t h = static_cast<std::uint16_t>(bits >> 16);
-  return (bits & 0xFFFFu) != 0 && x < 0.0f ? static_cast<std::uint16_t>(h + 1) : h;
-}
-
 void lawTheta(const double* theta, int horizon, double* out) {
   std::memcpy(out, theta + kLawThetaOffset, sizeof(double) * lawThetaSize(horizon));
   for (int k = 0; k < horizon; ++k)
