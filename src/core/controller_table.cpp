@@ -215,7 +215,7 @@ QueryResult ControllerTable::query(const Vector12& x0,
   QueryResult res;
   advancePath(x0, refs, d);
   const int n = size();
-  hint_rejected_count_ = 0;
+  successor_rejected_count_ = 0;
   // The last tick's server: at the front, or a few places behind it when elements arrived
   // since. Once the scan is past it, it failed, and its successors are tested before the rest.
   int server = -1;
@@ -310,7 +310,7 @@ int ControllerTable::testSuccessors(int after, const Vector12& x0,
       if (exact_stationarity > 0.0 && res.last_report.stationarity > exact_stationarity) return -1;
       return j;
     }
-    hint_rejected_[hint_rejected_count_++] = j;
+    successor_rejected_[successor_rejected_count_++] = j;
   }
   return -1;
 }
@@ -323,8 +323,8 @@ int ControllerTable::nextCandidate(int from, QueryResult& res) const {
   while (i < n && path_ < reject_until_[i]) ++i;
   res.skipped += i - from;
   // A successor rejected on this query is counted once, where it was tested.
-  for (int h = 0; h < hint_rejected_count_; ++h)
-    res.skipped -= hint_rejected_[h] >= from && hint_rejected_[h] < i;
+  for (int h = 0; h < successor_rejected_count_; ++h)
+    res.skipped -= successor_rejected_[h] >= from && successor_rejected_[h] < i;
   return i;
 }
 

@@ -147,13 +147,13 @@ class ControllerTable {
   QueryResult use(QueryResult& res, double now_s);
   /// Tests the successors of left_slot_ at positions after `after` (skipping the ones their
   /// bound passes over); the position of the first valid one, or -1 (the rejected ones'
-  /// positions are kept in hint_rejected_). A valid one whose stationarity ratio is above
+  /// positions are kept in successor_rejected_). A valid one whose stationarity ratio is above
   /// exact_stationarity (> 0) is not taken: the scan finds it again in its turn.
   int testSuccessors(int after, const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
                      const Vector6& d, double exact_stationarity, QueryResult& res);
   bool successorRejected(int position) const {
-    for (int h = 0; h < hint_rejected_count_; ++h)
-      if (hint_rejected_[h] == position) return true;
+    for (int h = 0; h < successor_rejected_count_; ++h)
+      if (successor_rejected_[h] == position) return true;
     return false;
   }
   /// Returns slot s to the free list; links to it are stale from then on (its generation).
@@ -189,8 +189,8 @@ class ControllerTable {
   /// Positions searched for the last tick's server (it is behind the front only by the
   /// elements inserted since).
   static constexpr int kServerSearch = 8;
-  int hint_rejected_[kMaxLinks] = {-1, -1, -1, -1};  ///< this query's rejected successors
-  int hint_rejected_count_ = 0;
+  int successor_rejected_[kMaxLinks] = {-1, -1, -1, -1};  ///< this query's rejected successors
+  int successor_rejected_count_ = 0;
   /// Retest pool, per slot: the quantity's gradient g (a row of K or L, or a state row's slack
   /// gradient; lawThetaSize, float), q = g' lawTheta(p) + b, its tolerance and its gradient's
   /// norm in theta (lawRowNorm), whether armed, the element's nominal yaws (pool_yaw_).
