@@ -282,14 +282,6 @@ void computeTheta(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& r
   theta.segment<kNd>(thetaDisturbanceOffset(n)) = d - d_nominal;
 }
 
-std::uint16_t bf16Up(float x) {
-  std::uint32_t bits;
-  std::memcpy(&bits, &x, sizeof(bits));
-  const std::uint16_t h = static_cast<std::uint16_t>(bits >> 16);
-  // Truncation moves towards 0: one step away from it for a positive x that was cut.
-  return (bits & 0xFFFFu) != 0 && !(x < 0.0f) ? static_cast<std::uint16_t>(h + 1) : h;
-}
-
 void lawTheta(const double* theta, int horizon, double* out) {
   std::memcpy(out, theta + kLawThetaOffset, sizeof(double) * lawThetaSize(horizon));
   for (int k = 0; k < horizon; ++k)

@@ -100,9 +100,15 @@ struct StateRowLayout {
 
 /// bfloat16: a float's upper 16 bits (8 significant bits), the screening cache's format
 /// (TableElement::Screening). bf16Up(x) >= x, bf16Down(x) <= x; fromBf16 is exact.
-std::uint16_t bf16Up(float x);
-/// Inline: the validity test's anchoring rounds every margin of a passing element (~90 per
-/// tick on a fast flight).
+/// Inline, both: the validity test's anchoring rounds every margin of a passing element (~90
+/// per tick on a fast flight) with bf16Down.
+inline std::uint16_t bf16Up(float x) {
+  std::uint32_t bits;
+  std::memcpy(&bits, &x, sizeof(bits));
+  const std::uint16_t h = static_cast<std::uint16_t>(bits >> 16);
+  // Truncation moves towards 0: one step away from it for a positive x that was cut.
+  return (bits & 0xFFFFu) != 0 && !(x < 0.0f) ? static_cast<std::uint16_t>(h + 1) : h;
+}
 inline std::uint16_t bf16Down(float x) {
   std::uint32_t bits;
   std::memcpy(&bits, &x, sizeof(bits));
