@@ -36,7 +36,7 @@ ControllerTable::ControllerTable(const MpcProblem& problem, int max_size)
   point_f_.assign(nl, 0.0f);
   pool_armed_.assign(slots, 0);
   links_ = std::min(std::max(problem.settings().table.successor_links, 0), kMaxLinks);
-  succ_slot_.assign(static_cast<std::size_t>(slots) * std::max(links_, 1), -1);
+  succ_slot_.assign(static_cast<std::size_t>(slots) * links_, -1);
   succ_gen_.assign(succ_slot_.size(), 0);
   slot_gen_.assign(slots, 0);
   pinned_.assign(problem.numInputs(), 0);
@@ -415,8 +415,7 @@ ControllerTable::ElementPtr ControllerTable::insert(ElementPtr element, double n
   const int s = free_slots_.back();
   free_slots_.pop_back();
   pool_armed_[s] = 0;
-  if (links_ > 0)
-    std::fill_n(succ_slot_.begin() + static_cast<std::ptrdiff_t>(s) * links_, links_, -1);
+  std::fill_n(succ_slot_.begin() + static_cast<std::ptrdiff_t>(s) * links_, links_, -1);
   slot_.insert(slot_.begin(), s);
   search_for_ = 0;
   return evicted;
