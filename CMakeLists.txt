@@ -183,10 +183,10 @@ if(CATKIN_ENABLE_TESTING)
   endif()
   catkin_add_gtest(test_eval test/sim/test_eval.cpp)
   if(TARGET test_eval)
-    add_dependencies(test_eval npe_eval)
+    add_dependencies(test_eval npe_eval npe_table)
     target_link_libraries(test_eval gtest_main)
     target_compile_definitions(test_eval PRIVATE ${NPE_TEST_DEFS}
-      NPE_EVAL_BIN="$<TARGET_FILE:npe_eval>")
+      NPE_EVAL_BIN="$<TARGET_FILE:npe_eval>" NPE_TABLE_BIN="$<TARGET_FILE:npe_table>")
   endif()
 endif()
 

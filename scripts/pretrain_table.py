@@ -2,19 +2,22 @@
 """Pre-trains an NPE table: flies NPE on several scenarios, merges the tables it learned.
 
 usage: scripts/pretrain_table.py [SCENARIO ...] [--out DIR] [--jobs J] [--config FILE]
-                                 [--max-size N] [--compact] [--sample K] [--evaluate] [--seed N]
+                                 [--max-size N] [--compact] [--compact-by use|cover]
+                                 [--sample K] [--evaluate] [--seed N]
                                  [--latency-ticks N] [--eval PATH] [--table-tool PATH]
 
 Each scenario (a name in config/scenarios/ or a file; default: every file there) is flown by
 its own `npe_eval --controller npe --table-out DIR/<scenario>.table` process (J at a time,
 default 2), with an empty table. The tables are then merged by `npe_table merge` into
-DIR/merged.table. With --compact the flights also record their table queries
-(`--record-queries DIR/<scenario>.queries`) and `npe_table compact` prunes the merged table
-against them into DIR/compacted.table (--sample K passed to it). With --evaluate each scenario is then flown again
-from DIR/merged.table (and from DIR/compacted.table with --compact), and a table compares
-their intermediate fractions and NLP solves (JSON in DIR/<scenario>.merged.json,
-DIR/<scenario>.compacted.json; with --compact their queries in DIR/<scenario>.merged.queries,
-DIR/<scenario>.compacted.queries).
+DIR/merged.table. With --compact every scenario is flown again from DIR/merged.table,
+recording its table queries (`--record-queries DIR/<scenario>.merged.queries`, JSON in
+DIR/<scenario>.merged.json): the flights the table serves, not those that learnt it (which
+visit the states of a flight still learning). `npe_table compact --by use` (the default of
+--compact-by) then keeps the elements that flew some tick of them, `--by cover` a set cover
+of their queries (--sample K passed to it), in DIR/compacted.table. With --evaluate every
+scenario is flown from DIR/merged.table (once: those flights) and from
+DIR/compacted.table with --compact (DIR/<scenario>.compacted.json), and a table compares
+their intermediate fractions and NLP solves with the learning flights'.
 
 --max-size N flies with a copy of the configuration (DIR/config.yaml) whose table.max_size is
 N, so that a flight keeps every element it learned (the table signature does not cover
@@ -71,21 +74,20 @@ def run(cmd):
     return proc.returncode, proc.stdout, proc.stderr.strip()
 
 
-def fly(args, scenario, config, table_in=None, tag=""):
-    """One npe_eval flight: learning from an empty table (its table and queries kept), or
-    from `table_in` (JSON DIR/<scenario><tag>.json)."""
+def fly(args, scenario, config, table_in=None, tag="", record=False):
+    """One npe_eval flight: learning from an empty table (its table kept), or from
+    `table_in` (JSON DIR/<scenario><tag>.json; with `record` its queries in
+    DIR/<scenario><tag>.queries)."""
     name = name_of(scenario)
     base = os.path.join(args.out, name)
     cmd = [args.eval, "--scenario", scenario, "--controller", "npe", "--quiet",
            "--seed", str(args.seed), "--json", base + tag + ".json"]
     if table_in:
         cmd += ["--table-in", table_in]
-        if args.compact:
+        if record:
             cmd += ["--record-queries", base + tag + ".queries"]
     else:
         cmd += ["--table-out", base + ".table"]
-        if args.compact:
-            cmd += ["--record-queries", base + ".queries"]
     if config:
         cmd += ["--config", config]
     if args.latency_ticks is not None:
@@ -97,11 +99,11 @@ def fly(args, scenario, config, table_in=None, tag=""):
         return json.load(f)
 
 
-def fly_all(args, scenarios, config, table_in=None, tag=""):
+def fly_all(args, scenarios, config, table_in=None, tag="", record=False):
     """Every scenario, args.jobs at a time: {name: JSON}; exits naming the failed ones."""
     results, failed = {}, []
     with concurrent.futures.ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        futures = {name_of(s): pool.submit(fly, args, s, config, table_in, tag)
+        futures = {name_of(s): pool.submit(fly, args, s, config, table_in, tag, record)
                    for s in scenarios}
         for s in scenarios:
             try:
@@ -126,9 +128,12 @@ def main():
     ap.add_argument("--max-size", type=int, default=None, metavar="N",
                     help="fly with a copy of the configuration whose table.max_size is N")
     ap.add_argument("--compact", action="store_true",
-                    help="record the flights' queries and compact the merged table")
+                    help="fly from the merged table, recording, and compact it against that")
+    ap.add_argument("--compact-by", choices=("use", "cover"), default="use",
+                    help="npe_table compact --by: keep the elements those flights used "
+                         "(default), or a set cover of their queries")
     ap.add_argument("--sample", type=int, default=1, metavar="K",
-                    help="npe_table compact --sample K (default 1: every query's valid set)")
+                    help="npe_table compact --sample K with --compact-by cover (default 1)")
     ap.add_argument("--evaluate", action="store_true",
                     help="fly every scenario again from the merged (and compacted) table")
     ap.add_argument("--seed", type=int, default=0)
@@ -141,6 +146,8 @@ def main():
         ap.error("--jobs must be >= 1")
     if args.sample < 1:
         ap.error("--sample must be >= 1")
+    if args.sample != 1 and args.compact_by != "cover":
+        ap.error("--sample applies to --compact-by cover only")
     if args.max_size is not None and not 1 <= args.max_size <= 10000:
         ap.error("--max-size must be in [1, 10000]")
     for tool in (args.eval, args.table_tool):
@@ -176,20 +183,24 @@ def main():
     if code != 0:
         die(err)
     print(out.strip())
+    from_merged = None
     if args.compact:
+        from_merged = fly_all(args, scenarios, config, merged, ".merged", record=True)
         compacted = os.path.join(args.out, "compacted.table")
-        queries = [os.path.join(args.out, n + ".queries") for n in names]
+        queries = [os.path.join(args.out, n + ".merged.queries") for n in names]
+        by = ["--by", args.compact_by]
+        if args.compact_by == "cover":
+            by += ["--sample", str(args.sample)]
         code, out, err = run([args.table_tool, "compact", merged, "--flights"] + queries +
-                             ["--out", compacted, "--sample", str(args.sample)] + cfg)
+                             ["--out", compacted] + by + cfg)
         if code != 0:
             die(err)
         print(out.strip())
     if args.evaluate:
-        tables = [("merged", merged)]
+        flown = [("merged", from_merged or fly_all(args, scenarios, config, merged, ".merged"))]
         if args.compact:
-            tables.append(("compacted", compacted))
-        flown = [(label, fly_all(args, scenarios, config, path, "." + label))
-                 for label, path in tables]
+            flown.append(("compacted", fly_all(args, scenarios, config, compacted,
+                                               ".compacted")))
         labels = " / ".join(label for label, _ in flown)
         print("\n| scenario | intermediate fraction learning / %s | NLP solves learning / %s |"
               % (labels, labels))

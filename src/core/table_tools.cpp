@@ -41,7 +41,7 @@ constexpr char kTableMagic[8] = {'N', 'P', 'E', 'T', 'A', 'B', 'L', 'E'};
 constexpr std::size_t kTableHeaderBytes = 8 + 4 + 8 + 5 * 4;
 
 constexpr char kQueryMagic[8] = {'N', 'P', 'E', 'Q', 'U', 'E', 'R', 'Y'};
-constexpr std::size_t kQueryHeaderBytes = 8 + 4 + 8 + 4 * 4 + 8;
+constexpr std::size_t kQueryHeaderBytes = 8 + 4 + 8 + 4 * 4 + 8 + 8;
 constexpr std::size_t kMaxQueryLogBytes = std::size_t(1) << 32;  // 4 GiB
 
 TableInfo::Spread spreadOf(const std::vector<double>& v) {
@@ -90,9 +90,14 @@ bool readTableHeader(const std::string& path, TableHeader* header, std::string* 
     if (r <= 0) break;
     got += static_cast<std::size_t>(r);
   }
+  std::uint64_t trailer = 0;
+  const bool long_enough = static_cast<std::size_t>(st.st_size) >= kTableHeaderBytes + 8;
+  const bool trailer_read =
+      long_enough && ::pread(fd, &trailer, sizeof(trailer), st.st_size - 8) == sizeof(trailer);
   ::close(fd);
-  if (got < sizeof(data) || static_cast<std::size_t>(st.st_size) < kTableHeaderBytes + 8)
+  if (got < sizeof(data) || !long_enough)
     return setError(error, path + ": truncated (too short for a table file header)");
+  if (!trailer_read) return setError(error, path + ": cannot read its checksum");
   if (std::memcmp(data, kTableMagic, sizeof(kTableMagic)) != 0)
     return setError(error, path + ": not an npe_control table file (bad magic)");
   TableHeader h;
@@ -105,6 +110,7 @@ bool readTableHeader(const std::string& path, TableHeader* header, std::string* 
   field(32, h.count);
   field(36, h.next_id);
   h.file_bytes = static_cast<std::uint64_t>(st.st_size);
+  h.checksum = trailer;
   *header = h;
   return true;
 }
@@ -116,11 +122,11 @@ std::string signatureHex(std::uint64_t signature) {
 }
 
 bool saveQueryLog(const std::string& path, const std::vector<TableQuery>& queries,
-                  const MpcProblem& problem, std::string* error) {
+                  const MpcProblem& problem, std::string* error, std::uint64_t flown_from) {
   const int N = problem.horizon();
   const std::uint32_t nref = 12 * N;
   std::string buf;
-  buf.reserve(kQueryHeaderBytes + queries.size() * (1 + kNx + nref + kNd) * 8 + 8);
+  buf.reserve(kQueryHeaderBytes + queries.size() * (1 + kNx + nref + kNd + 1) * 8 + 8);
   buf.append(kQueryMagic, sizeof(kQueryMagic));
   put<std::uint32_t>(buf, kQueryLogVersion);
   put<std::uint64_t>(buf, tableSignature(problem));
@@ -129,6 +135,7 @@ bool saveQueryLog(const std::string& path, const std::vector<TableQuery>& querie
   put<std::uint32_t>(buf, nref);
   put<std::uint32_t>(buf, kNd);
   put<std::uint64_t>(buf, queries.size());
+  put<std::uint64_t>(buf, flown_from);
   for (const TableQuery& q : queries) {
     if (q.refs.size() != static_cast<Eigen::Index>(nref))
       return setError(error, path + ": a query's references do not have 12 N entries");
@@ -136,13 +143,14 @@ bool saveQueryLog(const std::string& path, const std::vector<TableQuery>& querie
     buf.append(reinterpret_cast<const char*>(q.x0.data()), kNx * 8);
     buf.append(reinterpret_cast<const char*>(q.refs.data()), nref * 8);
     buf.append(reinterpret_cast<const char*>(q.d.data()), kNd * 8);
+    put<double>(buf, static_cast<double>(q.flown_by));
   }
   put<std::uint64_t>(buf, fnv1a(buf.data(), buf.size()));
   return writeFileAtomically(path, buf, error);
 }
 
 bool loadQueryLog(const std::string& path, const MpcProblem& problem,
-                  std::vector<TableQuery>& queries, std::string* error) {
+                  std::vector<TableQuery>& queries, std::string* error, std::uint64_t* flown_from) {
   queries.clear();
   std::string data, why;
   if (!readRegularFile(path, kMaxQueryLogBytes, &data, &why, "query log"))
@@ -172,7 +180,7 @@ bool loadQueryLog(const std::string& path, const MpcProblem& problem,
     return setError(error, path + ": recorded with another configuration (signature " +
                                signatureHex(signature) + ", the configuration's " +
                                signatureHex(tableSignature(problem)) + ")");
-  const std::size_t record = (1 + nx + nref + nd) * 8;
+  const std::size_t record = (1 + nx + nref + nd + 1) * 8;
   const std::size_t body = data.size() - kQueryHeaderBytes - 8;
   if (body % record != 0 || body / record != count)
     return setError(error, path + ": record count " + std::to_string(count) +
@@ -185,11 +193,19 @@ bool loadQueryLog(const std::string& path, const MpcProblem& problem,
     q.refs.resize(nref);
     std::memcpy(q.refs.data(), data.data() + at + 8 + kNx * 8, nref * 8);
     std::memcpy(q.d.data(), data.data() + at + 8 + (kNx + nref) * 8, kNd * 8);
-    if (!std::isfinite(q.t_s) || !q.x0.allFinite() || !q.refs.allFinite() || !q.d.allFinite())
-      return setError(error,
-                      path + ": record " + std::to_string(&q - out.data()) + ": non-finite values");
+    const double by = get<double>(data, at + 8 + (kNx + nref + kNd) * 8);
+    const std::string where = path + ": record " + std::to_string(&q - out.data());
+    if (!std::isfinite(q.t_s) || !q.x0.allFinite() || !q.refs.allFinite() || !q.d.allFinite() ||
+        !std::isfinite(by))
+      return setError(error, where + ": non-finite values");
+    if (!(by >= 0.0 && by < 4294967296.0 && by == std::floor(by)))
+      return setError(error, where +
+                                 ": the id of the element that flew it is not an integer in "
+                                 "[0, 2^32)");
+    q.flown_by = static_cast<std::uint32_t>(by);
     at += record;
   }
+  if (flown_from) *flown_from = get<std::uint64_t>(data, 44);
   queries = std::move(out);
   return true;
 }
@@ -405,6 +421,29 @@ void compactElements(std::vector<ControllerTable::ElementPtr>& elements,
     if (kept[i]) out.push_back(std::move(elements[i]));
   elements = std::move(out);
   s.output = static_cast<int>(elements.size());
+  if (stats) *stats = s;
+}
+
+void keepUsedElements(std::vector<ControllerTable::ElementPtr>& elements,
+                      const std::vector<TableQuery>& queries, CompactStats* stats) {
+  CompactStats s;
+  s.queries = static_cast<long>(queries.size());
+  s.input = static_cast<int>(elements.size());
+  std::map<std::uint32_t, int> index;  // element id -> position
+  for (std::size_t i = 0; i < elements.size(); ++i) index[elements[i]->id] = static_cast<int>(i);
+  std::vector<char> used(elements.size(), 0);
+  for (const TableQuery& q : queries) {
+    if (q.flown_by == 0) continue;
+    const auto it = index.find(q.flown_by);
+    if (it == index.end()) continue;  // learnt during the flight, not in the table
+    used[it->second] = 1;
+    ++s.served;
+  }
+  std::vector<ControllerTable::ElementPtr> out;
+  for (std::size_t i = 0; i < elements.size(); ++i)
+    if (used[i]) out.push_back(std::move(elements[i]));
+  elements = std::move(out);
+  s.output = s.serving = static_cast<int>(elements.size());
   if (stats) *stats = s;
 }
 

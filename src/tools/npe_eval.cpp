@@ -137,7 +137,7 @@ std::string quote(const std::string& s) {
 
 // The controller with every query it makes to its table recorded (--record-queries): the
 // state, references and disturbance estimate of each step(), which NPE's scheduler queries
-// its table with.
+// its table with, and the element that flew the step (0: the intermediate controller).
 class RecordingController final : public Controller {
  public:
   RecordingController(std::unique_ptr<Controller> inner, std::vector<TableQuery>* log)
@@ -152,8 +152,9 @@ class RecordingController final : public Controller {
     q.x0 = x0;
     q.refs = refs;
     q.d = d;
-    log_->push_back(std::move(q));
     inner_->step(x0, refs, t_s, d, out);
+    q.flown_by = out.controller_id > 0 ? static_cast<std::uint32_t>(out.controller_id) : 0u;
+    log_->push_back(std::move(q));
   }
   bool plannedInputs(Eigen::Ref<Eigen::VectorXd> U) const override {
     return inner_->plannedInputs(U);
@@ -187,12 +188,16 @@ int run(const Args& args) {
   }
   Supervisor supervisor(std::move(controller), settings, supervision);
   NpeScheduler* npe = supervisor.controller().scheduler();
+  std::uint64_t flown_from = 0;  // the query log names the table the flight started from
   if (npe && !args.table_in.empty()) {
     std::string error;
-    if (!npe->loadTable(args.table_in, &error)) {
+    TableHeader header;
+    if (!npe->loadTable(args.table_in, &error) ||
+        !readTableHeader(args.table_in, &header, &error)) {
       std::fprintf(stderr, "npe_eval: %s\n", error.c_str());
       return 2;
     }
+    flown_from = header.checksum;
   }
   TimingStats control_step, nlp_times;
 
@@ -309,7 +314,7 @@ int run(const Args& args) {
 
   if (!args.record_queries.empty()) {
     std::string error;
-    if (!saveQueryLog(args.record_queries, queries, problem, &error)) {
+    if (!saveQueryLog(args.record_queries, queries, problem, &error, flown_from)) {
       std::fprintf(stderr, "npe_eval: %s\n", error.c_str());
       return 3;
     }

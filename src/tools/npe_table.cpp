@@ -24,8 +24,8 @@ namespace {
 const char* const kUsage =
     "usage: npe_table info FILE [--json] [--sets N] [--config FILE.yaml]\n"
     "       npe_table merge A B ... --out C [--tol T] [--keep-served] [--config FILE.yaml]\n"
-    "       npe_table compact FILE --flights Q1 [Q2 ...] --out C [--sample K]\n"
-    "                         [--config FILE.yaml]\n"
+    "       npe_table compact FILE --flights Q1 [Q2 ...] --out C [--by cover|use]\n"
+    "                         [--sample K] [--config FILE.yaml]\n"
     "       npe_table --help\n"
     "\n"
     "info     element count, file version, signature, element sizes, active-set statistics,\n"
@@ -35,9 +35,11 @@ const char* const kUsage =
     "         set as a kept one and a nominal point within --tol (default 1e-6) in every\n"
     "         entry, or whose nominal point a kept element with the same active set is valid\n"
     "         at (not with --keep-served), is dropped; ids are renumbered 1, 2, ...\n"
-    "compact  keeps a greedy set cover of the recorded queries (npe_eval --record-queries):\n"
-    "         every query some element was valid at keeps one valid element (--sample K:\n"
-    "         the cover of every K-th query, then the elements the others still need).\n"
+    "compact  --by cover (default): keeps a greedy set cover of the recorded queries\n"
+    "         (npe_eval --record-queries): every query some element was valid at keeps one\n"
+    "         valid element (--sample K: the cover of every K-th query, then the elements\n"
+    "         the others still need). --by use: keeps the elements that flew some tick of\n"
+    "         the flights, which must have started from FILE (npe_eval --table-in FILE).\n"
     "--config the configuration the tables were built with (default config/npe.yaml).\n"
     "Files are written atomically. Exit status: 0 ok, 1 refused input, 2 usage.\n";
 
@@ -61,7 +63,7 @@ const char* const kUsage =
 struct Args {
   std::string command, config, out;
   std::vector<std::string> files, flights;
-  bool json = false, keep_served = false;
+  bool json = false, keep_served = false, by_use = false, sampled = false;
   int sets = 10, sample = 1;
   double tol = 1e-6;
 };
@@ -102,6 +104,11 @@ Args parseArgs(int argc, char** argv) {
       const double d = number(k, value());
       if (d < 1 || d != std::floor(d)) usage("--sample must be an integer >= 1");
       a.sample = static_cast<int>(d);
+      a.sampled = true;
+    } else if (k == "--by" && a.command == "compact") {
+      const std::string by = value();
+      if (by != "cover" && by != "use") usage("--by must be cover or use, not '" + by + "'");
+      a.by_use = by == "use";
     } else if (k == "--keep-served" && a.command == "merge")
       a.keep_served = true;
     else if (k == "--flights" && a.command == "compact") {
@@ -123,6 +130,7 @@ Args parseArgs(int argc, char** argv) {
     if (a.files.size() != 1) usage("compact takes one table file");
     if (a.flights.empty()) usage("compact needs --flights Q1 [Q2 ...]");
     if (a.out.empty()) usage("compact needs --out FILE");
+    if (a.by_use && a.sampled) usage("--sample applies to --by cover only");
   }
   return a;
 }
@@ -360,18 +368,36 @@ int merge(const Args& a, const MpcProblem& problem) {
 
 int compact(const Args& a, const MpcProblem& problem) {
   const std::string& path = a.files[0];
-  checkedHeader(path, problem, a.config);
+  const TableHeader header = checkedHeader(path, problem, a.config);
   std::uint32_t next_id = 1;
   auto elements = load(path, problem, &next_id);
   std::vector<TableQuery> queries;
   for (const std::string& q : a.flights) {
     std::vector<TableQuery> one;
     std::string error;
-    if (!loadQueryLog(q, problem, one, &error)) fail(error);
+    std::uint64_t flown_from = 0;
+    if (!loadQueryLog(q, problem, one, &error, &flown_from)) fail(error);
+    // The element ids of a log are those of the table its flight started from.
+    if (a.by_use && flown_from != header.checksum)
+      fail(q + ": not flown from " + path + " (it started from " +
+           (flown_from == 0 ? std::string("an empty table")
+                            : "the table with checksum " + signatureHex(flown_from)) +
+           ", " + path + "'s is " + signatureHex(header.checksum) +
+           "): --by use needs flights flown with npe_eval --table-in " + path);
     for (auto& x : one) queries.push_back(std::move(x));
   }
-  ControllerTable scratch(problem, 1);
   CompactStats stats;
+  if (a.by_use) {
+    keepUsedElements(elements, queries, &stats);
+    save(a.out, elements, next_id, problem);
+    std::printf(
+        "compact: %ld queries from %zu flights, %ld flown by the table's elements; elements: "
+        "%d before, %d after (%.1f %% fewer: those that flew no tick), written to %s\n",
+        stats.queries, a.flights.size(), stats.served, stats.input, stats.output,
+        stats.input ? 100.0 * (stats.input - stats.output) / stats.input : 0.0, a.out.c_str());
+    return 0;
+  }
+  ControllerTable scratch(problem, 1);
   compactElements(elements, queries, scratch, &stats, a.sample);
   if (stats.lost > 0)
     fail(path + ": " + std::to_string(stats.lost) +

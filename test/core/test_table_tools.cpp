@@ -2,6 +2,7 @@
 // a table against recorded queries, the query log file. Ground truth for compaction: the
 // validity tests re-run on every recorded query against the compacted table.
 #include "npe_control/core/controller_table.h"
+#include "npe_control/core/file_util.h"
 #include "npe_control/core/local_law.h"
 #include "npe_control/core/nlp.h"
 #include "npe_control/core/table_file.h"
@@ -17,6 +18,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <random>
@@ -301,6 +303,77 @@ TEST_F(TableToolsTest, CompactKeepsEveryServedQueryServedAndShrinks) {
     }
 }
 
+// --by use: the elements that flew a recorded tick, in their order with their ids, and only
+// from logs of flights that started from this very file (their ids are its elements').
+TEST_F(TableToolsTest, CompactByUseKeepsTheElementsThatFlewFromThisTableOnly) {
+  std::vector<ElementPtr> elements;
+  for (int i = 0; i < 5; ++i) elements.push_back(makeElement(at(0.3 * i, 1.0), {0, 0, 1.0}));
+  const std::string table = dir_ / "table.bin", log = dir_ / "flight.q", out = dir_ / "c.bin";
+  saveAll(table, elements, problem_);  // ids 1..5
+  TableHeader header;
+  std::string error;
+  ASSERT_TRUE(readTableHeader(table, &header, &error)) << error;
+  const std::string bytes = test::readFile(table);
+  std::uint64_t trailer = 0;
+  std::memcpy(&trailer, bytes.data() + bytes.size() - 8, 8);
+  EXPECT_EQ(header.checksum, trailer);
+  EXPECT_EQ(header.checksum, fnv1a(bytes.data(), bytes.size() - 8));
+
+  // Ticks flown by 4, 2, the intermediate (0) and an element learnt in flight (9).
+  std::vector<TableQuery> queries = hoverQueries(8, 5, 0.01);
+  const std::uint32_t flown[8] = {4, 4, 0, 2, 9, 9, 4, 0};
+  for (int i = 0; i < 8; ++i) queries[i].flown_by = flown[i];
+  ASSERT_TRUE(saveQueryLog(log, queries, problem_, &error, header.checksum)) << error;
+  ToolRun r = tool(
+      "compact " + table + " --flights " + log + " --out " + out + " --by use --config " + kConfig,
+      dir_);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("8 queries from 1 flights, 4 flown by the table's elements"),
+            std::string::npos)
+      << r.out;
+  EXPECT_NE(r.out.find("5 before, 2 after"), std::string::npos) << r.out;
+  const auto after = loadAll(out);
+  ASSERT_EQ(after.size(), 2u);
+  EXPECT_EQ(after[0]->id, 2u);  // the file's order kept
+  EXPECT_EQ(after[1]->id, 4u);
+  const auto before = loadAll(table);
+  EXPECT_EQ(after[0]->x0, before[1]->x0);
+  EXPECT_EQ(after[1]->x0, before[3]->x0);
+
+  // The library call agrees.
+  std::vector<ElementPtr> again = loadAll(table);
+  CompactStats stats;
+  keepUsedElements(again, queries, &stats);
+  EXPECT_EQ(stats.served, 4);
+  EXPECT_EQ(stats.input, 5);
+  EXPECT_EQ(stats.output, 2);
+
+  // A log of a flight from an empty table, or from another table: refused, nothing written.
+  std::remove(out.c_str());
+  for (const std::uint64_t from : {std::uint64_t{0}, header.checksum ^ 1u}) {
+    ASSERT_TRUE(saveQueryLog(log, queries, problem_, &error, from)) << error;
+    r = tool("compact " + table + " --flights " + log + " --out " + out + " --by use --config " +
+                 kConfig,
+             dir_);
+    EXPECT_EQ(r.exit_code, 1);
+    EXPECT_NE(r.err.find("not flown from " + table), std::string::npos) << r.err;
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+    EXPECT_FALSE(exists(out));
+  }
+  EXPECT_NE(r.err.find("--table-in"), std::string::npos) << r.err;
+  // --by cover (the default) takes any log of the configuration; --sample is cover's only.
+  r = tool("compact " + table + " --flights " + log + " --out " + out + " --config " + kConfig,
+           dir_);
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  r = tool("compact " + table + " --flights " + log + " --out " + out +
+               " --by use --sample 2 --config " + kConfig,
+           dir_);
+  EXPECT_EQ(r.exit_code, 2);
+  r = tool("compact " + table + " --flights " + log + " --out " + out + " --by usage", dir_);
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("--by must be cover or use"), std::string::npos) << r.err;
+}
+
 TEST_F(TableToolsTest, GreedyCoverCoversEveryCoverableQuery) {
   // Element 2 covers what 0 and 1 cover together; 3 covers query 4 alone; query 5: nobody.
   const std::vector<std::vector<int>> sets = {{0, 2}, {0, 2}, {1, 2}, {2}, {3}, {}};
@@ -309,21 +382,28 @@ TEST_F(TableToolsTest, GreedyCoverCoversEveryCoverableQuery) {
 }
 
 TEST_F(TableToolsTest, QueryLogRoundTripAndRefusals) {
-  const std::vector<TableQuery> queries = hoverQueries(20, 3, 0.05);
+  std::vector<TableQuery> queries = hoverQueries(20, 3, 0.05);
+  for (std::size_t i = 0; i < queries.size(); ++i)
+    queries[i].flown_by = i % 3 == 0 ? 0u : static_cast<std::uint32_t>(4000000000u + i);
   const std::string log = dir_ / "q.bin";
   std::string error;
-  ASSERT_TRUE(saveQueryLog(log, queries, problem_, &error)) << error;
+  const std::uint64_t from = 0x0123456789abcdefull;
+  ASSERT_TRUE(saveQueryLog(log, queries, problem_, &error, from)) << error;
   std::vector<TableQuery> back;
-  ASSERT_TRUE(loadQueryLog(log, problem_, back, &error)) << error;
+  std::uint64_t from_back = 0;
+  ASSERT_TRUE(loadQueryLog(log, problem_, back, &error, &from_back)) << error;
+  EXPECT_EQ(from_back, from);
   ASSERT_EQ(back.size(), queries.size());
   for (std::size_t i = 0; i < queries.size(); ++i) {
     EXPECT_EQ(back[i].t_s, queries[i].t_s);
     EXPECT_EQ(back[i].x0, queries[i].x0);
     EXPECT_EQ(back[i].refs, queries[i].refs);
     EXPECT_EQ(back[i].d, queries[i].d);
+    EXPECT_EQ(back[i].flown_by, queries[i].flown_by);
   }
   const std::string good = test::readFile(log);
-  EXPECT_EQ(good.size(), 44 + 20 * (1 + 12 + 12 * problem_.horizon() + 6) * 8 + 8);
+  const std::size_t record = (1 + 12 + 12 * problem_.horizon() + 6 + 1) * 8;
+  EXPECT_EQ(good.size(), 52 + 20 * record + 8);
   auto refusal = [&](const std::string& bytes) {
     test::writeFile(log, bytes);
     std::vector<TableQuery> q(1);
@@ -342,6 +422,22 @@ TEST_F(TableToolsTest, QueryLogRoundTripAndRefusals) {
   std::string magic = good;
   magic[0] = 'X';
   EXPECT_NE(refusal(magic).find("magic"), std::string::npos);
+  // A record whose element id is not an integer in [0, 2^32), with a good checksum.
+  for (const double by : {1.5, -1.0, 4294967296.0, std::nan("")}) {
+    std::string bad = good.substr(0, good.size() - 8);
+    std::memcpy(&bad[52 + 2 * record + record - 8], &by, 8);
+    const std::uint64_t sum = fnv1a(bad.data(), bad.size());
+    bad.append(reinterpret_cast<const char*>(&sum), 8);
+    const std::string why = refusal(bad);
+    EXPECT_NE(why.find("record 2"), std::string::npos) << why;
+  }
+  // Another version (the layout before the element ids), with a good checksum.
+  std::string old_version = good.substr(0, good.size() - 8);
+  const std::uint32_t v1 = 1;
+  std::memcpy(&old_version[8], &v1, 4);
+  const std::uint64_t sum = fnv1a(old_version.data(), old_version.size());
+  old_version.append(reinterpret_cast<const char*>(&sum), 8);
+  EXPECT_NE(refusal(old_version).find("version 1"), std::string::npos);
   // Recorded with another horizon, or another configuration.
   const MpcProblem short_problem(settings_, 5);
   std::vector<TableQuery> short_queries(3);

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <regex>
@@ -17,6 +18,7 @@ namespace {
 
 const std::string kSource = NPE_SOURCE_DIR;
 const std::string kEval = NPE_EVAL_BIN;
+const std::string kTable = NPE_TABLE_BIN;
 
 struct ToolRun {
   int exit_code = -1;
@@ -192,33 +194,105 @@ TEST(Eval, LateOdometryIsCompensated) {
 }
 
 // --record-queries: one record per tick the controller ran (doc/interfaces.md "Query log"):
-// a 44-byte header naming horizon 10 and the sizes, 1112 bytes per record, a checksum.
+// a 52-byte header naming horizon 10, the sizes and the table flown from, 1120 bytes per
+// record ending in the id of the element that flew the tick (the CSV's controller_id), a
+// checksum.
 TEST(Eval, RecordQueriesWritesOneQueryPerTick) {
   const std::string tmp = ::testing::TempDir();
-  const std::string log = tmp + "eval_queries.bin", json = tmp + "eval_queries.json";
-  ToolRun r = run("--scenario " + scenario("takeoff_land") +
-                  " --controller npe --quiet --duration 1 --latency-ticks 1 --record-queries " +
-                  log + " --json " + json);
-  ASSERT_EQ(r.exit_code, 0) << r.out;
-  const std::string bytes = readFile(log);
-  ASSERT_GE(bytes.size(), 52u);
-  EXPECT_EQ(bytes.substr(0, 8), "NPEQUERY");
-  std::uint32_t horizon = 0, nref = 0;
-  std::uint64_t count = 0;
-  std::memcpy(&horizon, bytes.data() + 20, 4);
-  std::memcpy(&nref, bytes.data() + 28, 4);
-  std::memcpy(&count, bytes.data() + 36, 8);
-  EXPECT_EQ(horizon, 10u);
-  EXPECT_EQ(nref, 120u);
-  EXPECT_EQ(bytes.size(), 44 + count * 1112 + 8);
-  EXPECT_GE(count, 190u);  // 200 ticks, the controller runs once odometry has arrived
-  EXPECT_LE(count, 200u);
+  const std::string log = tmp + "eval_queries.bin", json = tmp + "eval_queries.json",
+                    csv = tmp + "eval_queries.csv", table = tmp + "eval_queries.table";
+  // Learning (from no table), then from the table it saved.
+  for (const bool from_table : {false, true}) {
+    SCOPED_TRACE(from_table ? "from the saved table" : "learning");
+    ToolRun r = run("--scenario " + scenario("takeoff_land") +
+                    " --controller npe --quiet --duration 3 --latency-ticks 1 --record-queries " +
+                    log + " --json " + json + " --csv " + csv +
+                    (from_table ? " --table-in " : " --table-out ") + table);
+    ASSERT_EQ(r.exit_code, 0) << r.out;
+    const std::string bytes = readFile(log);
+    ASSERT_GE(bytes.size(), 60u);
+    EXPECT_EQ(bytes.substr(0, 8), "NPEQUERY");
+    std::uint32_t version = 0, horizon = 0, nref = 0;
+    std::uint64_t count = 0, flown_from = 0;
+    std::memcpy(&version, bytes.data() + 8, 4);
+    std::memcpy(&horizon, bytes.data() + 20, 4);
+    std::memcpy(&nref, bytes.data() + 28, 4);
+    std::memcpy(&count, bytes.data() + 36, 8);
+    std::memcpy(&flown_from, bytes.data() + 44, 8);
+    EXPECT_EQ(version, 2u);
+    EXPECT_EQ(horizon, 10u);
+    EXPECT_EQ(nref, 120u);
+    ASSERT_EQ(bytes.size(), 52 + count * 1120 + 8);
+    EXPECT_GE(count, 590u);  // 600 ticks, the controller runs once odometry has arrived
+    EXPECT_LE(count, 600u);
+    const std::string t = readFile(table);
+    std::uint64_t trailer = 0;
+    ASSERT_GE(t.size(), 8u);
+    std::memcpy(&trailer, t.data() + t.size() - 8, 8);
+    EXPECT_EQ(flown_from, from_table ? trailer : 0u);
+    // The controller ids of the CSV's last `count` rows (the ticks the controller ran).
+    std::vector<int> ids;
+    std::ifstream in(csv);
+    std::string line;
+    std::getline(in, line);  // header
+    while (std::getline(in, line)) {
+      std::stringstream ss(line);
+      std::string c;
+      for (int col = 0; col <= 24 && std::getline(ss, c, ','); ++col)
+        if (col == 24) ids.push_back(std::stoi(c));
+    }
+    ASSERT_GE(ids.size(), count);
+    int flown_by_elements = 0;
+    for (std::uint64_t i = 0; i < count; ++i) {
+      double by = -1.0;
+      std::memcpy(&by, bytes.data() + 52 + (i + 1) * 1120 - 8, 8);
+      ASSERT_EQ(by, ids[ids.size() - count + i]) << "record " << i;
+      flown_by_elements += by > 0;
+    }
+    EXPECT_GT(flown_by_elements, 100);  // the test means something
+  }
   // Only NPE queries a table.
-  r = run("--scenario " + scenario("takeoff_land") + " --controller pd --record-queries " + log);
+  ToolRun r =
+      run("--scenario " + scenario("takeoff_land") + " --controller pd --record-queries " + log);
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.out.find("--record-queries"), std::string::npos) << r.out;
-  std::remove(log.c_str());
-  std::remove(json.c_str());
+  for (const std::string& f : {log, json, csv, table}) std::remove(f.c_str());
+}
+
+// scripts/pretrain_table.py --compact: learn, merge, fly from the merged table, keep the
+// elements those flights used. Flown again from the compacted table, the flight misses no
+// element it used: its intermediate ticks stay those from the merged table (to 0.1 % of the
+// ticks: the exact-element search of a hold spends a budget per tick, which fewer elements
+// spend elsewhere).
+TEST(Eval, PretrainCompactsToTheElementsTheFlightsUse) {
+  const std::string dir = ::testing::TempDir() + "eval_pretrain";
+  const std::string cmd = "python3 " + kSource + "/scripts/pretrain_table.py yaw_turns --out " +
+                          dir + " --compact --evaluate --latency-ticks 2 --jobs 1 --eval " + kEval +
+                          " --table-tool " + kTable + " 2>&1";
+  FILE* p = popen(cmd.c_str(), "r");
+  ASSERT_NE(p, nullptr);
+  std::string out;
+  char buf[4096];
+  while (std::fgets(buf, sizeof(buf), p)) out += buf;
+  ASSERT_EQ(pclose(p), 0) << out;
+  const std::regex line(
+      "compact: [0-9]+ queries from 1 flights, ([0-9]+) flown by the table's "
+      "elements; elements: ([0-9]+) before, ([0-9]+) after");
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(out, m, line)) << out;
+  const int flown = std::stoi(m[1]), before = std::stoi(m[2]), after = std::stoi(m[3]);
+  EXPECT_GT(flown, 1000) << out;
+  EXPECT_GT(after, 0);
+  EXPECT_LT(after, before) << out;  // the learning flight's elements its repeat never used
+  const std::string merged = readFile(dir + "/yaw_turns.merged.json");
+  const std::string compacted = readFile(dir + "/yaw_turns.compacted.json");
+  const double ticks = jsonNumber(merged, "ticks");
+  EXPECT_EQ(jsonNumber(compacted, "ticks"), ticks);
+  EXPECT_LE(jsonNumber(compacted, "intermediate_ticks"),
+            jsonNumber(merged, "intermediate_ticks") + 0.001 * ticks)
+      << out;
+  EXPECT_LE(jsonNumber(compacted, "rms_position_m"), 1.01 * jsonNumber(merged, "rms_position_m"));
+  std::system(("rm -rf " + dir).c_str());
 }
 
 TEST(Eval, BadInputExitsNonZeroNamingTheProblem) {

@@ -25,12 +25,15 @@ struct TableHeader {
   std::uint64_t signature = 0;
   std::uint32_t horizon = 0, theta_size = 0, rows = 0, count = 0, next_id = 0;
   std::uint64_t file_bytes = 0;  ///< the file's size
+  /// The file's trailer as stored (FNV-1a of every byte before it): names this file's
+  /// contents, e.g. in a query log of a flight that loaded it.
+  std::uint64_t checksum = 0;
 };
 
-/// Reads the header of the table file `path` (its first 40 bytes). False with a one-line
-/// reason (naming the path) if the file cannot be opened, is not a regular file, is too
-/// short or is not a table file. The checksum and the elements are not checked (loadTable()
-/// does that).
+/// Reads the header of the table file `path` (its first 40 bytes) and its trailer. False
+/// with a one-line reason (naming the path) if the file cannot be opened, is not a regular
+/// file, is too short or is not a table file. The checksum is read, not verified, and the
+/// elements are not checked (loadTable() does both).
 bool readTableHeader(const std::string& path, TableHeader* header, std::string* error);
 
 /// "0x" and 16 hex digits.
@@ -41,31 +44,40 @@ std::string signatureHex(std::uint64_t signature);
 // ---------------------------------------------------------------------------
 
 /// One query the controller made to the table at a tick: the state, the references
-/// r1..rN (12 N) and the disturbance estimate, at the tick's time.
+/// r1..rN (12 N) and the disturbance estimate, at the tick's time, and what flew the tick.
 struct TableQuery {
   double t_s = 0.0;
   Vector12 x0 = Vector12::Zero();
   Eigen::VectorXd refs;  ///< 12 N
   Vector6 d = Vector6::Zero();
+  /// Id of the table element whose command flew the tick (a valid one, or a nearly valid
+  /// one: validity.near_eps); 0 if the intermediate controller flew it.
+  std::uint32_t flown_by = 0;
 };
 
 /// Query log file, little-endian binary (doc/interfaces.md "Query log"):
-///   "NPEQUERY" (8 bytes), uint32 version (1), uint64 table signature of the problem,
+///   "NPEQUERY" (8 bytes), uint32 version (2), uint64 table signature of the problem,
 ///   uint32 horizon N, uint32 state size (12), uint32 reference size (12 N),
-///   uint32 disturbance size (6), uint64 record count n,
-///   n records of (1 + 12 + 12 N + 6) doubles: t, x0, r1..rN, d,
+///   uint32 disturbance size (6), uint64 record count n, uint64 flown-from checksum (the
+///   trailer of the table file the flight started from, TableHeader::checksum; 0: none),
+///   n records of (1 + 12 + 12 N + 6 + 1) doubles: t, x0, r1..rN, d, flown_by,
 ///   uint64 FNV-1a checksum of every byte before it.
-constexpr std::uint32_t kQueryLogVersion = 1;
+constexpr std::uint32_t kQueryLogVersion = 2;
 
-/// Writes `queries` atomically (temporary file, rename). False with a one-line reason.
+/// Writes `queries` atomically (temporary file, rename), recorded on a flight that started
+/// from the table file whose checksum is `flown_from` (0: from an empty table). False with
+/// a one-line reason.
 bool saveQueryLog(const std::string& path, const std::vector<TableQuery>& queries,
-                  const MpcProblem& problem, std::string* error);
+                  const MpcProblem& problem, std::string* error, std::uint64_t flown_from = 0);
 
-/// Reads a query log recorded for `problem`. A missing, truncated or corrupt (checksum)
-/// file, another version, or a mismatch (signature, horizon, sizes) is refused: false, a
-/// one-line reason naming the path, and `queries` left empty.
+/// Reads a query log recorded for `problem` (and, if `flown_from` is given, the checksum of
+/// the table the flight started from). A missing, truncated or corrupt (checksum) file,
+/// another version, a mismatch (signature, horizon, sizes) or a bad record (non-finite, an
+/// element id that is not an integer in [0, 2^32)) is refused: false, a one-line reason
+/// naming the path, and `queries` left empty.
 bool loadQueryLog(const std::string& path, const MpcProblem& problem,
-                  std::vector<TableQuery>& queries, std::string* error);
+                  std::vector<TableQuery>& queries, std::string* error,
+                  std::uint64_t* flown_from = nullptr);
 
 // ---------------------------------------------------------------------------
 // info
@@ -166,5 +178,15 @@ std::vector<int> greedyCover(const std::vector<std::vector<int>>& valid_sets, in
 void compactElements(std::vector<ControllerTable::ElementPtr>& elements,
                      const std::vector<TableQuery>& queries, ControllerTable& table,
                      CompactStats* stats, int sample = 1);
+
+/// Keeps the elements of `elements` (in their order, ids kept) that flew some recorded
+/// tick (TableQuery::flown_by); the others are freed. For queries recorded on flights that
+/// started from this very table (the ids are its elements'; npe_table compact --by use
+/// checks the logs' flown-from checksum): such a flight flown again from the result meets
+/// the same elements wherever it stays on its path, and no element it used is missing.
+/// stats: queries, served (ticks flown by one of `elements`), input, serving = output;
+/// no validity test is run (checks, lost, verify_checks 0).
+void keepUsedElements(std::vector<ControllerTable::ElementPtr>& elements,
+                      const std::vector<TableQuery>& queries, CompactStats* stats);
 
 }  // namespace npe
