@@ -2,15 +2,20 @@
 """Pre-trains an NPE table: flies NPE on several scenarios, merges the tables it learned.
 
 usage: scripts/pretrain_table.py [SCENARIO ...] [--out DIR] [--jobs J] [--config FILE]
-                                 [--max-size N] [--compact] [--compact-by use|cover]
-                                 [--sample K] [--evaluate] [--seed N]
+                                 [--max-size N] [--rounds R] [--compact]
+                                 [--compact-by use|cover] [--sample K] [--evaluate] [--seed N]
                                  [--latency-ticks N] [--eval PATH] [--table-tool PATH]
 
 Each scenario (a name in config/scenarios/ or a file; default: every file there) is flown by
 its own `npe_eval --controller npe --table-out DIR/<scenario>.table` process (J at a time,
 default 2), with an empty table. The tables are then merged by `npe_table merge` into
-DIR/merged.table. With --compact every scenario is flown again from DIR/merged.table,
-recording its table queries (`--record-queries DIR/<scenario>.merged.queries`, JSON in
+DIR/merged.table. With --rounds R > 1 (default 2) every scenario is flown again from the
+merged table, R - 1 times, each round's tables (the merged table and what its flight learnt,
+DIR/<scenario>.round<r>.table) merged into the next DIR/merged.table: what a flight still
+misses from the merged table is learnt where that flight goes.
+
+With --compact every scenario is flown once more from DIR/merged.table, recording its table
+queries (`--record-queries DIR/<scenario>.merged.queries`, JSON in
 DIR/<scenario>.merged.json): the flights the table serves, not those that learnt it (which
 visit the states of a flight still learning). `npe_table compact --by use` (the default of
 --compact-by) then keeps the elements that flew some tick of them, `--by cover` a set cover
@@ -22,7 +27,7 @@ their intermediate fractions and NLP solves with the learning flights'.
 --max-size N flies with a copy of the configuration (DIR/config.yaml) whose table.max_size is
 N, so that a flight keeps every element it learned (the table signature does not cover
 max_size: the tables still load with the original configuration). The JSON of every flight
-is kept in DIR/<scenario>.json. Contract: doc/interfaces.md "pretrain_table.py".
+is kept: DIR/<scenario>.json (round 1), DIR/<scenario>.round<r>.json. Contract: doc/interfaces.md "pretrain_table.py".
 """
 import argparse
 import concurrent.futures
@@ -74,20 +79,20 @@ def run(cmd):
     return proc.returncode, proc.stdout, proc.stderr.strip()
 
 
-def fly(args, scenario, config, table_in=None, tag="", record=False):
-    """One npe_eval flight: learning from an empty table (its table kept), or from
-    `table_in` (JSON DIR/<scenario><tag>.json; with `record` its queries in
-    DIR/<scenario><tag>.queries)."""
+def fly(args, scenario, config, table_in=None, tag="", record=False, learn=False):
+    """One npe_eval flight (JSON DIR/<scenario><tag>.json) from an empty table or from
+    `table_in`; with `learn` its table in DIR/<scenario><tag>.table, with `record` its
+    queries in DIR/<scenario><tag>.queries."""
     name = name_of(scenario)
     base = os.path.join(args.out, name)
     cmd = [args.eval, "--scenario", scenario, "--controller", "npe", "--quiet",
            "--seed", str(args.seed), "--json", base + tag + ".json"]
     if table_in:
         cmd += ["--table-in", table_in]
-        if record:
-            cmd += ["--record-queries", base + tag + ".queries"]
-    else:
-        cmd += ["--table-out", base + ".table"]
+    if learn:
+        cmd += ["--table-out", base + tag + ".table"]
+    if record:
+        cmd += ["--record-queries", base + tag + ".queries"]
     if config:
         cmd += ["--config", config]
     if args.latency_ticks is not None:
@@ -99,11 +104,11 @@ def fly(args, scenario, config, table_in=None, tag="", record=False):
         return json.load(f)
 
 
-def fly_all(args, scenarios, config, table_in=None, tag="", record=False):
+def fly_all(args, scenarios, config, table_in=None, tag="", record=False, learn=False):
     """Every scenario, args.jobs at a time: {name: JSON}; exits naming the failed ones."""
     results, failed = {}, []
     with concurrent.futures.ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        futures = {name_of(s): pool.submit(fly, args, s, config, table_in, tag, record)
+        futures = {name_of(s): pool.submit(fly, args, s, config, table_in, tag, record, learn)
                    for s in scenarios}
         for s in scenarios:
             try:
@@ -127,6 +132,9 @@ def main():
                     help="controller configuration (default config/npe.yaml)")
     ap.add_argument("--max-size", type=int, default=None, metavar="N",
                     help="fly with a copy of the configuration whose table.max_size is N")
+    ap.add_argument("--rounds", type=int, default=2, metavar="R",
+                    help="learning rounds: R - 1 more flights of every scenario from the "
+                         "merged table, merged again (default 2)")
     ap.add_argument("--compact", action="store_true",
                     help="fly from the merged table, recording, and compact it against that")
     ap.add_argument("--compact-by", choices=("use", "cover"), default="use",
@@ -148,6 +156,8 @@ def main():
         ap.error("--sample must be >= 1")
     if args.sample != 1 and args.compact_by != "cover":
         ap.error("--sample applies to --compact-by cover only")
+    if args.rounds < 1:
+        ap.error("--rounds must be >= 1")
     if args.max_size is not None and not 1 <= args.max_size <= 10000:
         ap.error("--max-size must be in [1, 10000]")
     for tool in (args.eval, args.table_tool):
@@ -166,23 +176,29 @@ def main():
         config = config_copy(config or os.path.join(ROOT, "config/npe.yaml"), args.max_size,
                              args.out)
 
-    results = fly_all(args, scenarios, config)
-
-    print("| scenario | diverged | elements | NLP solves | intermediate fraction | evictions |")
-    print("|" + " --- |" * 6)
-    for name in names:
-        t = results[name]["table"]
-        print("| %s | %s | %s | %s | %.4g | %s |" % (
-            name, "yes" if results[name]["diverged"] else "no", t["size_final"], t["nlp_solves"],
-            t["intermediate_fraction"], t["evictions"]))
-
-    tables = [os.path.join(args.out, n + ".table") for n in names]
     merged = os.path.join(args.out, "merged.table")
     cfg = ["--config", config] if config else []
-    code, out, err = run([args.table_tool, "merge"] + tables + ["--out", merged] + cfg)
-    if code != 0:
-        die(err)
-    print(out.strip())
+    results = None
+    for r in range(1, args.rounds + 1):
+        # Round 1 learns from an empty table; each later one from the last merged table.
+        tag = "" if r == 1 else ".round%d" % r
+        flown = fly_all(args, scenarios, config, None if r == 1 else merged, tag, learn=True)
+        results = results or flown
+        if args.rounds > 1:
+            print("\nround %d (%s):" % (r, "from an empty table" if r == 1 else
+                                        "from the merged table of round %d" % (r - 1)))
+        print("| scenario | diverged | elements | NLP solves | intermediate fraction | evictions |")
+        print("|" + " --- |" * 6)
+        for name in names:
+            t = flown[name]["table"]
+            print("| %s | %s | %s | %s | %.4g | %s |" % (
+                name, "yes" if flown[name]["diverged"] else "no", t["size_final"],
+                t["nlp_solves"], t["intermediate_fraction"], t["evictions"]))
+        tables = [os.path.join(args.out, n + tag + ".table") for n in names]
+        code, out, err = run([args.table_tool, "merge"] + tables + ["--out", merged] + cfg)
+        if code != 0:
+            die(err)
+        print(out.strip())
     from_merged = None
     if args.compact:
         from_merged = fly_all(args, scenarios, config, merged, ".merged", record=True)

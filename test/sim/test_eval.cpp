@@ -259,16 +259,17 @@ TEST(Eval, RecordQueriesWritesOneQueryPerTick) {
   for (const std::string& f : {log, json, csv, table}) std::remove(f.c_str());
 }
 
-// scripts/pretrain_table.py --compact: learn, merge, fly from the merged table, keep the
-// elements those flights used. Flown again from the compacted table, the flight misses no
-// element it used: its intermediate ticks stay those from the merged table (to 0.1 % of the
-// ticks: the exact-element search of a hold spends a budget per tick, which fewer elements
-// spend elsewhere).
+// scripts/pretrain_table.py --rounds 2 --compact: learn, merge, learn again from the merged
+// table, merge, fly from that, keep the elements those flights used. The second round needs
+// fewer NLPs and intermediate ticks than the first; flown again from the compacted table,
+// the flight misses no element it used: its intermediate ticks stay those from the merged
+// table (to 0.1 % of the ticks: the exact-element search of a hold spends a budget per
+// tick, which fewer elements spend elsewhere).
 TEST(Eval, PretrainCompactsToTheElementsTheFlightsUse) {
   const std::string dir = ::testing::TempDir() + "eval_pretrain";
   const std::string cmd = "python3 " + kSource + "/scripts/pretrain_table.py yaw_turns --out " +
-                          dir + " --compact --evaluate --latency-ticks 2 --jobs 1 --eval " + kEval +
-                          " --table-tool " + kTable + " 2>&1";
+                          dir + " --rounds 2 --compact --evaluate --latency-ticks 2 --jobs 1 " +
+                          "--eval " + kEval + " --table-tool " + kTable + " 2>&1";
   FILE* p = popen(cmd.c_str(), "r");
   ASSERT_NE(p, nullptr);
   std::string out;
@@ -284,6 +285,11 @@ TEST(Eval, PretrainCompactsToTheElementsTheFlightsUse) {
   EXPECT_GT(flown, 1000) << out;
   EXPECT_GT(after, 0);
   EXPECT_LT(after, before) << out;  // the learning flight's elements its repeat never used
+  const std::string learning = readFile(dir + "/yaw_turns.json");
+  const std::string round2 = readFile(dir + "/yaw_turns.round2.json");
+  EXPECT_LT(jsonNumber(round2, "nlp_solves"), jsonNumber(learning, "nlp_solves"));
+  EXPECT_LT(jsonNumber(round2, "intermediate_ticks"), jsonNumber(learning, "intermediate_ticks"));
+  EXPECT_GT(jsonNumber(round2, "size_final"), jsonNumber(learning, "size_final"));
   const std::string merged = readFile(dir + "/yaw_turns.merged.json");
   const std::string compacted = readFile(dir + "/yaw_turns.compacted.json");
   const double ticks = jsonNumber(merged, "ticks");
