@@ -1,7 +1,7 @@
 # Not a training flight: a Lissajous curve between the shipped lissajous and figure8_fast
 # (amplitudes 2.0 / 1.2 / 0.25 m, 0.15 / 0.3 / 0.15 Hz: a figure-8 that climbs and sinks),
 # at speeds and tilts neither visits (peak 1.9 m/s in x, 2.3 m/s in y, about 4.3 m/s^2 in y).
-# For measuring a table pre-trained on config/scenarios/ (README "Pre-trained tables").
+# For measuring a table pre-trained on config/scenarios/ (doc/measurements.md "Pre-trained tables").
 name: mixed_curve
 duration: 30.0                      # simulated seconds: lead-in + 4 periods of x
 start: { position: [0.0, 0.0, 1.5], yaw: 0.0 }    # hovering at p(0) (npe_eval: z > 0 = hover)

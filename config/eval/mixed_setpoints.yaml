@@ -2,7 +2,8 @@
 # lateral_steps, heading changes of yaw_turns, altitude changes of takeoff_land), at points
 # and in combinations none of them visits: diagonal steps with a climb or a descent, turns
 # made while translating, a step at a yaw of -1 rad. For measuring a table pre-trained on
-# config/scenarios/ (README "Pre-trained tables"); compare_controllers --all does not fly it.
+# config/scenarios/ (doc/measurements.md "Pre-trained tables"); compare_controllers --all
+# does not fly it.
 # Programme: 8 points * 5 s = 40 s; the vehicle starts hovering at (0, 0, 1.2).
 name: mixed_setpoints
 duration: 40.0                      # simulated seconds

@@ -584,7 +584,7 @@ TEST(Scenario, ShippedScenariosLoad) {
     EXPECT_GT(sc->duration_s, 10.0);
     EXPECT_NO_THROW(QuadrotorPlant(vehicle(), sc->sim, 0));
   }
-  // The flights no table is trained on (README "Pre-trained tables").
+  // The flights no table is trained on (doc/measurements.md "Pre-trained tables").
   for (const char* name : {"mixed_setpoints", "mixed_curve"}) {
     const Scenario sc = loadScenario(kSourceDir + "/config/eval/" + name + ".yaml");
     EXPECT_EQ(sc.name, name);

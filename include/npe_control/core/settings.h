@@ -109,7 +109,7 @@ struct TableSettings {
   /// the element that arrives next does not cover it either, the worker solves it when next
   /// idle, so that the table also covers the states a flight passed while it was learning.
   /// Off by default: on the shipped scenarios it added 1-8 NLPs per flight and changed
-  /// neither the second flights' NLPs nor their intermediate ticks (README "Measurements").
+  /// neither the second flights' NLPs nor their intermediate ticks (doc/measurements.md).
   bool backfill_misses = false;
   /// A job started on a miss solves the NLP at the state predicted for when its element
   /// arrives (the model, the tick's command held over the worker's recent delivery time,
