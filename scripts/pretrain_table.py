@@ -27,7 +27,8 @@ their intermediate fractions and NLP solves with the learning flights'.
 --max-size N flies with a copy of the configuration (DIR/config.yaml) whose table.max_size is
 N, so that a flight keeps every element it learned (the table signature does not cover
 max_size: the tables still load with the original configuration). The JSON of every flight
-is kept: DIR/<scenario>.json (round 1), DIR/<scenario>.round<r>.json. Contract: doc/interfaces.md "pretrain_table.py".
+is kept: DIR/<scenario>.json (round 1), DIR/<scenario>.round<r>.json. Contract:
+doc/interfaces.md "pretrain_table.py".
 """
 import argparse
 import concurrent.futures

@@ -194,18 +194,18 @@ bool loadQueryLog(const std::string& path, const MpcProblem& problem,
     std::memcpy(q.refs.data(), data.data() + at + 8 + kNx * 8, nref * 8);
     std::memcpy(q.d.data(), data.data() + at + 8 + (kNx + nref) * 8, kNd * 8);
     const double by = get<double>(data, at + 8 + (kNx + nref + kNd) * 8);
-    const std::string where = path + ": record " + std::to_string(&q - out.data());
+    auto bad = [&](const char* why) {
+      return setError(error, path + ": record " + std::to_string(&q - out.data()) + ": " + why);
+    };
     if (!std::isfinite(q.t_s) || !q.x0.allFinite() || !q.refs.allFinite() || !q.d.allFinite() ||
         !std::isfinite(by))
-      return setError(error, where + ": non-finite values");
+      return bad("non-finite values");
     if (!(by >= 0.0 && by < 4294967296.0 && by == std::floor(by)))
-      return setError(error, where +
-                                 ": the id of the element that flew it is not an integer in "
-                                 "[0, 2^32)");
+      return bad("the id of the element that flew it is not an integer in [0, 2^32)");
     q.flown_by = static_cast<std::uint32_t>(by);
     at += record;
   }
-  if (flown_from) *flown_from = get<std::uint64_t>(data, 44);
+  if (flown_from) *flown_from = get<std::uint64_t>(data, kQueryHeaderBytes - 8);
   queries = std::move(out);
   return true;
 }
