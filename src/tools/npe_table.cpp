@@ -28,9 +28,9 @@ const char* const kUsage =
     "                         [--sample K] [--config FILE.yaml]\n"
     "       npe_table --help\n"
     "\n"
-    "info     element count, file version, signature, element sizes, active-set statistics,\n"
-    "         nominal-point spread (--json: as one JSON object; --sets N: list the N most\n"
-    "         shared active sets, default 10).\n"
+    "info     element count, file version, checksum, signature, element sizes, active-set\n"
+    "         statistics, nominal-point spread (--json: as one JSON object; --sets N: list\n"
+    "         the N most shared active sets, default 10).\n"
     "merge    union of the tables (signatures must match): an element with the same active\n"
     "         set as a kept one and a nominal point within --tol (default 1e-6) in every\n"
     "         entry, or whose nominal point a kept element with the same active set is valid\n"
@@ -281,8 +281,8 @@ int info(const Args& a, const NpeSettings& settings, const MpcProblem& problem) 
       << ", \"theta_size\": " << h.theta_size << ", \"rows\": " << h.rows
       << ", \"state_rows\": " << ns << ", \"input_rows\": " << 2 * n
       << ", \"elements\": " << t.elements << ", \"next_id\": " << h.next_id
-      << ", \"file_bytes\": " << h.file_bytes << ",\n \"element_bytes\": {\"min\": " << t.bytes_min
-      << ", \"max\": " << t.bytes_max
+      << ", \"file_bytes\": " << h.file_bytes << ", \"checksum\": \"" << signatureHex(h.checksum)
+      << "\",\n \"element_bytes\": {\"min\": " << t.bytes_min << ", \"max\": " << t.bytes_max
       << ", \"mean\": " << num(t.elements ? double(t.bytes_total) / t.elements : 0.0)
       << ", \"total\": " << t.bytes_total
       << "},\n \"active_sets\": {\"distinct\": " << t.active_sets.size()
@@ -302,6 +302,8 @@ int info(const Args& a, const NpeSettings& settings, const MpcProblem& problem) 
   }
   std::printf("file: %s\n", path.c_str());
   std::printf("version: %u\n", h.version);
+  // A query log names the table its flight started from by this (compact --by use).
+  std::printf("checksum: %s\n", signatureHex(h.checksum).c_str());
   std::printf("signature: %s, that of %s, whose signed settings are:\n%s",
               signatureHex(h.signature).c_str(), a.config.c_str(),
               settingsText(settings, problem.horizon(), false).c_str());

@@ -163,9 +163,14 @@ TEST_F(TableToolsTest, MergeIsTheUnionWithoutDuplicatesRenumbered) {
   EXPECT_NE(i.out.find("version: " + std::to_string(kTableFileVersion)), std::string::npos)
       << i.out;
   EXPECT_NE(i.out.find(signatureHex(tableSignature(problem_))), std::string::npos) << i.out;
+  // The checksum a query log names the table by: the file's FNV-1a trailer.
+  const std::string bytes = test::readFile(out);
+  const std::string sum = signatureHex(fnv1a(bytes.data(), bytes.size() - 8));
+  EXPECT_NE(i.out.find("checksum: " + sum), std::string::npos) << i.out;
   const ToolRun j = tool("info " + out + " --json --config " + kConfig, dir_);
   ASSERT_EQ(j.exit_code, 0) << j.err;
   EXPECT_NE(j.out.find("\"elements\": 3"), std::string::npos) << j.out;
+  EXPECT_NE(j.out.find("\"checksum\": \"" + sum + "\""), std::string::npos) << j.out;
 }
 
 TEST_F(TableToolsTest, MergeDropsAnElementANeighbourWithItsActiveSetServes) {
