@@ -434,8 +434,8 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
   return out;
 }
 
-bool NpeScheduler::loadTable(const std::string& path, std::string* error) {
-  return loadTableInto(path, problem_, table_, error);
+bool NpeScheduler::loadTable(const std::string& path, std::string* error, std::uint64_t* checksum) {
+  return loadTableInto(path, problem_, table_, error, checksum);
 }
 
 bool NpeScheduler::saveTable(const std::string& path, std::string* error) const {

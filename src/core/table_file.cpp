@@ -205,7 +205,7 @@ bool saveTable(const std::string& path, const ControllerTable& table, const MpcP
 
 bool loadTable(const std::string& path, const MpcProblem& p,
                std::vector<ControllerTable::ElementPtr>& out, std::uint32_t* next_id_out,
-               std::string* error) {
+               std::string* error, std::uint64_t* checksum) {
   out.clear();
   // Not std::ifstream, which would read /dev/zero until memory runs out and block on a FIFO;
   // readRegularFile() refuses both, and files larger than any valid table.
@@ -317,14 +317,15 @@ bool loadTable(const std::string& path, const MpcProblem& p,
   if (r.remaining() != 0) return setError(error, path + ": trailing bytes after the elements");
   out = std::move(elements);
   if (next_id_out) *next_id_out = next_id;
+  if (checksum) *checksum = stored;
   return true;
 }
 
 bool loadTableInto(const std::string& path, const MpcProblem& p, ControllerTable& table,
-                   std::string* error) {
+                   std::string* error, std::uint64_t* checksum) {
   std::vector<ControllerTable::ElementPtr> elements;
   std::uint32_t next_id = 1;
-  if (!loadTable(path, p, elements, &next_id, error)) return false;
+  if (!loadTable(path, p, elements, &next_id, error, checksum)) return false;
   // Insert back to front so the file's LRU order is kept; keep importances.
   // When the file holds more elements than the table has room for (table.max_size lowered
   // since the save), start at the last element that fits, so that the most recently used

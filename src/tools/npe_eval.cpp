@@ -191,13 +191,10 @@ int run(const Args& args) {
   std::uint64_t flown_from = 0;  // the query log names the table the flight started from
   if (npe && !args.table_in.empty()) {
     std::string error;
-    TableHeader header;
-    if (!npe->loadTable(args.table_in, &error) ||
-        !readTableHeader(args.table_in, &header, &error)) {
+    if (!npe->loadTable(args.table_in, &error, &flown_from)) {
       std::fprintf(stderr, "npe_eval: %s\n", error.c_str());
       return 2;
     }
-    flown_from = header.checksum;
   }
   TimingStats control_step, nlp_times;
 

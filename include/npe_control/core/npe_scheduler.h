@@ -129,8 +129,9 @@ class NpeScheduler {
   void stop();
 
   /// M_prior: load elements from a table file (false + one-line reason if refused; the
-  /// table is then left empty). Call before the first step().
-  bool loadTable(const std::string& path, std::string* error);
+  /// table is then left empty; `checksum`, if given, gets the file's verified trailer). Call
+  /// before the first step().
+  bool loadTable(const std::string& path, std::string* error, std::uint64_t* checksum = nullptr);
   /// Atomic save of the current table, here and now (waits for a background save first).
   /// Not real-time safe: for shutdown and tools.
   bool saveTable(const std::string& path, std::string* error) const;

@@ -54,12 +54,14 @@ bool saveElements(const std::string& path, const std::vector<const TableElement*
 /// reason in *error, and `elements` left empty. Elements come in the file's LRU order.
 /// A path that is not a regular file (device, FIFO, directory) or a file larger than any
 /// table of 10000 elements for `problem` could be is refused before it is read.
+/// `checksum`, if given, gets the file's verified trailer (what names the contents loaded,
+/// e.g. in a query log: table_tools.h).
 bool loadTable(const std::string& path, const MpcProblem& problem,
                std::vector<ControllerTable::ElementPtr>& elements, std::uint32_t* next_id,
-               std::string* error);
+               std::string* error, std::uint64_t* checksum = nullptr);
 
 /// Loads a file into `table` (which should be empty): false with a reason if refused.
 bool loadTableInto(const std::string& path, const MpcProblem& problem, ControllerTable& table,
-                   std::string* error);
+                   std::string* error, std::uint64_t* checksum = nullptr);
 
 }  // namespace npe
