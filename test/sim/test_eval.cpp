@@ -25,9 +25,9 @@ struct ToolRun {
   std::string out;  // stdout and stderr
 };
 
-ToolRun run(const std::string& args) {
+// A shell command's stdout (with its own redirections) and exit code.
+ToolRun shell(const std::string& cmd) {
   ToolRun r;
-  const std::string cmd = kEval + " " + args + " 2>&1";
   FILE* p = popen(cmd.c_str(), "r");
   if (!p) return r;
   char buf[4096];
@@ -36,6 +36,8 @@ ToolRun run(const std::string& args) {
   r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
   return r;
 }
+
+ToolRun run(const std::string& args) { return shell(kEval + " " + args + " 2>&1"); }
 
 // The number after "key": in a JSON text (first occurrence); NaN if absent or null.
 double jsonNumber(const std::string& json, const std::string& key) {
@@ -270,12 +272,9 @@ TEST(Eval, PretrainCompactsToTheElementsTheFlightsUse) {
   const std::string cmd = "python3 " + kSource + "/scripts/pretrain_table.py yaw_turns --out " +
                           dir + " --rounds 2 --compact --evaluate --latency-ticks 2 --jobs 1 " +
                           "--eval " + kEval + " --table-tool " + kTable + " 2>&1";
-  FILE* p = popen(cmd.c_str(), "r");
-  ASSERT_NE(p, nullptr);
-  std::string out;
-  char buf[4096];
-  while (std::fgets(buf, sizeof(buf), p)) out += buf;
-  ASSERT_EQ(pclose(p), 0) << out;
+  const ToolRun r = shell(cmd);
+  const std::string& out = r.out;
+  ASSERT_EQ(r.exit_code, 0) << out;
   const std::regex line(
       "compact: [0-9]+ queries from 1 flights, ([0-9]+) flown by the table's "
       "elements; elements: ([0-9]+) before, ([0-9]+) after");
