@@ -67,6 +67,7 @@ add_library(npe_control_core
   src/core/reference.cpp
   src/core/nmpc_controller.cpp
   src/core/linear_mpc.cpp
+  src/core/local_intermediate.cpp
   src/core/pd_controller.cpp
   src/core/disturbance_observer.cpp
   src/core/riccati.cpp
@@ -148,6 +149,7 @@ if(CATKIN_ENABLE_TESTING)
   npe_add_core_test(test_qp_solver test/core/test_qp_solver.cpp)
   npe_add_core_test(test_nlp test/core/test_nlp.cpp)
   npe_add_core_test(test_local_law test/core/test_local_law.cpp)
+  npe_add_core_test(test_local_intermediate test/core/test_local_intermediate.cpp)
   npe_add_core_test(test_table_query test/core/test_table_query.cpp)
   npe_add_core_test(test_table_saver test/core/test_table_saver.cpp)
   npe_add_core_test(test_scheduler test/core/test_scheduler.cpp)

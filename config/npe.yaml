@@ -56,6 +56,15 @@ nlp:                       # Gauss-Newton SQP, then NLopt LD_SLSQP where it does
   slsqp_on_infeasible_start: false  # SLSQP also where the SQP's first subproblem has no solution
                            # (the plant past a state bound). It solved 1 of 44 such starts on 4
                            # flights, at ~20 ms each (the NLP's p99: 21 ms on, 1 ms off)
+  elastic: true            # where the SQP's first subproblem has no solution, solve the elastic NLP
+                           # (the state rows violated at elastic_linear c + elastic_quadratic c^2/2
+                           # per row; doc/formulation.md "Elastic rows"); its point flies the
+                           # ideal NMPC and makes an element. false: such starts are infeasible.
+                           # NMPC rms lateral_steps 0.556 -> 0.553, line_laps 0.0785 -> 0.0737 m
+  elastic_linear: 1000.0   # rho [cost per state unit] (> 0): above 99 % of the state rows'
+                           # multipliers in the shipped flights' elements (an exact penalty there);
+                           # 100 let bounds go that the NLP keeps, 1e4 flew heavy_mismatch worse
+  elastic_quadratic: 1.0e4 # [cost per state unit^2] (> 0)
 
 qp:                        # our active-set solver (local QP, intermediate MPC)
   tolerance: 1.0e-9        # feasibility / dual-sign tolerance (0, 1e-3]
@@ -107,6 +116,11 @@ intermediate:              # soft-constrained linear MPC about hover (paper eqs.
   thrust_tilt_compensation: true  # command thrust / (cos roll cos pitch) of the measured
                            # attitude: the model about hover has no tilt in its thrust.
                            # Also the LMPC baseline's (lateral_steps lmpc 0.593 -> 0.579 m)
+  local_qp: true           # misses near a learnt element fly its local QP at the tick's theta with
+                           # soft state rows (doc/formulation.md "Local intermediate"); this linear
+                           # MPC only before the first element or where that QP fails. false: this
+                           # MPC always (lateral_steps npe rms 0.569 vs 0.553 m, line_laps 0.0790
+                           # vs 0.0755)
 
 pd:                        # cascaded PD baseline (not used by NPE)
   kp_position: [4.0, 4.0, 6.0]        # [1/s^2] > 0: commanded acceleration per m of error

@@ -366,7 +366,7 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
     qp_data_.gamma0[ns] = -1.0;
     qp_data_.gamma0[ns + n] = -1.0;
   }
-  const LocalQp& q = reuse ? *prebuilt : qp_data_;
+  const LocalQp& q = withElasticRows(reuse ? *prebuilt : qp_data_, elastic_);
   if (!active_set) {
     info.qp_status = qp_.solve(q.H, q.h0, q.Gamma, q.gamma0);
     info.qp_iterations = qp_.info().iterations;
@@ -544,6 +544,7 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   e.d = d;
   e.U = U;
   e.active = active;
+  e.elastic = elastic_;
   e.k = u_all_.col(nt);
   e.l = lam_.col(nt);
   // Float law on lawTheta (no columns for x0's position; their deviation from the double
@@ -650,8 +651,38 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
     info.status = BuildStatus::kNonFinite;
     return false;
   }
-  if (dense) denseLaw(active, *dense);
+  if (dense) denseLaw(q, active, *dense);
   return true;
+}
+
+const LocalQp& ElementBuilder::withElasticRows(const LocalQp& q, std::vector<int>& elastic) {
+  const NlpSettings& s = problem_.settings().nlp;
+  const int ns = problem_.numStateRows();
+  elastic.clear();
+  if (!s.elastic) return q;
+  // gamma0 = -g(X*, U*) on the state rows.
+  for (int i = 0; i < ns; ++i)
+    if (q.gamma0[i] < -s.accept_max_violation) elastic.push_back(i);
+  if (elastic.empty()) return q;
+  // Row i's violation c = Gamma_i Ubar - gamma_i(theta), gamma_i(theta) = gamma0_i + Gx0_i
+  // xbar0 + Gd0_i dbar, costs rho c + eps c^2 / 2: its gradient (rho + eps c) Gamma_i' adds
+  // eps Gamma_i' Gamma_i to H, Gamma_i' (rho - eps gamma0_i) to h0 and -eps Gamma_i' times
+  // its theta rows to Hx, Hd (gamma has no reference columns).
+  elastic_qp_ = q;
+  LocalQp& e = elastic_qp_;
+  const double rho = s.elastic_linear, eps = s.elastic_quadratic;
+  for (int i : elastic) {
+    const Eigen::RowVectorXd g = q.Gamma.row(i);
+    e.H.noalias() += eps * g.transpose() * g;
+    e.h0 += (rho - eps * q.gamma0[i]) * g.transpose();
+    e.Hx.noalias() -= eps * g.transpose() * q.Gx0.row(i);
+    e.Hd.noalias() -= eps * g.transpose() * q.Gd0.row(i);
+    e.Gamma.row(i).setZero();
+    e.gamma0[i] = 1.0;
+    e.Gx0.row(i).setZero();
+    e.Gd0.row(i).setZero();
+  }
+  return e;
 }
 
 void ElementBuilder::buildQp(const Vector12& x0, const Eigen::VectorXd& refs, const Vector6& d,
@@ -680,7 +711,7 @@ bool ElementBuilder::regionActiveSet(const Vector12& x0, const Eigen::VectorXd& 
     return false;
   }
   buildQp(x0, refs, d, U);
-  const LocalQp& q = qp_data_;
+  const LocalQp& q = withElasticRows(qp_data_, elastic_);
   // h(theta) = h0 + Hx xbar0 + Hr rbar + Hd dbar, gamma(theta) = gamma0 + Gx0 xbar0 + Gd0 dbar
   // (doc/formulation.md "Local QP"); rbar holds the kRefIndex entries of each step.
   h_at_ = q.h0 + q.Hx * theta.head<kNx>() + q.Hd * theta.segment<kNd>(nd0);
@@ -699,22 +730,23 @@ bool ElementBuilder::regionActiveSet(const Vector12& x0, const Eigen::VectorXd& 
   return true;
 }
 
-void ElementBuilder::denseLaw(const std::vector<int>& active, DenseLaw& out) {
+void ElementBuilder::denseLaw(const LocalQp& q, const std::vector<int>& active, DenseLaw& out) {
   // The law in double precision with the slacks of the inactive state rows as the dense map
   // s = S theta + s0: s_r(theta) = gamma_r(theta) - Gamma_r (K theta + k), Gamma_r = sign *
   // BB row (12 k + index): the state rows come in +- pairs on the same state entry, and block
   // row k of BB is zero beyond 4 (k + 1) columns, so BB u_all is formed once per (step,
   // state entry) over the nonzero columns only.
-  const LocalQp& q = qp_data_;
   const int N = problem_.horizon(), nt = thetaSize(N), nd0 = thetaDisturbanceOffset(N);
   out.K = u_all_.leftCols(nt);
   out.k = u_all_.col(nt);
   out.L = lam_.leftCols(nt);
   out.l = lam_.col(nt);
   out.active = active;
+  out.elastic = elastic_;
   out.inactive.clear();
   std::vector<char> is_active(q.numRows(), 0);
   for (int r : active) is_active[r] = 1;
+  for (int r : elastic_) is_active[r] = 1;
   for (int r = 0; r < q.numRows(); ++r)
     if (!is_active[r]) out.inactive.push_back(r);
   const int ns = problem_.numStateRows(), per = problem_.rowsPerStep();
@@ -935,10 +967,10 @@ Eigen::VectorXd TableElement::nominalRefs() const { return expandRefs(refs); }
 
 std::size_t TableElement::bytes() const {
   auto f = [](const auto& m) { return static_cast<std::size_t>(m.size()) * sizeof(m.data()[0]); };
-  return sizeof(*this) + f(refs) + f(U) + active.capacity() * sizeof(int) + f(K) + f(k) + f(L) +
-         f(l) + f(lin) + f(x_nom) + f(diag_h) + f(newton) + f(dev_l) + f(dev_u) + f(dev_x) +
-         f(screen.lnorm) + f(screen.unorm) + f(screen.xnorm) + f(screen.theta) + f(screen.lam) +
-         f(screen.ubar) + f(screen.x);
+  return sizeof(*this) + f(refs) + f(U) + (active.capacity() + elastic.capacity()) * sizeof(int) +
+         f(K) + f(k) + f(L) + f(l) + f(lin) + f(x_nom) + f(diag_h) + f(newton) + f(dev_l) +
+         f(dev_u) + f(dev_x) + f(screen.lnorm) + f(screen.unorm) + f(screen.xnorm) +
+         f(screen.theta) + f(screen.lam) + f(screen.ubar) + f(screen.x);
 }
 
 }  // namespace npe

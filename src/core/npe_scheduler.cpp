@@ -44,6 +44,7 @@ NpeScheduler::NpeScheduler(const NpeSettings& settings, const SchedulerOptions& 
       table_(problem_, settings_.table.max_size),
       saver_(problem_, settings_.table.max_size),
       intermediate_(settings_, settings_.intermediate.horizon),
+      local_(problem_),
       nlp_(problem_),
       builder_(problem_),
       region_checker_(problem_) {
@@ -61,6 +62,7 @@ NpeScheduler::NpeScheduler(const NpeSettings& settings, const SchedulerOptions& 
   missed_.d.setZero();
   missed_.refs.setZero(kNx * problem_.horizon());
   missed_.u_init = problem_.UHover();
+  result_.snapshot = std::make_unique<LocalSnapshot>(problem_);
   if (options_.mode == WorkerMode::kDeterministic && options_.deliver_after_ticks >= 0)
     delivery_s_ = options_.deliver_after_ticks * options_.control_dt_s;
   if (options_.mode == WorkerMode::kThreaded) worker_ = std::thread([this] { workerLoop(); });
@@ -100,6 +102,7 @@ void NpeScheduler::runJob() {
   result_.region_tried = false;
   result_.nlp_ms = result_.local_qp_ms = result_.law_ms = 0.0;
   result_.failure[0] = '\0';
+  result_.snapshot_filled = false;
   const WorkerFault fault = options_.fault_for_job ? options_.fault_for_job() : WorkerFault::kNone;
   // Drills arm the solvers' real failure paths; they are disarmed after the job.
   nlp_.setFault(fault == WorkerFault::kNlpFailure ? NlpSolver::Fault::kForcedStop
@@ -125,7 +128,7 @@ void NpeScheduler::runJob() {
         nlp_.solve(job_.x0, job_.refs,
                    fault == WorkerFault::kNlpTimeout ? problem_.UHover() : job_.u_init, job_.d);
     result_.nlp_ms = nlp_.info().solve_time_ms;
-    if (st != NlpStatus::kSolved) {
+    if (st != NlpStatus::kSolved && st != NlpStatus::kElastic) {
       std::snprintf(result_.failure, sizeof(result_.failure), "nlp %s (max violation %.3g, %s)",
                     toString(st), nlp_.info().max_violation, nlp_.info().nlopt_message.c_str());
       return;
@@ -142,6 +145,14 @@ void NpeScheduler::runJob() {
                     "element %s (local QP %s, |Ubar(0)| %.3g)", toString(info.status),
                     toString(info.qp_status), info.ubar0_inf);
       return;
+    }
+    // The local intermediate's QP: the one the element was built from, about the NLP's
+    // point, without the elastic rows' penalties (its soft rows take their place).
+    if (settings_.intermediate.local_qp) {
+      const LocalQp* qp = nlp_.localQpAtSolution();
+      result_.snapshot_filled =
+          result_.snapshot->fill(qp ? *qp : builder_.localQp(), job_.x0, job_.refs, job_.d,
+                                 nlp_.solution(), settings_.nlp);
     }
     result_.element = std::move(element);
   } catch (const std::exception& e) {
@@ -246,10 +257,16 @@ void NpeScheduler::rememberMiss(const Vector12& x0, const Eigen::Ref<const Eigen
   missed_.x0 = x0;
   missed_.d = d;
   missed_.refs = refs.head(missed_.refs.size());  // same size: no allocation
+  missPlan(missed_.u_init, near);
+}
+
+void NpeScheduler::missPlan(Eigen::Ref<Eigen::VectorXd> U, bool near) const {
   if (near)
-    missed_.u_init = table_.nearInputs();
+    U = table_.nearInputs();
+  else if (plan_ == Plan::kLocal)
+    local_.plannedInputs(U);
   else
-    intermediate_.plannedInputs(missed_.u_init);
+    intermediate_.plannedInputs(U);
 }
 
 bool NpeScheduler::workerIdle(double t_s) const {
@@ -295,6 +312,10 @@ void NpeScheduler::takeResult(StepResult& out, double t_s) {
   delivery_s_ = delivery_s_ < 0.0 ? delivery : 0.75 * delivery_s_ + 0.25 * delivery;
   out.job_finished = true;
   out.job_nlp_ms = result_.nlp_ms;
+  if (result_.snapshot_filled) {
+    local_.swap(result_.snapshot);
+    result_.snapshot_filled = false;
+  }
   if (result_.element) {
     timings_.local_qp.record(result_.local_qp_ms);
     ControllerTable::ElementPtr evicted = table_.insert(std::move(result_.element), t_s);
@@ -327,10 +348,8 @@ bool NpeScheduler::plannedInputs(Eigen::Ref<Eigen::VectorXd> U) const {
   if (plan_ == Plan::kNone) return false;
   if (plan_ == Plan::kElement)
     U = table_.checker().lastInputs();  // the serving element passed the last nonlinear test
-  else if (plan_ == Plan::kNear)
-    U = table_.nearInputs();
   else
-    intermediate_.plannedInputs(U);
+    missPlan(U, plan_ == Plan::kNear);
   U.head<kNu>() = applied_;
   return true;
 }
@@ -395,19 +414,22 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
       out.controller_id = 0;
       ++counters_.intermediate_ticks;
       const auto i_start = std::chrono::steady_clock::now();
-      out.fallback = !intermediate_.compute(x0, refs, out.u, d);
+      out.local = settings_.intermediate.local_qp && local_.compute(x0, refs, d, out.u);
+      if (out.local)
+        ++counters_.local_ticks;
+      else
+        out.fallback = !intermediate_.compute(x0, refs, out.u, d);
       out.intermediate_ms = elapsedMs(i_start);
       timings_.intermediate.record(out.intermediate_ms);
     }
+    // The plan of this tick, which missPlan() reads.
+    plan_ = out.near ? Plan::kNear : out.local ? Plan::kLocal : Plan::kIntermediate;
     // Alg. 1 lines 17-19: start the worker if it is idle (and not backing off).
     if (workerIdle(t_s) && x0.allFinite() && refs.allFinite() && d.allFinite()) {
       // The NLP starts from the plan that flew the tick: the nearly valid element's inputs,
       // or the intermediate's (the same cost on the linear model), extended by its last
       // input if Nt < N; after a fallback, from hover.
-      if (out.near)
-        warm_ = table_.nearInputs();
-      else
-        intermediate_.plannedInputs(warm_);
+      missPlan(warm_, out.near);
       const double lead = settings_.table.solve_ahead ? std::max(delivery_s_, 0.0) : 0.0;
       postJob(t_s, x0, refs, d, warm_, out.u.cwiseMax(problem_.uMin()).cwiseMin(problem_.uMax()),
               lead, true);
@@ -422,7 +444,7 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
   // The law may leave the bounds slightly (outside its linear region's tolerance): saturate.
   out.u = out.u.cwiseMax(problem_.uMin()).cwiseMin(problem_.uMax());
   if (!out.u.allFinite()) out.u = problem_.uHover();
-  plan_ = out.near ? Plan::kNear : out.controller_id == 0 ? Plan::kIntermediate : Plan::kElement;
+  if (out.controller_id != 0 && !out.near) plan_ = Plan::kElement;
   applied_ = out.u;
   ++tick_;
   out.nlp_running = job_running_.load(std::memory_order_acquire);

@@ -70,6 +70,8 @@ void NpeSettings::validate() const {
   checkRange("nlp.sqp_max_iterations", nlp.sqp_max_iterations, 0, 100);
   checkPositive("nlp.sqp_step_ratio", nlp.sqp_step_ratio);
   checkRange("nlp.sqp_step_ratio", nlp.sqp_step_ratio, 0.0, 1.0);
+  checkPositive("nlp.elastic_linear", nlp.elastic_linear);
+  checkPositive("nlp.elastic_quadratic", nlp.elastic_quadratic);
   checkRange("qp.tolerance", qp.tolerance, 1e-15, 1e-3);
   checkRange("qp.max_iterations", qp.max_iterations, 1, 1e6);
   checkNonNegative("validity.tol_dual", validity.tol_dual);
@@ -166,10 +168,11 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
       yaml::readVector3(n, "bounds", "torque_max_nm", s.bounds.torque_max_nm);
     }
     if (const YAML::Node n = root["nlp"]) {
-      yaml::requireKnownKeys(n, "nlp",
-                             {"ftol_rel", "xtol_rel", "constraint_tol", "max_evaluations",
-                              "time_limit_s", "accept_max_violation", "accept_max_ubar",
-                              "sqp_max_iterations", "sqp_step_ratio", "slsqp_on_infeasible_start"});
+      yaml::requireKnownKeys(
+          n, "nlp",
+          {"ftol_rel", "xtol_rel", "constraint_tol", "max_evaluations", "time_limit_s",
+           "accept_max_violation", "accept_max_ubar", "sqp_max_iterations", "sqp_step_ratio",
+           "slsqp_on_infeasible_start", "elastic", "elastic_linear", "elastic_quadratic"});
       yaml::readDouble(n, "nlp", "ftol_rel", s.nlp.ftol_rel);
       yaml::readDouble(n, "nlp", "xtol_rel", s.nlp.xtol_rel);
       yaml::readDouble(n, "nlp", "constraint_tol", s.nlp.constraint_tol);
@@ -180,6 +183,9 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
       yaml::readInt(n, "nlp", "sqp_max_iterations", s.nlp.sqp_max_iterations);
       yaml::readDouble(n, "nlp", "sqp_step_ratio", s.nlp.sqp_step_ratio);
       yaml::readBool(n, "nlp", "slsqp_on_infeasible_start", s.nlp.slsqp_on_infeasible_start);
+      yaml::readBool(n, "nlp", "elastic", s.nlp.elastic);
+      yaml::readDouble(n, "nlp", "elastic_linear", s.nlp.elastic_linear);
+      yaml::readDouble(n, "nlp", "elastic_quadratic", s.nlp.elastic_quadratic);
     }
     if (const YAML::Node n = root["qp"]) {
       yaml::requireKnownKeys(n, "qp", {"tolerance", "max_iterations"});
@@ -215,12 +221,13 @@ NpeSettings parseSettings(const std::string& yaml_text, const std::string& base_
     if (const YAML::Node n = root["intermediate"]) {
       yaml::requireKnownKeys(
           n, "intermediate",
-          {"horizon", "slack_quadratic", "slack_linear", "thrust_tilt_compensation"});
+          {"horizon", "slack_quadratic", "slack_linear", "thrust_tilt_compensation", "local_qp"});
       yaml::readInt(n, "intermediate", "horizon", s.intermediate.horizon);
       yaml::readDouble(n, "intermediate", "slack_quadratic", s.intermediate.slack_quadratic);
       yaml::readDouble(n, "intermediate", "slack_linear", s.intermediate.slack_linear);
       yaml::readBool(n, "intermediate", "thrust_tilt_compensation",
                      s.intermediate.thrust_tilt_compensation);
+      yaml::readBool(n, "intermediate", "local_qp", s.intermediate.local_qp);
     }
     if (const YAML::Node n = root["pd"]) {
       yaml::requireKnownKeys(

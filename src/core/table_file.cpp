@@ -81,7 +81,8 @@ constexpr std::size_t kMaxElements = 10000;  // the top of table.max_size's rang
 std::size_t maxTableFileBytes(const MpcProblem& p) {
   const std::size_t N = p.horizon(), n = p.numInputs(), nt = lawThetaSize(p.horizon());
   const std::size_t m = p.numStateRows() + 2 * n, ne = StateRowLayout(p).entries() * N;
-  const std::size_t element = 4 + 8 + 8 * (kNx + kRefPerStep * N + kNd + 2 * n) + 4 +
+  const std::size_t element = 4 + 8 + 8 * (kNx + kRefPerStep * N + kNd + 2 * n) + 4 + 4 +
+                              4 * static_cast<std::size_t>(p.numStateRows()) +
                               m * (4 + 4 * nt + 8 + 4) + 4 * n * (nt + 2 + kNu) +
                               4 * kLinFloatsPerStep * N + 4 * 2 * ne;
   return kHeaderBytes + kMaxElements * element + 8;
@@ -142,6 +143,11 @@ std::uint64_t tableSignature(const MpcProblem& p) {
   mix(s.bounds.thrust_min_weight);
   mix(s.bounds.thrust_max_weight);
   for (int i = 0; i < 3; ++i) mix(s.bounds.torque_max_nm[i]);
+  // The elastic NLP's penalty is in the laws of its elements (TableElement::elastic).
+  if (s.nlp.elastic) {
+    mix(s.nlp.elastic_linear);
+    mix(s.nlp.elastic_quadratic);
+  }
   return h;
 }
 
@@ -179,6 +185,8 @@ bool saveElements(const std::string& path, const std::vector<const TableElement*
     w.putArray(e->k.data(), n);
     w.put<std::uint32_t>(static_cast<std::uint32_t>(e->active.size()));
     w.putInts(e->active);
+    w.put<std::uint32_t>(static_cast<std::uint32_t>(e->elastic.size()));
+    w.putInts(e->elastic);
     w.putArray(e->L.data(), e->L.size());
     w.putArray(e->l.data(), e->l.size());
     w.putArray(e->dev_l.data(), e->dev_l.size());
@@ -268,6 +276,17 @@ bool loadTable(const std::string& path, const MpcProblem& p,
         return setError(error, where + "bad active row indices");
       seen[v] = 1;
       e->active[i] = v;
+    }
+    // Elastic rows: state rows, ascending, none active (a row is a penalty or a constraint).
+    std::uint32_t nel = 0;
+    if (!r.get(nel) || nel > static_cast<std::uint32_t>(ns))
+      return setError(error, where + "truncated or bad elastic-row count");
+    e->elastic.resize(nel);
+    for (std::uint32_t i = 0; i < nel; ++i) {
+      std::int32_t v = -1;
+      if (!r.get(v) || v < 0 || v >= ns || seen[v] || (i > 0 && v <= e->elastic[i - 1]))
+        return setError(error, where + "bad elastic row indices");
+      e->elastic[i] = v;
     }
     // No input may have both bounds active (they cannot hold at once).
     for (int j = 0; j < n; ++j)

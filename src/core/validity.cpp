@@ -161,6 +161,7 @@ ValidityChecker::ValidityChecker(const MpcProblem& p)
   slack_u_.setZero(n);
   slack_x_.setZero(layout_.entries() * p.horizon());
   row_active_.assign(m, 0);
+  row_elastic_.assign(p.numStateRows(), 0);
   g_.setZero(p.numStateRows());
   refs_cached_.setZero(kNx * p.horizon());
   x_target_.setZero(kNx * p.horizon());
@@ -295,14 +296,19 @@ bool ValidityChecker::linearTest(const TableElement& e, KktReport& report) {
     report.result = CheckResult::kMismatch;
     return false;
   }
+  // The elastic rows are no rows of the law (TableElement::elastic): untested here, like the
+  // active ones, whose multipliers were tested above.
   for (int r : e.active) row_active_[r] = 1;
+  for (int r : e.elastic) row_active_[r] = 1;
   struct ClearRows {  // row_active_ back to all zero on every return
     std::vector<char>& rows;
     const std::vector<int>& active;
+    const std::vector<int>& elastic;
     ~ClearRows() {
       for (int r : active) rows[r] = 0;
+      for (int r : elastic) rows[r] = 0;
     }
-  } clear_rows{row_active_, e.active};
+  } clear_rows{row_active_, e.active, e.elastic};
 
   // The state entries by their bounds: if all pass, the inputs by theirs, and a few inputs
   // that do not are evaluated row by row; Ubar is not formed as a whole. Else (or with more
@@ -502,6 +508,7 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
   std::copy(e.active.begin(), e.active.end(), lam_nonzero_.begin());
   std::sort(lam_nonzero_.begin(), lam_nonzero_.begin() + na);  // no allocation
   lam_count_ = na;
+  addElasticRows(&e.elastic);
   diag_ = e.diag_h.cast<double>();
   const ValiditySettings& v = problem_.settings().validity;
   const double give_up = std::max(v.eps, v.near_eps);
@@ -516,15 +523,30 @@ bool ValidityChecker::nonlinearTest(const TableElement& e, const Vector12& x0,
 bool ValidityChecker::nonlinearTestAt(const Eigen::VectorXd& U, const Eigen::VectorXd& lam_rows,
                                       const Eigen::VectorXd& diag_h, const Vector12& x0,
                                       const Eigen::Ref<const Eigen::VectorXd>& refs,
-                                      const Vector6& d, KktReport& report) {
+                                      const Vector6& d, KktReport& report,
+                                      const std::vector<int>* elastic) {
   U_ = U;
   lam_rows_ = lam_rows;
+  if (elastic)
+    for (int r : *elastic) lam_rows_[r] = 0.0;  // not a law's: the rollout's (kktTest)
   lam_count_ = 0;
   for (int r = 0; r < lam_rows_.size(); ++r)
     if (lam_rows_[r] != 0.0) lam_nonzero_[lam_count_++] = r;
+  addElasticRows(elastic);
   diag_ = diag_h;
   grad_of_ = nullptr;
   return kktTest(x0, refs, d, report, std::numeric_limits<double>::infinity());
+}
+
+void ValidityChecker::addElasticRows(const std::vector<int>* elastic) {
+  elastic_ = elastic && !elastic->empty() ? elastic : nullptr;
+  if (!elastic_) return;
+  // Both lists ascending: merge from the back in place (lam_nonzero_ holds every row's room).
+  int a = lam_count_ - 1, b = static_cast<int>(elastic_->size()) - 1;
+  lam_count_ += static_cast<int>(elastic_->size());
+  for (int w = lam_count_ - 1; b >= 0; --w)
+    lam_nonzero_[w] =
+        a >= 0 && lam_nonzero_[a] > (*elastic_)[b] ? lam_nonzero_[a--] : (*elastic_)[b--];
 }
 
 bool ValidityChecker::kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
@@ -545,7 +567,23 @@ bool ValidityChecker::kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::
     report.result = CheckResult::kNonFinite;
     return false;
   }
-  report.max_g = g_.maxCoeff();
+  // The elastic rows' multipliers are the penalty's slope at the rollout's violation c = g,
+  // rho + eps c (c >= 0; a satisfied row keeps rho, and its complementarity error below is
+  // rho |g|: such a row is a constraint, inactive or active, not a penalty). They are not in
+  // max g: the law lets them be violated.
+  if (elastic_) {
+    const NlpSettings& s = problem_.settings().nlp;
+    for (int r : *elastic_) {
+      lam_rows_[r] = s.elastic_linear + s.elastic_quadratic * std::max(g_[r], 0.0);
+      row_elastic_[r] = 1;
+    }
+    report.max_g = -std::numeric_limits<double>::infinity();
+    for (int r = 0; r < ns; ++r)
+      if (!row_elastic_[r]) report.max_g = std::max(report.max_g, g_[r]);
+    for (int r : *elastic_) row_elastic_[r] = 0;
+  } else {
+    report.max_g = g_.maxCoeff();
+  }
   for (int i = 0; i < n; ++i)
     report.max_g = std::max({report.max_g, U_[i] - problem_.UMax()[i], problem_.UMin()[i] - U_[i]});
   // Complementarity on every row: |lam_r g_r|, zero on the rows without a multiplier.
@@ -556,7 +594,10 @@ bool ValidityChecker::kktTest(const Vector12& x0, const Eigen::Ref<const Eigen::
     const double g = r < ns       ? g_[r]
                      : r < ns + n ? U_[r - ns] - problem_.UMax()[r - ns]
                                   : problem_.UMin()[r - ns - n] - U_[r - ns - n];
-    const double c = std::fabs(lam_rows_[r] * g);
+    // An elastic row's violation is its slack's (complementary to rho + eps c - lam = 0).
+    const double c = elastic_ && r < ns && std::binary_search(elastic_->begin(), elastic_->end(), r)
+                         ? lam_rows_[r] * std::max(-g, 0.0)
+                         : std::fabs(lam_rows_[r] * g);
     if (c > comp) comp = c, comp_row = r;
   }
   report.complementarity = comp;

@@ -353,10 +353,10 @@ int run(const Args& args) {
       << ", \"evictions\": " << c.evictions << ", \"table_ticks\": " << c.table_ticks
       << ", \"intermediate_ticks\": " << c.intermediate_ticks
       << ", \"intermediate_fraction\": " << num(static_cast<double>(c.intermediate_ticks) / n)
-      << ", \"near_ticks\": " << c.near_ticks << ", \"successor_ticks\": " << c.successor_ticks
-      << ", \"nlp_failures\": " << c.nlp_failures << ", \"build_failures\": " << c.build_failures
-      << ", \"refinements\": " << c.refinements << ", \"backfills\": " << c.backfills
-      << ", \"region_elements\": " << c.region_elements
+      << ", \"local_intermediate_ticks\": " << c.local_ticks << ", \"near_ticks\": " << c.near_ticks
+      << ", \"successor_ticks\": " << c.successor_ticks << ", \"nlp_failures\": " << c.nlp_failures
+      << ", \"build_failures\": " << c.build_failures << ", \"refinements\": " << c.refinements
+      << ", \"backfills\": " << c.backfills << ", \"region_elements\": " << c.region_elements
       << ", \"region_attempts\": " << c.region_attempts
       << ", \"examined_per_tick\": " << num(static_cast<double>(c.examined) / c.ticks)
       << ", \"linear_checks_per_tick\": " << num(static_cast<double>(c.linear_checks) / c.ticks)
@@ -373,7 +373,8 @@ int run(const Args& args) {
     j << " \"table\": {\"size_final\": null, \"nlp_solves\": "
       << (args.controller == "nmpc" ? std::to_string(nlp_times.count()) : std::string("null"))
       << ", \"elements_added\": null, \"evictions\": null, \"table_ticks\": null, "
-         "\"intermediate_ticks\": null, \"intermediate_fraction\": null, \"near_ticks\": null, "
+         "\"intermediate_ticks\": null, \"intermediate_fraction\": null, "
+         "\"local_intermediate_ticks\": null, \"near_ticks\": null, "
          "\"successor_ticks\": null, \"nlp_failures\": null, "
          "\"build_failures\": null, \"refinements\": null, \"backfills\": null, "
          "\"region_elements\": null, \"region_attempts\": null, "

@@ -1,6 +1,7 @@
 // Affine law (paper eqs. 8-10), validity checks (eqs. 4, 5, 11), the LRU table and its file.
 // Ground truth: re-solving the local QP at theta with the QP solver, and the definitions.
 #include "npe_control/core/controller_table.h"
+#include "npe_control/core/file_util.h"
 #include "npe_control/core/local_law.h"
 #include "npe_control/core/nlp.h"
 #include "npe_control/core/table_file.h"
@@ -695,6 +696,81 @@ TEST_F(LawTest, ANeighbouringRegionsLawIsTheResolvedQpInThatRegion) {
                               nullptr, &no_row));
 }
 
+// Past the roll bound and rolling out of it, the NLP's state rows cannot all hold: the elastic
+// NLP's element has elastic rows, penalties in its law. Ground truth: the local QP with a slack
+// variable on every state row (rho c + eps c^2 / 2, c >= 0), re-solved by our QP solver at
+// points about the nominal one; wherever it keeps the element's elastic and active rows, the
+// law gives its solution and both validity tests pass. Where an elastic row comes inside its
+// bound, the nonlinear test rejects the law (its multiplier rho then breaks complementarity).
+TEST_F(LawTest, AnElasticElementsLawIsTheResolvedSoftQp) {
+  ASSERT_TRUE(settings_.nlp.elastic);
+  Vector12 x0 = at(0.0, 1.5);
+  x0[kRoll] = settings_.bounds.roll_max_rad + 0.05;
+  x0[kWx] = 1.0;
+  const Eigen::VectorXd refs = problem_.constantReference({0.0, -2.0, 1.5}, 0.0);
+  ASSERT_EQ(nlp_.solve(x0, refs, problem_.UHover()), NlpStatus::kElastic)
+      << nlp_.info().nlopt_message;
+  TableElement e;
+  BuildInfo info;
+  ASSERT_TRUE(builder_.build(x0, refs, Vector6::Zero(), nlp_.solution(), e, info))
+      << toString(info.status) << " |Ubar(0)| " << info.ubar0_inf;
+  ASSERT_FALSE(e.elastic.empty());
+  for (int r : e.elastic) EXPECT_EQ(std::count(e.active.begin(), e.active.end(), r), 0) << r;
+
+  const LocalQp& q = builder_.localQp();
+  const int n = problem_.numInputs(), ns = problem_.numStateRows(), m = q.numRows();
+  const double rho = settings_.nlp.elastic_linear, eps = settings_.nlp.elastic_quadratic;
+  Eigen::MatrixXd H = Eigen::MatrixXd::Zero(n + ns, n + ns),
+                  G = Eigen::MatrixXd::Zero(m + ns, n + ns);
+  H.topLeftCorner(n, n) = q.H;
+  H.diagonal().tail(ns).setConstant(eps);
+  G.topLeftCorner(m, n) = q.Gamma;
+  G.block(0, n, ns, ns) = -Eigen::MatrixXd::Identity(ns, ns);
+  G.block(m, n, ns, ns) = -Eigen::MatrixXd::Identity(ns, ns);
+  QpSolver qp(n + ns, m + ns);
+  const Eigen::VectorXd nominal_refs = e.nominalRefs();
+  std::mt19937_64 rng(3);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  int compared = 0, rejected = 0;
+  for (int trial = 0; trial < 40; ++trial) {
+    Vector12 x = x0;
+    const double size = trial < 30 ? 1e-4 : 3e-2;
+    for (int i = kVx; i < 12; ++i) x[i] += size * n01(rng);
+    const Vector12 xbar = MpcProblem::stateError(x, q.nominal.x[0]);
+    Eigen::VectorXd h = Eigen::VectorXd::Constant(n + ns, rho), g = Eigen::VectorXd::Zero(m + ns);
+    h.head(n) = q.h0 + q.Hx * xbar;
+    g.head(m) = q.gamma0 + q.Gx0 * xbar;
+    ASSERT_EQ(qp.solve(H, h, G, g), QpStatus::kOptimal);
+    const Eigen::VectorXd z = qp.solution();
+    std::vector<int> elastic, active;
+    for (int i = 0; i < ns; ++i)
+      if (z[n + i] > 1e-9) elastic.push_back(i);
+    for (int r : qp.activeSet())
+      if (r < m && !(r < ns && z[n + r] > 1e-9)) active.push_back(r);
+    std::vector<int> ea = e.active;
+    std::sort(active.begin(), active.end());
+    std::sort(ea.begin(), ea.end());
+    KktReport report;
+    const bool valid = checker_.check(e, x, refs, Vector6::Zero(), report);
+    if (elastic != e.elastic || active != ea) {
+      // Outside the region: an elastic row satisfied here is one the law still prices.
+      bool satisfied = false;
+      for (int r : e.elastic) satisfied = satisfied || z[n + r] <= 1e-9;
+      if (satisfied && !valid) ++rejected;
+      continue;
+    }
+    EXPECT_TRUE(valid) << toString(report.result) << " row " << report.row << " value "
+                       << report.value;
+    const Eigen::VectorXd ubar = checker_.inputDeviation(e);
+    const double scale = std::sqrt(checker_.lastTheta().squaredNorm() + 1.0);
+    for (int j = 0; j < n; ++j)
+      EXPECT_LT(std::fabs(ubar[j] - z[j]), 1e-7 + e.dev_u[j] * scale) << "input " << j;
+    ++compared;
+  }
+  EXPECT_GE(compared, 25);
+  EXPECT_GE(rejected, 1);
+}
+
 TEST_F(LawTest, NonlinearTestPassesNearAndFailsFar) {
   const Vector12 x0 = at(0, 1.5);
   const Eigen::Vector3d target(2, 0, 1.5);
@@ -1094,6 +1170,67 @@ TEST_F(TableFileTest, BadFilesAreRefusedWithAReason) {
   ControllerTable ok(problem_, 10);
   EXPECT_TRUE(loadTableInto(path_, problem_, ok, &error)) << error;
   EXPECT_EQ(ok.size(), 1);
+}
+
+// An elastic element's rows survive the file (its commands bit for bit); elastic rows that are
+// not ascending state rows, or that are also active, are refused; and a table of the elastic
+// NLP is another formulation than one without it (signature).
+TEST_F(TableFileTest, ElasticRowsRoundTripAndBadOnesAreRefused) {
+  Vector12 x0 = at(0.0, 1.5);
+  x0[kRoll] = settings_.bounds.roll_max_rad + 0.05;
+  x0[kWx] = 1.0;
+  const Eigen::VectorXd refs = problem_.constantReference({0.0, -2.0, 1.5}, 0.0);
+  ASSERT_EQ(nlp_.solve(x0, refs, problem_.UHover()), NlpStatus::kElastic);
+  auto e = std::make_unique<TableElement>();
+  BuildInfo info;
+  ASSERT_TRUE(builder_.build(x0, refs, Vector6::Zero(), nlp_.solution(), *e, info));
+  ASSERT_GE(e->elastic.size(), 2u);
+  ASSERT_FALSE(e->active.empty());
+  const std::vector<int> elastic = e->elastic, active = e->active;
+  ControllerTable table(problem_, 10);
+  table.insert(std::move(e), 1.0);
+  std::string error;
+  ASSERT_TRUE(saveTable(path_, table, problem_, &error)) << error;
+  ControllerTable loaded(problem_, 10);
+  ASSERT_TRUE(loadTableInto(path_, problem_, loaded, &error)) << error;
+  EXPECT_EQ(loaded.elements()[0]->elastic, elastic);
+  const QueryResult a = table.query(x0, refs, Vector6::Zero(), 2.0);
+  const QueryResult b = loaded.query(x0, refs, Vector6::Zero(), 2.0);
+  ASSERT_TRUE(a.found);
+  ASSERT_TRUE(b.found);
+  EXPECT_EQ(a.u, b.u);
+
+  // The first elastic index: after the header (40 bytes), the element's id, importance, x0,
+  // references, d, U*, k, active count and rows, and the elastic count.
+  const std::string good = readAll();
+  const int N = problem_.horizon(), n = problem_.numInputs();
+  const std::size_t at_elastic =
+      40 + 4 + 8 + 8 * (kNx + kRefPerStep * N + kNd + 2 * n) + 4 + 4 * active.size() + 4;
+  std::int32_t stored = -1;
+  std::memcpy(&stored, good.data() + at_elastic, 4);
+  ASSERT_EQ(stored, elastic[0]);
+  auto withFirst = [&](std::int32_t v) {
+    std::string bad = good;
+    std::memcpy(&bad[at_elastic], &v, 4);
+    const std::uint64_t sum = fnv1a(bad.data(), bad.size() - 8);
+    std::memcpy(&bad[bad.size() - 8], &sum, 8);
+    return bad;
+  };
+  // Out of range, negative, a repeat of the next one, and an active state row (if any).
+  std::vector<std::int32_t> bad_values = {problem_.numStateRows(), -1, elastic[1]};
+  for (int r : active)
+    if (r < problem_.numStateRows() && r < elastic[1]) bad_values.push_back(r);
+  for (const std::int32_t v : bad_values) {
+    writeAll(withFirst(v));
+    EXPECT_NE(refusal().find("bad elastic row indices"), std::string::npos) << v;
+  }
+  writeAll(good);
+  NpeSettings hard = settings_;
+  hard.nlp.elastic = false;
+  const MpcProblem hard_problem(hard, hard.model.horizon);
+  ControllerTable t(hard_problem, 10);
+  EXPECT_FALSE(loadTableInto(path_, hard_problem, t, &error));
+  EXPECT_NE(error.find("signature"), std::string::npos) << error;
 }
 
 // Issue 11's size target: an element <= 24 kB in memory (TableElement::bytes) and in the

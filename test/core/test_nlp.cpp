@@ -5,6 +5,7 @@
 #include "npe_control/core/local_qp.h"
 #include "npe_control/core/nlp.h"
 #include "npe_control/core/qp_solver.h"
+#include "npe_control/core/validity.h"
 
 #include <gtest/gtest.h>
 
@@ -280,8 +281,11 @@ TEST_F(NlpTest, PerturbedStartConvergesToTheSamePoint) {
 
 TEST_F(NlpTest, InfeasibleStartIsReportedNotAccepted) {
   // Falling at 5 m/s with |vz| <= 1: no input brings vz inside the bound within the
-  // first 20 ms step (max deceleration 9.81 m/s^2 gives 0.2 m/s per step).
-  NlpSolver nlp(problem_);
+  // first 20 ms step (max deceleration 9.81 m/s^2 gives 0.2 m/s per step). Without the
+  // elastic NLP (nlp.elastic: false) the start is reported infeasible.
+  settings_.nlp.elastic = false;
+  const MpcProblem hard(settings_, settings_.model.horizon);
+  NlpSolver nlp(hard);
   Vector12 x0 = Vector12::Zero();
   x0[kPz] = 3.0;
   x0[kVz] = -5.0;
@@ -295,6 +299,7 @@ TEST_F(NlpTest, InfeasibleStartIsReportedNotAccepted) {
   EXPECT_EQ(std::string(nlp.info().nlopt_message).rfind("sqp:", 0), 0u) << nlp.info().nlopt_message;
   NpeSettings with_slsqp = settings_;
   with_slsqp.nlp.slsqp_on_infeasible_start = true;
+  ASSERT_FALSE(with_slsqp.nlp.elastic);
   const MpcProblem problem(with_slsqp, with_slsqp.model.horizon);
   NlpSolver nlp_slsqp(problem);
   const NlpStatus st2 =
@@ -302,6 +307,66 @@ TEST_F(NlpTest, InfeasibleStartIsReportedNotAccepted) {
   EXPECT_TRUE(st2 == NlpStatus::kInfeasible || st2 == NlpStatus::kTimeLimit) << toString(st2);
   EXPECT_GT(nlp_slsqp.info().evaluations, nlp.info().evaluations);
   EXPECT_GT(nlp_slsqp.info().max_violation, 1e-3);
+}
+
+// The same start with the elastic NLP (the default): min J + sum_i rho c_i + eps c_i^2 / 2,
+// c_i = max(0, g_i). Ground truth: that objective evaluated independently (the model's step,
+// MpcProblem::cost and stateConstraints) is not lowered by any small move of the inputs inside
+// their bounds, and the bounds stay violated (no input can satisfy them).
+TEST_F(NlpTest, InfeasibleStartSolvesTheElasticNlp) {
+  ASSERT_TRUE(settings_.nlp.elastic);
+  NlpSolver nlp(problem_);
+  Vector12 x0 = Vector12::Zero();
+  x0[kPz] = 3.0;
+  x0[kVz] = -5.0;
+  const Eigen::VectorXd refs = problem_.constantReference({0, 0, 1.5}, 0);
+  ASSERT_EQ(nlp.solve(x0, refs, problem_.UHover()), NlpStatus::kElastic)
+      << nlp.info().nlopt_message;
+  EXPECT_TRUE(nlp.info().elastic);
+  EXPECT_TRUE(nlp.info().sqp_converged);
+  EXPECT_GT(nlp.info().max_violation, 0.1);
+  ASSERT_NE(nlp.localQpAtSolution(), nullptr);
+  const Functions f{problem_, x0, refs};
+  const double rho = settings_.nlp.elastic_linear, eps = settings_.nlp.elastic_quadratic;
+  auto phi = [&](const Eigen::VectorXd& U) {
+    const Eigen::VectorXd g = f.g(U);
+    double p = f.cost(U);
+    for (int i = 0; i < g.size(); ++i)
+      if (g[i] > 0.0) p += g[i] * (rho + 0.5 * eps * g[i]);
+    return p;
+  };
+  const Eigen::VectorXd U = nlp.solution();
+  const double at = phi(U);
+  // Full thrust is the best there is against the fall: its upper bound binds.
+  EXPECT_NEAR(U[0], problem_.UMax()[0], 1e-6);
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  for (int trial = 0; trial < 200; ++trial) {
+    Eigen::VectorXd moved = U;
+    const double size = trial < 100 ? 1e-3 : 1e-2;
+    for (int i = 0; i < U.size(); ++i)
+      moved[i] += size * (problem_.UMax()[i] - problem_.UMin()[i]) * n01(rng);
+    moved = moved.cwiseMax(problem_.UMin()).cwiseMin(problem_.UMax());
+    EXPECT_GE(phi(moved), at - 1e-7 * (1.0 + at)) << "trial " << trial;
+  }
+  // Its element's elastic rows are the rows the point violates, and the element passes both
+  // validity tests at its own point.
+  ElementBuilder builder(problem_);
+  TableElement e;
+  BuildInfo info;
+  ASSERT_TRUE(
+      builder.build(x0, refs, Vector6::Zero(), U, e, info, nullptr, nlp.localQpAtSolution()))
+      << toString(info.status) << " |Ubar(0)| " << info.ubar0_inf;
+  const Eigen::VectorXd g = f.g(U);
+  std::vector<int> violated;
+  for (int i = 0; i < g.size(); ++i)
+    if (g[i] > settings_.nlp.accept_max_violation) violated.push_back(i);
+  EXPECT_EQ(e.elastic, violated);
+  ASSERT_FALSE(e.elastic.empty());
+  ValidityChecker checker(problem_);
+  KktReport report;
+  EXPECT_TRUE(checker.check(e, x0, refs, Vector6::Zero(), report))
+      << toString(report.result) << " row " << report.row << " value " << report.value;
 }
 
 TEST_F(NlpTest, NonFiniteInputIsRefused) {

@@ -459,6 +459,7 @@ TEST(Scheduler, ControlStepDoesNotAllocate) {
   EXPECT_GT(table_ticks, 0);
   EXPECT_GT(intermediate_ticks, 0);
   EXPECT_GT(added, 0);
+  EXPECT_GT(sched.counters().local_ticks, 0);  // the local intermediate flew misses too
   EXPECT_EQ(g_allocations.load(), 0)
       << (NPE_COUNT_MALLOC ? "operator new + malloc counted" : "operator new counted");
 }

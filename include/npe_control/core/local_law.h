@@ -148,6 +148,14 @@ struct TableElement {
   /// Active rows a (independent), in the law's order. An input with an active bound row is
   /// pinned: Ubar_j = k_j for every theta (its row of K is zero), so K has no row for it.
   std::vector<int> active;
+  /// Elastic rows (NlpStatus::kElastic), ascending: the state rows the elastic NLP's solution
+  /// violates. They are no rows of the law but the penalty rho c + eps c^2 / 2 of their
+  /// violation c in its cost (NlpSettings::elastic_*), so the law holds while they stay
+  /// violated: the linear test does not test them, the nonlinear test gives each the
+  /// multiplier rho + eps c of the rollout's c and takes a satisfied one (c < 0) as a
+  /// complementarity error rho |c| (doc/formulation.md "Elastic rows"). Empty for a solution
+  /// of the NLP itself.
+  std::vector<int> elastic;
   /// Ubar = K lawTheta(theta) + k on the free inputs, in input order (free x lawThetaSize).
   RowMatrixF K;
   Eigen::VectorXd k;  ///< (4N), the local QP's solution at theta = 0 (about 0)
@@ -224,7 +232,8 @@ struct DenseLaw {
   Eigen::VectorXd k;
   TableElement::RowMatrix L;
   Eigen::VectorXd l;
-  std::vector<int> active, inactive;  ///< inactive: all other rows, ascending
+  std::vector<int> active, inactive;  ///< inactive: all other rows but the elastic, ascending
+  std::vector<int> elastic;           ///< TableElement::elastic
   TableElement::RowMatrix S;
   Eigen::VectorXd s0;
   Eigen::VectorXd diag_h;
@@ -328,7 +337,14 @@ class ElementBuilder {
   TableElement::RowMatrix z_rec_, z_next_;  // recursion workspaces
   TableElement::RowMatrix w_rec_;           // [K k] of the double or float law
 
-  void denseLaw(const std::vector<int>& active, DenseLaw& out);
+  void denseLaw(const LocalQp& q, const std::vector<int>& active, DenseLaw& out);
+  /// q itself if the point it was built about violates no state row by more than
+  /// nlp.accept_max_violation (or nlp.elastic is off), else elastic_qp_: q with each violated
+  /// row (into `elastic`, ascending) moved into the cost as its penalty (doc/formulation.md
+  /// "Elastic rows") and left out of the rows (zero, with a positive right-hand side).
+  const LocalQp& withElasticRows(const LocalQp& q, std::vector<int>& elastic);
+  LocalQp elastic_qp_;
+  std::vector<int> elastic_;
 };
 
 /// The entry values' affine map [T c] (entries N x ntheta + 1, step-major) of the recursion

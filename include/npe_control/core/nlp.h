@@ -28,6 +28,10 @@ enum class NlpStatus {
   kTimeLimit,     ///< NLopt hit time_limit_s or max_evaluations and the point is infeasible
   kFailed,        ///< NLopt error (exception, invalid arguments, NaN)
   kInvalidInput,  ///< non-finite x0 / references or wrong sizes
+  /// The state bounds cannot all hold from x0 (the SQP's first subproblem had no solution):
+  /// the point solves the elastic NLP (NlpSettings::elastic), the bounds' violation priced
+  /// by the exact penalty, and its violated rows are the elastic rows of its element.
+  kElastic,
 };
 const char* toString(NlpStatus status);
 
@@ -39,6 +43,7 @@ struct NlpInfo {
   int evaluations = 0;         ///< cost evaluations (SLSQP's and the SQP's line searches)
   int sqp_iterations = 0;      ///< local QPs solved by the SQP before SLSQP
   bool sqp_converged = false;  ///< the SQP's point was taken (SLSQP not run)
+  bool elastic = false;        ///< that SQP was the elastic one (NlpSettings::elastic)
   double cost = 0.0;           ///< J at the returned point
   double max_violation = 0.0;  ///< max(0, max g) of the nonlinear rollout
   double solve_time_ms = 0.0;  ///< wall time, steady clock
@@ -85,7 +90,12 @@ class NlpSolver {
  private:
   void evaluate(const double* s);           // rollout, condense, cost, constraints at U(s), cached
   bool sqp(const Eigen::VectorXd& U_init);  // Gauss-Newton SQP into U_; true: converged
-  bool slsqp(const Eigen::VectorXd& U_init);  // NLopt into U_; false: it threw
+  bool elasticSqp(const Eigen::VectorXd& U_init);  // the same on the elastic NLP
+  // Solves the elastic local QP about U_ (sqp_qp_) into elastic_step_ (its first 4N
+  // entries) and its objective less the one at step 0 into *predicted; false: not solved.
+  bool elasticStep(double* predicted);
+  double elasticMerit(const Eigen::VectorXd& U);  // J + the penalty of every state row
+  bool slsqp(const Eigen::VectorXd& U_init);      // NLopt into U_; false: it threw
   double merit(const Eigen::VectorXd& U, double nu, double* violation);  // cost + nu sum g+
 
   const MpcProblem& problem_;
@@ -106,7 +116,12 @@ class NlpSolver {
   LocalQp sqp_qp_;
   QpSolver sqp_solver_;
   Eigen::VectorXd sqp_trial_;
-  bool start_infeasible_ = false;                // the SQP's first subproblem had no solution
+  bool start_infeasible_ = false;          // the SQP's first subproblem had no solution
+  QpSolver elastic_solver_;                // the elastic QP's, sized per soft set
+  std::vector<int> soft_;                  // the elastic QP's soft set (state rows)
+  std::vector<int> slot_;                  // each state row's slack, -1 if not soft
+  Eigen::MatrixXd elastic_H_, elastic_G_;  // its Hessian and rows
+  Eigen::VectorXd elastic_h_, elastic_g_, elastic_step_;
   double time_limit_s_ = 0.0;                    // of one solve, SQP and SLSQP together
   std::chrono::steady_clock::time_point start_;  // of the current solve
   Fault fault_ = Fault::kNone;

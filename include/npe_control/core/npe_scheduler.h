@@ -5,6 +5,7 @@
 
 #include "npe_control/core/controller_table.h"
 #include "npe_control/core/linear_mpc.h"
+#include "npe_control/core/local_intermediate.h"
 #include "npe_control/core/local_law.h"
 #include "npe_control/core/mpc_problem.h"
 #include "npe_control/core/nlp.h"
@@ -73,6 +74,7 @@ struct StepResult {
   double job_local_qp_ms = 0.0;     ///< its local QP time [ms] (if an element was made)
   double job_add_element_ms = 0.0;  ///< its law + insert time [ms] (if an element was made)
   bool fallback = false;            ///< the intermediate QP failed and its safe fallback was used
+  bool local = false;               ///< the local intermediate (LocalIntermediate) flew this miss
   bool near = false;                ///< a nearly valid element flew this miss (QueryResult::near)
   int table_size = 0;
   double query_ms = 0.0;
@@ -84,6 +86,9 @@ struct StepResult {
 /// Counters over the scheduler's life (read on the query thread, or after stop()).
 struct SchedulerCounters {
   long ticks = 0, table_ticks = 0, intermediate_ticks = 0;
+  /// Of intermediate_ticks, those flown by the newest element's local QP (LocalIntermediate;
+  /// the others by the linear MPC about hover).
+  long local_ticks = 0;
   /// Of table_ticks, the misses flown by a nearly valid element (ValiditySettings::near_eps).
   long near_ticks = 0;
   /// Of table_ticks, those served by a successor link (TableSettings::successor_links).
@@ -189,6 +194,11 @@ class NpeScheduler {
     bool region_tried = false;
     double nlp_ms = 0.0, local_qp_ms = 0.0, law_ms = 0.0;
     char failure[160] = {0};
+    // The new element's local QP for the local intermediate (filled: valid), swapped with
+    // the one in use when the result is taken: the two snapshots change hands, none is made
+    // or freed on the query thread.
+    std::unique_ptr<LocalSnapshot> snapshot;
+    bool snapshot_filled = false;
   };
 
   void workerLoop();
@@ -205,8 +215,9 @@ class NpeScheduler {
   bool regionElement();  // worker side: job_'s parent region law, if valid at job_'s point
   void rememberMiss(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
                     const Vector6& d,
-                    bool near);  // near: the tick's start is nearInputs()  // worker side: job_'s
-                                 // x0 and refs moved on by job_.lead_s
+                    bool near);  // near: the tick's start is nearInputs()
+  // The plan of a miss tick (4N): the nearly valid element's inputs, or the intermediate's.
+  void missPlan(Eigen::Ref<Eigen::VectorXd> U, bool near) const;
 
   NpeSettings settings_;
   SchedulerOptions options_;
@@ -214,6 +225,7 @@ class NpeScheduler {
   ControllerTable table_;
   TableSaver saver_;  // background saves; frees what the table drops
   LinearMpc intermediate_;
+  LocalIntermediate local_;  // query thread: the intermediate near the newest element
   // Worker-owned solvers.
   NlpSolver nlp_;
   ElementBuilder builder_;
@@ -242,7 +254,8 @@ class NpeScheduler {
     kNone,
     kElement,
     kNear,
-    kIntermediate
+    kIntermediate,
+    kLocal
   } plan_ = Plan::kNone;               // of the last step
   Vector4 applied_ = Vector4::Zero();  // its command
   double retry_at_s_ = -1e300;

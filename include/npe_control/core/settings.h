@@ -72,6 +72,15 @@ struct NlpSettings {
   /// bounds linearised at the initial inputs cannot hold: the plant is past a bound). false:
   /// the solve reports kInfeasible at once.
   bool slsqp_on_infeasible_start = false;
+  /// Where the SQP's first subproblem has no solution, solve the elastic NLP instead: the
+  /// state rows may be violated at the cost elastic_linear c + elastic_quadratic c^2 / 2 per
+  /// row and unit of violation c (an exact penalty: where the bounds can hold and the rows'
+  /// multipliers stay below elastic_linear, its solution is the NLP's). Its solutions
+  /// (NlpStatus::kElastic) make elements too, whose violated rows are penalties in their law
+  /// (doc/formulation.md "Elastic rows"). false: such starts are kInfeasible.
+  bool elastic = true;
+  double elastic_linear = 1000.0;    ///< rho [cost per state unit], > 0
+  double elastic_quadratic = 1.0e4;  ///< [cost per state unit^2], > 0
 };
 
 /// Validity of a table element (doc/formulation.md "Validity").
@@ -139,6 +148,10 @@ struct IntermediateSettings {
   /// The model about hover has no tilt in its thrust: command F / (cos roll cos pitch) of
   /// the measured attitude, so that the QP's thrust is the vertical force it predicts.
   bool thrust_tilt_compensation = true;
+  /// NPE's misses are flown by the newest learnt element's local QP, solved at the tick's
+  /// theta with soft state rows (LocalIntermediate), and by this linear MPC about hover only
+  /// before the first element is learnt or where that QP fails. false: the linear MPC always.
+  bool local_qp = true;
 };
 
 /// Cascaded PD baseline: position PD -> desired acceleration -> thrust and attitude,

@@ -12,14 +12,15 @@
 
 namespace npe {
 
-/// 7: K and L without the columns of x0's position (lawTheta). 6: the linearisation without the
-/// entries the model fixes (dv+/dv, the drag's decay, and d attitude/d yaw: 72 floats per step
-/// instead of 78). 5: compact elements (K, L and the state rows' linearisation in float with
-/// deviation bounds, no rows of pinned inputs, no dense slack map; about 21 kB instead of 106 kB at
-/// N = 10), the Newton rows in float, dv+/dv (the drag) in the linearisation. 4: the Newton rows
-/// (double, dense elements). 3: theta holds the disturbance and each element its nominal d* (2: S
-/// maps only the inactive state rows; 1: all inactive rows).
-constexpr std::uint32_t kTableFileVersion = 7;
+/// 8: each element's elastic rows (TableElement::elastic). 7: K and L without the columns of x0's
+/// position (lawTheta). 6: the linearisation without the entries the model fixes (dv+/dv, the
+/// drag's decay, and d attitude/d yaw: 72 floats per step instead of 78). 5: compact elements (K, L
+/// and the state rows' linearisation in float with deviation bounds, no rows of pinned inputs, no
+/// dense slack map; about 21 kB instead of 106 kB at N = 10), the Newton rows in float, dv+/dv (the
+/// drag) in the linearisation. 4: the Newton rows (double, dense elements). 3: theta holds the
+/// disturbance and each element its nominal d* (2: S maps only the inactive state rows; 1: all
+/// inactive rows).
+constexpr std::uint32_t kTableFileVersion = 8;
 
 /// What the laws solve beyond the settings, in the signature: 1 = the terminal cost turned
 /// by the last reference's yaw (MpcProblem::terminalWeight); tables before it carry none. A

@@ -70,11 +70,13 @@ class ValidityChecker {
                      const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
                      KktReport& report);
   /// Test 2 of any law: the input sequence U (4N), the multipliers of every row (18N) and
-  /// diag(H) (4N) given (tests: the double-precision law, DenseLaw). No allocation.
+  /// diag(H) (4N) given (tests: the double-precision law, DenseLaw); the multipliers of the
+  /// elastic rows (ascending state rows, TableElement::elastic) are the rollout's. No
+  /// allocation.
   bool nonlinearTestAt(const Eigen::VectorXd& U, const Eigen::VectorXd& lam_rows,
                        const Eigen::VectorXd& diag_h, const Vector12& x0,
                        const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
-                       KktReport& report);
+                       KktReport& report, const std::vector<int>* elastic = nullptr);
   /// theta, test 1, then test 2 if 1 passed. On success the command is control().
   bool check(const TableElement& e, const Vector12& x0,
              const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d, KktReport& report);
@@ -124,6 +126,11 @@ class ValidityChecker {
   // The rows with a multiplier (lam_rows_ != 0 only there), ascending: the first lam_count_.
   std::vector<int> lam_nonzero_;
   int lam_count_ = 0;
+  // The elastic rows of the law under test (ascending; in lam_nonzero_ too), or null.
+  const std::vector<int>* elastic_ = nullptr;
+  std::vector<char> row_elastic_;  // their mask over the state rows, during kktTest()
+  // Merges the elastic rows into lam_nonzero_ (sorted, no allocation).
+  void addElasticRows(const std::vector<int>* elastic);
   Eigen::VectorXd theta_law_;  // lawTheta(theta_), what K and L act on
   Eigen::VectorXd grad_;       // dL/dU of the last kktTest()
   // The element whose complete gradient (and Ubar) the last nonlinearTest() left for
