@@ -3,20 +3,35 @@
 #include "npe_control/core/finite.h"
 #include "npe_control/core/local_law.h"
 
+#include "npe_control/core/condensing.h"
+
 #include <algorithm>
+#include <cmath>
+#include <limits>
 #include <utility>
 
 namespace npe {
 
 // Rows of the soft QP: the state rows [0, ns) (with -1 in the slack column of a soft row),
-// the slack rows [ns, ns + nc) (-c_s <= 0 for a slot in use, else 0 <= 1), the input rows
-// [ns + nc, ns + nc + 2n) (the local QP's). Variables [Ubar (n) ; c (nc)].
-LocalSnapshot::LocalSnapshot(const MpcProblem& p)
-    : solver(p.numInputs() + LocalIntermediate::maxSoft(p),
-             p.numStateRows() + LocalIntermediate::maxSoft(p) + 2 * p.numInputs(),
-             p.settings().qp) {
+// the input rows [ns, ns + 2n) (the local QP's), the slack rows [ns + 2n, ns + 2n + nc)
+// (-c_s <= 0 for a slot in use, else 0 <= 1). Variables [Ubar (n) ; c (nc)]. A solve with k
+// slack slots takes the first n + k variables and ns + 2n + k rows: the QP of the soft set's
+// size, not of the largest.
+namespace {
+std::vector<int> slackSizes(int nc) {
+  std::vector<int> sizes;
+  for (int k : {4, 8})
+    if (k < nc) sizes.push_back(k);
+  sizes.push_back(nc);
+  return sizes;
+}
+}  // namespace
+
+LocalSnapshot::LocalSnapshot(const MpcProblem& p) {
   const int N = p.horizon(), n = p.numInputs(), ns = p.numStateRows();
   const int nc = LocalIntermediate::maxSoft(p);
+  slack_sizes = slackSizes(nc);
+  for (int k : slack_sizes) solvers.emplace_back(n + k, ns + 2 * n + k, p.settings().qp);
   refs.setZero(kRefPerStep * N);
   U.setZero(n);
   Hx.setZero(n, kNx);
@@ -51,11 +66,9 @@ bool LocalSnapshot::fill(const LocalQp& q, const Vector12& x0_star, const Eigen:
   Hd = q.Hd;
   h0 = q.h0;
   G.setZero();
-  G.topLeftCorner(ns, n) = q.Gamma.topRows(ns);
-  G.bottomLeftCorner(2 * n, n) = q.Gamma.bottomRows(2 * n);
-  gamma0.head(ns) = q.gamma0.head(ns);
-  gamma0.segment(ns, nc).setOnes();
-  gamma0.tail(2 * n) = q.gamma0.tail(2 * n);
+  G.topLeftCorner(ns + 2 * n, n) = q.Gamma;
+  gamma0.head(ns + 2 * n) = q.gamma0;
+  gamma0.tail(nc).setOnes();
   Gx = q.Gx0.topRows(ns);
   Gd = q.Gd0.topRows(ns);
   hessian_.setZero();
@@ -66,7 +79,11 @@ bool LocalSnapshot::fill(const LocalQp& q, const Vector12& x0_star, const Eigen:
       !allFiniteFast(Gd) || !h0.allFinite() || !x0.allFinite() || !refs.allFinite() ||
       !d.allFinite() || !U.allFinite())
     return false;
-  valid = solver.factorize(hessian_);
+  valid = true;
+  for (std::size_t i = 0; i < solvers.size(); ++i) {
+    const int k = n + slack_sizes[i];
+    valid = valid && solvers[i].factorize(hessian_.topLeftCorner(k, k));
+  }
   return valid;
 }
 
@@ -80,9 +97,23 @@ LocalIntermediate::LocalIntermediate(const MpcProblem& problem)
   hz_.setZero(n_ + nc_);
   gz_.setZero(ns_ + nc_ + 2 * n_);
   planned_ = problem.UHover();
+  xs_.resize(problem.horizon() + 1);
+  g_.setZero(ns_);
   soft_.reserve(nc_);
   slot_.assign(ns_, -1);
   warm_.reserve(n_ + nc_);
+}
+
+double LocalIntermediate::objective(const Vector12& x0,
+                                    const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
+                                    const Eigen::Ref<const Eigen::VectorXd>& U) {
+  const NlpSettings& nlp = problem_.settings().nlp;
+  rolloutStates(problem_.model(), x0, U, xs_, d);
+  problem_.stateConstraints(xs_, g_);
+  double j = problem_.cost(xs_, refs, U, d);
+  for (int i = 0; i < ns_; ++i)
+    if (g_[i] > 0.0) j += g_[i] * (nlp.elastic_linear + 0.5 * nlp.elastic_quadratic * g_[i]);
+  return std::isfinite(j) ? j : std::numeric_limits<double>::infinity();
 }
 
 void LocalIntermediate::swap(std::unique_ptr<LocalSnapshot>& other) {
@@ -114,10 +145,11 @@ bool LocalIntermediate::compute(const Vector12& x0, const Eigen::Ref<const Eigen
   gz_.head(ns_).noalias() += s.Gd * theta_.segment<kNd>(nd0);
   // The soft set: the last tick's rows (if the snapshot is the same) and the rows violated
   // at Ubar = 0.
+  const int rows0 = ns_ + 2 * n_;  // the first slack row
   for (int i : soft_) {
     s.G(i, n_ + slot_[i]) = 0.0;
-    s.G(ns_ + slot_[i], n_ + slot_[i]) = 0.0;
-    gz_[ns_ + slot_[i]] = 1.0;
+    s.G(rows0 + slot_[i], n_ + slot_[i]) = 0.0;
+    gz_[rows0 + slot_[i]] = 1.0;
     slot_[i] = -1;
   }
   soft_.clear();
@@ -127,27 +159,35 @@ bool LocalIntermediate::compute(const Vector12& x0, const Eigen::Ref<const Eigen
     slot_[i] = c;
     soft_.push_back(i);  // within the reserved capacity
     s.G(i, n_ + c) = -1.0;
-    s.G(ns_ + c, n_ + c) = -1.0;
-    gz_[ns_ + c] = 0.0;
+    s.G(rows0 + c, n_ + c) = -1.0;
+    gz_[rows0 + c] = 0.0;
     return true;
   };
   for (int i = 0; i < ns_; ++i)
     if (gz_[i] < 0.0 && !soften(i)) return false;
+  QpSolver* solver = nullptr;
   for (int round = 0; round <= nc_; ++round) {
     ++info_.rounds;
-    if (s.solver.solveFactorized(hz_, s.G, gz_, &warm_) != QpStatus::kOptimal) return false;
-    const auto lam = s.solver.multipliers();
+    // The smallest QP with a slot for every soft row.
+    std::size_t size = 0;
+    while (s.slack_sizes[size] < static_cast<int>(soft_.size())) ++size;
+    const int k = s.slack_sizes[size];
+    solver = &s.solvers[size];
+    if (solver->solveFactorized(hz_.head(n_ + k), s.G.topLeftCorner(rows0 + k, n_ + k),
+                                gz_.head(rows0 + k), &warm_) != QpStatus::kOptimal)
+      return false;
+    const auto lam = solver->multipliers();
     bool grown = false;
     for (int i = 0; i < ns_; ++i)
       if (slot_[i] < 0 && lam[i] > nlp.elastic_linear) {
         if (!soften(i)) return false;
         grown = true;
       }
-    warm_ = s.solver.activeSet();  // capacity n + nc reserved: no allocation
+    warm_ = solver->activeSet();  // capacity n + nc reserved: no allocation
     if (!grown) break;
     if (round == nc_) return false;
   }
-  const Eigen::VectorXd& z = s.solver.solution();
+  const Eigen::VectorXd& z = solver->solution();
   planned_ = s.U + z.head(n_);
   planned_ = planned_.cwiseMax(problem_.UMin()).cwiseMin(problem_.UMax());
   if (!planned_.allFinite()) return false;

@@ -49,6 +49,7 @@ NpeScheduler::NpeScheduler(const NpeSettings& settings, const SchedulerOptions& 
       builder_(problem_),
       region_checker_(problem_) {
   warm_ = problem_.UHover();
+  local_plan_ = lmpc_plan_ = problem_.UHover();
   if (!(options_.control_dt_s > 0.0))
     throw std::invalid_argument("NpeScheduler: control_dt_s must be > 0");
   job_.refs.setZero(kNx * problem_.horizon());
@@ -315,6 +316,7 @@ void NpeScheduler::takeResult(StepResult& out, double t_s) {
   if (result_.snapshot_filled) {
     local_.swap(result_.snapshot);
     result_.snapshot_filled = false;
+    local_judged_ = false;  // a new QP: judged again at the next miss
   }
   if (result_.element) {
     timings_.local_qp.record(result_.local_qp_ms);
@@ -414,11 +416,33 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
       out.controller_id = 0;
       ++counters_.intermediate_ticks;
       const auto i_start = std::chrono::steady_clock::now();
-      out.local = settings_.intermediate.local_qp && local_.compute(x0, refs, d, out.u);
-      if (out.local)
+      // Far from the newest element its local QP is no model of the NLP. So at the first tick
+      // of a run of misses, and at the first after a new snapshot, both intermediates run and
+      // the one whose plan the elastic NLP's objective on the nonlinear model prefers flies
+      // the run (until the next snapshot); the other ticks run that one alone.
+      Vector4 u_local;
+      const bool judge = !local_judged_;
+      const bool local = settings_.intermediate.local_qp && (judge || local_chosen_) &&
+                         local_.compute(x0, refs, d, u_local);
+      if (!local || judge) out.fallback = !intermediate_.compute(x0, refs, out.u, d);
+      if (local && !judge) {
+        out.local = true;
+      } else if (local) {
+        local_.plannedInputs(local_plan_);
+        local_plan_.head<kNu>() = u_local;
+        intermediate_.plannedInputs(lmpc_plan_);
+        lmpc_plan_.head<kNu>() = out.u;
+        const auto r = refs.head(kNx * problem_.horizon());
+        out.local = out.fallback || local_.objective(x0, r, d, local_plan_) <=
+                                        local_.objective(x0, r, d, lmpc_plan_);
+        local_chosen_ = out.local;
+        local_judged_ = true;
+      }
+      if (out.local) {
+        out.u = u_local;
+        out.fallback = false;
         ++counters_.local_ticks;
-      else
-        out.fallback = !intermediate_.compute(x0, refs, out.u, d);
+      }
       out.intermediate_ms = elapsedMs(i_start);
       timings_.intermediate.record(out.intermediate_ms);
     }
@@ -445,6 +469,7 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
   out.u = out.u.cwiseMax(problem_.uMin()).cwiseMin(problem_.uMax());
   if (!out.u.allFinite()) out.u = problem_.uHover();
   if (out.controller_id != 0 && !out.near) plan_ = Plan::kElement;
+  if (out.controller_id != 0) local_judged_ = false;  // a run of misses ended
   applied_ = out.u;
   ++tick_;
   out.nlp_running = job_running_.load(std::memory_order_acquire);

@@ -168,6 +168,39 @@ TEST_F(LocalIntermediateTest, AnElasticSolutionsQpNeedsItsSlacks) {
   EXPECT_EQ(agreesWithGroundTruth(li, 1e-3, 3), 30);
 }
 
+// The objective by which the scheduler picks this plan or the linear MPC's: the elastic NLP's,
+// J + sum_i rho c_i + eps c_i^2 / 2, on a rollout of the model's step (ground truth here).
+TEST_F(LocalIntermediateTest, ObjectiveIsTheElasticNlpsOnTheNonlinearModel) {
+  LocalIntermediate li(problem_);
+  Vector12 x0 = Vector12::Zero();
+  x0[kPz] = 1.5;
+  x0[kRoll] = 0.55;
+  x0[kWx] = 2.0;  // rolls past its bound: some rows violated
+  const Eigen::VectorXd refs = problem_.constantReference({0.0, -2.0, 1.5}, 0.3);
+  Vector6 d;
+  d << 0.3, -0.2, 0.1, 0.01, 0.0, -0.01;
+  std::mt19937_64 rng(9);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  const double rho = settings_.nlp.elastic_linear, eps = settings_.nlp.elastic_quadratic;
+  int violated = 0;
+  for (int trial = 0; trial < 10; ++trial) {
+    Eigen::VectorXd U = problem_.UHover();
+    for (int i = 0; i < U.size(); ++i)
+      U[i] += 0.1 * (problem_.UMax()[i] - problem_.UMin()[i]) * n01(rng);
+    std::vector<Vector12, Eigen::aligned_allocator<Vector12>> x(problem_.horizon() + 1);
+    x[0] = x0;
+    for (int k = 0; k < problem_.horizon(); ++k)
+      x[k + 1] = problem_.model().step(x[k], U.segment<kNu>(kNu * k), d);
+    Eigen::VectorXd g(problem_.numStateRows());
+    problem_.stateConstraints(x, g);
+    double expected = problem_.cost(x, refs, U, d);
+    for (int i = 0; i < g.size(); ++i)
+      if (g[i] > 0.0) expected += g[i] * (rho + 0.5 * eps * g[i]), ++violated;
+    EXPECT_NEAR(li.objective(x0, refs, d, U), expected, 1e-12 * (1.0 + expected));
+  }
+  EXPECT_GT(violated, 0);
+}
+
 TEST_F(LocalIntermediateTest, NonFiniteInputIsDeclinedAndComputeDoesNotAllocate) {
   Vector12 x0 = Vector12::Zero();
   x0[kPz] = 1.5;

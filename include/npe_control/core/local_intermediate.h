@@ -45,7 +45,10 @@ struct LocalSnapshot {
   Eigen::MatrixXd G;           ///< the soft QP's rows (LocalIntermediate)
   Eigen::VectorXd gamma0;      ///< their right-hand side at theta = 0
   Eigen::MatrixXd Gx, Gd;      ///< its theta maps (ns x 12, ns x 6)
-  QpSolver solver;             ///< factorised with the soft QP's Hessian
+  /// One solver per number of slack slots (slack_sizes, ascending, the last maxSoft()), each
+  /// factorised with its part of the soft QP's Hessian blkdiag(H, eps I).
+  std::vector<int> slack_sizes;
+  std::vector<QpSolver> solvers;
 
  private:
   Eigen::MatrixXd hessian_;  // blkdiag(H, eps I), factorised into solver
@@ -82,6 +85,11 @@ class LocalIntermediate {
                Vector4& u);
   /// U* + Ubar of the last successful compute() (4 N). No allocation.
   void plannedInputs(Eigen::Ref<Eigen::VectorXd> U) const { U = planned_; }
+  /// The elastic NLP's objective (doc/formulation.md "Elastic rows") of the inputs U (4 N)
+  /// from (x0, refs, d), on the nonlinear model: how the scheduler judges this controller's
+  /// plan against the linear MPC's. No allocation.
+  double objective(const Vector12& x0, const Eigen::Ref<const Eigen::VectorXd>& refs,
+                   const Vector6& d, const Eigen::Ref<const Eigen::VectorXd>& U);
   const LocalIntermediateInfo& info() const { return info_; }
 
  private:
@@ -91,6 +99,8 @@ class LocalIntermediate {
   Eigen::VectorXd theta_, hz_, gz_, planned_;
   std::vector<int> soft_, slot_, warm_;
   LocalIntermediateInfo info_;
+  std::vector<Vector12, Eigen::aligned_allocator<Vector12>> xs_;  // objective()'s rollout
+  Eigen::VectorXd g_;
 };
 
 }  // namespace npe

@@ -226,6 +226,9 @@ class NpeScheduler {
   TableSaver saver_;  // background saves; frees what the table drops
   LinearMpc intermediate_;
   LocalIntermediate local_;  // query thread: the intermediate near the newest element
+  Eigen::VectorXd local_plan_, lmpc_plan_;  // query thread: the two plans of a miss (4N)
+  bool local_judged_ = false;               // the choice between them holds for this run of misses
+  bool local_chosen_ = false;               // ... and it is the local intermediate
   // Worker-owned solvers.
   NlpSolver nlp_;
   ElementBuilder builder_;
