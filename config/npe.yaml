@@ -116,11 +116,12 @@ intermediate:              # soft-constrained linear MPC about hover (paper eqs.
   thrust_tilt_compensation: true  # command thrust / (cos roll cos pitch) of the measured
                            # attitude: the model about hover has no tilt in its thrust.
                            # Also the LMPC baseline's (lateral_steps lmpc 0.593 -> 0.579 m)
-  local_qp: true           # misses near a learnt element fly its local QP at the tick's theta with
-                           # soft state rows (doc/formulation.md "Local intermediate"); this linear
-                           # MPC only before the first element or where that QP fails. false: this
-                           # MPC always (lateral_steps npe rms 0.569 vs 0.553 m, line_laps 0.0790
-                           # vs 0.0755)
+  local_qp: true           # misses fly the newest element's local QP at the tick's theta with soft
+                           # state rows (doc/formulation.md "Local intermediate"); this linear MPC
+                           # only before the first element, where that QP fails or where its plan
+                           # is the better one (judged at the start of each run of misses). false:
+                           # this MPC always (NPE / NMPC on the step flights 1.03-1.09 against
+                           # 1.00-1.01; doc/measurements.md, session 19)
 
 pd:                        # cascaded PD baseline (not used by NPE)
   kp_position: [4.0, 4.0, 6.0]        # [1/s^2] > 0: commanded acceleration per m of error
