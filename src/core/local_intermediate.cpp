@@ -1,9 +1,8 @@
 #include "npe_control/core/local_intermediate.h"
 
+#include "npe_control/core/condensing.h"
 #include "npe_control/core/finite.h"
 #include "npe_control/core/local_law.h"
-
-#include "npe_control/core/condensing.h"
 
 #include <algorithm>
 #include <cmath>
@@ -143,8 +142,8 @@ bool LocalIntermediate::compute(const Vector12& x0, const Eigen::Ref<const Eigen
   gz_ = s.gamma0;
   gz_.head(ns_).noalias() += s.Gx * theta_.head<kNx>();
   gz_.head(ns_).noalias() += s.Gd * theta_.segment<kNd>(nd0);
-  // The soft set: the last tick's rows (if the snapshot is the same) and the rows violated
-  // at Ubar = 0.
+  // The soft set starts from the rows violated at Ubar = 0 (the last solve's slack columns
+  // cleared first).
   const int rows0 = ns_ + 2 * n_;  // the first slack row
   for (int i : soft_) {
     s.G(i, n_ + slot_[i]) = 0.0;

@@ -376,7 +376,10 @@ NlpStatus NlpSolver::solve(const Vector12& x0, const Eigen::VectorXd& refs,
     info_.nlopt_message = "elastic sqp";
   } else if (start_infeasible_ && !problem_.settings().nlp.slsqp_on_infeasible_start) {
     U_ = u0;  // judged infeasible below
-    info_.nlopt_message = "sqp: the local QP at the initial inputs has no solution";
+    info_.nlopt_message = problem_.settings().nlp.elastic
+                              ? "sqp: the local QP at the initial inputs has no solution, and "
+                                "the elastic SQP did not converge"
+                              : "sqp: the local QP at the initial inputs has no solution";
   } else {
     // SLSQP has what is left of the time limit (NLopt reads maxtime <= 0 as none).
     opt_->set_maxtime(std::max(time_limit_s_ - elapsedS(start_), 1e-9));

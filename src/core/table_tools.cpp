@@ -58,8 +58,11 @@ TableInfo::Spread spreadOf(const std::vector<double>& v) {
   return s;
 }
 
+// The law's structure: its active rows, and its elastic rows as -1 - row (another law than
+// one with those rows active or inactive).
 std::vector<int> sortedActive(const TableElement& e) {
   std::vector<int> a = e.active;
+  for (int r : e.elastic) a.push_back(-1 - r);
   std::sort(a.begin(), a.end());
   return a;
 }

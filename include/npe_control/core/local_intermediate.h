@@ -51,7 +51,7 @@ struct LocalSnapshot {
   std::vector<QpSolver> solvers;
 
  private:
-  Eigen::MatrixXd hessian_;  // blkdiag(H, eps I), factorised into solver
+  Eigen::MatrixXd hessian_;  // blkdiag(H, eps I), whose leading blocks the solvers factorise
 };
 
 /// Real-time part: compute() and the accessors do not allocate and do not throw. One
@@ -64,13 +64,12 @@ struct LocalSnapshot {
 /// rho, eps = nlp.elastic_linear, nlp.elastic_quadratic (the elastic NLP's penalty, which
 /// the local QP models). S: the state rows violated at Ubar = 0, then any hard row whose
 /// multiplier exceeds rho (at c = 0 the penalty's slope is rho, so such a row would rather
-/// be violated), at most kMaxSoft of them; the other slack variables are tied to no row
+/// be violated), at most maxSoft() of them; the slack slots not in use are tied to no row
 /// and cost a constant. With every row in S where it belongs, the solution is the soft
 /// QP's over all rows (rows outside S hold with multipliers <= rho: c = 0 is optimal there).
 class LocalIntermediate {
  public:
-  /// Slack variables of the soft QP (2 per step at N = 10, as many as the LMPC's packed
-  /// soft set).
+  /// Slack variables of the soft QP: 2 per step, as many as the LMPC's packed soft set.
   static int maxSoft(const MpcProblem& problem) { return 2 * problem.horizon(); }
 
   explicit LocalIntermediate(const MpcProblem& problem);
