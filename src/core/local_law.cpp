@@ -338,7 +338,8 @@ ElementBuilder::ElementBuilder(const MpcProblem& problem)
     : problem_(problem),
       layout_(problem),
       qp_(problem.numInputs(), problem.numStateRows() + 2 * problem.numInputs(),
-          problem.settings().qp) {
+          problem.settings().qp),
+      soft_qp_(problem) {
   qp_data_.resize(problem);
 }
 
@@ -351,7 +352,8 @@ void ElementBuilder::setQpMaxIterations(int iterations) {
 bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, const Vector6& d,
                            const Eigen::VectorXd& U, TableElement& e, BuildInfo& info,
                            DenseLaw* dense, const LocalQp* prebuilt,
-                           const std::vector<int>* active_set) {
+                           const std::vector<int>* active_set,
+                           const std::vector<int>* elastic_set) {
   info = BuildInfo();
   auto start = std::chrono::steady_clock::now();
   const int N = problem_.horizon(), n = problem_.numInputs();
@@ -366,7 +368,7 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
     qp_data_.gamma0[ns] = -1.0;
     qp_data_.gamma0[ns + n] = -1.0;
   }
-  const LocalQp& q = withElasticRows(reuse ? *prebuilt : qp_data_, elastic_);
+  const LocalQp& q = withElasticRows(reuse ? *prebuilt : qp_data_, elastic_, elastic_set);
   if (!active_set) {
     info.qp_status = qp_.solve(q.H, q.h0, q.Gamma, q.gamma0);
     info.qp_iterations = qp_.info().iterations;
@@ -655,14 +657,20 @@ bool ElementBuilder::build(const Vector12& x0, const Eigen::VectorXd& refs, cons
   return true;
 }
 
-const LocalQp& ElementBuilder::withElasticRows(const LocalQp& q, std::vector<int>& elastic) {
+const LocalQp& ElementBuilder::withElasticRows(const LocalQp& q, std::vector<int>& elastic,
+                                               const std::vector<int>* given) {
   const NlpSettings& s = problem_.settings().nlp;
   const int ns = problem_.numStateRows();
   elastic.clear();
   if (!s.elastic) return q;
-  // gamma0 = -g(X*, U*) on the state rows.
-  for (int i = 0; i < ns; ++i)
-    if (q.gamma0[i] < -s.accept_max_violation) elastic.push_back(i);
+  if (given) {
+    for (int i : *given)
+      if (i >= 0 && i < ns && (elastic.empty() || i > elastic.back())) elastic.push_back(i);
+  } else {
+    // gamma0 = -g(X*, U*) on the state rows.
+    for (int i = 0; i < ns; ++i)
+      if (q.gamma0[i] < -s.accept_max_violation) elastic.push_back(i);
+  }
   if (elastic.empty()) return q;
   // Row i's violation c = Gamma_i Ubar - gamma_i(theta), gamma_i(theta) = gamma0_i + Gx0_i
   // xbar0 + Gd0_i dbar, costs rho c + eps c^2 / 2: its gradient (rho + eps c) Gamma_i' adds
@@ -702,7 +710,7 @@ void ElementBuilder::buildQp(const Vector12& x0, const Eigen::VectorXd& refs, co
 bool ElementBuilder::regionActiveSet(const Vector12& x0, const Eigen::VectorXd& refs,
                                      const Vector6& d, const Eigen::VectorXd& U,
                                      const Eigen::VectorXd& theta, std::vector<int>& active,
-                                     BuildInfo& info) {
+                                     BuildInfo& info, std::vector<int>* elastic) {
   info = BuildInfo();
   const auto start = std::chrono::steady_clock::now();
   const int N = problem_.horizon(), nd0 = thetaDisturbanceOffset(N);
@@ -710,8 +718,9 @@ bool ElementBuilder::regionActiveSet(const Vector12& x0, const Eigen::VectorXd& 
     info.status = BuildStatus::kNonFinite;
     return false;
   }
+  if (elastic) elastic->clear();
   buildQp(x0, refs, d, U);
-  const LocalQp& q = withElasticRows(qp_data_, elastic_);
+  const LocalQp& q = qp_data_;
   // h(theta) = h0 + Hx xbar0 + Hr rbar + Hd dbar, gamma(theta) = gamma0 + Gx0 xbar0 + Gd0 dbar
   // (doc/formulation.md "Local QP"); rbar holds the kRefIndex entries of each step.
   h_at_ = q.h0 + q.Hx * theta.head<kNx>() + q.Hd * theta.segment<kNd>(nd0);
@@ -719,14 +728,30 @@ bool ElementBuilder::regionActiveSet(const Vector12& x0, const Eigen::VectorXd& 
     for (int j = 0; j < kRefPerStep; ++j)
       h_at_ += q.Hr.col(kNx * k + kRefIndex[j]) * theta[kNx + kRefPerStep * k + j];
   gamma_at_ = q.gamma0 + q.Gx0 * theta.head<kNx>() + q.Gd0 * theta.segment<kNd>(nd0);
-  info.qp_status = qp_.solve(q.H, h_at_, q.Gamma, gamma_at_);
-  info.qp_iterations = qp_.info().iterations;
+  // The point's own violated rows (an elastic NLP's) make every region of its QP a soft one.
+  withElasticRows(q, elastic_);
+  bool soft = !elastic_.empty();
+  if (!soft) {
+    info.qp_status = qp_.solve(q.H, h_at_, q.Gamma, gamma_at_);
+    info.qp_iterations = qp_.info().iterations;
+    soft = info.qp_status == QpStatus::kInfeasible && problem_.settings().nlp.elastic;
+    if (info.qp_status == QpStatus::kOptimal) active = qp_.activeSet();
+  }
+  if (soft) {
+    if (!elastic) {
+      info.qp_status = QpStatus::kInfeasible;
+    } else if (soft_qp_.solve(q, h_at_, gamma_at_)) {
+      soft_qp_.sets(problem_.settings().nlp.accept_max_violation, active, *elastic);
+      info.qp_status = QpStatus::kOptimal;
+    } else {
+      info.qp_status = QpStatus::kNumericalError;
+    }
+  }
   info.local_qp_ms = elapsedMs(start);
   if (info.qp_status != QpStatus::kOptimal) {
     info.status = BuildStatus::kQpFailed;
     return false;
   }
-  active = qp_.activeSet();
   return true;
 }
 

@@ -1,5 +1,6 @@
 #include "npe_control/core/local_qp.h"
 
+#include <algorithm>
 #include <cmath>
 
 namespace npe {
@@ -117,6 +118,84 @@ void buildLocalQp(const MpcProblem& p, const Vector12& x0, const Eigen::VectorXd
   qp.gamma0.segment(ns + n, n) = U - p.UMin();
   qp.Gx0.bottomRows(2 * n).setZero();
   qp.Gd0.bottomRows(2 * n).setZero();
+}
+
+ElasticQp::ElasticQp(const MpcProblem& problem)
+    : problem_(problem),
+      solver_(problem.numInputs(), 2 * problem.numInputs(), problem.settings().qp) {}
+
+bool ElasticQp::solve(const LocalQp& q, const Eigen::VectorXd& h, const Eigen::VectorXd& gamma) {
+  // Variables [Ubar ; c_S]; rows: the state rows (less c where soft), -c <= 0, the input rows.
+  const NlpSettings& s = problem_.settings().nlp;
+  const int n = problem_.numInputs(), ns = problem_.numStateRows(), m = q.numRows();
+  slot_.assign(ns, -1);
+  soft_.clear();
+  for (int i = 0; i < ns; ++i)
+    if (gamma[i] < 0.0) slot_[i] = static_cast<int>(soft_.size()), soft_.push_back(i);
+  for (int round = 0; round <= ns; ++round) {
+    const int nc = static_cast<int>(soft_.size()), nz = n + nc, rows = m + nc;
+    H_.setZero(nz, nz);
+    H_.topLeftCorner(n, n) = q.H;
+    H_.diagonal().tail(nc).setConstant(s.elastic_quadratic);
+    h_.resize(nz);
+    h_.head(n) = h;
+    h_.tail(nc).setConstant(s.elastic_linear);
+    G_.setZero(rows, nz);
+    g_.setZero(rows);
+    G_.topLeftCorner(ns, n) = q.Gamma.topRows(ns);
+    g_.head(ns) = gamma.head(ns);
+    for (int c = 0; c < nc; ++c) {
+      G_(soft_[c], n + c) = -1.0;
+      G_(ns + c, n + c) = -1.0;
+    }
+    G_.bottomLeftCorner(m - ns, n) = q.Gamma.bottomRows(m - ns);
+    g_.tail(m - ns) = gamma.tail(m - ns);
+    if (solver_.numVariables() != nz || solver_.maxRows() < rows) solver_.resize(nz, rows);
+    const QpStatus st = solver_.solve(H_, h_, G_, g_);
+    if (st == QpStatus::kInfeasible && nc < ns) {
+      // Hard rows that cannot hold with the others: every state row soft.
+      for (int i = 0; i < ns; ++i)
+        if (slot_[i] < 0) slot_[i] = static_cast<int>(soft_.size()), soft_.push_back(i);
+      continue;
+    }
+    if (st != QpStatus::kOptimal) return false;
+    const auto lam = solver_.multipliers();
+    bool grown = false;
+    for (int i = 0; i < ns; ++i)
+      if (slot_[i] < 0 && lam[i] > s.elastic_linear) {
+        slot_[i] = static_cast<int>(soft_.size());
+        soft_.push_back(i);
+        grown = true;
+      }
+    if (grown) continue;
+    double at_zero = 0.0;
+    for (int i : soft_) {
+      const double c = std::max(0.0, -gamma[i]);
+      at_zero += c * (s.elastic_linear + 0.5 * s.elastic_quadratic * c);
+    }
+    predicted_ = solver_.info().objective - at_zero;
+    step_ = solver_.solution().head(n);
+    return step_.allFinite();
+  }
+  return false;
+}
+
+void ElasticQp::sets(double tol, std::vector<int>& active, std::vector<int>& elastic) const {
+  const int n = problem_.numInputs(), ns = problem_.numStateRows();
+  const int nc = static_cast<int>(soft_.size());
+  const Eigen::VectorXd& z = solver_.solution();
+  auto slack = [&](int i) { return slot_[i] < 0 ? 0.0 : z[n + slot_[i]]; };
+  active.clear();
+  elastic.clear();
+  for (int r : solver_.activeSet()) {
+    if (r < ns) {
+      if (slack(r) <= tol) active.push_back(r);
+    } else if (r >= ns + nc) {
+      active.push_back(r - nc);  // an input row
+    }
+  }
+  for (int i = 0; i < ns; ++i)
+    if (slack(i) > tol) elastic.push_back(i);
 }
 
 }  // namespace npe

@@ -49,7 +49,7 @@ NlpSolver::NlpSolver(const MpcProblem& problem)
       traj_(problem.horizon()),
       sqp_solver_(problem.numInputs(), problem.numStateRows() + 2 * problem.numInputs(),
                   problem.settings().qp),
-      elastic_solver_(problem.numInputs(), 2 * problem.numInputs(), problem.settings().qp) {
+      elastic_qp_(problem) {
   const int n = problem.numInputs(), N = problem.horizon();
   const NlpSettings& s = problem.settings().nlp;
   opt_ = std::make_unique<nlopt::opt>(nlopt::LD_SLSQP, n);
@@ -180,69 +180,6 @@ double NlpSolver::elasticMerit(const Eigen::VectorXd& U) {
   return problem_.cost(traj_.x, refs_, U, d_) + penalty;
 }
 
-bool NlpSolver::elasticStep(double* predicted) {
-  // The elastic local QP (doc/formulation.md "Elastic rows"): the local QP's state rows with
-  // a slack c >= 0 each, priced rho c + eps c^2 / 2, for the rows of a soft set S only (the
-  // others stay hard): the rows violated at Ubar = 0, then any hard row whose multiplier
-  // exceeds rho (it would rather be violated: at c = 0 the penalty's slope is rho). Variables
-  // [Ubar ; c_S]; rows: the state rows (less c where soft), -c <= 0, the input rows.
-  const NlpSettings& s = problem_.settings().nlp;
-  const LocalQp& q = sqp_qp_;
-  const int n = problem_.numInputs(), ns = problem_.numStateRows(), m = q.numRows();
-  slot_.assign(ns, -1);
-  soft_.clear();
-  for (int i = 0; i < ns; ++i)
-    if (q.gamma0[i] < 0.0) slot_[i] = static_cast<int>(soft_.size()), soft_.push_back(i);
-  for (int round = 0; round <= ns; ++round) {
-    const int nc = static_cast<int>(soft_.size()), nz = n + nc, rows = m + nc;
-    elastic_H_.setZero(nz, nz);
-    elastic_H_.topLeftCorner(n, n) = q.H;
-    elastic_H_.diagonal().tail(nc).setConstant(s.elastic_quadratic);
-    elastic_h_.resize(nz);
-    elastic_h_.head(n) = q.h0;
-    elastic_h_.tail(nc).setConstant(s.elastic_linear);
-    elastic_G_.setZero(rows, nz);
-    elastic_g_.setZero(rows);
-    elastic_G_.block(0, 0, ns, n) = q.Gamma.topRows(ns);
-    elastic_g_.head(ns) = q.gamma0.head(ns);
-    for (int c = 0; c < nc; ++c) {
-      elastic_G_(soft_[c], n + c) = -1.0;
-      elastic_G_(ns + c, n + c) = -1.0;
-    }
-    elastic_G_.block(ns + nc, 0, m - ns, n) = q.Gamma.bottomRows(m - ns);
-    elastic_g_.tail(m - ns) = q.gamma0.tail(m - ns);
-    if (elastic_solver_.numVariables() != nz || elastic_solver_.maxRows() < rows)
-      elastic_solver_.resize(nz, rows);
-    const QpStatus st = elastic_solver_.solve(elastic_H_, elastic_h_, elastic_G_, elastic_g_);
-    if (st == QpStatus::kInfeasible && nc < ns) {
-      // Hard rows that cannot hold with the others: every state row soft.
-      for (int i = 0; i < ns; ++i)
-        if (slot_[i] < 0) slot_[i] = static_cast<int>(soft_.size()), soft_.push_back(i);
-      continue;
-    }
-    if (st != QpStatus::kOptimal) return false;
-    const auto lam = elastic_solver_.multipliers();
-    bool grown = false;
-    for (int i = 0; i < ns; ++i)
-      if (slot_[i] < 0 && lam[i] > s.elastic_linear) {
-        slot_[i] = static_cast<int>(soft_.size());
-        soft_.push_back(i);
-        grown = true;
-      }
-    if (grown) continue;
-    // The objective at Ubar = 0 with the least slacks there, c = max(0, -gamma0).
-    double at_zero = 0.0;
-    for (int i : soft_) {
-      const double c = std::max(0.0, -q.gamma0[i]);
-      at_zero += c * (s.elastic_linear + 0.5 * s.elastic_quadratic * c);
-    }
-    *predicted = elastic_solver_.info().objective - at_zero;
-    elastic_step_ = elastic_solver_.solution().head(n);
-    return elastic_step_.allFinite();
-  }
-  return false;
-}
-
 bool NlpSolver::elasticSqp(const Eigen::VectorXd& U_init) {
   // sqp() on the elastic NLP, min J + sum_i rho c_i + eps c_i^2 / 2 with c_i = max(0, g_i):
   // each step the elastic local QP's, backtracking on that objective itself (smooth enough:
@@ -256,12 +193,13 @@ bool NlpSolver::elasticSqp(const Eigen::VectorXd& U_init) {
     if (elapsedS(start_) >= time_limit_s_) return false;
     buildLocalQp(problem_, x0_, refs_, d_, U_, sqp_qp_);
     ++info_.sqp_iterations;
-    double predicted = 0.0;
-    if (!elasticStep(&predicted)) return false;
-    if (elastic_step_.cwiseAbs().maxCoeff() <= tol) return std::isfinite(phi);
+    if (!elastic_qp_.solve(sqp_qp_, sqp_qp_.h0, sqp_qp_.gamma0)) return false;
+    const Eigen::VectorXd& step = elastic_qp_.step();
+    const double predicted = elastic_qp_.predictedChange();
+    if (step.cwiseAbs().maxCoeff() <= tol) return std::isfinite(phi);
     double alpha = 1.0;
     for (;;) {
-      sqp_trial_ = (U_ + alpha * elastic_step_).cwiseMax(problem_.UMin()).cwiseMin(problem_.UMax());
+      sqp_trial_ = (U_ + alpha * step).cwiseMax(problem_.UMin()).cwiseMin(problem_.UMax());
       const double trial = elasticMerit(sqp_trial_);
       if (std::isfinite(trial) && trial <= phi + 1e-4 * alpha * std::min(predicted, 0.0)) {
         U_ = sqp_trial_;

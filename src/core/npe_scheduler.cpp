@@ -175,11 +175,11 @@ bool NpeScheduler::regionElement() {
                region_theta_);
   BuildInfo qp_info, info;
   if (!builder_.regionActiveSet(job_.parent_x0, parent_refs, job_.parent_d, job_.parent_U,
-                                region_theta_, region_active_, qp_info))
+                                region_theta_, region_active_, qp_info, &region_elastic_))
     return false;
   auto element = std::make_unique<TableElement>();
   if (!builder_.build(job_.parent_x0, parent_refs, job_.parent_d, job_.parent_U, *element, info,
-                      nullptr, &builder_.localQp(), &region_active_))
+                      nullptr, &builder_.localQp(), &region_active_, &region_elastic_))
     return false;
   KktReport report;
   if (!region_checker_.check(*element, job_.x0, job_.refs, job_.d, report)) return false;

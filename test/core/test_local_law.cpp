@@ -731,7 +731,7 @@ TEST_F(LawTest, AnElasticElementsLawIsTheResolvedSoftQp) {
   const Eigen::VectorXd nominal_refs = e.nominalRefs();
   std::mt19937_64 rng(3);
   std::normal_distribution<double> n01(0.0, 1.0);
-  int compared = 0, rejected = 0;
+  int compared = 0, rejected = 0, regions = 0;
   for (int trial = 0; trial < 40; ++trial) {
     Vector12 x = x0;
     const double size = trial < 30 ? 1e-4 : 3e-2;
@@ -757,6 +757,28 @@ TEST_F(LawTest, AnElasticElementsLawIsTheResolvedSoftQp) {
       bool satisfied = false;
       for (int r : e.elastic) satisfied = satisfied || z[n + r] <= 1e-9;
       if (satisfied && !valid) ++rejected;
+      // The region of the soft QP that holds this theta (regionActiveSet with elastic rows):
+      // its sets are the ground truth's, and its law, from the same local QP, gives its
+      // solution here.
+      std::vector<int> region_active, region_elastic;
+      BuildInfo region_info;
+      Eigen::VectorXd theta(thetaSize(problem_.horizon()));
+      computeTheta(x, refs, Vector6::Zero(), e.x0, e.refs, e.d, theta);
+      ASSERT_TRUE(builder_.regionActiveSet(x0, refs, Vector6::Zero(), e.U, theta, region_active,
+                                           region_info, &region_elastic));
+      std::sort(region_active.begin(), region_active.end());
+      EXPECT_EQ(region_elastic, elastic);
+      EXPECT_EQ(region_active, active);
+      TableElement r;
+      ASSERT_TRUE(builder_.build(x0, refs, Vector6::Zero(), e.U, r, region_info, nullptr,
+                                 &builder_.localQp(), &region_active, &region_elastic));
+      EXPECT_EQ(r.elastic, elastic);
+      checker_.theta(r, x, refs, Vector6::Zero());
+      const Eigen::VectorXd rbar = checker_.inputDeviation(r);
+      const double rscale = std::sqrt(checker_.lastTheta().squaredNorm() + 1.0);
+      for (int j = 0; j < n; ++j)
+        EXPECT_LT(std::fabs(rbar[j] - z[j]), 1e-7 + r.dev_u[j] * rscale) << "input " << j;
+      ++regions;
       continue;
     }
     EXPECT_TRUE(valid) << toString(report.result) << " row " << report.row << " value "
@@ -769,6 +791,7 @@ TEST_F(LawTest, AnElasticElementsLawIsTheResolvedSoftQp) {
   }
   EXPECT_GE(compared, 25);
   EXPECT_GE(rejected, 1);
+  EXPECT_GE(regions, 1);
 }
 
 TEST_F(LawTest, NonlinearTestPassesNearAndFailsFar) {

@@ -275,19 +275,25 @@ class ElementBuilder {
   /// `active_set`, the law of that active set (another critical region of the local QP, from
   /// regionActiveSet(), or an element's own TableElement::active) instead of the one of the
   /// QP's solution at theta = 0; |Ubar(0)| is then not tested (it is that law's offset k).
-  /// Never throws.
+  /// With `elastic_set` (ascending state rows, from regionActiveSet()), those elastic rows
+  /// instead of the rows the point violates. Never throws.
   bool build(const Vector12& x0, const Eigen::VectorXd& refs, const Vector6& d,
              const Eigen::VectorXd& U, TableElement& element, BuildInfo& info,
              DenseLaw* dense = nullptr, const LocalQp* prebuilt = nullptr,
-             const std::vector<int>* active_set = nullptr);
+             const std::vector<int>* active_set = nullptr,
+             const std::vector<int>* elastic_set = nullptr);
 
   /// The active set of the local QP about (x0, refs, d, U) at `theta` (thetaSize(N)): of the
   /// critical region that holds theta (doc/formulation.md "Neighbouring regions"). The
   /// local QP stays in localQp() for build(..., &localQp(), &active). False (info.status,
   /// info.qp_status) if theta is not finite or of the wrong size, or the QP is not solved.
+  /// With nlp.elastic, where the point violates state rows or the QP's rows cannot hold at
+  /// theta, the region of the QP with soft state rows (ElasticQp): its elastic rows into
+  /// `elastic` (if given; else such a region is refused), for build(..., &active, elastic).
   bool regionActiveSet(const Vector12& x0, const Eigen::VectorXd& refs, const Vector6& d,
                        const Eigen::VectorXd& U, const Eigen::VectorXd& theta,
-                       std::vector<int>& active, BuildInfo& info);
+                       std::vector<int>& active, BuildInfo& info,
+                       std::vector<int>* elastic = nullptr);
 
   /// Fault drills (tests only): an infeasible local QP (two contradicting input rows), or
   /// the QP's iteration limit (restored by setQpMaxIterations(settings value)).
@@ -342,9 +348,12 @@ class ElementBuilder {
   /// nlp.accept_max_violation (or nlp.elastic is off), else elastic_qp_: q with each violated
   /// row (into `elastic`, ascending) moved into the cost as its penalty (doc/formulation.md
   /// "Elastic rows") and left out of the rows (zero, with a positive right-hand side).
-  const LocalQp& withElasticRows(const LocalQp& q, std::vector<int>& elastic);
+  /// With `given`, those rows instead.
+  const LocalQp& withElasticRows(const LocalQp& q, std::vector<int>& elastic,
+                                 const std::vector<int>* given = nullptr);
   LocalQp elastic_qp_;
   std::vector<int> elastic_;
+  ElasticQp soft_qp_;  // regionActiveSet()'s soft local QP
 };
 
 /// The entry values' affine map [T c] (entries N x ntheta + 1, step-major) of the recursion

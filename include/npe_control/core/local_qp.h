@@ -12,6 +12,7 @@
 #pragma once
 
 #include "npe_control/core/mpc_problem.h"
+#include "npe_control/core/qp_solver.h"
 
 #include <Eigen/Core>
 
@@ -44,5 +45,32 @@ struct LocalQp {
 /// first call only). Worker thread.
 void buildLocalQp(const MpcProblem& problem, const Vector12& x0, const Eigen::VectorXd& refs,
                   const Vector6& d, const Eigen::VectorXd& U, LocalQp& qp);
+
+/// The local QP with soft state rows (doc/formulation.md "Elastic rows"): each row i of a soft
+/// set S gets a slack c_i >= 0 priced rho c_i + eps c_i^2 / 2 (nlp.elastic_linear,
+/// nlp.elastic_quadratic), the other rows stay hard. S: the rows violated at Ubar = 0, then any
+/// hard row whose multiplier exceeds rho (at c = 0 the penalty's slope is rho: it would rather
+/// be violated), or every state row if the hard ones cannot hold. Worker side (allocates).
+class ElasticQp {
+ public:
+  explicit ElasticQp(const MpcProblem& problem);
+  /// Solves with q's H and Gamma and the gradient h and right-hand side gamma given (q's h0,
+  /// gamma0 at theta = 0, or h(theta), gamma(theta)). False if no QP was solved.
+  bool solve(const LocalQp& q, const Eigen::VectorXd& h, const Eigen::VectorXd& gamma);
+  const Eigen::VectorXd& step() const { return step_; }  ///< Ubar
+  /// The QP's objective less its value at Ubar = 0 with the least slacks there (<= 0).
+  double predictedChange() const { return predicted_; }
+  /// The rows (the local QP's numbering) active with no slack, and the state rows with a
+  /// slack above `tol` (ascending): the law's active and elastic rows there.
+  void sets(double tol, std::vector<int>& active, std::vector<int>& elastic) const;
+
+ private:
+  const MpcProblem& problem_;
+  QpSolver solver_;
+  std::vector<int> soft_, slot_;
+  Eigen::MatrixXd H_, G_;
+  Eigen::VectorXd h_, g_, step_;
+  double predicted_ = 0.0;
+};
 
 }  // namespace npe

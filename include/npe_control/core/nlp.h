@@ -91,11 +91,8 @@ class NlpSolver {
   void evaluate(const double* s);           // rollout, condense, cost, constraints at U(s), cached
   bool sqp(const Eigen::VectorXd& U_init);  // Gauss-Newton SQP into U_; true: converged
   bool elasticSqp(const Eigen::VectorXd& U_init);  // the same on the elastic NLP
-  // Solves the elastic local QP about U_ (sqp_qp_) into elastic_step_ (its first 4N
-  // entries) and its objective less the one at step 0 into *predicted; false: not solved.
-  bool elasticStep(double* predicted);
-  double elasticMerit(const Eigen::VectorXd& U);  // J + the penalty of every state row
-  bool slsqp(const Eigen::VectorXd& U_init);      // NLopt into U_; false: it threw
+  double elasticMerit(const Eigen::VectorXd& U);   // J + the penalty of every state row
+  bool slsqp(const Eigen::VectorXd& U_init);       // NLopt into U_; false: it threw
   double merit(const Eigen::VectorXd& U, double nu, double* violation);  // cost + nu sum g+
 
   const MpcProblem& problem_;
@@ -116,12 +113,8 @@ class NlpSolver {
   LocalQp sqp_qp_;
   QpSolver sqp_solver_;
   Eigen::VectorXd sqp_trial_;
-  bool start_infeasible_ = false;          // the SQP's first subproblem had no solution
-  QpSolver elastic_solver_;                // the elastic QP's, sized per soft set
-  std::vector<int> soft_;                  // the elastic QP's soft set (state rows)
-  std::vector<int> slot_;                  // each state row's slack, -1 if not soft
-  Eigen::MatrixXd elastic_H_, elastic_G_;  // its Hessian and rows
-  Eigen::VectorXd elastic_h_, elastic_g_, elastic_step_;
+  bool start_infeasible_ = false;                // the SQP's first subproblem had no solution
+  ElasticQp elastic_qp_;                         // the elastic SQP's subproblems
   double time_limit_s_ = 0.0;                    // of one solve, SQP and SLSQP together
   std::chrono::steady_clock::time_point start_;  // of the current solve
   Fault fault_ = Fault::kNone;

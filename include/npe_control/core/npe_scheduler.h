@@ -232,10 +232,11 @@ class NpeScheduler {
   // Worker-owned solvers.
   NlpSolver nlp_;
   ElementBuilder builder_;
-  ValidityChecker region_checker_;  // the worker's, for regionElement()
-  Eigen::VectorXd region_theta_;    // worker: the job's theta about its parent
-  std::vector<int> region_active_;  // worker: the active set of the local QP there
-  Eigen::VectorXd warm_;            // query thread: the intermediate's planned inputs (4N)
+  ValidityChecker region_checker_;   // the worker's, for regionElement()
+  Eigen::VectorXd region_theta_;     // worker: the job's theta about its parent
+  std::vector<int> region_active_;   // worker: the active set of the local QP there
+  std::vector<int> region_elastic_;  // worker: and its elastic rows (ElasticQp)
+  Eigen::VectorXd warm_;             // query thread: the intermediate's planned inputs (4N)
 
   // Hand-over: the query thread writes job_ then sets job_ready_; the worker writes
   // result_ then sets result_ready_. Each flag has one writer per transition, so neither
