@@ -1,7 +1,8 @@
 # Status of npe_controller, published once per control tick on npe/status.
 std_msgs/Header header
-# id of the controller that produced this tick's command: 0 = intermediate linear MPC,
-# >= 1 = id of the table element whose affine law was applied, -1 = baseline controller
+# id of the controller that produced this tick's command: 0 = an intermediate controller
+# (the newest element's local QP or the linear MPC about hover), >= 1 = id of the table
+# element whose affine law was applied, -1 = baseline controller
 int32 active_id
 uint32 table_size
 bool nlp_running
@@ -27,7 +28,9 @@ string controller
 uint64 ticks
 uint64 table_ticks           # ticks served by a table element
 uint64 near_ticks            # of those, misses flown by a nearly valid element (validity.near_eps)
-uint64 intermediate_ticks    # ticks served by the intermediate controller (id 0)
+uint64 intermediate_ticks    # ticks served by an intermediate controller (id 0)
+uint64 local_intermediate_ticks  # of those, flown by the newest element's local QP
+                             # (intermediate.local_qp; the others by the linear MPC)
 uint64 safe_ticks            # ticks with a safe command (mode != MODE_CONTROL)
 uint64 jobs_posted           # worker jobs started
 uint64 elements_added

@@ -57,6 +57,7 @@ void fillStatus(const Supervisor& supervisor, const TickResult& tick, const Odom
   s.table_ticks = n.table_ticks;
   s.intermediate_ticks = n.intermediate_ticks;
   s.near_ticks = npe ? npe->counters().near_ticks : 0;
+  s.local_intermediate_ticks = npe ? npe->counters().local_ticks : 0;
   s.safe_ticks = n.safe_ticks;
   s.jobs_posted = n.jobs_posted;
   s.elements_added = npe ? npe->counters().elements_added : 0;
