@@ -106,12 +106,9 @@ LocalIntermediate::LocalIntermediate(const MpcProblem& problem)
 double LocalIntermediate::objective(const Vector12& x0,
                                     const Eigen::Ref<const Eigen::VectorXd>& refs, const Vector6& d,
                                     const Eigen::Ref<const Eigen::VectorXd>& U) {
-  const NlpSettings& nlp = problem_.settings().nlp;
   rolloutStates(problem_.model(), x0, U, xs_, d);
   problem_.stateConstraints(xs_, g_);
-  double j = problem_.cost(xs_, refs, U, d);
-  for (int i = 0; i < ns_; ++i)
-    if (g_[i] > 0.0) j += g_[i] * (nlp.elastic_linear + 0.5 * nlp.elastic_quadratic * g_[i]);
+  const double j = problem_.cost(xs_, refs, U, d) + problem_.elasticPenalty(g_);
   return std::isfinite(j) ? j : std::numeric_limits<double>::infinity();
 }
 

@@ -168,12 +168,8 @@ bool ElasticQp::solve(const LocalQp& q, const Eigen::VectorXd& h, const Eigen::V
         grown = true;
       }
     if (grown) continue;
-    double at_zero = 0.0;
-    for (int i : soft_) {
-      const double c = std::max(0.0, -gamma[i]);
-      at_zero += c * (s.elastic_linear + 0.5 * s.elastic_quadratic * c);
-    }
-    predicted_ = solver_.info().objective - at_zero;
+    // At Ubar = 0 the least slacks are c = max(0, -gamma) (0 on the hard rows).
+    predicted_ = solver_.info().objective - problem_.elasticPenalty(-gamma.head(ns));
     step_ = solver_.solution().head(n);
     return step_.allFinite();
   }

@@ -276,6 +276,14 @@ double MpcProblem::cost(const std::vector<Vector12, Eigen::aligned_allocator<Vec
   return j;
 }
 
+double MpcProblem::elasticPenalty(const Eigen::Ref<const Eigen::VectorXd>& g) const {
+  const double rho = settings_.nlp.elastic_linear, eps = settings_.nlp.elastic_quadratic;
+  double p = 0.0;
+  for (int i = 0; i < g.size(); ++i)
+    if (g[i] > 0.0) p += g[i] * (rho + 0.5 * eps * g[i]);
+  return p;
+}
+
 void MpcProblem::stateConstraints(
     const std::vector<Vector12, Eigen::aligned_allocator<Vector12>>& x,
     Eigen::Ref<Eigen::VectorXd> g) const {

@@ -171,13 +171,9 @@ bool NlpSolver::sqp(const Eigen::VectorXd& U_init) {
 
 double NlpSolver::elasticMerit(const Eigen::VectorXd& U) {
   ++evaluations_;
-  const NlpSettings& s = problem_.settings().nlp;
   rolloutStates(problem_.model(), x0_, U, traj_.x, d_);
   problem_.stateConstraints(traj_.x, g_);
-  double penalty = 0.0;
-  for (int i = 0; i < g_.size(); ++i)
-    if (g_[i] > 0.0) penalty += g_[i] * (s.elastic_linear + 0.5 * s.elastic_quadratic * g_[i]);
-  return problem_.cost(traj_.x, refs_, U, d_) + penalty;
+  return problem_.cost(traj_.x, refs_, U, d_) + problem_.elasticPenalty(g_);
 }
 
 bool NlpSolver::elasticSqp(const Eigen::VectorXd& U_init) {

@@ -131,6 +131,10 @@ class MpcProblem {
   void stateConstraints(const std::vector<Vector12, Eigen::aligned_allocator<Vector12>>& x,
                         Eigen::Ref<Eigen::VectorXd> g) const;
 
+  /// The elastic NLP's penalty (doc/formulation.md "Elastic rows") of state-row values g:
+  /// the sum over g_i > 0 of rho g_i + eps g_i^2 / 2 (nlp.elastic_linear, elastic_quadratic).
+  double elasticPenalty(const Eigen::Ref<const Eigen::VectorXd>& g) const;
+
   /// A reference sequence (12N) holding position p, zero velocity and yaw at every step.
   Eigen::VectorXd constantReference(const Eigen::Vector3d& p, double yaw) const;
 
