@@ -316,7 +316,9 @@ void NpeScheduler::takeResult(StepResult& out, double t_s) {
   if (result_.snapshot_filled) {
     local_.swap(result_.snapshot);
     result_.snapshot_filled = false;
-    local_judged_ = false;  // a new QP: judged again at the next miss
+    // A new QP: judged again at the next miss if the linear MPC was chosen (a QP nearer the
+    // vehicle may now be the better plan); a chosen local intermediate takes it as it is.
+    if (!local_chosen_) local_judged_ = false;
   }
   if (result_.element) {
     timings_.local_qp.record(result_.local_qp_ms);
@@ -417,9 +419,9 @@ StepResult NpeScheduler::step(const Vector12& x0, const Eigen::Ref<const Eigen::
       ++counters_.intermediate_ticks;
       const auto i_start = std::chrono::steady_clock::now();
       // Far from the newest element its local QP is no model of the NLP. So at the first tick
-      // of a run of misses, and at the first after a new snapshot, both intermediates run and
-      // the one whose plan the elastic NLP's objective on the nonlinear model prefers flies
-      // the run (until the next snapshot); the other ticks run that one alone.
+      // of a run of misses both intermediates run, and the one whose plan the elastic NLP's
+      // objective on the nonlinear model prefers flies the run (the linear MPC until a new
+      // snapshot, which is judged again); the other ticks run that one alone.
       Vector4 u_local;
       const bool judge = !local_judged_;
       const bool local = settings_.intermediate.local_qp && (judge || local_chosen_) &&

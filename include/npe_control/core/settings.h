@@ -151,8 +151,9 @@ struct IntermediateSettings {
   /// NPE's misses are flown by the newest learnt element's local QP, solved at the tick's
   /// theta with soft state rows (LocalIntermediate), and by this linear MPC about hover only
   /// before the first element is learnt, where that QP fails, or where this MPC's plan is the
-  /// better one by the elastic NLP's objective (judged at the start of each run of misses and
-  /// after a new element). false: the linear MPC always.
+  /// better one by the elastic NLP's objective (judged at the start of each run of misses,
+  /// and at a new element's first miss while the linear MPC flies). false: the linear MPC
+  /// always.
   bool local_qp = true;
 };
 
