@@ -59,7 +59,8 @@ inline bool referenceLinearTest(const MpcProblem& p, const DenseLaw& law, const 
   return true;
 }
 
-// The nonlinear test on the double law at theta (U* + K theta + k, multipliers L theta + l).
+// The nonlinear test on the double law at theta (U* + K theta + k, multipliers L theta + l;
+// an elastic row's from the rollout).
 inline bool referenceNonlinearTest(const MpcProblem& p, ValidityChecker& checker,
                                    const DenseLaw& law, const Eigen::VectorXd& U_nominal,
                                    const Eigen::VectorXd& theta, const Vector12& x0,
@@ -69,7 +70,7 @@ inline bool referenceNonlinearTest(const MpcProblem& p, ValidityChecker& checker
   Eigen::VectorXd lam_rows = Eigen::VectorXd::Zero(p.numStateRows() + 2 * p.numInputs());
   for (int i = 0; i < law.L.rows(); ++i)
     lam_rows[law.active[i]] = law.L.row(i).dot(theta) + law.l[i];
-  return checker.nonlinearTestAt(U, lam_rows, law.diag_h, x0, refs, d, report);
+  return checker.nonlinearTestAt(U, lam_rows, law.diag_h, x0, refs, d, report, &law.elastic);
 }
 
 // The double law of `e`, rebuilt from its nominal point (x0*, r*, d*, U*) with `builder`
@@ -77,16 +78,17 @@ inline bool referenceNonlinearTest(const MpcProblem& p, ValidityChecker& checker
 inline bool rebuildDenseLaw(ElementBuilder& builder, const TableElement& e, DenseLaw& law) {
   TableElement again;
   BuildInfo info;
-  // With its active set: an element may hold another critical region of its local QP than
-  // the one at theta = 0 (TableSettings::neighbour_regions).
-  if (!builder.build(e.x0, e.nominalRefs(), e.d, e.U, again, info, &law, nullptr, &e.active))
+  // With its active and elastic rows: an element may hold another critical region of its
+  // local QP than the one at theta = 0, or of its soft QP (TableSettings::neighbour_regions).
+  if (!builder.build(e.x0, e.nominalRefs(), e.d, e.U, again, info, &law, nullptr, &e.active,
+                     &e.elastic))
     return false;
   auto same = [](const auto& a, const auto& b) {
     return a.size() == b.size() &&
            (a.size() == 0 || std::memcmp(a.data(), b.data(), sizeof(a.data()[0]) * a.size()) == 0);
   };
-  return again.active == e.active && same(again.refs, e.refs) && same(again.K, e.K) &&
-         same(again.k, e.k) && same(again.L, e.L) && same(again.lin, e.lin) &&
+  return again.active == e.active && again.elastic == e.elastic && same(again.refs, e.refs) &&
+         same(again.K, e.K) && same(again.k, e.k) && same(again.L, e.L) && same(again.lin, e.lin) &&
          same(again.dev_x, e.dev_x);
 }
 
